@@ -37,6 +37,7 @@ import math
 import os
 import re
 import shutil
+import statistics
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -575,12 +576,18 @@ def timed_execute_run(payload: Mapping[str, Any]) -> dict[str, float]:
     return {"wall": time.perf_counter() - started, "cpu": usage.ru_utime + usage.ru_stime}
 
 
-def bench_pool(runs: int = 4, timesteps: int = 4000, algo: str = "ppo", workers: int = 2,
+def bench_pool(runs: int = 4, timesteps: int = 4000, algo: str = "ppo", workers: int = 2, rounds: int = 3,
                out: str | Path | None = "results/pool_speed.json", echo: Callable[[str], None] = print) -> dict[str, Any]:
     """Wall time of ``runs`` equal short runs on the local pool against the same runs one after another.
 
     Both sides use the same executor (a fresh process per run), so the ratio measures the parallelism
-    and nothing else; the runs are identical (same seed) so every run does the same work.
+    and nothing else; the runs are identical (same seed) so every run does the same work. The two sides
+    alternate for ``rounds`` rounds and the median of the per-round ratios is reported: this machine's
+    neighbours change its speed by tens of percent from minute to minute, and a ratio taken from two
+    phases minutes apart measures that as much as the pool.
+
+    ``cpu_inflation`` (a run's CPU seconds in the pool over those alone) says how much slower each core
+    got while both were busy; ``inflation / workers`` is the best ratio the pool could reach.
     """
     from dr_bench.executors import LocalExecutor
     from dr_bench.training import RunSpec
@@ -588,45 +595,52 @@ def bench_pool(runs: int = 4, timesteps: int = 4000, algo: str = "ppo", workers:
     _positive_int("--bench-runs", runs)
     _positive_int("--bench-timesteps", timesteps)
     _positive_int("--workers", workers)
+    _positive_int("--bench-rounds", rounds)
     _names("algorithm", [algo], _algos())
     spec = RunSpec(algo=algo, backend="mujoco", train_domain="source", eval_domain="target", timesteps=timesteps,
                    eval_every=10**9, eval_episodes=5, seed=0)
-    times: dict[str, float] = {}
-    per_run: dict[str, dict[str, list[float]]] = {}
-    loads: dict[str, list[float]] = {}
+    measured: list[dict[str, Any]] = []
     scratch = Path(tempfile.mkdtemp(prefix="dr-bench-pool-"))
     try:
         with LocalExecutor(1) as ex:  # start the fork server (it imports the kit once) outside the timings
             ex.submit("warm-up", "os:getpid")
             list(ex.results())
-        for mode, n in (("pool", workers), ("sequential", 1)):
-            loads[f"{mode}_before"] = [round(x, 2) for x in os.getloadavg()]
-            t0 = time.perf_counter()
-            with LocalExecutor(n) as ex:
-                for i in range(runs):
-                    ex.submit(i, "dr_bench.benchmark:timed_execute_run",
-                              {"spec": spec.as_dict(), "folder": str(scratch / f"{mode}_{i}"), "cross_backends": [],
-                               "cross_episodes": 1})
-                outcomes = [o for _, o in ex.results()]
-            errors = [o.error for o in outcomes if not o.ok]
-            if errors:
-                raise RuntimeError(f"a pool-speed run failed: {errors[0]}")
-            times[mode] = time.perf_counter() - t0
-            per_run[mode] = {"wall": [round(o.value["wall"], 2) for o in outcomes],
-                             "cpu": [round(o.value["cpu"], 2) for o in outcomes]}
-            echo(f"{runs} runs of {algo} ({timesteps:,} timesteps each), {mode} ({n} at a time): {times[mode]:.1f} s "
-                 f"(CPU per run {sum(per_run[mode]['cpu']) / runs:.1f} s, wall per run "
-                 f"{sum(per_run[mode]['wall']) / runs:.1f} s)")
+        for round_index in range(rounds):
+            row: dict[str, Any] = {}
+            for mode, n in (("pool", workers), ("sequential", 1)):
+                load = [round(x, 2) for x in os.getloadavg()]
+                t0 = time.perf_counter()
+                with LocalExecutor(n) as ex:
+                    for i in range(runs):
+                        ex.submit(i, "dr_bench.benchmark:timed_execute_run",
+                                  {"spec": spec.as_dict(), "folder": str(scratch / f"{round_index}_{mode}_{i}"),
+                                   "cross_backends": [], "cross_episodes": 1})
+                    outcomes = [o for _, o in ex.results()]
+                errors = [o.error for o in outcomes if not o.ok]
+                if errors:
+                    raise RuntimeError(f"a pool-speed run failed: {errors[0]}")
+                row[mode] = {"seconds": round(time.perf_counter() - t0, 2), "load_average_before": load,
+                             "wall_per_run": [round(o.value["wall"], 2) for o in outcomes],
+                             "cpu_per_run": [round(o.value["cpu"], 2) for o in outcomes]}
+            row["ratio"] = round(row["pool"]["seconds"] / row["sequential"]["seconds"], 3)
+            row["cpu_inflation"] = round(sum(row["pool"]["cpu_per_run"]) / sum(row["sequential"]["cpu_per_run"]), 3)
+            measured.append(row)
+            echo(f"round {round_index + 1}/{rounds}: {runs} runs of {algo} ({timesteps:,} timesteps each): "
+                 f"pool ({workers} at a time) {row['pool']['seconds']:.1f} s, sequential {row['sequential']['seconds']:.1f} s, "
+                 f"ratio {row['ratio']:.2f}; CPU per run {row['cpu_inflation']:.2f}x in the pool")
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    ratio = times["pool"] / times["sequential"]
-    result = {"runs": runs, "algo": algo, "timesteps_per_run": timesteps, "workers": workers,
-              "cpu_count": os.cpu_count(), "pool_seconds": round(times["pool"], 2),
-              "sequential_seconds": round(times["sequential"], 2), "ratio": round(ratio, 3), "goal": 0.6,
-              "per_run_seconds": per_run, "load_average": loads, "date": time.strftime("%Y-%m-%d"),
-              "note": "a shared machine: the load average (1, 5, 15 min) before each phase says how many other "
-                      "processes competed for the two cores; CPU per run against wall per run shows the waiting"}
-    echo(f"pool / sequential wall time = {ratio:.2f} (goal <= 0.6)")
+    ratio = statistics.median(r["ratio"] for r in measured)
+    inflation = statistics.median(r["cpu_inflation"] for r in measured)
+    result = {"runs": runs, "algo": algo, "timesteps_per_run": timesteps, "workers": workers, "rounds": rounds,
+              "cpu_count": os.cpu_count(), "ratio": round(ratio, 3), "ratios": [r["ratio"] for r in measured],
+              "goal": 0.6, "cpu_inflation": round(inflation, 3), "best_possible_ratio": round(inflation / workers, 3),
+              "per_round": measured, "date": time.strftime("%Y-%m-%d"),
+              "note": "ratio: median over rounds of pool wall / sequential wall. cpu_inflation: a run's CPU seconds "
+                      "in the pool over alone (cores slowed by sharing); best_possible_ratio = inflation / workers"}
+    echo(f"pool / sequential wall time = {ratio:.2f} (median of {rounds} rounds: "
+         f"{', '.join(f'{r:.2f}' for r in result['ratios'])}; goal <= 0.6); "
+         f"CPU per run {inflation:.2f}x in the pool, so {inflation / workers:.2f} is the best a pool could reach")
     if out is not None:
         atomic_write_json(out, result)
     return result

@@ -17,6 +17,7 @@ from scipy import stats
 from dr_bench.benchmark import (
     CURVE_COLUMNS,
     Grid,
+    bench_pool,
     RunKey,
     TuneSpec,
     read_domain_file,
@@ -116,6 +117,18 @@ def test_local_pool_reports_a_dead_worker_and_an_exception_and_goes_on():
     assert outcomes["works"].ok and outcomes["works"].value == 2.0
 
 
+def test_pool_speed_alternates_rounds_and_reports_the_median_ratio(tmp_path):
+    out = tmp_path / "pool.json"
+    result = bench_pool(runs=2, timesteps=64, algo="reinforce", workers=2, rounds=2, out=out, echo=lambda _: None)
+    assert json.loads(out.read_text()) == result
+    assert len(result["per_round"]) == 2 and len(result["ratios"]) == 2
+    for row in result["per_round"]:
+        assert len(row["pool"]["cpu_per_run"]) == 2 and row["sequential"]["seconds"] > 0
+        assert row["ratio"] == round(row["pool"]["seconds"] / row["sequential"]["seconds"], 3)
+    assert min(result["ratios"]) <= result["ratio"] <= max(result["ratios"])
+    assert result["best_possible_ratio"] == round(result["cpu_inflation"] / 2, 3)
+
+
 def test_summary_is_mean_and_t_interval_over_seeds(tmp_path):
     grid = Grid(configs=("udr",), backends=("pybullet",), algos=("a2c",), seeds=(0, 1, 2), episodes=10)
     finals, crosses = [100.0, 130.0, 190.0], [50.0, 60.0, 40.0]
@@ -183,6 +196,8 @@ def _one_error_line(capsys) -> str:
         (["tune", "--param", "wingspan=1,2", "--episodes", "2"], "unknown a2c config key(s) wingspan"),
         (["tune", "--algos", "sac", "--episodes", "2"], "unknown algorithm 'sac'"),
         (["quickstart", "--timesteps", "0"], "--timesteps must be a positive integer"),
+        (["benchmark", "--bench-pool", "--bench-rounds", "0", "--bench-out", "{tmp}/out/p.json"],
+         "--bench-rounds must be a positive integer"),
     ],
 )
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, args, message):

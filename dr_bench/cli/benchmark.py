@@ -97,6 +97,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="measure instead: N equal short runs on the local pool and one after another")
     p.add_argument("--bench-runs", type=int, default=4)
     p.add_argument("--bench-timesteps", type=int, default=4000)
+    p.add_argument("--bench-rounds", type=int, default=3, help="pool and sequential alternate this many times; median ratio")
     p.add_argument("--bench-out", default="results/pool_speed.json")
     p.set_defaults(func=cmd_benchmark)
 
@@ -160,7 +161,7 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
         if args.executor != "local":
             raise CLIError("--bench-pool measures the local pool; leave out --executor ray")
         bench_pool(args.bench_runs, args.bench_timesteps, algo=_list(args.algos, "--algos")[0], workers=args.workers,
-                   out=args.bench_out, echo=_echo)
+                   rounds=args.bench_rounds, out=args.bench_out, echo=_echo)
         print(f"wrote {args.bench_out}")
         return
     if not args.out:
