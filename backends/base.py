@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import importlib
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,12 +41,23 @@ class PhysicalParameters:
     friction_scale: float | None = None  # factor on the asset's contact friction
     gear: float | None = None  # N m per unit of control
 
+    def updated(self, other: PhysicalParameters) -> PhysicalParameters:
+        """These values with ``other``'s set ones (masses merged body by body) on top."""
+        return PhysicalParameters(
+            body_masses={**self.body_masses, **other.body_masses},
+            **{name: getattr(self, name) if getattr(other, name) is None else getattr(other, name)
+               for name in ("hinge_damping", "hinge_armature", "friction_scale", "gear")},
+        )
+
 
 class PhysicsBackend(ABC):
     """One physics engine running one robot built from an MJCF asset."""
 
     #: registry name, e.g. "mujoco"
     name: str = ""
+    #: whether :meth:`rollout` and :meth:`rollout_variants` run many states at once (faster than stepping
+    #: them one by one through this interface); callers pick batched or per-episode algorithms by it
+    batched_rollout: bool = False
 
     @classmethod
     @abstractmethod
@@ -128,6 +139,32 @@ class PhysicsBackend(ABC):
                 out_qpos[i, t], out_qvel[i, t] = self.get_state()
         return out_qpos, out_qvel
 
+    def rollout_variants(
+        self, variants: Sequence[PhysicalParameters], variant_of_row: np.ndarray, qpos: np.ndarray,
+        qvel: np.ndarray, ctrl: np.ndarray, n_substeps: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`rollout` with row ``i`` simulated under ``variants[variant_of_row[i]]``.
+
+        Each variant is applied on top of the current parameters (its unset values keep them), and the
+        current parameters are in place again afterwards. One call simulates many candidate parameter
+        sets, as a calibration needs. This loop sets each variant in turn; engines may batch it.
+        """
+        qpos, qvel, ctrl = _rollout_inputs(qpos, qvel, ctrl, len(self.joint_names), len(self.actuated_joints))
+        rows = _variant_rows(variants, variant_of_row, len(qpos))
+        out_qpos = np.empty((len(qpos), ctrl.shape[1], qpos.shape[1]))
+        out_qvel = np.empty_like(out_qpos)
+        current = self.get_parameters()
+        try:
+            for j, variant in enumerate(variants):
+                picked = rows == j
+                if picked.any():
+                    self.set_parameters(current.updated(variant))
+                    out_qpos[picked], out_qvel[picked] = self.rollout(qpos[picked], qvel[picked], ctrl[picked],
+                                                                      n_substeps)
+        finally:
+            self.set_parameters(current)
+        return out_qpos, out_qvel
+
     def contacts(self, qpos: np.ndarray, qvel: np.ndarray, body: str) -> np.ndarray:
         """Whether ``body`` touches the ground in each of the states [N, n] (bool [N])."""
         flags = np.empty(len(qpos), dtype=bool)
@@ -152,6 +189,15 @@ def _rollout_inputs(
             f"rollout takes qpos and qvel [N, {nq}] and ctrl [N, T, {nu}]; got {qpos.shape}, {qvel.shape}, {ctrl.shape}"
         )
     return qpos, qvel, ctrl
+
+
+def _variant_rows(variants: Sequence[PhysicalParameters], variant_of_row: np.ndarray, n: int) -> np.ndarray:
+    rows = np.asarray(variant_of_row)
+    if rows.shape != (n,) or not np.issubdtype(rows.dtype, np.integer):
+        raise ValueError(f"rollout_variants takes one integer variant index per row [{n}]; got {rows.dtype} {rows.shape}")
+    if n and (rows.min() < 0 or rows.max() >= len(variants)):
+        raise ValueError(f"variant indices must lie in [0, {len(variants)}); got {rows.min()}..{rows.max()}")
+    return rows
 
 
 #: engine name -> "module:Class"; imported on first use so that one engine need not load the other.

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
+import copy
 import os
+from collections.abc import Sequence
+from pathlib import Path
 
 import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from backends.base import HOPPER_ASSET, PhysicalParameters, PhysicsBackend, _rollout_inputs
+from backends.base import HOPPER_ASSET, PhysicalParameters, PhysicsBackend, _rollout_inputs, _variant_rows
 
 _FULL_PHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -19,10 +20,13 @@ class MujocoBackend(PhysicsBackend):
     """The robot in MuJoCo, stepped with the asset's own integrator and timestep."""
 
     name = "mujoco"
+    batched_rollout = True
 
     def __init__(self, asset: str | Path = HOPPER_ASSET, threads: int | None = None) -> None:
-        self.threads = threads  # rollout() threads; None: one per CPU
+        self.threads = threads  # rollout() threads; None: one per CPU (at most 8)
         self._rollout_data: list[mujoco.MjData] = []
+        self._runners: dict[int, mj_rollout.Rollout] = {}  # by thread count; their thread pools persist
+        self._variants: tuple[PhysicalParameters, list[PhysicalParameters], list[mujoco.MjModel]] | None = None
         try:
             self.model = mujoco.MjModel.from_xml_path(str(asset))
         except ValueError as exc:
@@ -71,7 +75,11 @@ class MujocoBackend(PhysicsBackend):
         return {name: float(self._nominal_mass[i]) for name, i in self._body_ids.items()}
 
     def set_parameters(self, params: PhysicalParameters) -> None:
-        model = self.model
+        self._apply(self.model, self.data, params)
+        if params.friction_scale is not None:
+            self._friction_scale = params.friction_scale
+
+    def _apply(self, model: mujoco.MjModel, data: mujoco.MjData, params: PhysicalParameters) -> None:
         for body, mass in params.body_masses.items():
             i = self._body_id(body)
             model.body_mass[i] = mass
@@ -81,13 +89,12 @@ class MujocoBackend(PhysicsBackend):
         if params.hinge_armature is not None:
             model.dof_armature[self._actuated_dofs] = params.hinge_armature
         if params.friction_scale is not None:
-            self._friction_scale = params.friction_scale
             model.geom_friction[:, 0] = self._nominal_friction * params.friction_scale
         if params.gear is not None:
             model.actuator_gear[:, 0] = params.gear
         # Recompute what the compiler derived from masses and armature (body_invweight0 and friends
         # set the constraint solver's impedance), as a freshly compiled model would have them.
-        mujoco.mj_setConst(model, self.data)
+        mujoco.mj_setConst(model, data)
 
     def get_parameters(self) -> PhysicalParameters:
         model = self.model
@@ -121,24 +128,61 @@ class MujocoBackend(PhysicsBackend):
         self, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray, n_substeps: int = 1
     ) -> tuple[np.ndarray, np.ndarray]:
         """Batched with ``mujoco.rollout`` on up to ``threads`` threads (default: the CPU count)."""
-        model = self.model
-        qpos, qvel, ctrl = _rollout_inputs(qpos, qvel, ctrl, model.nq, model.nu)
-        n, horizon = ctrl.shape[:2]
-        nstate = mujoco.mj_stateSize(model, _FULL_PHYSICS)
-        if nstate != 1 + model.nq + model.nv:  # a model with activations or mocap bodies: plain loop
+        qpos, qvel, ctrl = _rollout_inputs(qpos, qvel, ctrl, self.model.nq, self.model.nu)
+        if not self._plain_state():  # a model with activations or mocap bodies: plain loop
             return super().rollout(qpos, qvel, ctrl, n_substeps)
-        state0 = np.zeros((n, nstate))
-        state0[:, 1 : 1 + model.nq] = qpos
-        state0[:, 1 + model.nq :] = qvel
-        if len(self._rollout_data) == 0:
+        return self._batched([self.model] * len(qpos), qpos, qvel, ctrl, n_substeps)
+
+    def rollout_variants(
+        self, variants: Sequence[PhysicalParameters], variant_of_row: np.ndarray, qpos: np.ndarray,
+        qvel: np.ndarray, ctrl: np.ndarray, n_substeps: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One ``mujoco.rollout`` call over copies of the model, one per variant (rows may mix them)."""
+        qpos, qvel, ctrl = _rollout_inputs(qpos, qvel, ctrl, self.model.nq, self.model.nu)
+        rows = _variant_rows(variants, variant_of_row, len(qpos))
+        if not self._plain_state():
+            return super().rollout_variants(variants, rows, qpos, qvel, ctrl, n_substeps)
+        models = self._variant_models(variants)
+        return self._batched([models[j] for j in rows], qpos, qvel, ctrl, n_substeps)
+
+    def _variant_models(self, variants: Sequence[PhysicalParameters]) -> list[mujoco.MjModel]:
+        """Copies of the current model with each variant applied; kept while neither changes (a
+        calibration's lockstep rollouts ask for the same candidates at every control step)."""
+        current, wanted = self.get_parameters(), list(variants)
+        if self._variants is not None and self._variants[0] == current and self._variants[1] == wanted:
+            return self._variants[2]
+        models = []
+        for variant in wanted:
+            model = copy.copy(self.model)
+            self._apply(model, mujoco.MjData(model), variant)
+            models.append(model)
+        self._variants = (current, wanted, models)
+        return models
+
+    def _plain_state(self) -> bool:
+        return mujoco.mj_stateSize(self.model, _FULL_PHYSICS) == 1 + self.model.nq + self.model.nv
+
+    def _batched(self, models: list[mujoco.MjModel], qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray,
+                 n_substeps: int) -> tuple[np.ndarray, np.ndarray]:
+        nq, nv = self.model.nq, self.model.nv
+        n = len(qpos)
+        state0 = np.zeros((n, 1 + nq + nv))
+        state0[:, 1 : 1 + nq] = qpos
+        state0[:, 1 + nq :] = qvel
+        if not self._rollout_data:
             threads = max(1, min(self.threads or os.cpu_count() or 1, 8))
-            self._rollout_data = [mujoco.MjData(model) for _ in range(threads)]
-        data = self._rollout_data[: max(1, min(len(self._rollout_data), n // 64 or 1))]
+            self._rollout_data = [mujoco.MjData(self.model) for _ in range(threads)]
+        # a thread per 64 rollouts at most: below that, starting threads costs more than it saves
+        nthread = max(1, min(len(self._rollout_data), n // 64))
+        runner = self._runners.get(nthread)
+        if runner is None:
+            runner = self._runners[nthread] = mj_rollout.Rollout(nthread=nthread if nthread > 1 else 0)
         # MuJoCo clamps controls to ctrlrange inside mj_step, as in step().
         controls = np.repeat(ctrl, n_substeps, axis=1)
-        state, _ = mj_rollout.rollout(model, data, state0, controls, initial_warmstart=np.zeros((n, model.nv)))
+        state, _ = runner.rollout(models, self._rollout_data[:nthread], state0, controls,
+                                  initial_warmstart=np.zeros((n, nv)))
         picked = state[:, n_substeps - 1 :: n_substeps]
-        return picked[..., 1 : 1 + model.nq].copy(), picked[..., 1 + model.nq :].copy()
+        return picked[..., 1 : 1 + nq].copy(), picked[..., 1 + nq :].copy()
 
     def contacts(self, qpos: np.ndarray, qvel: np.ndarray, body: str) -> np.ndarray:
         """Whether ``body`` touches the ground in each state: kinematics and collision detection only
@@ -180,3 +224,8 @@ class MujocoBackend(PhysicsBackend):
             return self._body_ids[body]
         except KeyError:
             raise ValueError(f"unknown body {body!r}; bodies: {', '.join(self._body_ids)}") from None
+
+    def close(self) -> None:
+        for runner in self._runners.values():
+            runner.close()
+        self._runners = {}

@@ -630,11 +630,11 @@ def bench_pool(runs: int = 4, timesteps: int = 4000, algo: str = "ppo", workers:
                  f"ratio {row['ratio']:.2f}; CPU per run {row['cpu_inflation']:.2f}x in the pool")
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    ratio = statistics.median(r["ratio"] for r in measured)
-    inflation = statistics.median(r["cpu_inflation"] for r in measured)
+    ratio = round(statistics.median(r["ratio"] for r in measured), 3)
+    inflation = round(statistics.median(r["cpu_inflation"] for r in measured), 3)
     result = {"runs": runs, "algo": algo, "timesteps_per_run": timesteps, "workers": workers, "rounds": rounds,
-              "cpu_count": os.cpu_count(), "ratio": round(ratio, 3), "ratios": [r["ratio"] for r in measured],
-              "goal": 0.6, "cpu_inflation": round(inflation, 3), "best_possible_ratio": round(inflation / workers, 3),
+              "cpu_count": os.cpu_count(), "ratio": ratio, "ratios": [r["ratio"] for r in measured],
+              "goal": 0.6, "cpu_inflation": inflation, "best_possible_ratio": round(inflation / workers, 3),
               "per_round": measured, "date": time.strftime("%Y-%m-%d"),
               "note": "ratio: median over rounds of pool wall / sequential wall. cpu_inflation: a run's CPU seconds "
                       "in the pool over alone (cores slowed by sharing); best_possible_ratio = inflation / workers"}

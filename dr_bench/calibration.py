@@ -12,8 +12,8 @@ Two ways to get the simulated data for a candidate parameter set (``mode``):
     candidate gets the same reset seeds and the same policy noise, so the finite-difference gradient
     measures the parameters, not the noise. The simulated episodes use their own seeds
     (``ROLLOUT_SEED_BASE + 1000 * seed + k``), not the real file's, because a real robot shares none.
-    On MuJoCo all episodes of all candidates step in lockstep (one ``mujoco.rollout`` call and one
-    batched policy call per control step).
+    On an engine with batched rollouts (MuJoCo) all episodes of all candidates step in lockstep: one
+    :meth:`backends.base.PhysicsBackend.rollout_variants` call and one batched policy call per control step.
 ``replay``
     reset the simulator to each real state, apply the real action for one control step (``frame_skip``
     physics steps) and compare the predicted next observations with the real ones. Observations and
@@ -21,9 +21,9 @@ Two ways to get the simulated data for a candidate parameter set (``mode``):
     are the 11 of the one-step change ``next_observation - observation``, standardized by the real
     change's spread: that spread is 10-100 times smaller than the spread of the observation itself, so
     a mass error moves every dimension by many of its own standard deviations, where standardizing the
-    next observation itself would drown it in the state distribution. Batched through
-    :meth:`backends.base.PhysicsBackend.rollout`; on MuJoCo all candidates of one iteration (or one
-    CMA-ES generation) run in a single ``mujoco.rollout`` call over a list of models. A file without the
+    next observation itself would drown it in the state distribution. All candidates of one iteration
+    (or one CMA-ES generation) go to one :meth:`backends.base.PhysicsBackend.rollout_variants` call
+    (on MuJoCo a single ``mujoco.rollout`` call over a list of models). A file without the
     full state is replayed from :func:`dr_bench.envs.hopper.observation_to_state`. MuJoCo replays its
     own data bit-exactly; PyBullet does not (a reset drops Bullet's warm-started contact and gear
     impulses), which leaves a floor under the distance at the true parameters.
@@ -50,18 +50,18 @@ Cost is counted in physics steps (``sim_steps``; one control step is ``frame_ski
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from backends.base import PhysicsBackend
+from backends.base import PhysicsBackend, backend_class, make_backend
 from dr_bench.domain import MASS_PARAMETERS, DomainParameters, resolve_domain
 from dr_bench.envs.hopper import observation_to_state, state_to_observation
 from dr_bench.transitions import Transitions
@@ -237,56 +237,12 @@ class _Objective:
         pass
 
 
-class _MujocoBatch:
-    """Many MuJoCo models (one per candidate) stepped together by one ``mujoco.rollout`` call."""
-
-    def __init__(self, threads: int | None = None, backend_options: Mapping[str, Any] | None = None) -> None:
-        self.threads = max(1, min(threads or os.cpu_count() or 1, 8))
-        self.backend_options = dict(backend_options or {})
-        self.pool: list[Any] = []  # one MujocoBackend per candidate slot
-        self.datas: list[Any] = []
-        self.runner: Any = None
-
-    def set_candidates(self, candidates: Sequence[DomainParameters]) -> list[Any]:
-        """The models of the candidates (slot k gets candidate k's parameters)."""
-        import mujoco
-        from mujoco import rollout as mj_rollout
-
-        from backends.base import make_backend
-
-        while len(self.pool) < len(candidates):
-            self.pool.append(make_backend("mujoco", **self.backend_options))
-        models = []
-        for slot, candidate in zip(self.pool, candidates):
-            slot.set_parameters(candidate.to_physical())
-            models.append(slot.model)
-        if self.runner is None:
-            self.datas = [mujoco.MjData(models[0]) for _ in range(self.threads)]
-            self.runner = mj_rollout.Rollout(nthread=self.threads if self.threads > 1 else 0)
-        return models
-
-    def step(self, models: Sequence[Any], qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray,
-             n_substeps: int) -> tuple[np.ndarray, np.ndarray]:
-        """From each state (warm start cleared), hold ``ctrl[i]`` for ``n_substeps``; the states after."""
-        model0 = models[0]
-        nq = model0.nq
-        state0 = np.empty((len(qpos), 1 + 2 * nq))
-        state0[:, 0] = 0.0
-        state0[:, 1 : 1 + nq] = qpos
-        state0[:, 1 + nq :] = qvel
-        controls = np.repeat(np.asarray(ctrl, dtype=np.float64)[:, None, :], n_substeps, axis=1)
-        state, _ = self.runner.rollout(list(models), self.datas, state0, controls,
-                                       initial_warmstart=np.zeros((1, model0.nv)))
-        final = state[:, -1]
-        return final[:, 1 : 1 + nq], final[:, 1 + nq :]
-
-    def close(self) -> None:
-        if self.runner is not None:
-            self.runner.close()
-            self.runner = None
-        for b in self.pool:
-            b.close()
-        self.pool = []
+def _make_sim(backend: str, settings: CalibrationSettings, options: Mapping[str, Any]) -> PhysicsBackend:
+    """The engine, with ``settings.threads`` for an engine that takes a thread count."""
+    options = dict(options)
+    if settings.threads is not None and "threads" in inspect.signature(backend_class(backend)).parameters:
+        options.setdefault("threads", settings.threads)
+    return make_backend(backend, **options)
 
 
 class ReplayObjective(_Objective):
@@ -296,8 +252,6 @@ class ReplayObjective(_Objective):
         self, real: Transitions, backend: str, settings: CalibrationSettings, seed: int = 0,
         backend_options: Mapping[str, Any] | None = None,
     ) -> None:
-        from backends.base import make_backend
-
         rows = np.arange(len(real))
         if settings.transitions is not None and settings.transitions < len(real):
             rows = np.sort(np.random.default_rng(seed).choice(len(real), settings.transitions, replace=False))
@@ -311,9 +265,7 @@ class ReplayObjective(_Objective):
         self.backend_name = backend
         self.backend_options = dict(backend_options or {})
         self.settings = settings
-        self.sim = make_backend(backend, **self.backend_options)
-        use_batch = settings.batched and backend == "mujoco" and _mujoco_plain_state(self.sim)
-        self._batch = _MujocoBatch(settings.threads, self.backend_options) if use_batch else None
+        self.sim = _make_sim(backend, settings, self.backend_options)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -323,39 +275,25 @@ class ReplayObjective(_Objective):
         n = len(self.actions)
         self.sim_steps += len(candidates) * n * FRAME_SKIP
         self.evaluations += len(candidates)
-        if self._batch is not None:
-            return self._predict_mujoco(candidates)
+        if self.settings.batched:  # every candidate in one call (one mujoco.rollout on MuJoCo)
+            k = len(candidates)
+            qpos, qvel = self.sim.rollout_variants(
+                [c.to_physical() for c in candidates], np.repeat(np.arange(k), n), np.tile(self.qpos, (k, 1)),
+                np.tile(self.qvel, (k, 1)), np.tile(self.actions, (k, 1))[:, None, :], FRAME_SKIP)
+            return [state_to_observation(qpos[j * n : (j + 1) * n, -1], qvel[j * n : (j + 1) * n, -1])
+                    for j in range(k)]
         out = []
-        for candidate in candidates:
+        for candidate in candidates:  # the engine seam's reference loop (set_state, step, get_state)
             self.sim.set_parameters(candidate.to_physical())
-            # not batched: the engine seam's reference loop (set_state, step, get_state per transition)
-            rollout = self.sim.rollout if self.settings.batched else partial(PhysicsBackend.rollout, self.sim)
-            qpos, qvel = rollout(self.qpos, self.qvel, self.actions[:, None, :], FRAME_SKIP)
+            qpos, qvel = PhysicsBackend.rollout(self.sim, self.qpos, self.qvel, self.actions[:, None, :], FRAME_SKIP)
             out.append(state_to_observation(qpos[:, -1], qvel[:, -1]))
         return out
-
-    def _predict_mujoco(self, candidates: Sequence[DomainParameters]) -> list[np.ndarray]:
-        assert self._batch is not None
-        models = self._batch.set_candidates(candidates)
-        n, k = len(self.actions), len(candidates)
-        qpos, qvel = self._batch.step([m for m in models for _ in range(n)], np.tile(self.qpos, (k, 1)),
-                                      np.tile(self.qvel, (k, 1)), np.tile(self.actions, (k, 1)), FRAME_SKIP)
-        return [state_to_observation(qpos[j * n : (j + 1) * n], qvel[j * n : (j + 1) * n]) for j in range(k)]
 
     def __call__(self, candidates: Sequence[DomainParameters]) -> np.ndarray:
         return np.array([self.distance(pred - self.obs) for pred in self.predict(candidates)])
 
     def close(self) -> None:
-        if self._batch is not None:
-            self._batch.close()
         self.sim.close()
-
-
-def _mujoco_plain_state(sim: Any) -> bool:
-    import mujoco
-
-    model = sim.model
-    return mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS) == 1 + model.nq + model.nv
 
 
 class RolloutObjective(_Objective):
@@ -363,9 +301,10 @@ class RolloutObjective(_Objective):
 
     Episode k of every candidate resets with the same seed and, for the built-in random policies, draws
     its actions from its own generator seeded ``(seed, k)``; a stochastic model policy is reseeded to
-    ``seed`` before each candidate. On MuJoCo (built-in or deterministic policies) all episodes of all
-    candidates run in lockstep: one ``mujoco.rollout`` call over every live episode and one batched
-    policy call per control step; elsewhere each episode runs through the env. Both give the same data
+    ``seed`` before each candidate. On an engine with batched rollouts (MuJoCo), for built-in or
+    deterministic policies, all episodes of all candidates run in lockstep: one ``rollout_variants``
+    call over every live episode and one batched policy call per control step; elsewhere each episode
+    runs through the env. Both give the same data
     (MuJoCo's one-step result does not depend on the solver's warm start here, see the replay test).
     """
 
@@ -396,8 +335,8 @@ class RolloutObjective(_Objective):
 
             self.agent = load_agent(self.policy, env=self.env)
         self.builtin = self.agent is None
-        lockstep = settings.batched and backend == "mujoco" and (self.builtin or not self.stochastic)
-        self._batch = _MujocoBatch(settings.threads, backend_options) if lockstep else None
+        lockstep = settings.batched and backend_class(backend).batched_rollout and (self.builtin or not self.stochastic)
+        self.sim = _make_sim(backend, settings, backend_options or {}) if lockstep else None
 
     def _actors(self) -> list[Any]:
         from dr_bench.collection import _RandomPolicy
@@ -444,12 +383,12 @@ class RolloutObjective(_Objective):
 
     def simulate_many(self, candidates: Sequence[DomainParameters]) -> list[np.ndarray]:
         """:meth:`simulate` for every candidate; in lockstep on MuJoCo."""
-        if self._batch is None:
+        if self.sim is None:
             return [self.simulate(c) for c in candidates]
         from dr_bench.envs.hopper import state_to_observation as observe
 
         k, e = len(candidates), self.episodes
-        models = self._batch.set_candidates(candidates)
+        variants = [c.to_physical() for c in candidates]
         q0, v0 = self._initial_states()
         qpos, qvel = np.tile(q0, (k, 1)), np.tile(v0, (k, 1))
         owner = np.repeat(np.arange(k), e)  # candidate of each simulated episode
@@ -471,8 +410,9 @@ class RolloutObjective(_Objective):
                 actions = np.asarray(self.agent.act(obs, deterministic=True), dtype=np.float64)
             actions = np.clip(actions, -1.0, 1.0)
             chunks.append((idx, np.concatenate((obs, actions), axis=1)))
-            qpos[idx], qvel[idx] = self._batch.step([models[owner[i]] for i in idx], qpos[idx], qvel[idx], actions,
-                                                    FRAME_SKIP)
+            q, v = self.sim.rollout_variants(variants, owner[idx], qpos[idx], qvel[idx], actions[:, None, :],
+                                             FRAME_SKIP)
+            qpos[idx], qvel[idx] = q[:, -1], v[:, -1]
             self.sim_steps += len(idx) * FRAME_SKIP
             q, v = qpos[idx], qvel[idx]
             healthy = (
@@ -491,8 +431,8 @@ class RolloutObjective(_Objective):
         return np.array([self.distance(rows) for rows in self.simulate_many(candidates)])
 
     def close(self) -> None:
-        if self._batch is not None:
-            self._batch.close()
+        if self.sim is not None:
+            self.sim.close()
         self.env.close()
 
 

@@ -190,6 +190,43 @@ def test_batched_rollout_matches_a_plain_loop(backend):
     sim.close()
 
 
+def test_rollout_variants_is_each_variant_rolled_out_in_turn(backend):
+    """Rows under different parameter sets in one call give what setting each set and rolling out its rows
+    gives; variants apply on top of the current parameters, which are in place again afterwards."""
+    from backends.base import PhysicalParameters
+
+    sim = make_backend(backend)
+    sim.set_parameters(PhysicalParameters(body_masses={"leg": 3.0}))
+    before = sim.get_parameters()
+    variants = [PhysicalParameters(body_masses={"torso": 2.5}),
+                PhysicalParameters(body_masses={"thigh": 5.0}, gear=150.0),
+                PhysicalParameters()]
+    rng = np.random.default_rng(4)
+    n = 15
+    qpos = np.tile([0.0, 1.25, 0.0, 0.0, 0.0, 0.0], (n, 1)) + rng.normal(0, 0.05, (n, 6))
+    qvel = rng.normal(0, 0.5, (n, 6))
+    ctrl = rng.uniform(-1, 1, (n, 2, 3))
+    rows = rng.integers(0, len(variants), n)
+    got_qpos, got_qvel = sim.rollout_variants(variants, rows, qpos, qvel, ctrl, 4)
+    assert sim.get_parameters() == before
+    for j, variant in enumerate(variants):
+        picked = rows == j
+        sim.set_parameters(before.updated(variant))
+        want_qpos, want_qvel = sim.rollout(qpos[picked], qvel[picked], ctrl[picked], 4)
+        np.testing.assert_allclose(got_qpos[picked], want_qpos, atol=1e-12)
+        np.testing.assert_allclose(got_qvel[picked], want_qvel, atol=1e-12)
+    assert sim.get_parameters().body_masses["leg"] == 3.0 and sim.get_parameters().gear == before.gear
+    # the torso variant changed the motion (the variants are not ignored)
+    sim.set_parameters(before)
+    plain_qpos, _ = sim.rollout(qpos, qvel, ctrl, 4)
+    assert np.abs(plain_qpos[rows == 0] - got_qpos[rows == 0]).max() > 1e-6
+    with pytest.raises(ValueError, match="variant indices must lie in"):
+        sim.rollout_variants(variants, np.full(n, 3), qpos, qvel, ctrl, 4)
+    with pytest.raises(ValueError, match="one integer variant index per row"):
+        sim.rollout_variants(variants, rows[:-1], qpos, qvel, ctrl, 4)
+    sim.close()
+
+
 def test_contact_is_that_of_the_state_just_set(backend):
     """in_contact after set_state reports the new pose, not the last step's (PyBullet keeps stale points)."""
     sim = make_backend(backend)

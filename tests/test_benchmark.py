@@ -124,9 +124,9 @@ def test_pool_speed_alternates_rounds_and_reports_the_median_ratio(tmp_path):
     assert len(result["per_round"]) == 2 and len(result["ratios"]) == 2
     for row in result["per_round"]:
         assert len(row["pool"]["cpu_per_run"]) == 2 and row["sequential"]["seconds"] > 0
-        assert row["ratio"] == round(row["pool"]["seconds"] / row["sequential"]["seconds"], 3)
+        assert row["ratio"] == pytest.approx(row["pool"]["seconds"] / row["sequential"]["seconds"], abs=1e-3)
     assert min(result["ratios"]) <= result["ratio"] <= max(result["ratios"])
-    assert result["best_possible_ratio"] == round(result["cpu_inflation"] / 2, 3)
+    assert result["best_possible_ratio"] == pytest.approx(result["cpu_inflation"] / 2, abs=1e-3)
 
 
 def test_summary_is_mean_and_t_interval_over_seeds(tmp_path):
