@@ -236,6 +236,8 @@ def test_cli_writes_params_that_train_reads(real_file, tmp_path, capsys):
         (["--parameters", "torso_mass,nose_mass"], "cannot calibrate 'nose_mass'"),
         (["--policy", "smooth"], "--policy applies to --mode rollout only"),
         (["--method", "adam"], "invalid choice"),
+        (["--backend-option", "solver_iterations=50"], "unknown --backend-option solver_iterations for mujoco"),
+        (["--backend-option", "threads"], "--backend-option takes KEY=VALUE"),
     ],
 )
 def test_cli_bad_input(real_file, tmp_path, capsys, extra, expected):

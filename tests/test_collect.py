@@ -79,6 +79,7 @@ def test_model_policy_deterministic_and_stochastic(tmp_path):
         (["--stochastic"], "--stochastic applies to a model policy"),
         (["--backend", "bullet"], "invalid choice"),
         (["--max-episode-steps", "0"], "--max-episode-steps must be >= 1"),
+        (["--backend", "pybullet", "--backend-option", "gravity=0"], "unknown --backend-option gravity for pybullet"),
     ],
 )
 def test_bad_input_one_line_exit_2_no_file(tmp_path, capsys, extra, expected):
@@ -88,6 +89,22 @@ def test_bad_input_one_line_exit_2_no_file(tmp_path, capsys, extra, expected):
     assert rc == 2
     assert len(err) == 1 and err[0].startswith("dr-bench: error:") and expected in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_backend_options_reach_the_engine_and_the_meta(tmp_path):
+    """PyBullet's solver iterations change its physics; the file records the option and the command."""
+    outs = {}
+    for iterations in (20, 100):
+        out = tmp_path / f"it{iterations}.npz"
+        assert run_cli(["collect", "--backend", "pybullet", "--backend-option", f"solver_iterations={iterations}",
+                        "--policy", "smooth", "--episodes", "1", "--max-episode-steps", "40", "--out", str(out),
+                        "--quiet"]) == 0
+        outs[iterations] = read_transitions(out)
+    meta = outs[100].meta
+    assert meta["backend_options"] == {"solver_iterations": 100}
+    assert "--backend-option solver_iterations=100" in meta["command"]
+    np.testing.assert_array_equal(outs[20].actions[:10], outs[100].actions[:10])  # the same actions...
+    assert not np.allclose(outs[20].next_observations[:10], outs[100].next_observations[:10])  # ...other physics
 
 
 def test_out_must_be_npz(tmp_path, capsys):

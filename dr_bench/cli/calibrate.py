@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dr_bench.cli.common import RESULTS_DIR, CLIError, domain_arg
+from dr_bench.cli.common import RESULTS_DIR, CLIError, add_backend_option, backend_options_arg, domain_arg
 from dr_bench.io import atomic_write_json
 
 
@@ -15,6 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="identify domain parameters from real transitions (DROID or CMA-ES)")
     p.add_argument("--real", help="transitions file (.npz) recorded on the real system (or the target domain); with --bench, the data replayed")
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
+    add_backend_option(p)
     p.add_argument("--method", default="droid", choices=("droid", "cmaes"))
     p.add_argument("--mode", default="replay", choices=("replay", "rollout"),
                    help="replay: one step from each real state; rollout: run the policy in the simulator")
@@ -68,6 +69,7 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
     settings = CalibrationSettings(**_settings(args))  # nonsense settings: ValueError, one line
     parameters = tuple(p.strip() for p in args.parameters.split(",") if p.strip())
     start = domain_arg(args.start)
+    backend_options = backend_options_arg(args.backend, args.backend_option)
     if args.policy is not None and args.mode != "rollout":
         raise CLIError("--policy applies to --mode rollout only")
     if args.policy is not None and args.policy not in ("random", "smooth") and not Path(args.policy).is_file():
@@ -78,7 +80,8 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
 
     real = read_transitions(args.real)  # a file failing the checks: ValueError naming the problem
     result = calibrate(real, backend=args.backend, method=args.method, mode=args.mode, parameters=parameters,
-                       start=start, policy=args.policy, settings=settings, seed=args.seed, progress=not args.quiet)
+                       start=start, policy=args.policy, settings=settings, seed=args.seed, progress=not args.quiet,
+                       backend_options=backend_options)
     report = result.as_dict()
     report["command"] = _command(args)
     report["real"]["path"] = str(args.real)
@@ -138,6 +141,7 @@ def _bench_data(n: int):
 def _command(args: argparse.Namespace) -> str:
     parts = ["dr-bench calibrate", f"--real {args.real}", f"--backend {args.backend}", f"--method {args.method}",
              f"--mode {args.mode}"]
+    parts += [f"--backend-option {o}" for o in args.backend_option]
     if args.parameters != "torso_mass,thigh_mass,leg_mass,foot_mass":
         parts.append(f"--parameters {args.parameters}")
     if args.start != "source":

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dr_bench.cli.common import CLIError, domain_arg
+from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,6 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("collect", help="record transitions (the target domain stands in for the real robot)")
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
     p.add_argument("--domain", default="target", help="preset (source, target) or a parameters JSON file")
+    add_backend_option(p)
     p.add_argument("--policy", default="random",
                    help="a saved model file, 'random' (uniform actions) or 'smooth' (AR(1) noise)")
     p.add_argument("--episodes", type=int, default=10)
@@ -44,6 +45,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
     if args.max_episode_steps < 1:
         raise CLIError(f"--max-episode-steps must be >= 1, got {args.max_episode_steps}")
     domain = domain_arg(args.domain)
+    backend_options = backend_options_arg(args.backend, args.backend_option)
     effects = normalize_effects(args.effect)  # bad NAME=VALUE: ValueError, one line
     apply_effects(resolve_domain(domain), effects)  # unknown preset or parameter: refused before any work
     policy = args.policy
@@ -60,7 +62,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
     data = collect(
         backend=args.backend, domain=domain, policy=policy, episodes=args.episodes, seed=args.seed,
         effects=effects, deterministic=not args.stochastic, max_episode_steps=args.max_episode_steps,
-        progress=not args.quiet, on_step=on_step,
+        backend_options=backend_options, progress=not args.quiet, on_step=on_step,
     )
     data.meta["command"] = _command(args)
     if args.rerun:
@@ -77,6 +79,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
 def _command(args: argparse.Namespace) -> str:
     parts = ["dr-bench collect", f"--backend {args.backend}", f"--domain {args.domain}", f"--policy {args.policy}",
              f"--episodes {args.episodes}", f"--seed {args.seed}"]
+    parts += [f"--backend-option {o}" for o in args.backend_option]
     parts += [f"--effect {e}" for e in args.effect]
     if args.stochastic:
         parts.append("--stochastic")

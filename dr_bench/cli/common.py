@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -34,6 +35,25 @@ def parse_settings(pairs: Sequence[str], flag: str = "--set") -> dict[str, objec
             raise CLIError(f"{flag} takes KEY=VALUE, got {pair!r}")
         settings[key] = parse_value(value)
     return settings
+
+
+def add_backend_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--backend-option", action="append", default=[], metavar="KEY=VALUE",
+                        help="engine setting, e.g. solver_iterations=100 or emulate_armature=false (repeatable)")
+
+
+def backend_options_arg(backend: str, pairs: Sequence[str]) -> dict[str, object]:
+    """``--backend-option`` pairs, checked against the engine's own settings (its constructor keywords)."""
+    import inspect
+
+    from backends.base import backend_class
+
+    options = parse_settings(pairs, "--backend-option")
+    valid = [n for n in inspect.signature(backend_class(backend)).parameters if n != "asset"]
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise CLIError(f"unknown --backend-option {', '.join(unknown)} for {backend}; valid: {', '.join(valid)}")
+    return options
 
 
 def domain_arg(text: str) -> str | dict[str, float]:

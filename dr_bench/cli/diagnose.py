@@ -9,7 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from dr_bench.cli.common import RESULTS_DIR, CLIError, domain_arg, parse_settings
+from dr_bench.cli.common import RESULTS_DIR, CLIError, add_backend_option, backend_options_arg, domain_arg
 
 DIAGNOSIS_RESULTS = RESULTS_DIR / "diagnosis"
 
@@ -21,8 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("real", help="transitions file (.npz) from the real system")
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS), help="the simulator's engine")
     p.add_argument("--domain", default="target", help="the simulator's domain: preset or a parameters JSON file")
-    p.add_argument("--backend-option", action="append", default=[], metavar="KEY=VALUE",
-                   help="engine setting, e.g. emulate_armature=false (repeatable)")
+    add_backend_option(p)
     p.add_argument("--effects", help="candidate effects to consider, comma-separated (default: the whole library)")
     p.add_argument("--exclude", help="effects to leave out of the library, comma-separated")
     p.add_argument("--policy", metavar="MODEL", help="a saved model: also measure the return gap")
@@ -59,9 +58,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _names(text: str | None) -> list[str] | None:
     return None if text is None else [t.strip() for t in text.split(",") if t.strip()]
 
-
-def _backend_options(pairs: list[str]) -> dict[str, Any]:
-    return parse_settings(pairs, "--backend-option")
 
 
 def plot_paths(out: Path) -> tuple[Path, Path]:
@@ -193,7 +189,7 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     candidate_names(_names(args.effects), _names(args.exclude))
     if args.policy and not Path(args.policy).is_file():
         raise CLIError(f"policy model {args.policy} does not exist")
-    options = _backend_options(args.backend_option)
+    options = backend_options_arg(args.backend, args.backend_option)
     domain = domain_arg(args.domain)
     real = read_transitions(args.real)
     report = run_diagnosis(real, args.backend, domain, out, _names(args.effects), _names(args.exclude),
