@@ -166,6 +166,8 @@ class MujocoBackend(PhysicsBackend):
                  n_substeps: int) -> tuple[np.ndarray, np.ndarray]:
         nq, nv = self.model.nq, self.model.nv
         n = len(qpos)
+        if n == 0:
+            return np.empty((0, ctrl.shape[1], nq)), np.empty((0, ctrl.shape[1], nv))
         state0 = np.zeros((n, 1 + nq + nv))
         state0[:, 1 : 1 + nq] = qpos
         state0[:, 1 + nq :] = qvel

@@ -220,6 +220,7 @@ def test_rollout_variants_is_each_variant_rolled_out_in_turn(backend):
     sim.set_parameters(before)
     plain_qpos, _ = sim.rollout(qpos, qvel, ctrl, 4)
     assert np.abs(plain_qpos[rows == 0] - got_qpos[rows == 0]).max() > 1e-6
+    assert sim.rollout_variants(variants, np.zeros(0, int), qpos[:0], qvel[:0], ctrl[:0], 4)[0].shape == (0, 2, 6)
     with pytest.raises(ValueError, match="variant indices must lie in"):
         sim.rollout_variants(variants, np.full(n, 3), qpos, qvel, ctrl, 4)
     with pytest.raises(ValueError, match="one integer variant index per row"):
