@@ -215,6 +215,17 @@ def backend_class(name: str) -> type[PhysicsBackend]:
     return getattr(importlib.import_module(module_name), class_name)
 
 
+def backend_settings(name: str) -> tuple[str, ...]:
+    """The engine's own settings: the keywords its constructor takes besides the asset."""
+    import inspect
+
+    return tuple(n for n in inspect.signature(backend_class(name)).parameters if n != "asset")
+
+
 def make_backend(name: str, asset: str | Path = HOPPER_ASSET, **options: object) -> PhysicsBackend:
     """Build the robot in the engine called ``name``; ``options`` are the engine's own settings."""
+    valid = backend_settings(name)
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown setting(s) {', '.join(unknown)} for backend {name}; valid: {', '.join(valid)}")
     return backend_class(name)(asset, **options)

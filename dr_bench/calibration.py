@@ -50,7 +50,6 @@ Cost is counted in physics steps (``sim_steps``; one control step is ``frame_ski
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 import os
 import time
@@ -61,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from backends.base import PhysicsBackend, backend_class, make_backend
+from backends.base import PhysicsBackend, backend_class, backend_settings, make_backend
 from dr_bench.domain import MASS_PARAMETERS, DomainParameters, resolve_domain
 from dr_bench.envs.hopper import observation_to_state, state_to_observation
 from dr_bench.transitions import Transitions
@@ -240,7 +239,7 @@ class _Objective:
 def _make_sim(backend: str, settings: CalibrationSettings, options: Mapping[str, Any]) -> PhysicsBackend:
     """The engine, with ``settings.threads`` for an engine that takes a thread count."""
     options = dict(options)
-    if settings.threads is not None and "threads" in inspect.signature(backend_class(backend)).parameters:
+    if settings.threads is not None and "threads" in backend_settings(backend):
         options.setdefault("threads", settings.threads)
     return make_backend(backend, **options)
 

@@ -237,3 +237,12 @@ def test_contact_is_that_of_the_state_just_set(backend):
         assert sim.in_contact("foot") is touching
     np.testing.assert_array_equal(sim.contacts(np.stack([flying, standing]), np.zeros((2, 6)), "foot"), [False, True])
     sim.close()
+
+
+def test_an_unknown_engine_setting_is_a_value_error_naming_the_valid_ones(backend):
+    from backends.base import backend_settings
+
+    valid = backend_settings(backend)
+    assert valid and "asset" not in valid
+    with pytest.raises(ValueError, match=f"unknown setting\\(s\\) warp for backend {backend}; valid: {valid[0]}"):
+        make_backend(backend, warp=1)

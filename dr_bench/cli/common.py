@@ -44,12 +44,10 @@ def add_backend_option(parser: argparse.ArgumentParser) -> None:
 
 def backend_options_arg(backend: str, pairs: Sequence[str]) -> dict[str, object]:
     """``--backend-option`` pairs, checked against the engine's own settings (its constructor keywords)."""
-    import inspect
-
-    from backends.base import backend_class
+    from backends.base import backend_settings
 
     options = parse_settings(pairs, "--backend-option")
-    valid = [n for n in inspect.signature(backend_class(backend)).parameters if n != "asset"]
+    valid = backend_settings(backend)
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise CLIError(f"unknown --backend-option {', '.join(unknown)} for {backend}; valid: {', '.join(valid)}")
