@@ -14,6 +14,7 @@ hinges in rad and rad/s.
 from __future__ import annotations
 
 import importlib
+import inspect
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -50,19 +51,8 @@ class PhysicalParameters:
         )
 
 
-class PhysicsBackend(ABC):
-    """One physics engine running one robot built from an MJCF asset."""
-
-    #: registry name, e.g. "mujoco"
-    name: str = ""
-    #: whether :meth:`rollout` and :meth:`rollout_variants` run many states at once (faster than stepping
-    #: them one by one through this interface); callers pick batched or per-episode algorithms by it
-    batched_rollout: bool = False
-
-    @classmethod
-    @abstractmethod
-    def version(cls) -> str:
-        """The engine's version string."""
+class RobotLayout(ABC):
+    """What one robot's state and controls look like, for a lone engine and a batch alike."""
 
     @property
     @abstractmethod
@@ -78,6 +68,21 @@ class PhysicsBackend(ABC):
     @abstractmethod
     def actuated_joints(self) -> tuple[str, ...]:
         """Joints driven by the controls, in control order."""
+
+
+class PhysicsBackend(RobotLayout):
+    """One physics engine running one robot built from an MJCF asset."""
+
+    #: registry name, e.g. "mujoco"
+    name: str = ""
+    #: whether :meth:`rollout` and :meth:`rollout_variants` run many states at once (faster than stepping
+    #: them one by one through this interface); callers pick batched or per-episode algorithms by it
+    batched_rollout: bool = False
+
+    @classmethod
+    @abstractmethod
+    def version(cls) -> str:
+        """The engine's version string."""
 
     @property
     @abstractmethod
@@ -176,6 +181,140 @@ class PhysicsBackend(ABC):
     def close(self) -> None:
         """Release engine resources."""
 
+    @classmethod
+    def make_batch(cls, n: int, asset: str | Path = HOPPER_ASSET, threads: int | None = None,
+                   **options: object) -> RobotBatch:
+        """``n`` independent copies of the robot, stepped together (see :class:`RobotBatch`).
+
+        ``threads``: how many cores the batch may use (None: one). This default is the reference: a
+        :class:`LoopBatch` of ``n`` engine instances, one core whatever ``threads`` says; engines
+        override it with faster paths that give the same numbers bit for bit.
+        """
+        _check_batch_size(n, threads)
+        return LoopBatch([cls(asset, **options) for _ in range(n)])
+
+
+class RobotBatch(RobotLayout):
+    """``n`` independent copies of one robot, stepped together.
+
+    Each robot (a row) has its own state, solver warm start and physical parameters; stepping row ``i``
+    gives bit for bit what stepping a lone :class:`PhysicsBackend` with row ``i``'s parameters, placed
+    with :meth:`PhysicsBackend.set_state` at the same moments, gives (the :class:`LoopBatch` reference).
+    Rows are numbered 0..n-1; ``rows`` arguments take integer indices (None: every row).
+    """
+
+    @property
+    @abstractmethod
+    def n(self) -> int:
+        """Number of robots."""
+
+    @abstractmethod
+    def set_parameters(self, params: PhysicalParameters, rows: Sequence[int] | np.ndarray | None = None) -> None:
+        """Change these rows' physical values (unset values stay); takes effect from their next step."""
+
+    @abstractmethod
+    def set_state(self, rows: Sequence[int] | np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Place these robots (``qpos``, ``qvel`` of shape [len(rows), n]); clears their warm start."""
+
+    @abstractmethod
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of every robot's (qpos, qvel), shape [n, nq] each."""
+
+    @abstractmethod
+    def step(self, ctrl: np.ndarray, n_steps: int = 1) -> None:
+        """Hold each row's controls ``ctrl[i]`` ([n, n_controls], clipped to the range) for ``n_steps``."""
+
+    def close(self) -> None:
+        """Release engine resources."""
+
+    def __enter__(self) -> RobotBatch:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class LoopBatch(RobotBatch):
+    """The reference batch: one engine instance per robot, stepped one after the other."""
+
+    def __init__(self, sims: Sequence[PhysicsBackend]) -> None:
+        self.sims = list(sims)
+
+    @property
+    def n(self) -> int:
+        return len(self.sims)
+
+    @property
+    def dt(self) -> float:
+        return self.sims[0].dt
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.sims[0].joint_names
+
+    @property
+    def actuated_joints(self) -> tuple[str, ...]:
+        return self.sims[0].actuated_joints
+
+    def set_parameters(self, params: PhysicalParameters, rows: Sequence[int] | np.ndarray | None = None) -> None:
+        for i in batch_rows(rows, self.n):
+            self.sims[i].set_parameters(params)
+
+    def set_state(self, rows: Sequence[int] | np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        rows = batch_rows(rows, self.n)
+        qpos, qvel = _state_rows(rows, qpos, qvel)
+        for k, i in enumerate(rows):
+            self.sims[i].set_state(qpos[k], qvel[k])
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        states = [sim.get_state() for sim in self.sims]
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def step(self, ctrl: np.ndarray, n_steps: int = 1) -> None:
+        ctrl = batch_controls(ctrl, self.n, len(self.actuated_joints))
+        for sim, row in zip(self.sims, ctrl):
+            sim.step(row, n_steps)
+
+    def close(self) -> None:
+        for sim in self.sims:
+            sim.close()
+
+
+def batch_rows(rows: Sequence[int] | np.ndarray | None, n: int) -> np.ndarray:
+    """Row indices of a batch call as an int array; all rows for None. Out-of-range rows are refused."""
+    if rows is None:
+        return np.arange(n)
+    out = np.asarray(rows)
+    if out.dtype == bool:
+        raise ValueError("batch rows are integer indices, not a mask")
+    out = out.astype(np.int64, casting="same_kind").reshape(-1)
+    if out.size and (out.min() < 0 or out.max() >= n):
+        raise ValueError(f"batch rows must lie in [0, {n}); got {out.min()}..{out.max()}")
+    return out
+
+
+def batch_controls(ctrl: np.ndarray, n: int, nu: int) -> np.ndarray:
+    """A batch step's controls as float64 [n, nu]; another shape is refused."""
+    ctrl = np.asarray(ctrl, dtype=np.float64)
+    if ctrl.shape != (n, nu):
+        raise ValueError(f"batch step takes ctrl [{n}, {nu}]; got {list(ctrl.shape)}")
+    return ctrl
+
+
+def _state_rows(rows: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    qpos = np.asarray(qpos, dtype=np.float64)
+    qvel = np.asarray(qvel, dtype=np.float64)
+    if qpos.ndim != 2 or len(qpos) != len(rows) or qvel.shape[0] != len(rows):
+        raise ValueError(f"set_state of {len(rows)} rows takes qpos and qvel [{len(rows)}, n]; got {qpos.shape}, {qvel.shape}")
+    return qpos, qvel
+
+
+def _check_batch_size(n: int, threads: int | None) -> None:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"a batch needs at least one robot, got n={n!r}")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
+        raise ValueError(f"threads must be a positive integer, got {threads!r}")
+
 
 def _rollout_inputs(
     qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray, nq: int, nu: int
@@ -217,15 +356,29 @@ def backend_class(name: str) -> type[PhysicsBackend]:
 
 def backend_settings(name: str) -> tuple[str, ...]:
     """The engine's own settings: the keywords its constructor takes besides the asset."""
-    import inspect
-
     return tuple(n for n in inspect.signature(backend_class(name)).parameters if n != "asset")
 
 
-def make_backend(name: str, asset: str | Path = HOPPER_ASSET, **options: object) -> PhysicsBackend:
-    """Build the robot in the engine called ``name``; ``options`` are the engine's own settings."""
+def _check_settings(name: str, options: Mapping[str, object]) -> None:
     valid = backend_settings(name)
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise ValueError(f"unknown setting(s) {', '.join(unknown)} for backend {name}; valid: {', '.join(valid)}")
+
+
+def make_backend(name: str, asset: str | Path = HOPPER_ASSET, **options: object) -> PhysicsBackend:
+    """Build the robot in the engine called ``name``; ``options`` are the engine's own settings."""
+    _check_settings(name, options)
     return backend_class(name)(asset, **options)
+
+
+def make_batch(name: str, n: int, asset: str | Path = HOPPER_ASSET, threads: int | None = None,
+               **options: object) -> RobotBatch:
+    """``n`` copies of the robot in the engine called ``name``, on up to ``threads`` cores (an engine
+    setting named ``threads``, as MuJoCo's, counts as the same thing when ``threads`` is not given)."""
+    _check_settings(name, options)
+    options = dict(options)
+    if "threads" in options:
+        engine_threads = options.pop("threads")
+        threads = engine_threads if threads is None else threads
+    return backend_class(name).make_batch(n, asset, threads=threads, **options)

@@ -10,8 +10,20 @@ from pathlib import Path
 import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
+from mujoco.batch import Batch
 
-from backends.base import HOPPER_ASSET, PhysicalParameters, PhysicsBackend, _rollout_inputs, _variant_rows
+from backends.base import (
+    HOPPER_ASSET,
+    PhysicalParameters,
+    PhysicsBackend,
+    RobotBatch,
+    _check_batch_size,
+    _rollout_inputs,
+    _state_rows,
+    _variant_rows,
+    batch_controls,
+    batch_rows,
+)
 
 _FULL_PHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -227,7 +239,99 @@ class MujocoBackend(PhysicsBackend):
         except KeyError:
             raise ValueError(f"unknown body {body!r}; bodies: {', '.join(self._body_ids)}") from None
 
+    @classmethod
+    def make_batch(cls, n: int, asset: str | Path = HOPPER_ASSET, threads: int | None = None,
+                   **options: object) -> RobotBatch:
+        """:class:`MujocoBatch` (``mujoco.batch.Batch``) on ``threads`` threads (None: one)."""
+        if options:
+            raise ValueError(f"unknown setting(s) {', '.join(sorted(options))} for a MuJoCo batch; valid: threads")
+        return MujocoBatch(n, asset, threads)
+
     def close(self) -> None:
         for runner in self._runners.values():
             runner.close()
         self._runners = {}
+
+
+class MujocoBatch(RobotBatch):
+    """Many robots on ``mujoco.batch.Batch``: one state row per robot (its warm start included), model
+    fields made per-robot where parameters differ, stepped on ``threads`` threads. Bit-identical to a
+    loop over one MjData per robot at any thread count (mujoco/batch.py); the kit's tests check it
+    against :class:`backends.base.LoopBatch` of :class:`MujocoBackend`."""
+
+    def __init__(self, n: int, asset: str | Path = HOPPER_ASSET, threads: int | None = None) -> None:
+        _check_batch_size(n, threads)
+        # One lone backend holds the nominal values and the rules for applying parameters.
+        self._lone = MujocoBackend(asset)
+        lone = self._lone
+        self.threads = int(min(threads or 1, n))
+        self._batch = Batch(lone.model, n, nthread=self.threads)
+        self._qpos = self._batch.bind("qpos")
+        self._qvel = self._batch.bind("qvel")
+        self._ctrl = self._batch.bind("ctrl")
+        self._body_mass = self._batch.expand("body_mass")
+        self._body_inertia = self._batch.expand("body_inertia")
+        self._dof_damping = self._batch.expand("dof_damping")
+        self._dof_armature = self._batch.expand("dof_armature")
+        self._geom_friction = self._batch.expand("geom_friction")
+        self._actuator_gear = self._batch.expand("actuator_gear")
+        self._batch.set_const()
+
+    @property
+    def n(self) -> int:
+        return self._batch.nsim
+
+    @property
+    def dt(self) -> float:
+        return self._lone.dt
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self._lone.joint_names
+
+    @property
+    def actuated_joints(self) -> tuple[str, ...]:
+        return self._lone.actuated_joints
+
+    def set_parameters(self, params: PhysicalParameters, rows=None) -> None:
+        rows = batch_rows(rows, self.n)
+        if not rows.size:
+            return
+        lone = self._lone
+        for body, mass in params.body_masses.items():
+            i = lone._body_id(body)
+            self._body_mass[rows, i] = mass
+            self._body_inertia[rows, i] = lone._nominal_inertia[i] * (mass / lone._nominal_mass[i])
+        dofs = lone._actuated_dofs
+        if params.hinge_damping is not None:
+            self._dof_damping[np.ix_(rows, dofs)] = params.hinge_damping
+        if params.hinge_armature is not None:
+            self._dof_armature[np.ix_(rows, dofs)] = params.hinge_armature
+        if params.friction_scale is not None:
+            self._geom_friction[rows, :, 0] = lone._nominal_friction * params.friction_scale
+        if params.gear is not None:
+            self._actuator_gear[rows, :, 0] = params.gear
+        # As MujocoBackend.set_parameters: recompute what the compiler derives from masses and armature.
+        self._batch.set_const(rows)
+
+    def set_state(self, rows, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        rows = batch_rows(rows, self.n)
+        qpos, qvel = _state_rows(rows, qpos, qvel)
+        if not rows.size:
+            return
+        # MujocoBackend.set_state: mj_resetData (clears the warm start), place, mj_forward.
+        self._batch.reset(rows, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self._qpos[rows] = qpos
+        self._qvel[rows] = qvel
+        self._batch.forward(rows)
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._qpos.copy(), self._qvel.copy()
+
+    def step(self, ctrl: np.ndarray, n_steps: int = 1) -> None:
+        ctrl = batch_controls(ctrl, *self._ctrl.shape)
+        self._ctrl[:] = ctrl  # MuJoCo clamps to ctrlrange inside mj_step, as MujocoBackend.step
+        self._batch.step(nstep=n_steps)
+
+    def close(self) -> None:
+        self._lone.close()

@@ -33,7 +33,8 @@ import numpy as np
 import pybullet
 
 from backends import mjcf
-from backends.base import HOPPER_ASSET, PhysicalParameters, PhysicsBackend
+from backends.base import HOPPER_ASSET, LoopBatch, PhysicalParameters, PhysicsBackend, RobotBatch, _check_batch_size
+from backends.parallel import ProcessBatch
 
 GRAVITY = -9.81  # m/s^2, MuJoCo's default
 CONTACT_DISTANCE = 0.001  # m; a contact within the asset's geom margin counts as touching, as in MuJoCo
@@ -401,6 +402,18 @@ class PyBulletBackend(PhysicsBackend):
             self._robot, self._floor, self._carrier_of(body), -1, physicsClientId=self._client
         )
         return any(point[8] < CONTACT_DISTANCE for point in points)
+
+    @classmethod
+    def make_batch(cls, n: int, asset: str | Path = HOPPER_ASSET, threads: int | None = None,
+                   **options: object) -> RobotBatch:
+        """One physics client per robot (measured faster than many robots in one world: 5,000 env steps/s
+        for one robot against 4,100-4,800 per robot with 16 or 64 in one world, collisions between them
+        filtered). PyBullet holds the GIL, so ``threads`` > 1 spreads the robots over that many worker
+        processes (:class:`backends.parallel.ProcessBatch`); one thread is the plain loop."""
+        _check_batch_size(n, threads)
+        if (threads or 1) > 1 and n > 1:
+            return ProcessBatch(cls, n, int(threads), asset, **options)
+        return LoopBatch([cls(asset, **options) for _ in range(n)])
 
     def close(self) -> None:
         if self._client is not None and pybullet.isConnected(self._client):

@@ -13,4 +13,5 @@ __version__ = "0.1.0"
 HOPPER_ENV_ID = "dr_bench/Hopper-v0"
 
 if HOPPER_ENV_ID not in registry:
-    register(id=HOPPER_ENV_ID, entry_point="dr_bench.envs.hopper:HopperEnv", max_episode_steps=1000)
+    register(id=HOPPER_ENV_ID, entry_point="dr_bench.envs.hopper:HopperEnv",
+             vector_entry_point="dr_bench.envs.vector:make_vector_env", max_episode_steps=1000)

@@ -45,6 +45,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from scipy import stats
+
 from dr_bench.io import atomic_write_json, atomic_write_text
 
 CONFIGS = ("lower", "upper", "udr", "droid")
@@ -160,6 +163,7 @@ class Grid:
     algo_config: dict[str, dict[str, Any]] = field(default_factory=dict)  # per algorithm: hyperparameter overrides
     calibration: Calibration = field(default_factory=Calibration)
     cross_episodes: int | None = None  # episodes on the other engine's target (None: eval_episodes)
+    final_episodes: int | None = None  # episodes of each run's last point, after training (None: eval_episodes)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "configs", _names("configuration", self.configs, CONFIGS))
@@ -175,6 +179,7 @@ class Grid:
         _positive_int("--eval-every", self.eval_every)
         _positive_int("--eval-episodes", self.eval_episodes)
         _positive_int("cross_episodes", self.cross_episodes, allow_none=True)
+        _positive_int("--final-episodes", self.final_episodes, allow_none=True)
         from dr_bench.randomization import udr
 
         udr(self.phi)  # validates phi in (0, 1)
@@ -193,6 +198,8 @@ class Grid:
                 "eval_episodes": self.eval_episodes, "phi": self.phi, "droid_udr": self.droid_udr,
                 "algo_config": self.algo_config, "calibration": asdict(self.calibration),
                 "cross_episodes": self.cross_episodes or self.eval_episodes}
+        if self.final_episodes is not None:  # folders made before the setting existed keep their settings
+            data["final_episodes"] = self.final_episodes
         return json.loads(json.dumps(data))
 
     def describe(self) -> dict[str, Any]:
@@ -220,7 +227,7 @@ class Grid:
         return RunSpec(algo=key.algo, backend=key.backend, train_domain=train_domain, eval_domain="target",
                        timesteps=self.timesteps, episodes=self.episodes, seed=key.seed, eval_every=self.eval_every,
                        eval_episodes=self.eval_episodes, config=dict(self.algo_config.get(key.algo, {})),
-                       randomizer=randomizer)
+                       randomizer=randomizer, final_episodes=self.final_episodes)
 
 
 # ------------------------------------------------------------------------------------ tasks (run in workers)
@@ -237,7 +244,8 @@ def execute_run(payload: Mapping[str, Any]) -> dict[str, Any]:
     spec = RunSpec(**payload["spec"])
     folder = Path(payload["folder"])
     # --rerun: each run records its final evaluation episodes beside its model (one recording per run).
-    metrics = train(spec, folder, progress=False, rerun=folder / RUN_RECORDING if payload.get("rerun") else None)
+    metrics = train(spec, folder, progress=False, rerun=folder / RUN_RECORDING if payload.get("rerun") else None,
+                    threads=payload.get("threads"))
     cross_path = folder / "cross.json"
     if cross_path.is_file():
         cross = json.loads(cross_path.read_text())
@@ -336,11 +344,13 @@ def run_benchmark(
     droid_params: Mapping[str, str | Path] | None = None,
     echo: Callable[[str], None] | None = None,
     rerun: bool = False,
+    threads: int | None = None,
 ) -> BenchmarkReport:
     """Run the grid's missing runs in ``out`` and write the tables and plots; see the module doc.
 
     ``droid_params``: engine -> parameters file to use for ``droid`` instead of calibrating (it becomes
-    the cache, so it must agree with a cache already there).
+    the cache, so it must agree with a cache already there). ``threads``: cores each many-env run may use
+    (None: the machine's cores shared among the ``workers``), so that workers x threads fits the machine.
     """
     from tqdm import tqdm
 
@@ -359,6 +369,9 @@ def run_benchmark(
         if cached.is_file() and json.loads(cached.read_text()).get("domain") != given[backend]:
             raise ValueError(f"{cached} holds other DROID parameters than {path}; choose another --out")
     report = BenchmarkReport(out)
+    from dr_bench.training import default_threads
+
+    run_threads = threads or default_threads(workers)
     keys = grid.runs()
     todo = [k for k in keys if not is_complete(run_folder(out, k))]
     report.skipped = [k.name for k in keys if k not in todo]
@@ -390,7 +403,8 @@ def run_benchmark(
         spec = grid.run_spec(key, droid_domain)
         return {"spec": spec.as_dict(), "folder": str(run_folder(out, key).resolve()),
                 "cross_backends": [b for b in _engines() if b != key.backend],
-                "cross_episodes": grid.cross_episodes or grid.eval_episodes, "rerun": rerun}
+                "cross_episodes": grid.cross_episodes or grid.eval_episodes, "rerun": rerun,
+                "threads": run_threads}
 
     def droid_domain(backend: str) -> dict[str, Any] | None:
         path = calibration_path(out, backend)
@@ -647,20 +661,23 @@ def bench_pool(runs: int = 4, timesteps: int = 4000, algo: str = "ppo", workers:
 
 
 # ------------------------------------------------------------------------------------ tune
-#: The seed report's hyperparameter grids, as stages searched one after another (each stage's best is
-#: kept for the next). Centred on the report's chosen values (A2C: lr 1e-3, γ 0.99, hidden 64, batch 32,
-#: critic 0.5, entropy 0.25; UDR: φ among 0.25, 0.5, 0.75); the other grid values are this kit's choice.
+#: The seed report's hyperparameter grids (its Tables II-VI; the value it chose first), as stages searched
+#: one after another, each stage's best kept for the next: one table per stage.
 TUNE_GRIDS: dict[str, list[dict[str, list[Any]]]] = {
-    "reinforce": [{"learning_rate": [1e-4, 1e-3, 1e-2], "gamma": [0.9, 0.99, 0.999]},
-                  {"hidden_size": [32, 64, 128]}],
-    "a2c": [{"learning_rate": [1e-4, 1e-3, 1e-2], "gamma": [0.9, 0.99, 0.999]},
-            {"hidden_size": [32, 64, 128], "batch_size": [16, 32, 64]},
-            {"critic_coef": [0.25, 0.5, 1.0], "entropy_coef": [0.0, 0.1, 0.25]}],
-    "ppo": [{"learning_rate": [3e-5, 9.8e-5, 3e-4, 1e-3]}],
+    "reinforce": [{"learning_rate": [1e-3, 7.5e-4, 5e-4, 2.5e-4, 1e-4]}, {"gamma": [0.99, 0.97]},
+                  {"hidden_size": [64, 128, 256]}],
+    "a2c": [{"learning_rate": [1e-3, 7.5e-4, 5e-4, 2.5e-4, 1e-4]}, {"gamma": [0.99, 0.97]},
+            {"hidden_size": [64, 128, 256]}, {"batch_size": [32, 8, 16, 64]},
+            {"critic_coef": [0.5, 0.25, 0.75]}, {"entropy_coef": [0.25, 0.0, 0.5, 0.75]}],
+    "ppo": [{"learning_rate": [2.5e-4, 1e-3, 7.5e-4, 5e-4, 1e-4]}],
 }
-#: grids of the sim-to-real methods: UDR's spread φ, DROID's learning rate η (its probe step stays fixed)
-METHOD_GRIDS: dict[str, dict[str, list[Any]]] = {"udr": {"phi": [0.25, 0.5, 0.75]},
-                                                 "droid": {"eta": [0.1, 0.5, 1.0]}}
+#: grids of the sim-to-real methods (the seed report's): UDR's spread φ, DROID's learning rate η
+METHOD_GRIDS: dict[str, dict[str, list[Any]]] = {"udr": {"phi": [0.5, 0.25, 0.75]},
+                                                 "droid": {"eta": [1e-4, 1e-3, 5e-3, 5e-4]}}
+#: how a tuning picks the best setting from its seeds' final returns: the lower end of the 95 % t-interval
+#: of the mean (a setting must be good on every seed, not on one lucky one), the interquartile mean, or
+#: the plain mean
+SELECTIONS = ("lcb", "iqm", "mean")
 METHOD_KEYS = ("phi", "eta")
 TUNE_FILE = "tune.json"
 
@@ -681,6 +698,9 @@ class TuneSpec:
     train_domain: str = "source"
     eval_domain: str | None = None  # None: "target" when φ or η is searched, else "source"
     calibration: Calibration = field(default_factory=Calibration)
+    algo_config: dict[str, dict[str, Any]] = field(default_factory=dict)  # per algorithm: fixed overrides
+    select: str = "lcb"  # SELECTIONS
+    final_episodes: int | None = None  # episodes of each run's last point (None: eval_episodes)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "algos", _names("algorithm", self.algos, _algos()))
@@ -689,6 +709,12 @@ class TuneSpec:
             object.__setattr__(self, "methods", _names("method grid", self.methods, tuple(METHOD_GRIDS)))
         if self.search not in ("grid", "optuna"):
             raise ValueError(f"unknown search {self.search!r}; valid: grid, optuna")
+        if self.select not in SELECTIONS:
+            raise ValueError(f"unknown selection {self.select!r}; valid: {', '.join(SELECTIONS)}")
+        _positive_int("--final-episodes", self.final_episodes, allow_none=True)
+        unknown = sorted(set(self.algo_config) - set(_algos()))
+        if unknown:
+            raise ValueError(f"algo_config names unknown algorithm(s) {', '.join(unknown)}")
         _positive_int("--trials", self.trials)
         seeds = tuple(self.seeds)
         if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
@@ -741,18 +767,31 @@ class TuneSpec:
         return json.loads(json.dumps({
             "backend": self.backend, "timesteps": self.timesteps, "episodes": self.episodes,
             "eval_every": self.eval_every, "eval_episodes": self.eval_episodes, "train_domain": self.train_domain,
-            "eval_domain": self.eval_domain, "calibration": asdict(self.calibration)}))
+            "eval_domain": self.eval_domain, "calibration": asdict(self.calibration),
+            **({"algo_config": self.algo_config} if self.algo_config else {}),
+            **({"select": self.select} if self.select != "lcb" else {}),
+            **({"final_episodes": self.final_episodes} if self.final_episodes is not None else {})}))
+
+    def score(self, row: Mapping[str, Any]) -> float:
+        """The selection score of a trial row (higher is better)."""
+        values = np.asarray(row["per_seed"], dtype=float)
+        if self.select == "mean":
+            return float(values.mean())
+        if self.select == "iqm":
+            return float(stats.trim_mean(values, 0.25))
+        return float(row["ci_low"]) if len(values) > 1 else float(values.mean())
 
 
-def _algo_config(algo: str, setting: Mapping[str, Any]) -> dict[str, Any]:
+def _algo_config(algo: str, setting: Mapping[str, Any], base: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """A trial's hyperparameters (PPO: zoo keys become overrides) on top of the tuning's fixed ones."""
     hyper = {k: v for k, v in setting.items() if k not in METHOD_KEYS}
+    config: dict[str, Any] = dict(base or {})
     if algo != "ppo":
-        return hyper
-    config: dict[str, Any] = {}
+        return {**config, **hyper}
     if "learning_rate" in hyper:
         config["learning_rate"] = hyper.pop("learning_rate")
-    if hyper:
-        config["overrides"] = hyper  # other zoo keys: gamma, batch_size, n_steps, ent_coef, ...
+    if hyper:  # other zoo keys: gamma, batch_size, n_steps, ent_coef, ...
+        config["overrides"] = {**dict(config.get("overrides") or {}), **hyper}
     return config
 
 
@@ -762,7 +801,7 @@ def _trial_spec(tune: TuneSpec, algo: str, setting: Mapping[str, Any], seed: int
     from dr_bench.randomization import udr
     from dr_bench.training import RunSpec
 
-    config = _algo_config(algo, setting)
+    config = _algo_config(algo, setting, tune.algo_config.get(algo))
     agent_class(algo)._coerce_config(config)  # unknown hyperparameter names: a clear error now
     train_domain: str | dict[str, Any] = tune.train_domain
     if "eta" in setting:
@@ -770,7 +809,8 @@ def _trial_spec(tune: TuneSpec, algo: str, setting: Mapping[str, Any], seed: int
     randomizer = udr(setting["phi"], base=train_domain).describe() if "phi" in setting else None
     return RunSpec(algo=algo, backend=tune.backend, train_domain=train_domain, eval_domain=tune.eval_domain_for(algo),
                    timesteps=tune.timesteps, episodes=tune.episodes, seed=seed, eval_every=tune.eval_every,
-                   eval_episodes=tune.eval_episodes, config=config, randomizer=randomizer)
+                   eval_episodes=tune.eval_episodes, config=config, randomizer=randomizer,
+                   final_episodes=tune.final_episodes)
 
 
 def _slug(setting: Mapping[str, Any]) -> str:
@@ -792,8 +832,10 @@ class TuneReport:
 class _TuneRunner:
     """Runs settings (all seeds each) on one executor; DROID calibrations per η are cached in the folder."""
 
-    def __init__(self, tune: TuneSpec, out: Path, executor: Any, report: TuneReport, bar: Any, write: Callable) -> None:
+    def __init__(self, tune: TuneSpec, out: Path, executor: Any, report: TuneReport, bar: Any, write: Callable,
+                 threads: int) -> None:
         self.tune, self.out, self.ex, self.report, self.bar, self.write = tune, out, executor, report, bar, write
+        self.threads = threads
 
     def calibration_path(self, eta: float) -> Path:
         return self.out / "calibration" / f"{self.tune.backend}_eta{eta:g}.json"
@@ -838,7 +880,7 @@ class _TuneRunner:
                         continue
                 self.ex.submit((i, seed), "dr_bench.benchmark:execute_run",
                                {"spec": spec.as_dict(), "folder": str(folder.resolve()), "cross_backends": [],
-                                "cross_episodes": 1})
+                                "cross_episodes": 1, "threads": self.threads})
                 self.bar.total = (self.bar.total or 0) + 1
                 self.bar.refresh()
         for (i, seed), outcome in self.ex.results():
@@ -869,10 +911,13 @@ def run_tune(
     ray_address: str | None = None,
     progress: bool = True,
     echo: Callable[[str], None] | None = None,
+    threads: int | None = None,
 ) -> TuneReport:
     """Search each algorithm's grid (staged) or run an Optuna study over it; best setting per algorithm.
 
-    The score of a setting is the mean over seeds of the run's final evaluation return on the eval domain.
+    The score of a setting is :meth:`TuneSpec.score` of its seeds' final evaluation returns on the eval
+    domain (by default the lower end of the 95 % t-interval of their mean). ``threads``: cores each
+    many-env run may use (None: the machine's cores shared among the ``workers``).
     """
     from tqdm import tqdm
 
@@ -901,7 +946,9 @@ def run_tune(
     save()
     try:
         with executor_obj as ex:
-            runner = _TuneRunner(tune, out, ex, report, bar, write)
+            from dr_bench.training import default_threads
+
+            runner = _TuneRunner(tune, out, ex, report, bar, write, threads or default_threads(workers))
             for algo in tune.algos:
                 stages = tune.stages_for(algo)
                 if tune.search == "grid":
@@ -914,7 +961,7 @@ def run_tune(
                         report.trials += rows
                         scored = [r for r in rows if r["complete"]]
                         if scored:
-                            winner = max(scored, key=lambda r: r["mean"])
+                            winner = max(scored, key=tune.score)
                             best = dict(winner["setting"])
                             write(f"{algo} stage {index + 1}/{len(stages)} ({', '.join(names)}): best {best} "
                                   f"-> {winner['mean']:.1f}")
@@ -923,7 +970,7 @@ def run_tune(
                     _optuna_search(tune, algo, stages, runner, report, workers, save)
                 scored = [r for r in report.trials if r["algo"] == algo and r["complete"]]
                 if scored:
-                    report.best[algo] = max(scored, key=lambda r: r["mean"])
+                    report.best[algo] = max(scored, key=tune.score)
                 save()
     finally:
         bar.close()
@@ -969,13 +1016,25 @@ def _write_tune_tables(out: Path, report: TuneReport, tune: TuneSpec) -> dict[st
         writer.writerow({**{k: _cell(row.get(k, "")) for k in columns}, "setting": json.dumps(row["setting"], sort_keys=True)})
     files = {"csv": atomic_write_text(out / "tune.csv", buffer.getvalue())}
     budget = f"{tune.timesteps:,} timesteps" if tune.timesteps else f"{tune.episodes:,} episodes"
-    lines = [f"Best setting per algorithm ({tune.search} search on {tune.backend}, {budget} per run, "
-             f"score = final return on the eval domain, mean over seeds {list(tune.seeds)}).", "",
-             "| algo | eval domain | setting | score mean ± std | 95 % interval | per seed |", "|---|---|---|---|---|---|"]
+    rule = {"lcb": "the lower end of the 95 % t-interval of the mean over seeds", "iqm": "the interquartile mean over seeds",
+            "mean": "the mean over seeds"}[tune.select]
+    lines = [f"Best setting per algorithm ({tune.search} search on {tune.backend}, {budget} per run, seeds "
+             f"{list(tune.seeds)}; a run's score is its final return on the eval domain; the best setting has the "
+             f"highest {rule}).", "",
+             "| algo | eval domain | setting | selection score | mean ± std | 95 % interval | per seed |",
+             "|---|---|---|---|---|---|---|"]
     for algo, row in report.best.items():
         lines.append(f"| {algo} | {tune.eval_domain_for(algo)} | {json.dumps(row['setting'], sort_keys=True)} | "
-                     f"{_fmt(row['mean'], 1)} ± {_fmt(row['std'], 1)} | [{_fmt(row['ci_low'], 1)}, "
-                     f"{_fmt(row['ci_high'], 1)}] | {', '.join(_fmt(v, 1) for v in row['per_seed'])} |")
+                     f"{_fmt(tune.score(row), 1)} | {_fmt(row['mean'], 1)} ± {_fmt(row['std'], 1)} | "
+                     f"[{_fmt(row['ci_low'], 1)}, {_fmt(row['ci_high'], 1)}] | "
+                     f"{', '.join(_fmt(v, 1) for v in row['per_seed'])} |")
+    lines += ["", "Every setting:", "", "| algo | stage | setting | selection score | mean ± std | per seed |",
+              "|---|---|---|---|---|---|"]
+    for row in report.trials:
+        if row["complete"]:
+            lines.append(f"| {row['algo']} | {row['stage'] + 1} | {json.dumps(row['setting'], sort_keys=True)} | "
+                         f"{_fmt(tune.score(row), 1)} | {_fmt(row['mean'], 1)} ± {_fmt(row['std'], 1)} | "
+                         f"{', '.join(_fmt(v, 1) for v in row['per_seed'])} |")
     files["md"] = atomic_write_text(out / "tune.md", "\n".join(lines) + "\n")
     return files
 

@@ -348,7 +348,7 @@ class RolloutObjective(_Objective):
 
         from dr_bench.envs.hopper import INIT_QPOS
 
-        noise = self.env.reset_noise_scale
+        noise = self.env.task.reset_noise_scale
         qpos, qvel = [], []
         for reset_seed in self.reset_seeds:
             rng, _ = seeding.np_random(reset_seed)
@@ -392,10 +392,7 @@ class RolloutObjective(_Objective):
         qpos, qvel = np.tile(q0, (k, 1)), np.tile(v0, (k, 1))
         owner = np.repeat(np.arange(k), e)  # candidate of each simulated episode
         actors = [a for _ in range(k) for a in self._actors()] if self.builtin else None
-        env = self.env
-        z_low, z_high = env.healthy_z_range
-        a_low, a_high = env.healthy_angle_range
-        s_low, s_high = env.healthy_state_range
+        task = self.env.task
         alive = np.ones(k * e, dtype=bool)
         chunks: list[tuple[np.ndarray, np.ndarray]] = []  # (episode ids, rows [n, 14]) per control step
         for _ in range(self.max_steps):
@@ -413,12 +410,7 @@ class RolloutObjective(_Objective):
                                              FRAME_SKIP)
             qpos[idx], qvel[idx] = q[:, -1], v[:, -1]
             self.sim_steps += len(idx) * FRAME_SKIP
-            q, v = qpos[idx], qvel[idx]
-            healthy = (
-                np.all((s_low < q[:, 2:]) & (q[:, 2:] < s_high), axis=1) & np.all((s_low < v) & (v < s_high), axis=1)
-                & (z_low < q[:, 1]) & (q[:, 1] < z_high) & (a_low < q[:, 2]) & (q[:, 2] < a_high)
-            )
-            alive[idx] = healthy
+            alive[idx] = task.healthy(qpos[idx], qvel[idx])
         self.evaluations += k
         ids = np.concatenate([c[0] for c in chunks])
         rows = np.concatenate([c[1] for c in chunks])

@@ -130,6 +130,28 @@ def randomizer_generator(seed: int) -> np.random.Generator:
     return np.random.default_rng([int(seed), RANDOMIZER_STREAM])
 
 
+class DomainSampler:
+    """Draws a new domain from ``randomizer`` at each call (each reset of each sub-env of a vector env,
+    as brax's ``DomainRandomizationVmapWrapper`` gives every env its own parameters); ``state()`` /
+    ``restore(state)`` save and restore its generator for a resumed run."""
+
+    def __init__(self, randomizer: Randomizer | Mapping[str, Any], seed: int = 0) -> None:
+        self.randomizer = make_randomizer(randomizer)
+        self.rng = randomizer_generator(seed)
+        self.draws = 0
+
+    def __call__(self) -> DomainParameters:
+        self.draws += 1
+        return self.randomizer.draw(self.rng)
+
+    def state(self) -> dict[str, Any]:
+        return {"bit_generator": copy.deepcopy(self.rng.bit_generator.state), "draws": self.draws}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        self.rng.bit_generator.state = copy.deepcopy(dict(state["bit_generator"]))
+        self.draws = int(state["draws"])
+
+
 class RandomizedDomain(gym.Wrapper):
     """Sets a new domain drawn from ``randomizer`` before every reset (takes effect at that reset).
 
@@ -174,6 +196,7 @@ class RandomizedDomain(gym.Wrapper):
 __all__ = [
     "RANDOMIZERS",
     "UDR_PARAMETERS",
+    "DomainSampler",
     "RandomizedDomain",
     "Randomizer",
     "UniformRandomizer",

@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
@@ -35,6 +36,7 @@ from dr_bench.agents import Agent, Budget, TrainingProgress, agent_class, load_a
 from dr_bench.domain import resolve_domain
 from dr_bench.evaluation import Evaluator
 from dr_bench.io import atomic_write_json, atomic_write_text
+from dr_bench.randomization import DomainSampler, RandomizedDomain, make_randomizer
 
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
@@ -53,6 +55,7 @@ class RunSpec:
     seed: int = 0
     eval_every: int = 100  # training episodes between evaluations (the seed report's K)
     eval_episodes: int = 50  # deterministic episodes per evaluation (the seed report's E)
+    final_episodes: int | None = None  # episodes of the last curve point, after training (None: eval_episodes)
     config: dict[str, Any] = field(default_factory=dict)  # algorithm hyperparameter overrides
     backend_options: dict[str, Any] = field(default_factory=dict)
     # Domain randomization of the training episodes (dr_bench.randomization description, e.g.
@@ -63,12 +66,12 @@ class RunSpec:
         self.budget()  # validates
         if self.eval_every < 1 or self.eval_episodes < 1:
             raise ValueError(f"eval_every and eval_episodes must be >= 1, got {self.eval_every}, {self.eval_episodes}")
+        if self.final_episodes is not None and self.final_episodes < 1:
+            raise ValueError(f"final_episodes must be >= 1, got {self.final_episodes}")
         resolve_domain(self.train_domain)
         resolve_domain(self.eval_domain)
         agent_class(self.algo)._coerce_config(self.config)  # bad hyperparameters: refused before any file
         if self.randomizer is not None:
-            from dr_bench.randomization import make_randomizer
-
             make_randomizer(self.randomizer)  # validates
 
     def budget(self) -> Budget:
@@ -76,8 +79,9 @@ class RunSpec:
 
     def as_dict(self) -> dict[str, Any]:
         data = json.loads(json.dumps(asdict(self)))
-        if data.get("randomizer") is None:
-            data.pop("randomizer", None)  # spec.json of runs without randomization stays as before
+        for optional in ("randomizer", "final_episodes"):
+            if data.get(optional) is None:
+                data.pop(optional, None)  # spec.json of runs that leave them out stays as before
         return data
 
 
@@ -97,22 +101,31 @@ def read_curve(path: str | Path) -> list[dict[str, float]]:
 class _Run:
     """State of one run while it trains (the callback, the curve, the checkpoints)."""
 
-    def __init__(self, spec: RunSpec, out: Path, progress: bool) -> None:
+    def __init__(self, spec: RunSpec, out: Path, progress: bool, threads: int) -> None:
         self.spec, self.out = spec, out
-        self.env = gym.make(HOPPER_ENV_ID, backend=spec.backend, domain=spec.train_domain,
-                            backend_options=spec.backend_options)
-        self.randomized = None
-        if spec.randomizer is not None:
-            from dr_bench.randomization import RandomizedDomain
-
-            self.env = self.randomized = RandomizedDomain(self.env, spec.randomizer, seed=spec.seed)
-            saved = out / "progress.json"
-            if (out / "checkpoint.zip").exists() and saved.exists():  # resuming: draw on where it stopped
-                state = json.loads(saved.read_text()).get("randomizer_state")
-                if state is not None:
-                    self.randomized.restore(state)
+        self.n_envs = agent_class(spec.algo).env_count(spec.config)
+        self.threads = threads
+        self.randomized: RandomizedDomain | DomainSampler | None = None
+        if self.n_envs > 1:
+            # Many envs per policy call; UDR draws a domain for every sub-env at each of its resets.
+            if spec.randomizer is not None:
+                self.randomized = DomainSampler(spec.randomizer, seed=spec.seed)
+            self.env = gym.make_vec(HOPPER_ENV_ID, num_envs=self.n_envs, vectorization_mode="vector_entry_point",
+                                    backend=spec.backend, domain=spec.train_domain,
+                                    backend_options=spec.backend_options, threads=threads,
+                                    autoreset_mode="same_step", domain_sampler=self.randomized)
+        else:
+            self.env = gym.make(HOPPER_ENV_ID, backend=spec.backend, domain=spec.train_domain,
+                                backend_options=spec.backend_options)
+            if spec.randomizer is not None:
+                self.env = self.randomized = RandomizedDomain(self.env, spec.randomizer, seed=spec.seed)
+        saved = out / "progress.json"
+        if self.randomized is not None and (out / "checkpoint.zip").exists() and saved.exists():
+            state = json.loads(saved.read_text()).get("randomizer_state")  # resuming: draw on where it stopped
+            if state is not None:
+                self.randomized.restore(state)
         self.evaluator = Evaluator(spec.backend, spec.eval_domain, spec.backend_options,
-                                   pool_size=min(spec.eval_episodes, 10))
+                                   pool_size=min(max(spec.eval_episodes, spec.final_episodes or 0), 10))
         self.rows: list[dict[str, float]] = []
         self.wall_offset = 0.0
         self.started = time.perf_counter()
@@ -123,9 +136,9 @@ class _Run:
     def wall(self) -> float:
         return self.wall_offset + time.perf_counter() - self.started
 
-    def evaluate_point(self, agent: Agent) -> None:
-        result = self.evaluator.evaluate(lambda obs: agent.act(obs, deterministic=True), self.spec.eval_episodes,
-                                         seed=EVAL_SEED_OFFSET + self.spec.seed)
+    def evaluate_point(self, agent: Agent, episodes: int | None = None) -> None:
+        result = self.evaluator.evaluate(lambda obs: agent.act(obs, deterministic=True),
+                                         episodes or self.spec.eval_episodes, seed=EVAL_SEED_OFFSET + self.spec.seed)
         row = {"episodes": agent.episodes, "timesteps": agent.timesteps, "wall_seconds": round(self.wall(), 3),
                "eval_mean": float(result.returns.mean()), "eval_std": float(result.returns.std())}
         self.rows.append(row)
@@ -164,10 +177,20 @@ def _record_evaluation(evaluator: Evaluator, agent: Agent, episodes: int, seed: 
                                   on_episode=lambda log: recorder.log_episode(log, root="eval"), meta=meta)
 
 
-def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Path | None = None) -> dict[str, Any]:
+def default_threads(workers: int = 1) -> int:
+    """Cores for each of ``workers`` runs side by side: the machine's cores shared out, at least one."""
+    return max(1, (os.cpu_count() or 1) // max(1, workers))
+
+
+def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Path | None = None,
+          threads: int | None = None) -> dict[str, Any]:
     """Run (or resume, or just report) the training run ``spec`` in folder ``out``; returns the metrics.
 
-    ``rerun``: also record the final agent's evaluation episodes to this ``.rrd`` file."""
+    ``rerun``: also record the final agent's evaluation episodes to this ``.rrd`` file. ``threads``: cores
+    a many-env run may use (torch and the engine batch; None: all of this machine's); a one-env run
+    always uses one, as it always has, so its results do not change."""
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise ValueError(f"threads must be a positive integer, got {threads!r}")
     out = Path(out)
     if rerun is not None:
         from dr_bench.recording import RerunRecorder
@@ -181,27 +204,36 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
         if (out / "metrics.json").exists():
             metrics = json.loads((out / "metrics.json").read_text())
             if rerun is not None:
-                evaluate_model(out / "model.zip", spec.backend, spec.eval_domain, spec.eval_episodes,
+                evaluate_model(out / "model.zip", spec.backend, spec.eval_domain, spec.final_episodes or spec.eval_episodes,
                                EVAL_SEED_OFFSET + spec.seed, spec.backend_options, rerun=rerun)
             return metrics
-    run = _Run(spec, out, progress)  # validates the engine and domains before anything is written
+    threads = threads or default_threads()
+    n_envs = agent_class(spec.algo).env_count(spec.config)
+    threads = threads if n_envs > 1 else 1
+    run = _Run(spec, out, progress, threads)  # validates the engine and domains before anything is written
     try:
         atomic_write_json(spec_path, spec.as_dict())
         if (out / "checkpoint.zip").exists() and (out / "progress.json").exists():
-            agent = load_agent(out / "checkpoint.zip", env=run.env)
+            agent = load_agent(out / "checkpoint.zip", env=run.env, threads=threads)
             saved = json.loads((out / "progress.json").read_text())
             run.rows, run.wall_offset = saved["rows"], float(saved["wall_seconds"])
             resumed_from = agent.episodes
         else:
-            agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed)
+            agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed, threads=threads)
             run.evaluate_point(agent)  # the curve starts with the untrained policy
             resumed_from = None
         agent.learn(spec.budget(), run.callback(agent))
-        if run.rows[-1]["episodes"] != agent.episodes or run.rows[-1]["timesteps"] != agent.timesteps:
+        at_end = run.rows[-1]["episodes"] == agent.episodes and run.rows[-1]["timesteps"] == agent.timesteps
+        if spec.final_episodes is not None:  # the last point gets its own, larger evaluation
+            if at_end:
+                run.rows.pop()
+            run.evaluate_point(agent, spec.final_episodes)
+        elif not at_end:
             run.evaluate_point(agent)  # the curve ends where training ended
         agent.save(out / "model.zip")
         if rerun is not None:
-            _record_evaluation(run.evaluator, agent, spec.eval_episodes, EVAL_SEED_OFFSET + spec.seed, rerun,
+            _record_evaluation(run.evaluator, agent, spec.final_episodes or spec.eval_episodes,
+                               EVAL_SEED_OFFSET + spec.seed, rerun,
                                {"model": str(out / "model.zip"), "algo": spec.algo})
         final = run.rows[-1]
         metrics = {
@@ -214,6 +246,8 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
             "best_eval_mean": max(r["eval_mean"] for r in run.rows),
             "eval_points": len(run.rows),
             "resumed_from_episode": resumed_from,
+            "n_envs": n_envs,
+            "threads": threads,
         }
         atomic_write_json(out / "metrics.json", metrics)
         return metrics

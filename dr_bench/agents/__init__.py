@@ -17,6 +17,7 @@ from collections.abc import Iterator, Mapping
 from typing import Any
 
 import gymnasium as gym
+from gymnasium.vector import VectorEnv
 
 from dr_bench.agents.base import (
     Agent,
@@ -73,17 +74,18 @@ def agent_class(name: str) -> type[Agent]:
     return AGENTS[name]
 
 
-def make_agent(name: str, env: gym.Env, config: Any = None, seed: int = 0) -> Agent:
-    """A fresh agent of algorithm ``name`` for ``env``.
+def make_agent(name: str, env: gym.Env | VectorEnv, config: Any = None, seed: int = 0, threads: int = 1) -> Agent:
+    """A fresh agent of algorithm ``name`` for ``env`` (a vector env for agents that take one).
 
-    ``config``: None (defaults), the algorithm's config dataclass, or a dict of its fields.
+    ``config``: None (defaults), the algorithm's config dataclass, or a dict of its fields. ``threads``:
+    torch threads.
     """
-    return agent_class(name)(env, config, seed)
+    return agent_class(name)(env, config, seed, threads)
 
 
-def load_agent(path: str | os.PathLike[str], env: gym.Env | None = None) -> Agent:
+def load_agent(path: str | os.PathLike[str], env: gym.Env | VectorEnv | None = None, threads: int = 1) -> Agent:
     """Load any dr-bench model file; see :meth:`Agent.load`."""
-    return Agent.load(path, env)
+    return Agent.load(path, env, threads)
 
 
 def __getattr__(name: str) -> Any:

@@ -28,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
+from gymnasium.vector import VectorEnv
 from torch import nn
 
 FORMAT = "dr-bench-model"
@@ -144,8 +145,11 @@ def _box_from_json(d: Mapping[str, Any]) -> spaces.Box:
     return spaces.Box(low=low, high=high, shape=shape, dtype=dtype)
 
 
-def _check_spaces(env: gym.Env) -> tuple[spaces.Box, spaces.Box]:
-    obs_space, act_space = env.observation_space, env.action_space
+def _check_spaces(env: gym.Env | VectorEnv) -> tuple[spaces.Box, spaces.Box]:
+    if isinstance(env, VectorEnv):
+        obs_space, act_space = env.single_observation_space, env.single_action_space
+    else:
+        obs_space, act_space = env.observation_space, env.action_space
     if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
         raise ValueError(f"dr-bench agents need a 1-D Box observation space, got {obs_space}")
     if not isinstance(act_space, spaces.Box):
@@ -182,21 +186,31 @@ class Agent(abc.ABC):
 
     algo: ClassVar[str]
     config_class: ClassVar[type]
+    #: whether the agent trains in a Gymnasium vector env (many envs per policy call)
+    vector_env: ClassVar[bool] = False
 
-    def __init__(self, env: gym.Env, config: Any = None, seed: int = 0) -> None:
+    def __init__(self, env: gym.Env | VectorEnv, config: Any = None, seed: int = 0, threads: int = 1) -> None:
         obs_space, act_space = _check_spaces(env)
-        self._setup_common(env, self._coerce_config(config), seed, obs_space, act_space)
+        if isinstance(env, VectorEnv) and not self.vector_env:
+            raise ValueError(f"{self.algo} trains in one env, not a vector env of {env.num_envs}")
+        self._setup_common(env, self._coerce_config(config), seed, obs_space, act_space, threads)
         self._build()
 
     # -- construction -------------------------------------------------------------------
 
     def _setup_common(
-        self, env: gym.Env | None, config: Any, seed: int, obs_space: spaces.Box, act_space: spaces.Box
+        self, env: gym.Env | VectorEnv | None, config: Any, seed: int, obs_space: spaces.Box, act_space: spaces.Box,
+        threads: int = 1,
     ) -> None:
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
             raise ValueError(f"seed must be an integer, got {seed!r}")
-        torch.set_num_threads(1)  # small MLPs: one thread is fastest, and the machine is shared
-        self.env: gym.Env | None = env
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+            raise ValueError(f"threads must be a positive integer, got {threads!r}")
+        # One thread suits small MLPs on one env (and keeps single-env results as they were); the
+        # many-env presets' large minibatches use the run's threads.
+        torch.set_num_threads(int(threads))
+        self.threads = int(threads)
+        self.env: gym.Env | VectorEnv | None = env
         self.config = config
         self.seed = int(seed)
         self.observation_space = obs_space
@@ -224,6 +238,12 @@ class Agent(abc.ABC):
             except TypeError as exc:  # e.g. a string where a number belongs: '<=' not supported ...
                 raise ValueError(f"{cls.algo} config {dict(config)}: a value has the wrong type ({exc})") from None
         raise ValueError(f"{cls.algo} config must be a {cls.config_class.__name__} or a dict, got {type(config).__name__}")
+
+    @classmethod
+    def env_count(cls, config: Any = None) -> int:
+        """How many envs an agent with this config trains in at once (a vector env when more than one)."""
+        cls._coerce_config(config)
+        return 1
 
     @abc.abstractmethod
     def _build(self) -> None:
@@ -352,7 +372,7 @@ class Agent(abc.ABC):
             raise
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], env: gym.Env | None = None) -> Agent:
+    def load(cls, path: str | os.PathLike[str], env: gym.Env | VectorEnv | None = None, threads: int = 1) -> Agent:
         """Load an agent saved with :meth:`save`; ``env`` (optional) is the env to keep training in.
 
         Raises ``ValueError`` (one line) when the file is missing, is not a dr-bench model,
@@ -406,7 +426,7 @@ class Agent(abc.ABC):
                 )
         try:
             agent = klass.__new__(klass)
-            agent._setup_common(env, klass._coerce_config(meta["config"]), meta["seed"], obs_space, act_space)
+            agent._setup_common(env, klass._coerce_config(meta["config"]), meta["seed"], obs_space, act_space, threads)
             agent._episodes = int(meta["episodes"])
             agent._timesteps = int(meta["timesteps"])
             agent._rng.bit_generator.state = meta["numpy_rng"]

@@ -7,8 +7,11 @@ SB3 maximizes the clipped surrogate (Schulman et al. 2017, eq. 7)
 
 with GAE advantages, a value loss and an entropy bonus (eq. 9).
 
-The yml is read from the installed rl_zoo3 package and processed the way rl-zoo3's
-``ExperimentManager`` does (``policy_kwargs``/``normalize`` strings evaluated with ``nn`` in
+Presets are entries of the kit's own rl-zoo3-style ``hyperparams/ppo.yml`` (shipped in the package):
+``zoo`` is rl-zoo3's Hopper entry unchanged, one env (the faithful default); ``many-env`` steps many
+Hoppers per policy call (:class:`dr_bench.envs.vector.HopperVectorEnv`) with few, large minibatches,
+as rl_games' EnvPool configs do. ``zoo_env_id`` reads an entry of the installed rl_zoo3's own file
+instead. Entries are processed the way rl-zoo3's ``ExperimentManager`` does (``policy_kwargs``/``normalize`` strings evaluated with ``nn`` in
 scope, ``lin_<x>`` schedules, ``normalize`` -> ``VecNormalize`` with the algorithm's gamma).
 ``rl_zoo3`` itself is not imported: importing it monkeypatches ``gymnasium.wrappers.TimeLimit``
 process-wide (``rl_zoo3/gym_patches.py``). Its ``SimpleLinearSchedule`` is reproduced here.
@@ -16,6 +19,7 @@ process-wide (``rl_zoo3/gym_patches.py``). Its ``SimpleLinearSchedule`` is repro
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import inspect
 import io
@@ -32,10 +36,12 @@ import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from gymnasium.vector import VectorEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 from torch import nn
 
 from dr_bench.agents.base import Agent, Budget, EpisodeCallback
+from dr_bench.agents.vec_env import SB3VecEnv
 
 #: zoo keys handled here rather than passed to the PPO constructor
 _ZOO_KEYS = ("normalize", "n_envs", "n_timesteps", "policy", "policy_kwargs")
@@ -44,21 +50,33 @@ _UNSUPPORTED_ZOO_KEYS = (
     "env_wrapper", "vec_env_wrapper", "frame_stack", "callback", "monitor_kwargs", "env_kwargs", "normalize_kwargs"
 )
 _SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
+#: the kit's rl-zoo3-style hyperparameter file and the entry of each preset in it
+HYPERPARAMS_FILE = os.path.join(os.path.dirname(__file__), "hyperparams", "ppo.yml")
+PRESETS = {"zoo": "dr_bench/Hopper-v0", "many-env": "dr_bench/Hopper-v0-many-env"}
 
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """Settings of :class:`PPOAgent`: the zoo entry to use and what to change in it."""
+    """Settings of :class:`PPOAgent`: the preset (an entry of the kit's ppo.yml) and what to change in it."""
 
-    learning_rate: float | None = None  #: constant learning rate; None keeps the zoo entry's value or schedule
-    zoo_env_id: str = "Hopper-v4"  #: key of the entry in rl_zoo3's hyperparams/ppo.yml
+    learning_rate: float | None = None  #: constant learning rate; None keeps the entry's value or schedule
+    preset: str = "zoo"  #: "zoo" (rl-zoo3's Hopper entry, one env) or "many-env" (see PRESETS)
+    n_envs: int | None = None  #: envs stepped per policy call; None: the preset's
+    zoo_env_id: str | None = None  #: an entry of the installed rl_zoo3's ppo.yml instead (e.g. "Hopper-v4")
     overrides: dict[str, Any] = field(default_factory=dict)  #: other zoo keys, yml syntax (e.g. {"n_steps": 256})
 
     def __post_init__(self) -> None:
         if self.learning_rate is not None and not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown PPO preset {self.preset!r}; valid: {', '.join(PRESETS)}")
+        if self.n_envs is not None and (isinstance(self.n_envs, bool) or not isinstance(self.n_envs, int)
+                                        or self.n_envs < 1):
+            raise ValueError(f"n_envs must be a positive integer, got {self.n_envs!r}")
         if "learning_rate" in self.overrides:
             raise ValueError("set the PPO learning rate with PPOConfig.learning_rate, not overrides")
+        if "n_envs" in self.overrides:
+            raise ValueError("set the number of envs with PPOConfig.n_envs, not overrides")
         bad = sorted(set(self.overrides) & set(_UNSUPPORTED_ZOO_KEYS))
         if bad:
             raise ValueError(f"zoo key(s) {', '.join(bad)} not supported by dr-bench's PPO")
@@ -66,6 +84,16 @@ class PPOConfig:
             json.dumps(self.overrides)
         except TypeError as exc:
             raise ValueError(f"PPO overrides must be plain yml-style values (saved as JSON): {exc}") from exc
+
+    def entry(self) -> dict[str, Any]:
+        """The raw hyperparameter entry with the overrides, learning rate and n_envs applied."""
+        hp = zoo_hyperparams(self.zoo_env_id) if self.zoo_env_id else kit_hyperparams(PRESETS[self.preset])
+        hp.update(self.overrides)
+        if self.learning_rate is not None:
+            hp["learning_rate"] = float(self.learning_rate)
+        if self.n_envs is not None:
+            hp["n_envs"] = self.n_envs
+        return hp
 
 
 class ZooLinearSchedule:
@@ -89,13 +117,22 @@ def zoo_hyperparams_path() -> str:
     return os.path.join(list(spec.submodule_search_locations)[0], "hyperparams", "ppo.yml")
 
 
-def zoo_hyperparams(env_id: str = "Hopper-v4") -> dict[str, Any]:
-    """The raw entry for ``env_id`` in rl_zoo3's hyperparams/ppo.yml."""
-    with open(zoo_hyperparams_path()) as handle:
+def _yml_entry(path: str, env_id: str, whose: str) -> dict[str, Any]:
+    with open(path) as handle:
         entries = yaml.safe_load(handle)
     if env_id not in entries:
-        raise ValueError(f"rl_zoo3's ppo.yml has no entry {env_id!r}")
+        raise ValueError(f"{whose} ppo.yml has no entry {env_id!r}; entries: {', '.join(entries)}")
     return dict(entries[env_id])
+
+
+def zoo_hyperparams(env_id: str = "Hopper-v4") -> dict[str, Any]:
+    """The raw entry for ``env_id`` in rl_zoo3's hyperparams/ppo.yml."""
+    return _yml_entry(zoo_hyperparams_path(), env_id, "rl_zoo3's")
+
+
+def kit_hyperparams(env_id: str = PRESETS["zoo"]) -> dict[str, Any]:
+    """The raw entry for ``env_id`` in the kit's own hyperparams/ppo.yml (rl-zoo3's format)."""
+    return _yml_entry(HYPERPARAMS_FILE, env_id, "dr-bench's")
 
 
 @dataclass
@@ -147,17 +184,28 @@ def process_zoo_hyperparams(hyperparams: Mapping[str, Any]) -> ZooSetup:
 
 
 class _StoppablePPO(PPO):
-    """SB3 PPO whose learn loop can be ended at a rollout boundary by the callback."""
+    """SB3 PPO whose learn loop can be ended at a rollout boundary by the callback, and that runs its
+    gradient steps on ``_dr_threads`` torch threads and its rollouts on one: the policy's small forward
+    passes gain nothing from more, and idle OpenMP threads spin against the engine's own threads."""
 
     _dr_stop = False
+    _dr_threads = 1
 
     def collect_rollouts(self, *args: Any, **kwargs: Any) -> bool:
         if self._dr_stop:
             return False
+        torch.set_num_threads(1)
         return super().collect_rollouts(*args, **kwargs)
 
+    def train(self) -> None:
+        torch.set_num_threads(self._dr_threads)
+        try:
+            super().train()
+        finally:
+            torch.set_num_threads(1)
+
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_dr_stop"]
+        return [*super()._excluded_save_params(), "_dr_stop", "_dr_threads"]
 
 
 class _EpisodeAdapter(BaseCallback):
@@ -192,33 +240,53 @@ class PPOAgent(Agent):
 
     algo = "ppo"
     config_class = PPOConfig
+    vector_env = True
     config: PPOConfig
     model: _StoppablePPO
     vec_normalize: VecNormalize | None
 
+    @classmethod
+    def _coerce_config(cls, config: Any) -> PPOConfig:
+        """As :meth:`Agent._coerce_config`; keys that are not PPOConfig fields are zoo keys and go into
+        ``overrides`` (``--set n_steps=256`` as rl-zoo3's ``--hyperparams n_steps:256``)."""
+        if isinstance(config, Mapping):
+            fields = {f.name for f in dataclasses.fields(PPOConfig)}
+            zoo_keys = {k: v for k, v in config.items() if k not in fields}
+            if zoo_keys:
+                config = {k: v for k, v in config.items() if k in fields}
+                config["overrides"] = {**dict(config.get("overrides") or {}), **zoo_keys}
+        config = super()._coerce_config(config)
+        process_zoo_hyperparams(config.entry())  # unknown or misspelled zoo keys: refused now
+        return config
+
+    @classmethod
+    def env_count(cls, config: Any = None) -> int:
+        return process_zoo_hyperparams(cls._coerce_config(config).entry()).n_envs
+
     def _zoo_setup(self) -> ZooSetup:
-        hp = zoo_hyperparams(self.config.zoo_env_id)
-        hp.update(self.config.overrides)
-        if self.config.learning_rate is not None:
-            hp["learning_rate"] = float(self.config.learning_rate)
-        setup = process_zoo_hyperparams(hp)
-        if setup.n_envs != 1:
-            raise ValueError(f"zoo entry asks for n_envs={setup.n_envs}; dr-bench's PPO trains in the one env it is given")
+        setup = process_zoo_hyperparams(self.config.entry())
+        given = self.env.num_envs if isinstance(self.env, VectorEnv) else 1
+        if self.env is not None and setup.n_envs != given:
+            raise ValueError(f"the PPO settings ask for n_envs={setup.n_envs} but the env given has {wanted}; "
+                             "make the env with that many sub-envs (dr_bench.envs.vector.HopperVectorEnv)")
         return setup
 
-    def _make_venv(self) -> DummyVecEnv:
+    def _make_venv(self) -> VecEnv:
         assert self.env is not None
         env = self.env
+        if isinstance(env, VectorEnv):
+            return VecMonitor(SB3VecEnv(env))
         return DummyVecEnv([lambda: Monitor(env)])
 
     def _build(self) -> None:
         setup = self._zoo_setup()
         self.zoo_n_timesteps = setup.n_timesteps  # the zoo entry's training length, for reference
-        venv: DummyVecEnv | VecNormalize = self._make_venv()
+        venv: VecEnv = self._make_venv()
         self.vec_normalize = None
         if setup.normalize_kwargs is not None:
             venv = self.vec_normalize = VecNormalize(venv, **setup.normalize_kwargs)
         self.model = _StoppablePPO(env=venv, seed=self.seed, verbose=0, device="cpu", **setup.ppo_kwargs)
+        self.model._dr_threads = self.threads
 
     @property
     def timesteps(self) -> int:
@@ -263,15 +331,19 @@ class PPOAgent(Agent):
         return files
 
     def _restore(self, files: Mapping[str, bytes]) -> None:
+        n_envs = self.env_count(self.config)
+        if n_envs > 1 and self.env is not None and not isinstance(self.env, VectorEnv):
+            self.env = None  # a many-env model loaded beside one env: it acts (evaluation), it does not train
         setup = self._zoo_setup()
         self.zoo_n_timesteps = setup.n_timesteps
         self.vec_normalize = None
-        venv: DummyVecEnv | VecNormalize | None = self._make_venv() if self.env is not None else None
+        venv: VecEnv | None = self._make_venv() if self.env is not None else None
         if "vecnormalize.pkl" in files:
             self.vec_normalize = pickle.loads(files["vecnormalize.pkl"])  # noqa: S301 - SB3's own format
             if venv is not None:
                 self.vec_normalize.set_venv(venv)
                 venv = self.vec_normalize
         self.model = _StoppablePPO.load(io.BytesIO(files["sb3_model.zip"]), env=venv, device="cpu")
+        self.model._dr_threads = self.threads
         if self.model.num_timesteps != self._timesteps:
             raise ValueError(f"counter mismatch: meta says {self._timesteps} timesteps, SB3 model {self.model.num_timesteps}")

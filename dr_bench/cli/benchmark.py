@@ -7,7 +7,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dr_bench.cli.common import CLIError, parse_settings, parse_value
+from dr_bench.cli.common import (
+    CLIError,
+    add_many_env_arguments,
+    many_env_config,
+    parse_settings,
+    parse_value,
+    threads_arg,
+)
 
 QUICKSTART_OUT = "results/quickstart"
 QUICKSTART_TIMESTEPS = 30_000
@@ -82,6 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--eval-every", type=int, default=100, help="training episodes between evaluations (K)")
     p.add_argument("--eval-episodes", type=int, default=50, help="deterministic episodes per evaluation (E)")
     p.add_argument("--cross-episodes", type=int, help="episodes on the other engine's target (default: E)")
+    p.add_argument("--final-episodes", type=int, help="episodes of each run's last point, after training (default: E)")
     p.add_argument("--phi", type=float, default=0.5, help="UDR's spread, in (0, 1)")
     p.add_argument("--droid-udr", action="store_true", help="droid: also randomize (UDR, --phi) around DROID's masses")
     p.add_argument("--rerun", action="store_true",
@@ -92,6 +100,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="hyperparameter override for every algorithm of --algos (repeatable)")
     _add_executor(p)
+    add_many_env_arguments(p)
     p.add_argument("--out", help="results folder (re-running the same command runs only missing or failed runs)")
     p.add_argument("--bench-pool", action="store_true",
                    help="measure instead: N equal short runs on the local pool and one after another")
@@ -107,6 +116,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timesteps", type=int, default=QUICKSTART_TIMESTEPS, help="PPO budget per run")
     p.add_argument("--seeds", default="0")
     p.add_argument("--no-diagnosis", action="store_true")
+    add_many_env_arguments(p)
     _add_executor(p)
     p.set_defaults(func=cmd_quickstart)
 
@@ -126,6 +136,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--eval-domain", help="default: target when phi or eta is searched, else source")
     _add_calibration(p)
     _add_executor(p)
+    p.add_argument("--select", default="lcb", choices=("lcb", "iqm", "mean"),
+                   help="how the best setting is chosen from its seeds' returns: lcb (lower end of the 95 %% "
+                        "t-interval), iqm (interquartile mean) or mean")
+    p.add_argument("--final-episodes", type=int, help="episodes of each run's last point (default: --eval-episodes)")
+    add_many_env_arguments(p)
     p.add_argument("--out", required=True, help="results folder (re-running resumes)")
     p.set_defaults(func=cmd_tune)
 
@@ -168,17 +183,29 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
         raise CLIError("--out DIR is required")
     algos = tuple(_list(args.algos, "--algos"))
     overrides = parse_settings(args.set)
+    algo_config = _algo_configs(algos, overrides, args)
     grid = Grid(configs=tuple(_list(args.configs, "--configs")), backends=tuple(_list(args.backends, "--backends")),
                 algos=algos, seeds=_seeds(args.seeds), timesteps=args.timesteps, episodes=args.episodes,
                 eval_every=args.eval_every, eval_episodes=args.eval_episodes, phi=args.phi, droid_udr=args.droid_udr,
-                algo_config={a: dict(overrides) for a in algos} if overrides else {},
-                calibration=_calibration(args), cross_episodes=args.cross_episodes)
+                algo_config=algo_config,
+                calibration=_calibration(args), cross_episodes=args.cross_episodes,
+                final_episodes=args.final_episodes)
     droid_params = _pairs(args.droid_params, "--droid-params")
     report = run_benchmark(grid, args.out, executor=args.executor, workers=args.workers,
                            ray_address=args.ray_address, progress=not args.quiet, droid_params=droid_params,
-                           rerun=args.rerun)
+                           rerun=args.rerun, threads=threads_arg(args.threads))
     _print_report(report)
     _report_failures(report.failed)
+
+
+def _algo_configs(algos: tuple[str, ...], overrides: dict[str, Any], args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """Each algorithm's hyperparameter overrides, with --n-envs and --preset applied where they fit."""
+    configs = {}
+    for algo in algos:
+        config = many_env_config(algo, overrides, args.n_envs, args.preset)
+        if config:
+            configs[algo] = config
+    return configs
 
 
 def _print_report(report: Any) -> None:
@@ -195,12 +222,13 @@ def cmd_quickstart(args: argparse.Namespace) -> None:
 
     _check_executor(args)
     grid = Grid(configs=CONFIGS, backends=("mujoco", "pybullet"), algos=("ppo",), seeds=_seeds(args.seeds),
-                timesteps=args.timesteps, eval_every=100, eval_episodes=10)
+                timesteps=args.timesteps, eval_every=100, eval_episodes=10,
+                algo_config=_algo_configs(("ppo",), {}, args))
     print(f"quickstart: PPO, {args.timesteps:,} timesteps per run, {len(grid.runs())} runs "
           f"(lower, upper, udr, droid on MuJoCo and PyBullet), evaluated on the target domain; results in {args.out}",
           flush=True)
     report = run_benchmark(grid, args.out, executor=args.executor, workers=args.workers,
-                           ray_address=args.ray_address, progress=not args.quiet)
+                           ray_address=args.ray_address, progress=not args.quiet, threads=threads_arg(args.threads))
     _print_report(report)
     if not args.no_diagnosis:
         _quickstart_diagnosis(Path(args.out))
@@ -264,9 +292,11 @@ def cmd_tune(args: argparse.Namespace) -> None:
     tune = TuneSpec(algos=tuple(_list(args.algos, "--algos")), stages=stages, methods=methods, search=args.search,
                     trials=args.trials, backend=args.backend, seeds=_seeds(args.seeds), timesteps=args.timesteps,
                     episodes=args.episodes, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                    train_domain=args.train_domain, eval_domain=args.eval_domain, calibration=_calibration(args))
+                    train_domain=args.train_domain, eval_domain=args.eval_domain, calibration=_calibration(args),
+                    algo_config=_algo_configs(tuple(_list(args.algos, "--algos")), {}, args), select=args.select,
+                    final_episodes=args.final_episodes)
     report = run_tune(tune, args.out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
-                      progress=not args.quiet)
+                      progress=not args.quiet, threads=threads_arg(args.threads))
     print(Path(report.files["md"]).read_text(), end="")
     print(f"{report.ran} runs ran; wrote {args.out}: tune.csv, tune.md, tune.json")
     _report_failures(report.failed)

@@ -77,3 +77,48 @@ def report_ratios_and_write(result: dict, default_out: Path, out: str | None) ->
     path = Path(out or default_out)
     atomic_write_json(path, result)
     print(f"wrote {path}")
+
+
+def add_many_env_arguments(parser: argparse.ArgumentParser) -> None:
+    """--n-envs, --preset and --threads, as train, benchmark, tune and quickstart take them."""
+    parser.add_argument("--n-envs", type=int, metavar="N",
+                        help="envs stepped per policy call (PPO only); N > 1 selects the many-env preset "
+                             "unless --preset names another (default: the preset's, 1 for zoo)")
+    parser.add_argument("--preset", help="PPO hyperparameter preset: zoo (rl-zoo3's Hopper entry, the default) "
+                                         "or many-env (see dr_bench/agents/hyperparams/ppo.yml)")
+    parser.add_argument("--threads", type=int, metavar="T",
+                        help="cores one many-env run may use (torch and the engine batch); "
+                             "default: the machine's cores shared among the runs side by side")
+
+
+def many_env_config(algo: str, config: dict[str, object], n_envs: int | None, preset: str | None) -> dict[str, object]:
+    """The algorithm's hyperparameter overrides with --n-envs and --preset applied (checked)."""
+    from dr_bench.agents import agent_class
+    from dr_bench.agents.ppo import PRESETS
+
+    klass = agent_class(algo)
+    if n_envs is not None and (n_envs < 1):
+        raise CLIError(f"--n-envs must be >= 1, got {n_envs}")
+    if preset is not None and not klass.vector_env:
+        raise CLIError(f"--preset is for ppo; {algo} has no presets")
+    if preset is not None and preset not in PRESETS:
+        raise CLIError(f"unknown --preset {preset!r}; valid: {', '.join(PRESETS)}")
+    if n_envs is not None and n_envs > 1 and not klass.vector_env:
+        valid = ", ".join(name for name in sorted(("a2c", "ppo", "reinforce")) if agent_class(name).vector_env)
+        raise CLIError(f"--n-envs {n_envs} needs an algorithm that trains in many envs at once: {valid} "
+                       f"({algo} trains in one)")
+    config = dict(config)
+    if klass.vector_env:
+        if preset is not None:
+            config["preset"] = preset
+        elif n_envs is not None and n_envs > 1:
+            config.setdefault("preset", "many-env")
+        if n_envs is not None:
+            config["n_envs"] = n_envs
+    return config
+
+
+def threads_arg(threads: int | None) -> int | None:
+    if threads is not None and threads < 1:
+        raise CLIError(f"--threads must be >= 1, got {threads}")
+    return threads

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dr_bench.cli.common import CLIError, domain_arg, parse_settings
+from dr_bench.cli.common import CLIError, add_many_env_arguments, domain_arg, many_env_config, parse_settings, threads_arg
 from dr_bench.io import atomic_write_json
 
 
@@ -26,6 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--eval-episodes", type=int, default=50, help="deterministic episodes per evaluation (E)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="hyperparameter override, e.g. baseline=whitened or learning_rate=3e-4 (repeatable)")
+    add_many_env_arguments(p)
     p.add_argument("--out", required=True, help="run folder (re-running the same command resumes it)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--rerun", metavar="FILE.rrd",
@@ -52,12 +53,14 @@ def cmd_train(args: argparse.Namespace) -> None:
 
     if (args.timesteps is None) == (args.episodes is None):
         raise CLIError("give exactly one budget: --timesteps N or --episodes N")
+    config = many_env_config(args.algo, parse_settings(args.set), args.n_envs, args.preset)
+    threads = threads_arg(args.threads)
     spec = RunSpec(
         algo=args.algo, backend=args.backend, train_domain=domain_arg(args.train_domain),
         eval_domain=domain_arg(args.eval_domain), timesteps=args.timesteps, episodes=args.episodes,
-        seed=args.seed, eval_every=args.eval_every, eval_episodes=args.eval_episodes, config=parse_settings(args.set),
+        seed=args.seed, eval_every=args.eval_every, eval_episodes=args.eval_episodes, config=config,
     )
-    metrics = train(spec, args.out, progress=not args.quiet, rerun=args.rerun)
+    metrics = train(spec, args.out, progress=not args.quiet, rerun=args.rerun, threads=threads)
     print(f"{spec.algo} on {spec.backend}, seed {spec.seed}: {metrics['episodes']} episodes, "
           f"{metrics['timesteps']} steps, final eval {metrics['final_eval_mean']:.1f} ± {metrics['final_eval_std']:.1f} "
           f"(best {metrics['best_eval_mean']:.1f}); wrote {args.out}")

@@ -11,6 +11,7 @@ from the env's seeded generator; the state and the reward are not affected).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -19,6 +20,7 @@ from gymnasium import spaces
 
 from backends.base import HOPPER_ASSET, PhysicsBackend, make_backend
 from dr_bench.domain import DomainParameters, resolve_domain
+from dr_bench.effects import apply_effects
 
 #: Names of the 11 observation entries, in order (qpos[1:], then clipped qvel).
 OBSERVATION_NAMES: tuple[str, ...] = (
@@ -26,6 +28,36 @@ OBSERVATION_NAMES: tuple[str, ...] = (
 )
 INIT_QPOS = np.array([0.0, 1.25, 0.0, 0.0, 0.0, 0.0])  # Hopper-v5's init_qpos (rootz = torso height)
 VELOCITY_CLIP = 10.0  # Hopper-v5 clips qvel to +-10 in the observation
+
+
+@dataclass(frozen=True)
+class HopperTask:
+    """The task's settings, shared by the single env and the vector env (their constructor keywords)."""
+
+    frame_skip: int = 4
+    forward_reward_weight: float = 1.0
+    ctrl_cost_weight: float = 1e-3
+    healthy_reward: float = 1.0
+    terminate_when_unhealthy: bool = True
+    healthy_state_range: tuple[float, float] = (-100.0, 100.0)
+    healthy_z_range: tuple[float, float] = (0.7, float("inf"))
+    healthy_angle_range: tuple[float, float] = (-0.2, 0.2)
+    reset_noise_scale: float = 5e-3
+
+    def __post_init__(self) -> None:
+        if self.frame_skip < 1:
+            raise ValueError(f"frame_skip must be >= 1, got {self.frame_skip}")
+        object.__setattr__(self, "frame_skip", int(self.frame_skip))
+
+    def healthy(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """Hopper-v5's rule on a batch of states [N, 6]: qpos[2:] and qvel within the state range, torso
+        high and upright (bool [N])."""
+        low, high = self.healthy_state_range
+        state_ok = (np.all((low < qpos[:, 2:]) & (qpos[:, 2:] < high), axis=1)
+                    & np.all((low < qvel) & (qvel < high), axis=1))
+        z_ok = (self.healthy_z_range[0] < qpos[:, 1]) & (qpos[:, 1] < self.healthy_z_range[1])
+        angle_ok = (self.healthy_angle_range[0] < qpos[:, 2]) & (qpos[:, 2] < self.healthy_angle_range[1])
+        return state_ok & z_ok & angle_ok
 
 
 def state_to_observation(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
@@ -67,20 +99,12 @@ class HopperEnv(gym.Env):
         healthy_angle_range: tuple[float, float] = (-0.2, 0.2),
         reset_noise_scale: float = 5e-3,
     ) -> None:
-        if frame_skip < 1:
-            raise ValueError(f"frame_skip must be >= 1, got {frame_skip}")
+        self.task = HopperTask(frame_skip, forward_reward_weight, ctrl_cost_weight, healthy_reward,
+                               terminate_when_unhealthy, healthy_state_range, healthy_z_range, healthy_angle_range,
+                               reset_noise_scale)
         self.backend_name = backend
         self.sim: PhysicsBackend = make_backend(backend, HOPPER_ASSET, **dict(backend_options or {}))
-        self.frame_skip = int(frame_skip)
-        self.forward_reward_weight = forward_reward_weight
-        self.ctrl_cost_weight = ctrl_cost_weight
-        self.healthy_reward = healthy_reward
-        self.terminate_when_unhealthy = terminate_when_unhealthy
-        self.healthy_state_range = healthy_state_range
-        self.healthy_z_range = healthy_z_range
-        self.healthy_angle_range = healthy_angle_range
-        self.reset_noise_scale = reset_noise_scale
-        self.dt = self.sim.dt * self.frame_skip
+        self.dt = self.sim.dt * self.task.frame_skip
 
         n_act = len(self.sim.actuated_joints)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
@@ -89,8 +113,6 @@ class HopperEnv(gym.Env):
 
         self._domain = resolve_domain(domain)
         if effects:
-            from dr_bench.effects import apply_effects
-
             self._domain = apply_effects(self._domain, effects)
         self._pending_actions: list[np.ndarray] = []
         self._pending_domain: DomainParameters | None = None
@@ -116,7 +138,7 @@ class HopperEnv(gym.Env):
         if self._pending_domain is not None:
             self._domain, self._pending_domain = self._pending_domain, None
             self.sim.set_parameters(self._domain.to_physical())
-        noise = self.reset_noise_scale
+        noise = self.task.reset_noise_scale
         qpos = INIT_QPOS + self.np_random.uniform(-noise, noise, size=INIT_QPOS.size)
         qvel = self.np_random.uniform(-noise, noise, size=INIT_QPOS.size)
         self.sim.set_state(qpos, qvel)
@@ -136,14 +158,14 @@ class HopperEnv(gym.Env):
         if self._domain.action_delay:
             self._pending_actions.append(action)
             applied = self._pending_actions.pop(0)
-        self.sim.step(applied, self.frame_skip)
+        self.sim.step(applied, self.task.frame_skip)
         self._qpos, self._qvel = self.sim.get_state()
         qpos = self._qpos
         x_velocity = (qpos[0] - x_before) / self.dt
         healthy = self.is_healthy
-        forward = self.forward_reward_weight * x_velocity
-        survive = self.healthy_reward * healthy
-        ctrl_cost = self.ctrl_cost_weight * float(action @ action)
+        forward = self.task.forward_reward_weight * x_velocity
+        survive = self.task.healthy_reward * healthy
+        ctrl_cost = self.task.ctrl_cost_weight * float(action @ action)
         info = {
             "x_position": qpos[0],
             "z_distance_from_origin": qpos[1] - INIT_QPOS[1],
@@ -152,19 +174,14 @@ class HopperEnv(gym.Env):
             "reward_ctrl": -ctrl_cost,
             "reward_survive": survive,
         }
-        terminated = self.terminate_when_unhealthy and not healthy
+        terminated = self.task.terminate_when_unhealthy and not healthy
         return self._observation(), forward + survive - ctrl_cost, terminated, False, info
 
     # --------------------------------------------------------------------------------- helpers
     @property
     def is_healthy(self) -> bool:
         """Hopper-v5's rule: qpos[2:] and qvel within the state range, torso high and upright."""
-        qpos, qvel = self._qpos, self._qvel
-        low, high = self.healthy_state_range
-        state_ok = bool(np.all((low < qpos[2:]) & (qpos[2:] < high)) and np.all((low < qvel) & (qvel < high)))
-        z_ok = self.healthy_z_range[0] < qpos[1] < self.healthy_z_range[1]
-        angle_ok = self.healthy_angle_range[0] < qpos[2] < self.healthy_angle_range[1]
-        return bool(state_ok and z_ok and angle_ok)
+        return bool(self.task.healthy(self._qpos[None], self._qvel[None])[0])
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the full simulator state (qpos, qvel), MuJoCo's convention."""

@@ -1,0 +1,254 @@
+"""A robot batch split over worker processes, for engines whose Python calls hold the GIL (PyBullet).
+
+Each worker process holds a :class:`backends.base.LoopBatch` of a contiguous share of the rows, so every
+robot is computed exactly as the reference loop computes it. States and controls travel through one
+shared-memory block; commands and errors through a pipe per worker. A worker exits when its pipe
+closes, and on Linux also when the process that made it dies (``PR_SET_PDEATHSIG``), so no worker
+outlives its batch.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import mmap
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from backends.base import (
+    HOPPER_ASSET,
+    LoopBatch,
+    PhysicalParameters,
+    PhysicsBackend,
+    RobotBatch,
+    _state_rows,
+    batch_controls,
+    batch_rows,
+)
+
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_WORKER_JOIN_SECONDS = 5.0
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to SIGTERM this process when its parent dies (a no-op elsewhere)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _shared_file(size: int) -> int:
+    """A file descriptor of ``size`` bytes that lives in memory and vanishes with its last holder."""
+    if hasattr(os, "memfd_create"):
+        fd = os.memfd_create("dr-bench-batch")
+    else:
+        handle = tempfile.TemporaryFile()
+        fd = os.dup(handle.fileno())
+        handle.close()
+    os.ftruncate(fd, size)
+    return fd
+
+
+def _views(buffer: Any, n: int, nq: int, nu: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    qpos = np.ndarray((n, nq), dtype=np.float64, buffer=buffer, offset=0)
+    qvel = np.ndarray((n, nq), dtype=np.float64, buffer=buffer, offset=8 * n * nq)
+    ctrl = np.ndarray((n, nu), dtype=np.float64, buffer=buffer, offset=16 * n * nq)
+    return qpos, qvel, ctrl
+
+
+def _serve(conn: Connection, memory_fd: int) -> None:
+    """One worker: robots ``start..stop-1`` of the batch, driven by commands on ``conn``."""
+    backend_class, asset, options, n, nq, nu, start, stop = conn.recv()
+    memory = mmap.mmap(memory_fd, 8 * n * (2 * nq + nu))
+    qpos, qvel, ctrl = _views(memory, n, nq, nu)
+    mine = slice(start, stop)
+    try:
+        batch = LoopBatch([backend_class(asset, **options) for _ in range(stop - start)])
+    except Exception as exc:  # noqa: BLE001 - reported to the parent as one line
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    conn.send(("ok", None))
+    try:
+        while True:
+            try:
+                command, *args = conn.recv()
+            except (EOFError, OSError):
+                break
+            if command == "close":
+                break
+            try:
+                if command == "step":
+                    batch.step(ctrl[mine], args[0])
+                    qpos[mine], qvel[mine] = batch.get_state()
+                elif command == "set_state":
+                    local = np.asarray(args[0], dtype=np.int64)
+                    batch.set_state(local, qpos[start + local], qvel[start + local])
+                    qpos[mine], qvel[mine] = batch.get_state()
+                elif command == "set_parameters":
+                    batch.set_parameters(args[0], args[1])
+                else:
+                    raise ValueError(f"unknown batch command {command!r}")
+                conn.send(("ok", None))
+            except Exception as exc:  # noqa: BLE001 - reported to the parent as one line
+                conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    finally:
+        batch.close()
+
+
+def _worker_main(argv: Sequence[str]) -> None:
+    """Entry of ``python -m backends.parallel SOCKET_FD MEMORY_FD`` (started by :class:`ProcessBatch`)."""
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the parent, which closes the batch
+    conn = Connection(int(argv[0]))
+    try:
+        _serve(conn, int(argv[1]))
+    finally:
+        conn.close()
+
+
+class ProcessBatch(RobotBatch):
+    """``n`` robots of ``backend_class`` on ``workers`` processes, each looping over its share."""
+
+    def __init__(self, backend_class: type[PhysicsBackend], n: int, workers: int,
+                 asset: str | Path = HOPPER_ASSET, **options: Any) -> None:
+        self._conns: list[Connection] = []
+        self._processes: list[subprocess.Popen] = []
+        self._memory: mmap.mmap | None = None
+        probe = backend_class(asset, **options)  # bad settings fail here, in the caller's process
+        self._dt, self._joints, self._actuated = probe.dt, probe.joint_names, probe.actuated_joints
+        self.nq, self.nu = len(self._joints), len(self._actuated)
+        initial = probe.get_state()
+        probe.close()
+        self._n = int(n)
+        self.workers = max(1, min(int(workers), self._n))
+        size = 8 * self._n * (2 * self.nq + self.nu)
+        memory_fd = _shared_file(size)
+        try:
+            self._memory = mmap.mmap(memory_fd, size)
+            self._qpos, self._qvel, self._ctrl = _views(self._memory, self._n, self.nq, self.nu)
+            self._qpos[:], self._qvel[:] = initial
+            bounds = np.linspace(0, self._n, self.workers + 1).round().astype(int)
+            self._shares = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+            for start, stop in self._shares:
+                # A fresh interpreter per worker (not fork: the caller may run torch or MuJoCo threads;
+                # not multiprocessing's spawn: it re-runs an unguarded __main__ script).
+                ours, theirs = socket.socketpair()
+                process = subprocess.Popen(
+                    [sys.executable, "-m", "backends.parallel", str(theirs.fileno()), str(memory_fd)],
+                    pass_fds=(theirs.fileno(), memory_fd), close_fds=True,
+                )
+                theirs.close()
+                self._processes.append(process)
+                self._conns.append(Connection(ours.detach()))
+                self._conns[-1].send((backend_class, os.fspath(asset), dict(options), self._n, self.nq, self.nu,
+                                      start, stop))
+            self._gather(range(self.workers))
+        except BaseException:
+            self.close()
+            raise
+        finally:
+            os.close(memory_fd)
+
+    @property
+    def n(self) -> int:
+        return self._n
+
+    @property
+    def dt(self) -> float:
+        return self._dt
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self._joints
+
+    @property
+    def actuated_joints(self) -> tuple[str, ...]:
+        return self._actuated
+
+    def _gather(self, workers: Sequence[int]) -> None:
+        errors = []
+        for k in workers:
+            try:
+                status, message = self._conns[k].recv()
+            except (EOFError, OSError):
+                status, message = "error", f"worker process {self._processes[k].pid} died"
+            if status != "ok":
+                errors.append(message)
+        if errors:
+            raise RuntimeError(f"batch worker failed: {errors[0]}")
+
+    def _owners(self, rows: np.ndarray) -> dict[int, np.ndarray]:
+        """Worker -> the local indices of the given rows it holds."""
+        owners = {}
+        for k, (start, stop) in enumerate(self._shares):
+            mine = rows[(rows >= start) & (rows < stop)]
+            if mine.size:
+                owners[k] = mine - start
+        return owners
+
+    def set_parameters(self, params: PhysicalParameters, rows=None) -> None:
+        owners = self._owners(batch_rows(rows, self._n))
+        for k, local in owners.items():
+            self._conns[k].send(("set_parameters", params, local.tolist()))
+        self._gather(list(owners))
+
+    def set_state(self, rows, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        rows = batch_rows(rows, self._n)
+        qpos, qvel = _state_rows(rows, qpos, qvel)
+        self._qpos[rows], self._qvel[rows] = qpos, qvel
+        owners = self._owners(rows)
+        for k, local in owners.items():
+            self._conns[k].send(("set_state", local.tolist()))
+        self._gather(list(owners))
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._qpos.copy(), self._qvel.copy()
+
+    def step(self, ctrl: np.ndarray, n_steps: int = 1) -> None:
+        ctrl = batch_controls(ctrl, *self._ctrl.shape)
+        self._ctrl[:] = ctrl
+        for conn in self._conns:
+            conn.send(("step", int(n_steps)))
+        self._gather(range(self.workers))
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(("close",))
+            except (BrokenPipeError, OSError):
+                pass
+        for conn, process in zip(self._conns, self._processes):
+            try:
+                process.wait(_WORKER_JOIN_SECONDS)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+            conn.close()
+        self._conns, self._processes = [], []
+        if self._memory is not None:
+            del self._qpos, self._qvel, self._ctrl
+            self._memory.close()
+            self._memory = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown
+            pass
+
+
+if __name__ == "__main__":
+    _worker_main(sys.argv[1:])

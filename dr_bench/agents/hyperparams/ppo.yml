@@ -1,0 +1,48 @@
+# dr-bench's PPO hyperparameters, in rl-zoo3's format (hyperparams/ppo.yml): one entry per env id.
+# Use with rl-zoo3:  python -m rl_zoo3.train --algo ppo --env dr_bench/Hopper-v0 --gym-packages dr_bench \
+#                      --conf-file <this file>
+# dr-bench train --algo ppo reads it: --preset zoo is the first entry, --preset many-env the second.
+
+# rl-zoo3's own Hopper-v4 entry (rl_zoo3 2.9.2, hyperparams/ppo.yml), unchanged: the faithful default.
+dr_bench/Hopper-v0:
+  normalize: true
+  n_envs: 1
+  policy: 'MlpPolicy'
+  n_timesteps: !!float 1e6
+  batch_size: 32
+  n_steps: 512
+  gamma: 0.999
+  learning_rate: 9.80828e-05
+  ent_coef: 0.00229519
+  clip_range: 0.2
+  n_epochs: 5
+  gae_lambda: 0.99
+  max_grad_norm: 0.7
+  vf_coef: 0.835671
+  policy_kwargs: "dict(
+                    log_std_init=-2,
+                    ortho_init=False,
+                    activation_fn=nn.ReLU,
+                    net_arch=dict(pi=[256, 256], vf=[256, 256])
+                  )"
+
+# Many envs per policy call and few, large minibatches (rl_games' EnvPool configs), for a CPU.
+# Chosen by measurement: see results/README.md, "Many-env PPO".
+dr_bench/Hopper-v0-many-env:
+  normalize: true
+  n_envs: 32
+  policy: 'MlpPolicy'
+  n_timesteps: !!float 1e6
+  batch_size: 256
+  n_steps: 64
+  gamma: 0.99
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  clip_range: 0.2
+  n_epochs: 10
+  gae_lambda: 0.95
+  policy_kwargs: "dict(
+                    log_std_init=-1,
+                    net_arch=dict(pi=[256, 256], vf=[256, 256]),
+                    optimizer_kwargs=dict(fused=True)
+                  )"

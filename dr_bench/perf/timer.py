@@ -1,0 +1,42 @@
+"""The interleaved-rounds timer that every speed measurement of the kit goes through."""
+
+from __future__ import annotations
+
+import os
+import platform
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+#: a candidate measures itself and returns a rate (units per second), timing only its hot section
+Candidate = Callable[[], float]
+
+
+def interleaved_rounds(candidates: Mapping[str, Candidate], rounds: int, desc: str = "rounds",
+                       progress: bool = True) -> dict[str, list[float]]:
+    """Run every candidate once per round, ``rounds`` times; the rates of each, in round order."""
+    if rounds < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
+    rates: dict[str, list[float]] = {name: [] for name in candidates}
+    for _ in tqdm(range(rounds), desc=desc, disable=not progress):
+        for name, measure in candidates.items():
+            rates[name].append(float(measure()))
+    return rates
+
+
+def medians(rates: Mapping[str, list[float]]) -> dict[str, float]:
+    return {name: float(np.median(values)) for name, values in rates.items()}
+
+
+def ratio_table(median: Mapping[str, float], pairs: Mapping[str, tuple[str, str]]) -> dict[str, float]:
+    """label -> median[a] / median[b] for each (a, b) in ``pairs`` whose candidates were measured."""
+    return {label: median[a] / median[b] for label, (a, b) in pairs.items() if a in median and b in median}
+
+
+def machine() -> dict[str, Any]:
+    """What the figures were measured on."""
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    return {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
+            "load_average_at_end": list(load) if load else None}
