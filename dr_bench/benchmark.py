@@ -42,6 +42,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from dataclasses import replace as dataclasses_replace
 from pathlib import Path
 from typing import Any
 
@@ -49,14 +50,20 @@ import numpy as np
 from scipy import stats
 
 from dr_bench.io import atomic_write_json, atomic_write_text
+from dr_bench.provenance import PROVENANCE_KEY, provenance
 
 CONFIGS = ("lower", "upper", "udr", "droid")
+#: every configuration a grid may name: CONFIGS (the default grid) and the seed report's own DROID procedure
+ALL_CONFIGS = (*CONFIGS, "droid-rollout")
 CONFIG_DESCRIPTIONS = {
     "lower": "train source",
     "upper": "train target",
     "udr": "train source + UDR",
-    "droid": "train source with DROID's masses",
+    "droid": "train source with DROID's masses (replay identification)",
+    "droid-rollout": "train source with DROID's masses (rollout identification, the seed report's)",
 }
+#: the calibration mode each DROID configuration identifies its masses with
+DROID_MODES = {"droid": None, "droid-rollout": "rollout"}  # None: the grid's Calibration.mode (replay)
 BENCHMARK_FILE = "benchmark.json"
 CURVE_COLUMNS = ("config", "backend", "algo", "seed", "episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 EVAL_SEED_OFFSET = 1_000_000  # as dr_bench.training: evaluations never reuse training reset seeds
@@ -166,7 +173,7 @@ class Grid:
     final_episodes: int | None = None  # episodes of each run's last point, after training (None: eval_episodes)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "configs", _names("configuration", self.configs, CONFIGS))
+        object.__setattr__(self, "configs", _names("configuration", self.configs, ALL_CONFIGS))
         object.__setattr__(self, "backends", _names("backend", self.backends, _engines()))
         object.__setattr__(self, "algos", _names("algorithm", self.algos, _algos()))
         seeds = tuple(self.seeds)
@@ -218,7 +225,7 @@ class Grid:
         elif key.config == "udr":
             train_domain = "source"
             randomizer = udr(self.phi, base="source").describe()
-        else:
+        else:  # droid, droid-rollout
             if droid_domain is None:
                 raise ValueError(f"{key.name}: DROID's parameters for {key.backend} are not known yet")
             train_domain = dict(droid_domain)
@@ -280,7 +287,8 @@ def execute_calibration(payload: Mapping[str, Any]) -> dict[str, Any]:
     result = calibrate(real, backend=backend, method=c["method"], mode=c["mode"], settings=settings,
                        seed=int(c["seed"]))
     record = {"backend": backend, "source": "calibrate", "calibration": dict(c), "domain": result.domain(),
-              "result": _jsonable(result.as_dict()), "wall_seconds": time.perf_counter() - started}
+              "result": _jsonable(result.as_dict()), "wall_seconds": time.perf_counter() - started,
+              PROVENANCE_KEY: provenance()}
     atomic_write_json(path, record)
     return record
 
@@ -305,8 +313,16 @@ def is_complete(folder: Path) -> bool:
     return (folder / "metrics.json").is_file() and (folder / "cross.json").is_file()
 
 
-def calibration_path(out: Path, backend: str) -> Path:
-    return out / "calibration" / f"{backend}.json"
+def calibration_path(out: Path, backend: str, config: str = "droid") -> Path:
+    """The cache of a DROID configuration's identified parameters (``droid``: ``<engine>.json``)."""
+    suffix = "" if config == "droid" else "_" + config.removeprefix("droid-")
+    return out / "calibration" / f"{backend}{suffix}.json"
+
+
+def calibration_of(grid: Grid, config: str) -> Calibration:
+    """How a DROID configuration identifies its masses: the grid's calibration, in that config's mode."""
+    mode = DROID_MODES[config]
+    return grid.calibration if mode is None else dataclasses_replace(grid.calibration, mode=mode)
 
 
 def read_domain_file(path: str | Path) -> dict[str, Any]:
@@ -385,7 +401,8 @@ def run_benchmark(
             status[k.name] = {"status": "ok"}
 
     def save_status() -> None:
-        atomic_write_json(out / BENCHMARK_FILE, {"grid": grid.describe(), "settings": settings, "runs": status})
+        atomic_write_json(out / BENCHMARK_FILE, {"grid": grid.describe(), "settings": settings, "runs": status,
+                                                 PROVENANCE_KEY: provenance()})
 
     out.mkdir(parents=True, exist_ok=True)
     for backend, domain in given.items():
@@ -406,35 +423,40 @@ def run_benchmark(
                 "cross_episodes": grid.cross_episodes or grid.eval_episodes, "rerun": rerun,
                 "threads": run_threads}
 
-    def droid_domain(backend: str) -> dict[str, Any] | None:
-        path = calibration_path(out, backend)
+    def droid_domain(key: RunKey) -> dict[str, Any] | None:
+        if key.config not in DROID_MODES:
+            return None
+        path = calibration_path(out, key.backend, key.config)
         return json.loads(path.read_text())["domain"] if path.is_file() else None
 
-    waiting: dict[str, list[RunKey]] = {}
+    waiting: dict[tuple[str, str], list[RunKey]] = {}  # (engine, configuration) -> runs waiting for DROID
     bar = tqdm(total=len(todo), unit="run", disable=not progress, desc=f"benchmark ({executor_obj.describe()})")
     write = echo or (bar.write if progress else (lambda s: None))
     try:
         with executor_obj as ex:
             for key in todo:
-                if key.config == "droid" and droid_domain(key.backend) is None:
-                    if key.backend not in waiting:
-                        ex.submit(("calibration", key.backend), "dr_bench.benchmark:execute_calibration",
-                                  {"backend": key.backend, "path": str(calibration_path(out, key.backend).resolve()),
-                                   "calibration": asdict(grid.calibration)})
-                    waiting.setdefault(key.backend, []).append(key)
+                if key.config in DROID_MODES and droid_domain(key) is None:
+                    which = (key.backend, key.config)
+                    if which not in waiting:
+                        ex.submit(("calibration", *which), "dr_bench.benchmark:execute_calibration",
+                                  {"backend": key.backend,
+                                   "path": str(calibration_path(out, key.backend, key.config).resolve()),
+                                   "calibration": asdict(calibration_of(grid, key.config))})
+                    waiting.setdefault(which, []).append(key)
                 else:
-                    ex.submit(key, "dr_bench.benchmark:execute_run", payload(key, droid_domain(key.backend)))
+                    ex.submit(key, "dr_bench.benchmark:execute_run", payload(key, droid_domain(key)))
             for task, outcome in ex.results():
                 if isinstance(task, tuple):  # a calibration
-                    backend = task[1]
+                    which = task[1:]
+                    label = f"{which[1]} on {which[0]}"
                     if outcome.ok:
-                        write(f"DROID on {backend}: {_format_domain(outcome.value['domain'])}")
-                        for key in waiting.pop(backend, []):
+                        write(f"DROID ({label}): {_format_domain(outcome.value['domain'])}")
+                        for key in waiting.pop(which, []):
                             ex.submit(key, "dr_bench.benchmark:execute_run", payload(key, outcome.value["domain"]))
                     else:
-                        report.failed[f"calibration_{backend}"] = outcome.error
-                        write(f"calibration on {backend} failed: {outcome.error}")
-                        for key in waiting.pop(backend, []):
+                        report.failed[f"calibration_{which[1]}_{which[0]}"] = outcome.error
+                        write(f"calibration ({label}) failed: {outcome.error}")
+                        for key in waiting.pop(which, []):
                             report.failed[key.name] = f"calibration failed: {outcome.error}"
                             status[key.name] = {"status": "failed", "error": report.failed[key.name]}
                             bar.update(1)
@@ -939,7 +961,7 @@ def run_tune(
 
     def save() -> None:
         atomic_write_json(out / TUNE_FILE, {"tune": {**settings, "algos": list(tune.algos), "search": tune.search,
-                                                     "seeds": list(tune.seeds)},
+                                                     "seeds": list(tune.seeds)}, PROVENANCE_KEY: provenance(),
                                             "settings": settings, "best": report.best, "trials": report.trials,
                                             "failed": report.failed})
 

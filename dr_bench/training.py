@@ -36,6 +36,7 @@ from dr_bench.agents import Agent, Budget, TrainingProgress, agent_class, load_a
 from dr_bench.domain import resolve_domain
 from dr_bench.evaluation import Evaluator
 from dr_bench.io import atomic_write_json, atomic_write_text
+from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
 from dr_bench.randomization import DomainSampler, RandomizedDomain, make_randomizer
 
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
@@ -198,7 +199,7 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
         RerunRecorder(rerun)  # checks the path before any training
     spec_path = out / "spec.json"
     if spec_path.exists():
-        existing = json.loads(spec_path.read_text())
+        existing = without_provenance(json.loads(spec_path.read_text()))
         if existing != spec.as_dict():
             raise ValueError(f"{out} holds a different run ({spec_path}); choose another output folder")
         if (out / "metrics.json").exists():
@@ -212,7 +213,7 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
     threads = threads if n_envs > 1 else 1
     run = _Run(spec, out, progress, threads)  # validates the engine and domains before anything is written
     try:
-        atomic_write_json(spec_path, spec.as_dict())
+        atomic_write_json(spec_path, {**spec.as_dict(), PROVENANCE_KEY: provenance()})
         if (out / "checkpoint.zip").exists() and (out / "progress.json").exists():
             agent = load_agent(out / "checkpoint.zip", env=run.env, threads=threads)
             saved = json.loads((out / "progress.json").read_text())
@@ -248,6 +249,7 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
             "resumed_from_episode": resumed_from,
             "n_envs": n_envs,
             "threads": threads,
+            PROVENANCE_KEY: provenance(),
         }
         atomic_write_json(out / "metrics.json", metrics)
         return metrics

@@ -225,3 +225,15 @@ def test_benchmark_rerun_leaves_one_recording_per_run(tmp_path):
     for key in grid.runs():
         episodes = read_recording(run_folder(tmp_path / "out", key) / "eval.rrd")
         assert [e.root for e in episodes] == ["eval"] * grid.eval_episodes
+
+
+def test_droid_rollout_is_the_seed_reports_procedure_with_its_own_cache(tmp_path):
+    from dr_bench.benchmark import Grid, calibration_of, calibration_path
+
+    grid = Grid(configs=("droid", "droid-rollout"), backends=("mujoco",), timesteps=1000)
+    assert calibration_of(grid, "droid").mode == "replay"
+    assert calibration_of(grid, "droid-rollout").mode == "rollout"
+    assert calibration_path(tmp_path, "mujoco", "droid").name == "mujoco.json"
+    assert calibration_path(tmp_path, "mujoco", "droid-rollout").name == "mujoco_rollout.json"
+    spec = grid.run_spec(grid.runs()[1], {"preset": "source", "torso_mass": 3.4})
+    assert spec.train_domain == {"preset": "source", "torso_mass": 3.4}

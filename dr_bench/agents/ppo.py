@@ -267,7 +267,7 @@ class PPOAgent(Agent):
         setup = process_zoo_hyperparams(self.config.entry())
         given = self.env.num_envs if isinstance(self.env, VectorEnv) else 1
         if self.env is not None and setup.n_envs != given:
-            raise ValueError(f"the PPO settings ask for n_envs={setup.n_envs} but the env given has {wanted}; "
+            raise ValueError(f"the PPO settings ask for n_envs={setup.n_envs} but the env given has {given}; "
                              "make the env with that many sub-envs (dr_bench.envs.vector.HopperVectorEnv)")
         return setup
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from dr_bench.cli.common import RESULTS_DIR, CLIError, add_backend_option, backend_options_arg, domain_arg
 from dr_bench.io import atomic_write_json
+from dr_bench.provenance import PROVENANCE_KEY, provenance
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -85,6 +86,7 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
     report = result.as_dict()
     report["command"] = _command(args)
     report["real"]["path"] = str(args.real)
+    report[PROVENANCE_KEY] = provenance()
     atomic_write_json(out, report)
     values = ", ".join(f"{k} {v:.4f}" for k, v in result.parameters.items())
     print(f"{args.method} ({args.mode}) on {args.backend}: {values}; distance {result.history[0]:.4f} -> "

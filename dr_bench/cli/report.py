@@ -7,6 +7,7 @@ from pathlib import Path
 
 from dr_bench.cli.common import CLIError
 from dr_bench.io import atomic_write_json, atomic_write_text
+from dr_bench.provenance import PROVENANCE_KEY, provenance
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,7 +33,8 @@ def cmd_report(args: argparse.Namespace) -> None:
     prefix = Path(args.out)
     table = table_markdown(rows, by)
     atomic_write_text(prefix.with_name(prefix.name + ".md"), table)
-    atomic_write_json(prefix.with_name(prefix.name + ".json"), {"runs": [str(r.path) for r in records], "rows": rows})
+    atomic_write_json(prefix.with_name(prefix.name + ".json"), {"runs": [str(r.path) for r in records], "rows": rows,
+                                                                  PROVENANCE_KEY: provenance()})
     atomic_write_text(prefix.with_name(prefix.name + "_curves.csv"), tidy_curves_csv(records, by))
     line_by = [k for k in by if k != args.panel]
     plot_curves(records, args.panel, line_by, prefix.with_name(prefix.name + ".png"), x=args.x, title=args.title)

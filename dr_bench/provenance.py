@@ -1,0 +1,61 @@
+"""Where a result came from: package versions, the code's git commit, the command line and the machine.
+
+Every result file the kit writes (a run's spec.json and metrics.json, benchmark.json, calibration
+outputs, reports) carries this record under ``"provenance"``, so a figure can be traced to what made it.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import platform
+import subprocess
+import sys
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+#: the distributions whose versions decide the kit's numbers
+PACKAGES = ("dr-bench", "mujoco", "pybullet", "gymnasium", "stable-baselines3", "rl-zoo3", "torch", "numpy", "scipy",
+            "cma", "rerun-sdk")
+PROVENANCE_KEY = "provenance"
+
+
+@functools.cache
+def _versions() -> dict[str, str | None]:
+    versions: dict[str, str | None] = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+@functools.cache
+def _git() -> dict[str, Any]:
+    """The commit of the checkout the kit runs from (None outside a git checkout) and whether it differs."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                timeout=10, check=True).stdout.strip()
+        status = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                                capture_output=True, text=True, timeout=10, check=True).stdout
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": commit or None, "dirty": bool(status.strip())}
+
+
+def provenance() -> dict[str, Any]:
+    """The record for a result written now."""
+    return {
+        "packages": dict(_versions()),
+        "git": dict(_git()),
+        "command": list(sys.argv),
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+    }
+
+
+def without_provenance(record: dict[str, Any]) -> dict[str, Any]:
+    """The record without its provenance (what decides whether two results are the same run)."""
+    return {k: v for k, v in record.items() if k != PROVENANCE_KEY}
