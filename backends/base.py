@@ -341,8 +341,8 @@ def _variant_rows(variants: Sequence[PhysicalParameters], variant_of_row: np.nda
 
 #: engine name -> "module:Class"; imported on first use so that one engine need not load the other.
 BACKENDS: dict[str, str] = {
-    "mujoco": "backends.mujoco_backend:MujocoBackend",
-    "pybullet": "backends.pybullet_backend:PyBulletBackend",
+    "mujoco": "backends.mujoco:MujocoBackend",
+    "pybullet": "backends.pybullet:PyBulletBackend",
 }
 
 

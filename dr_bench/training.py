@@ -33,11 +33,11 @@ from tqdm import tqdm
 
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Agent, Budget, TrainingProgress, agent_class, load_agent, make_agent
-from dr_bench.domain import resolve_domain
-from dr_bench.evaluation import Evaluator
+from dr_bench.domain.parameters import resolve_domain
+from dr_bench.rollout.evaluation import Evaluator
 from dr_bench.io import atomic_write_json, atomic_write_text
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
-from dr_bench.randomization import DomainSampler, RandomizedDomain, make_randomizer
+from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
 
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
@@ -59,7 +59,7 @@ class RunSpec:
     final_episodes: int | None = None  # episodes of the last curve point, after training (None: eval_episodes)
     config: dict[str, Any] = field(default_factory=dict)  # algorithm hyperparameter overrides
     backend_options: dict[str, Any] = field(default_factory=dict)
-    # Domain randomization of the training episodes (dr_bench.randomization description, e.g.
+    # Domain randomization of the training episodes (dr_bench.domain.randomization description, e.g.
     # udr(0.5).describe()); None: every training episode runs in train_domain. Evaluation never randomizes.
     randomizer: dict[str, Any] | None = None
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from scipy import stats
 
-from dr_bench.benchmark import (
+from dr_bench.experiments.benchmark import (
     CURVE_COLUMNS,
     Grid,
     bench_pool,
@@ -27,7 +27,7 @@ from dr_bench.benchmark import (
     write_reports,
 )
 from dr_bench.cli import main
-from dr_bench.executors import LocalExecutor, ray_available
+from dr_bench.experiments.executors import LocalExecutor, ray_available
 
 TINY = dict(algos=("reinforce",), backends=("mujoco",), seeds=(0,), episodes=2, eval_every=2, eval_episodes=2)
 
@@ -228,7 +228,7 @@ def test_benchmark_rerun_leaves_one_recording_per_run(tmp_path):
 
 
 def test_droid_rollout_is_the_seed_reports_procedure_with_its_own_cache(tmp_path):
-    from dr_bench.benchmark import Grid, calibration_of, calibration_path
+    from dr_bench.experiments.benchmark import Grid, calibration_of, calibration_path
 
     grid = Grid(configs=("droid", "droid-rollout"), backends=("mujoco",), timesteps=1000)
     assert calibration_of(grid, "droid").mode == "replay"

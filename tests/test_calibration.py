@@ -20,9 +20,9 @@ from dr_bench.calibration import (
     wasserstein_1d,
 )
 from dr_bench.cli import main
-from dr_bench.collection import collect
-from dr_bench.domain import SOURCE, TARGET, resolve_domain
-from dr_bench.transitions import Transitions, write_transitions
+from dr_bench.rollout.collection import collect
+from dr_bench.domain.parameters import SOURCE, TARGET, resolve_domain
+from dr_bench.rollout.transitions import Transitions, write_transitions
 
 TRUE_TORSO = TARGET.torso_mass
 

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from dr_bench.cli import main
-from dr_bench.collection import collect
+from dr_bench.rollout.collection import collect
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, prepare, split_episodes, validate_report
 from dr_bench.diagnosis.suite import add_sensor_noise, make_case, observation_only, score_case
-from dr_bench.transitions import Transitions, validate, write_transitions
+from dr_bench.rollout.transitions import Transitions, validate, write_transitions
 
 # Small and quick: a few hundred fitting rows, short horizons (the defaults are for real data sizes).
 FAST = DiagnosisConfig(fit_rows=300, fit_rows_unbatched=150, horizon_starts=30, horizon_steps=(1, 2, 4, 8))

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dr_bench.domain import MAX_ACTION_DELAY, PRESETS, SOURCE, TARGET, DomainParameters, resolve_domain
+from dr_bench.domain.parameters import MAX_ACTION_DELAY, PRESETS, SOURCE, TARGET, DomainParameters, resolve_domain
 
 
 def test_presets_are_the_seed_reports():

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from backends.base import make_backend
-from dr_bench.domain import TARGET
-from dr_bench.effects import EFFECTS, apply_effects, get_effect, normalize_effects, parse_effect
+from dr_bench.domain.parameters import TARGET
+from dr_bench.domain.effects import EFFECTS, apply_effects, get_effect, normalize_effects, parse_effect
 from dr_bench.envs.hopper import INIT_QPOS, state_to_observation
 
 NAMES = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "armature", "actuator_gain",

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from dr_bench.domain import SOURCE, TARGET
+from dr_bench.domain.parameters import SOURCE, TARGET
 from dr_bench.envs.hopper import INIT_QPOS, OBSERVATION_NAMES, HopperEnv
 
 

@@ -13,7 +13,7 @@ import pytest
 import dr_bench  # noqa: F401  (registers the env)
 from dr_bench.agents import Budget, load_agent, make_agent
 from dr_bench.agents.ppo import PPOAgent, kit_hyperparams, process_zoo_hyperparams, zoo_hyperparams
-from dr_bench.randomization import DomainSampler, udr
+from dr_bench.domain.randomization import DomainSampler, udr
 from dr_bench.training import RunSpec, train
 
 TINY = {"preset": "many-env", "n_envs": 4, "n_steps": 16, "batch_size": 32, "n_epochs": 1}

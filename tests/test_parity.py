@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dr_bench.parity import action_sequences, compare_engines, open_loop_rollout
+from dr_bench.experiments.parity import action_sequences, compare_engines, open_loop_rollout
 from dr_bench.envs.hopper import HopperEnv
 
 # Largest qpos difference (m or rad) over the first 10 env steps (0.08 s) under a constant action.

@@ -9,9 +9,9 @@ import pytest
 from conftest import train_killed_after
 
 from dr_bench import training
-from dr_bench.domain import SOURCE, TARGET
+from dr_bench.domain.parameters import SOURCE, TARGET
 from dr_bench.envs.hopper import HopperEnv
-from dr_bench.randomization import (
+from dr_bench.domain.randomization import (
     UDR_PARAMETERS,
     RandomizedDomain,
     UniformRandomizer,

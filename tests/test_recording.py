@@ -20,7 +20,7 @@ from dr_bench.recording import (
     EpisodeBuffer, EpisodeLog, RerunRecorder, compare_recordings, export_transitions, link_capsules, link_poses,
     read_recording,
 )
-from dr_bench.transitions import read_transitions
+from dr_bench.rollout.transitions import read_transitions
 
 
 @pytest.fixture(autouse=True)

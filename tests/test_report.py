@@ -9,7 +9,7 @@ import math
 import pytest
 
 from dr_bench.cli import main
-from dr_bench.reporting import interval, load_runs, summarize
+from dr_bench.experiments.tables import interval, load_runs, summarize
 from dr_bench.training import RunSpec, train
 
 

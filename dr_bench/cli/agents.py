@@ -38,7 +38,7 @@ def cmd_agents(args: argparse.Namespace) -> None:
                 default = field.default if field.default is not dataclasses.MISSING else field.default_factory()  # type: ignore[misc]
                 print(f"    {field.name} = {default!r}")
         return
-    from dr_bench.agent_speed import run_agent_benchmark
+    from dr_bench.perf.agents import run_agent_benchmark
 
     try:
         result = run_agent_benchmark(timesteps=args.timesteps, repeats=args.repeats)

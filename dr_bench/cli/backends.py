@@ -36,7 +36,7 @@ def cmd_backends(args: argparse.Namespace) -> None:
 
 
 def _backends_bench(args: argparse.Namespace) -> None:
-    from dr_bench.speed import run_benchmark
+    from dr_bench.perf.engines import run_benchmark
 
     if args.steps < 100 or args.repeats < 1:
         raise CLIError("--steps must be >= 100 and --repeats >= 1")
@@ -51,7 +51,7 @@ def _backends_bench(args: argparse.Namespace) -> None:
 
 
 def _backends_parity(args: argparse.Namespace) -> None:
-    from dr_bench.parity import compare_engines
+    from dr_bench.experiments.parity import compare_engines
 
     if args.parity_steps < 10:
         raise CLIError("--parity-steps must be >= 10")

@@ -51,7 +51,7 @@ def _add_budget(p: argparse.ArgumentParser, required: bool) -> None:
 
 
 def _add_executor(p: argparse.ArgumentParser) -> None:
-    from dr_bench.executors import EXECUTORS
+    from dr_bench.experiments.executors import EXECUTORS
 
     p.add_argument("--workers", type=int, default=2, help="runs at a time (local pool) or Ray CPUs (local Ray)")
     p.add_argument("--executor", default="local", choices=EXECUTORS,
@@ -70,7 +70,7 @@ def _add_calibration(p: argparse.ArgumentParser) -> None:
 
 
 def _calibration(args: argparse.Namespace) -> Any:
-    from dr_bench.benchmark import DEFAULT_CALIBRATION_SETTINGS, Calibration
+    from dr_bench.experiments.benchmark import DEFAULT_CALIBRATION_SETTINGS, Calibration
 
     settings = {**DEFAULT_CALIBRATION_SETTINGS, **parse_settings(args.calib_set, "--calib-set")}
     return Calibration(method=args.calib_method, mode=args.calib_mode, policy=args.calib_policy,
@@ -78,7 +78,7 @@ def _calibration(args: argparse.Namespace) -> Any:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from dr_bench.benchmark import CONFIGS
+    from dr_bench.experiments.benchmark import CONFIGS
 
     p = sub.add_parser("benchmark", help="configurations x engines x algorithms x seeds, evaluated on the target domain")
     p.add_argument("--configs", default=",".join(CONFIGS), help=f"comma-separated, of {', '.join(CONFIGS)}")
@@ -121,7 +121,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_quickstart)
 
     p = sub.add_parser("tune", help="the seed report's hyperparameter grids (staged) or an Optuna search")
-    p.add_argument("--algos", default="a2c", help="comma-separated; each gets its own grid (dr_bench.benchmark.TUNE_GRIDS)")
+    p.add_argument("--algos", default="a2c", help="comma-separated; each gets its own grid (dr_bench.experiments.benchmark.TUNE_GRIDS)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="search this instead of the built-in grids (repeatable; one stage; phi and eta allowed)")
     p.add_argument("--methods", default="", help="also search UDR's phi and/or DROID's eta: udr, droid, udr,droid")
@@ -150,7 +150,7 @@ def _echo(text: str) -> None:
 
 
 def _check_executor(args: argparse.Namespace) -> None:
-    from dr_bench.executors import ray_available
+    from dr_bench.experiments.executors import ray_available
 
     if args.workers < 1:
         raise CLIError(f"--workers must be a positive integer, got {args.workers}")
@@ -169,7 +169,7 @@ def _report_failures(failed: dict[str, str]) -> None:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> None:
-    from dr_bench.benchmark import Grid, bench_pool, run_benchmark
+    from dr_bench.experiments.benchmark import Grid, bench_pool, run_benchmark
 
     _check_executor(args)
     if args.bench_pool:
@@ -218,7 +218,7 @@ def _print_report(report: Any) -> None:
 
 
 def cmd_quickstart(args: argparse.Namespace) -> None:
-    from dr_bench.benchmark import CONFIGS, Grid, run_benchmark
+    from dr_bench.experiments.benchmark import CONFIGS, Grid, run_benchmark
 
     _check_executor(args)
     grid = Grid(configs=CONFIGS, backends=("mujoco", "pybullet"), algos=("ppo",), seeds=_seeds(args.seeds),
@@ -242,9 +242,9 @@ def _quickstart_diagnosis(out: Path) -> None:
     except ImportError:
         print("gap diagnosis: not available in this version (dr_bench.diagnosis.diagnose is missing)")
         return
-    from dr_bench.collection import collect
+    from dr_bench.rollout.collection import collect
     from dr_bench.io import atomic_write_json
-    from dr_bench.transitions import read_transitions, write_transitions
+    from dr_bench.rollout.transitions import read_transitions, write_transitions
 
     data = out / "diagnosis_real.npz"
     if data.is_file():
@@ -282,7 +282,7 @@ def _values(text: str, name: str) -> tuple[Any, ...]:
 
 
 def cmd_tune(args: argparse.Namespace) -> None:
-    from dr_bench.benchmark import TuneSpec, run_tune
+    from dr_bench.experiments.benchmark import TuneSpec, run_tune
 
     _check_executor(args)
     stages = None

@@ -77,7 +77,7 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
         raise CLIError(f"--policy {args.policy!r} is neither a model file nor random or smooth")
 
     from dr_bench.calibration import calibrate
-    from dr_bench.transitions import read_transitions
+    from dr_bench.rollout.transitions import read_transitions
 
     real = read_transitions(args.real)  # a file failing the checks: ValueError naming the problem
     result = calibrate(real, backend=args.backend, method=args.method, mode=args.mode, parameters=parameters,
@@ -101,7 +101,7 @@ def _bench(args: argparse.Namespace) -> None:
     if args.bench_threads is not None and args.bench_threads < 1:
         raise CLIError("--bench-threads must be >= 1")
     if args.real is not None:
-        from dr_bench.transitions import read_transitions
+        from dr_bench.rollout.transitions import read_transitions
 
         real = read_transitions(args.real)
         source = str(args.real)
@@ -128,7 +128,7 @@ def _bench(args: argparse.Namespace) -> None:
 def _bench_data(n: int):
     import numpy as np
 
-    from dr_bench.collection import collect
+    from dr_bench.rollout.collection import collect
 
     data = collect("mujoco", "target", "smooth", episodes=max(1, n // 15), seed=0)
     while len(data) < n:

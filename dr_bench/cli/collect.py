@@ -30,10 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_collect(args: argparse.Namespace) -> None:
-    from dr_bench.collection import BUILTIN_POLICIES, collect
-    from dr_bench.domain import resolve_domain
-    from dr_bench.effects import apply_effects, normalize_effects
-    from dr_bench.transitions import write_transitions
+    from dr_bench.rollout.collection import BUILTIN_POLICIES, collect
+    from dr_bench.domain.parameters import resolve_domain
+    from dr_bench.domain.effects import apply_effects, normalize_effects
+    from dr_bench.rollout.transitions import write_transitions
 
     out = Path(args.out)
     if out.suffix != ".npz":

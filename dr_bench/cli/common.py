@@ -57,7 +57,7 @@ def backend_options_arg(backend: str, pairs: Sequence[str]) -> dict[str, object]
 def domain_arg(text: str) -> str | dict[str, float]:
     """A preset name, or a JSON file of parameters (see :func:`dr_bench.domain.load_domain_file`)."""
     if text.endswith(".json"):
-        from dr_bench.domain import load_domain_file
+        from dr_bench.domain.parameters import load_domain_file
 
         try:
             return load_domain_file(text)

@@ -179,7 +179,7 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
 # ------------------------------------------------------------------------------------ commands
 def cmd_diagnose(args: argparse.Namespace) -> None:
     from dr_bench.diagnosis import candidate_names
-    from dr_bench.transitions import read_transitions
+    from dr_bench.rollout.transitions import read_transitions
 
     out = Path(args.out)
     _check_out(out, ".json", "--out")

@@ -14,7 +14,7 @@ Read a Rerun recording written by dr-bench (--rerun on train, evaluate, ...) wit
   dr-bench inspect A.rrd                       summary: recordings, roots, episodes, steps, returns, parameters
   dr-bench inspect A.rrd --compare B.rrd       how B's trajectories differ from A's (episodes paired by root
                                                and number; by number when each file has one root)
-  dr-bench inspect A.rrd --export out.npz      A's episodes as a transitions file (dr_bench.transitions),
+  dr-bench inspect A.rrd --export out.npz      A's episodes as a transitions file (dr_bench.rollout.transitions),
        [--root NAME]                           e.g. for diagnose; --root picks one root of several
 
 A missing, truncated or foreign file is refused with one line on stderr (exit status 2).

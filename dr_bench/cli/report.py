@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> None:
-    from dr_bench.reporting import load_runs, plot_curves, summarize, table_markdown, tidy_curves_csv
+    from dr_bench.experiments.tables import load_runs, plot_curves, summarize, table_markdown, tidy_curves_csv
 
     records = load_runs(args.runs)
     if not records:

@@ -11,14 +11,14 @@ from typing import Any
 
 import numpy as np
 
-from dr_bench.effects import EFFECTS
-from dr_bench.transitions import Transitions
+from dr_bench.domain.effects import EFFECTS
+from dr_bench.rollout.transitions import Transitions
 
 
 def collect_transitions(n: int, backend: str = "mujoco", domain: Any = "target", seed: int = 0,
                         backend_options: dict[str, Any] | None = None, policy: str = "smooth") -> Transitions:
     """About ``n`` transitions (whole episodes, at most ``n``) of the smooth random policy."""
-    from dr_bench.collection import collect
+    from dr_bench.rollout.collection import collect
 
     parts, total, k = [], 0, 0
     while total < n:
@@ -92,8 +92,8 @@ def run_bench(transitions: int = 10_000, backend: str = "mujoco", seed: int = 0)
 
 
 def _with_effects(n: int, backend: str, seed: int, effects: list[str]) -> Transitions:
-    from dr_bench.effects import apply_effects
-    from dr_bench.domain import TARGET
+    from dr_bench.domain.effects import apply_effects
+    from dr_bench.domain.parameters import TARGET
 
     return collect_transitions(n, backend, apply_effects(TARGET, effects), seed)
 

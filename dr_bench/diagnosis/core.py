@@ -34,10 +34,10 @@ from dr_bench.diagnosis.data import FRAME_SKIP, N_SIGNALS, Dataset, prepare, spl
 from dr_bench.diagnosis.fit import Fit, Fitter, moved, with_values
 from dr_bench.diagnosis.noise import lag_noise, propagated_noise, replay_floor
 from dr_bench.diagnosis.replay import PhaseDetector, Replayer
-from dr_bench.domain import DomainParameters, resolve_domain
-from dr_bench.effects import EFFECTS, get_effect
+from dr_bench.domain.parameters import DomainParameters, resolve_domain
+from dr_bench.domain.effects import EFFECTS, get_effect
 from dr_bench.envs.hopper import OBSERVATION_NAMES, VELOCITY_CLIP, state_to_observation
-from dr_bench.transitions import Transitions, read_transitions
+from dr_bench.rollout.transitions import Transitions, read_transitions
 
 PHASES = ("stance", "flight")
 JDIAG_RANGE = (0.2, 1.5)  # plausible mean one-step Jacobian diagonal (a noisy estimate is clipped to it)
@@ -677,7 +677,7 @@ def return_gap(real: Transitions, policy: str | os.PathLike[str], backend: str, 
 
     from dr_bench import HOPPER_ENV_ID
     from dr_bench.agents import load_agent
-    from dr_bench.evaluation import Evaluator
+    from dr_bench.rollout.evaluation import Evaluator
 
     episodes_returns = [float(real.rewards[a:b].sum()) for a, b in real.episode_bounds()]
     real_mean = float(np.mean(episodes_returns))

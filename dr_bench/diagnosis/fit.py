@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dr_bench.diagnosis.replay import Replayer
-from dr_bench.domain import DomainParameters
-from dr_bench.effects import EFFECTS, Effect
+from dr_bench.domain.parameters import DomainParameters
+from dr_bench.domain.effects import EFFECTS, Effect
 
 LOG_EFFECTS = {"torso_mass", "thigh_mass", "leg_mass", "foot_mass", "actuator_gain", "ground_friction"}
 GRID_FACTORS = (0.6, 1.0, 1.6)  # log effects: nominal times these

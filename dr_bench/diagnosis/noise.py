@@ -34,7 +34,7 @@ import numpy as np
 
 from dr_bench.diagnosis.data import Dataset
 from dr_bench.diagnosis.replay import Replayer
-from dr_bench.domain import DomainParameters
+from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import state_to_observation
 
 #: the regression needs this many rows per feature before it uses the full feature set

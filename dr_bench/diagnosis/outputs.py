@@ -76,7 +76,7 @@ def record_rerun(path: str | Path, keep: dict[str, Any], report: dict[str, Any],
     simulator's open-loop replay of its actions from the episode's first state, before and after the
     chosen effect (``sim_before``, ``sim_after``). Returns the number of episodes logged."""
     from dr_bench.diagnosis.fit import with_values
-    from dr_bench.effects import EFFECTS
+    from dr_bench.domain.effects import EFFECTS
     from dr_bench.recording import EpisodeLog, RerunRecorder
 
     data, replayer, domain = keep["data"], keep["replayer"], keep["domain"]

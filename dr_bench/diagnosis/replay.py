@@ -13,7 +13,7 @@ import numpy as np
 
 from backends.base import PhysicsBackend, make_backend
 from dr_bench.diagnosis.data import FRAME_SKIP, Dataset
-from dr_bench.domain import DomainParameters
+from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import state_to_observation
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from dr_bench.effects import EFFECTS
+from dr_bench.domain.effects import EFFECTS
 from dr_bench.envs.hopper import OBSERVATION_NAMES
 
 _NUMBER = {"type": "number"}

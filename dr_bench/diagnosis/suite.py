@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from dr_bench.domain import TARGET
-from dr_bench.effects import EFFECTS
+from dr_bench.domain.parameters import TARGET
+from dr_bench.domain.effects import EFFECTS
 from dr_bench.envs.hopper import state_to_observation
 from dr_bench.io import atomic_write_json, atomic_write_text
-from dr_bench.transitions import Transitions
+from dr_bench.rollout.transitions import Transitions
 
 #: sensor noise levels: std of the noise on every recorded state signal, as a fraction of its spread
 NOISE_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.05)
@@ -150,7 +150,7 @@ def observation_only(real: Transitions) -> Transitions:
 
 
 def case_data(spec: CaseSpec) -> Transitions:
-    from dr_bench.collection import collect
+    from dr_bench.rollout.collection import collect
 
     real = collect(spec.backend, "target", "smooth", episodes=SHORT_EPISODES if spec.short else EPISODES,
                    seed=spec.seed % 100_000, effects=spec.effects or None, backend_options=spec.backend_options)

@@ -19,8 +19,8 @@ import numpy as np
 from gymnasium import spaces
 
 from backends.base import HOPPER_ASSET, PhysicsBackend, make_backend
-from dr_bench.domain import DomainParameters, resolve_domain
-from dr_bench.effects import apply_effects
+from dr_bench.domain.parameters import DomainParameters, resolve_domain
+from dr_bench.domain.effects import apply_effects
 
 #: Names of the 11 observation entries, in order (qpos[1:], then clipped qvel).
 OBSERVATION_NAMES: tuple[str, ...] = (
@@ -77,7 +77,7 @@ class HopperEnv(gym.Env):
     """One-legged planar hopper: reward healthy + forward - control cost, as Gymnasium's Hopper-v5.
 
     Every setting is a constructor keyword; ``backend_options`` go to the engine (for PyBullet, e.g.
-    ``{"emulate_armature": False}``); ``effects`` (see :mod:`dr_bench.effects`) are applied on top of
+    ``{"emulate_armature": False}``); ``effects`` (see :mod:`dr_bench.domain.effects`) are applied on top of
     ``domain``.
     """
 

@@ -20,7 +20,7 @@ Autoreset (``autoreset_mode``, Gymnasium's :class:`~gymnasium.vector.AutoresetMo
 
 ``domain_sampler`` (optional) is called before every reset of every sub-env (autoresets included) and
 returns the domain that episode runs in: per-env domain randomization, as brax's
-``DomainRandomizationVmapWrapper`` (see :class:`dr_bench.randomization.DomainSampler`).
+``DomainRandomizationVmapWrapper`` (see :class:`dr_bench.domain.randomization.DomainSampler`).
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from backends.base import HOPPER_ASSET, RobotBatch, make_batch
-from dr_bench.domain import DomainParameters, resolve_domain
-from dr_bench.effects import apply_effects
+from dr_bench.domain.parameters import DomainParameters, resolve_domain
+from dr_bench.domain.effects import apply_effects
 from dr_bench.envs.hopper import INIT_QPOS, VELOCITY_CLIP, HopperTask
 
 DomainArg = str | Mapping[str, float] | DomainParameters
@@ -68,7 +68,7 @@ class HopperVectorEnv(VectorEnv):
     num_envs                number of sub-envs (>= 1)
     backend                 engine name ("mujoco", "pybullet")
     domain                  every sub-env's first domain: preset, mapping or DomainParameters
-    effects                 effects added on top of ``domain`` (:mod:`dr_bench.effects`)
+    effects                 effects added on top of ``domain`` (:mod:`dr_bench.domain.effects`)
     backend_options         the engine's own settings
     threads                 cores the engine may use (None: one); MuJoCo threads, PyBullet processes
     max_episode_steps       truncation (the registered env's 1,000)

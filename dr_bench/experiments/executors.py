@@ -6,7 +6,7 @@ the same seeds give the same results on either executor. A task is named by ``"m
 and its arguments must be picklable; it runs in the worker as ``function(*args)``.
 
     with make_executor("local", workers=2) as ex:
-        ex.submit("a", "dr_bench.benchmark:execute_run", payload)
+        ex.submit("a", "dr_bench.experiments.benchmark:execute_run", payload)
         for key, outcome in ex.results():     # as each task finishes; submitting more meanwhile is fine
             print(key, outcome.ok, outcome.value if outcome.ok else outcome.error)
 
@@ -130,7 +130,7 @@ class InlineExecutor(Executor):
 
 
 #: imported once by the fork server, so that a task's process starts with them loaded (saves seconds per run)
-PRELOAD = ("dr_bench.training", "dr_bench.benchmark", "dr_bench.evaluation")
+PRELOAD = ("dr_bench.training", "dr_bench.experiments.benchmark", "dr_bench.rollout.evaluation")
 
 
 def _context() -> multiprocessing.context.BaseContext:

@@ -4,7 +4,7 @@ Configurations (every run is evaluated on the *target* domain of its engine):
 
 ``lower``  train in the source domain (the simulator as it is)
 ``upper``  train in the target domain (as if training on the real robot)
-``udr``    train in the source domain with uniform domain randomization (:func:`dr_bench.randomization.udr`)
+``udr``    train in the source domain with uniform domain randomization (:func:`dr_bench.domain.randomization.udr`)
 ``droid``  train in the source domain with the masses that DROID identified from data collected in that
            engine's target domain (:func:`dr_bench.calibration.calibrate`), optionally with UDR around them
 
@@ -19,7 +19,7 @@ One results folder holds everything; re-running the same grid runs only what is 
     curves_<algo>.png         one panel per engine, one line per configuration, band = min-max over seeds
 
 A run is complete when its folder has ``metrics.json`` (written last by training) and ``cross.json``.
-Runs execute on :mod:`dr_bench.executors` (local process pool or Ray); a run that fails is recorded with
+Runs execute on :mod:`dr_bench.experiments.executors` (local process pool or Ray); a run that fails is recorded with
 its error and does not stop the others.
 
 ``tune`` (the seed report's hyperparameter grids, or an Optuna search) and ``bench_pool`` (the local
@@ -187,7 +187,7 @@ class Grid:
         _positive_int("--eval-episodes", self.eval_episodes)
         _positive_int("cross_episodes", self.cross_episodes, allow_none=True)
         _positive_int("--final-episodes", self.final_episodes, allow_none=True)
-        from dr_bench.randomization import udr
+        from dr_bench.domain.randomization import udr
 
         udr(self.phi)  # validates phi in (0, 1)
         unknown = sorted(set(self.algo_config) - set(_algos()))
@@ -214,7 +214,7 @@ class Grid:
                 "seeds": list(self.seeds), **self.settings()}
 
     def run_spec(self, key: RunKey, droid_domain: Mapping[str, Any] | None = None) -> Any:
-        from dr_bench.randomization import udr
+        from dr_bench.domain.randomization import udr
         from dr_bench.training import RunSpec
 
         randomizer = None
@@ -275,8 +275,8 @@ def _jsonable(value: Any) -> Any:
 def execute_calibration(payload: Mapping[str, Any]) -> dict[str, Any]:
     """Collect "real" data in the target domain of one engine, calibrate the masses, write the cache file."""
     from dr_bench.calibration import calibrate
-    from dr_bench.collection import collect
-    from dr_bench.transitions import write_transitions
+    from dr_bench.rollout.collection import collect
+    from dr_bench.rollout.transitions import write_transitions
 
     backend, path = payload["backend"], Path(payload["path"])
     c = payload["calibration"]
@@ -328,7 +328,7 @@ def calibration_of(grid: Grid, config: str) -> Calibration:
 def read_domain_file(path: str | Path) -> dict[str, Any]:
     """DROID's domain from a JSON file (``dr-bench calibrate``'s output or a mapping of parameters);
     a mapping without a preset is taken on top of the source domain."""
-    from dr_bench.domain import load_domain_file
+    from dr_bench.domain.parameters import load_domain_file
 
     domain = load_domain_file(path)
     return domain if "preset" in domain else {"preset": "source", **domain}
@@ -370,7 +370,7 @@ def run_benchmark(
     """
     from tqdm import tqdm
 
-    from dr_bench.executors import make_executor
+    from dr_bench.experiments.executors import make_executor
 
     out = Path(out)
     started = time.perf_counter()
@@ -438,13 +438,13 @@ def run_benchmark(
                 if key.config in DROID_MODES and droid_domain(key) is None:
                     which = (key.backend, key.config)
                     if which not in waiting:
-                        ex.submit(("calibration", *which), "dr_bench.benchmark:execute_calibration",
+                        ex.submit(("calibration", *which), "dr_bench.experiments.benchmark:execute_calibration",
                                   {"backend": key.backend,
                                    "path": str(calibration_path(out, key.backend, key.config).resolve()),
                                    "calibration": asdict(calibration_of(grid, key.config))})
                     waiting.setdefault(which, []).append(key)
                 else:
-                    ex.submit(key, "dr_bench.benchmark:execute_run", payload(key, droid_domain(key)))
+                    ex.submit(key, "dr_bench.experiments.benchmark:execute_run", payload(key, droid_domain(key)))
             for task, outcome in ex.results():
                 if isinstance(task, tuple):  # a calibration
                     which = task[1:]
@@ -452,7 +452,7 @@ def run_benchmark(
                     if outcome.ok:
                         write(f"DROID ({label}): {_format_domain(outcome.value['domain'])}")
                         for key in waiting.pop(which, []):
-                            ex.submit(key, "dr_bench.benchmark:execute_run", payload(key, outcome.value["domain"]))
+                            ex.submit(key, "dr_bench.experiments.benchmark:execute_run", payload(key, outcome.value["domain"]))
                     else:
                         report.failed[f"calibration_{which[1]}_{which[0]}"] = outcome.error
                         write(f"calibration ({label}) failed: {outcome.error}")
@@ -493,7 +493,7 @@ def _format_domain(domain: Mapping[str, Any]) -> str:
 
 # ------------------------------------------------------------------------------------ reports
 def _records(out: Path, grid: Grid) -> list[tuple[RunKey, Any, dict[str, Any]]]:
-    from dr_bench.reporting import RunRecord
+    from dr_bench.experiments.tables import RunRecord
     from dr_bench.training import read_curve
 
     records = []
@@ -509,7 +509,7 @@ def _records(out: Path, grid: Grid) -> list[tuple[RunKey, Any, dict[str, Any]]]:
 
 
 def _summary_rows(out: Path, grid: Grid) -> list[dict[str, Any]]:
-    from dr_bench.reporting import interval
+    from dr_bench.experiments.tables import interval
 
     records = _records(out, grid)
     rows = []
@@ -569,7 +569,7 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]], grid: Grid) -> str:
 
 def write_reports(out: Path, grid: Grid) -> dict[str, Path]:
     """curves.csv, summary.csv, summary.md and one curves_<algo>.png from the grid's complete runs."""
-    from dr_bench.reporting import plot_curves
+    from dr_bench.experiments.tables import plot_curves
 
     records = _records(out, grid)
     files: dict[str, Path] = {}
@@ -625,7 +625,7 @@ def bench_pool(runs: int = 4, timesteps: int = 4000, algo: str = "ppo", workers:
     ``cpu_inflation`` (a run's CPU seconds in the pool over those alone) says how much slower each core
     got while both were busy; ``inflation / workers`` is the best ratio the pool could reach.
     """
-    from dr_bench.executors import LocalExecutor
+    from dr_bench.experiments.executors import LocalExecutor
     from dr_bench.training import RunSpec
 
     _positive_int("--bench-runs", runs)
@@ -648,7 +648,7 @@ def bench_pool(runs: int = 4, timesteps: int = 4000, algo: str = "ppo", workers:
                 t0 = time.perf_counter()
                 with LocalExecutor(n) as ex:
                     for i in range(runs):
-                        ex.submit(i, "dr_bench.benchmark:timed_execute_run",
+                        ex.submit(i, "dr_bench.experiments.benchmark:timed_execute_run",
                                   {"spec": spec.as_dict(), "folder": str(scratch / f"{round_index}_{mode}_{i}"),
                                    "cross_backends": [], "cross_episodes": 1})
                     outcomes = [o for _, o in ex.results()]
@@ -745,8 +745,8 @@ class TuneSpec:
         _budget_check(self.timesteps, self.episodes)
         _positive_int("--eval-every", self.eval_every)
         _positive_int("--eval-episodes", self.eval_episodes)
-        from dr_bench.domain import resolve_domain
-        from dr_bench.randomization import udr
+        from dr_bench.domain.parameters import resolve_domain
+        from dr_bench.domain.randomization import udr
 
         resolve_domain(self.train_domain)
         if self.eval_domain is not None:
@@ -820,7 +820,7 @@ def _algo_config(algo: str, setting: Mapping[str, Any], base: Mapping[str, Any] 
 def _trial_spec(tune: TuneSpec, algo: str, setting: Mapping[str, Any], seed: int,
                 droid_domain: Mapping[str, Any] | None) -> Any:
     from dr_bench.agents import agent_class
-    from dr_bench.randomization import udr
+    from dr_bench.domain.randomization import udr
     from dr_bench.training import RunSpec
 
     config = _algo_config(algo, setting, tune.algo_config.get(algo))
@@ -871,7 +871,7 @@ class _TuneRunner:
                 continue
             c = asdict(self.tune.calibration)
             c["settings"] = {**c["settings"], "lr": float(eta)}
-            self.ex.submit(eta, "dr_bench.benchmark:execute_calibration",
+            self.ex.submit(eta, "dr_bench.experiments.benchmark:execute_calibration",
                            {"backend": self.tune.backend, "path": str(path.resolve()), "calibration": c})
         for eta, outcome in self.ex.results():
             if outcome.ok:
@@ -883,7 +883,7 @@ class _TuneRunner:
 
     def evaluate(self, algo: str, stage: int, settings: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         """Train every setting on every seed; rows with the score (mean final eval over seeds)."""
-        from dr_bench.reporting import interval
+        from dr_bench.experiments.tables import interval
 
         domains = self.calibrate([s["eta"] for s in settings if "eta" in s])
         scores: dict[int, dict[int, float]] = {i: {} for i in range(len(settings))}
@@ -900,7 +900,7 @@ class _TuneRunner:
                     if metrics.get("spec") == spec.as_dict():
                         scores[i][seed] = float(metrics["final_eval_mean"])
                         continue
-                self.ex.submit((i, seed), "dr_bench.benchmark:execute_run",
+                self.ex.submit((i, seed), "dr_bench.experiments.benchmark:execute_run",
                                {"spec": spec.as_dict(), "folder": str(folder.resolve()), "cross_backends": [],
                                 "cross_episodes": 1, "threads": self.threads})
                 self.bar.total = (self.bar.total or 0) + 1
@@ -943,7 +943,7 @@ def run_tune(
     """
     from tqdm import tqdm
 
-    from dr_bench.executors import make_executor
+    from dr_bench.experiments.executors import make_executor
 
     out = Path(out)
     settings = tune.settings()

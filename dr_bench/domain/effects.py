@@ -17,7 +17,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, Union
 
-from dr_bench.domain import MAX_ACTION_DELAY, DomainParameters
+from dr_bench.domain.parameters import MAX_ACTION_DELAY, DomainParameters
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ import numpy as np
 
 import dr_bench  # noqa: F401  (registers the env)
 from dr_bench import HOPPER_ENV_ID
-from dr_bench.domain import DomainParameters
+from dr_bench.domain.parameters import DomainParameters
 
 if TYPE_CHECKING:
     from dr_bench.recording import EpisodeLog

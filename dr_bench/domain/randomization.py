@@ -3,7 +3,7 @@
 A randomizer (as in SimuRLacra's ``DomainRandomizer``) draws a whole :class:`DomainParameters` from a
 seeded generator: the parameters it does not randomize keep the values of its ``base`` domain.
 
-    from dr_bench.randomization import UniformRandomizer, udr
+    from dr_bench.domain.randomization import UniformRandomizer, udr
     r = udr(phi=0.5)                                   # the seed report's UDR around the source domain
     r = UniformRandomizer({"joint_damping": 0.3, "foot_mass": 0.2}, base="target")
     params = r.draw(np.random.default_rng(0))          # a DomainParameters
@@ -30,7 +30,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from dr_bench.domain import DomainParameters, resolve_domain
+from dr_bench.domain.parameters import DomainParameters, resolve_domain
 
 #: the seed report's UDR: these masses are randomized, the torso is not
 UDR_PARAMETERS = ("thigh_mass", "leg_mass", "foot_mass")

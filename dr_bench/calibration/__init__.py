@@ -61,9 +61,9 @@ from typing import Any
 import numpy as np
 
 from backends.base import PhysicsBackend, backend_class, backend_settings, make_backend
-from dr_bench.domain import MASS_PARAMETERS, DomainParameters, resolve_domain
+from dr_bench.domain.parameters import MASS_PARAMETERS, DomainParameters, resolve_domain
 from dr_bench.envs.hopper import observation_to_state, state_to_observation
-from dr_bench.transitions import Transitions
+from dr_bench.rollout.transitions import Transitions
 
 METHODS = ("droid", "cmaes")
 MODES = ("replay", "rollout")
@@ -338,7 +338,7 @@ class RolloutObjective(_Objective):
         self.sim = _make_sim(backend, settings, backend_options or {}) if lockstep else None
 
     def _actors(self) -> list[Any]:
-        from dr_bench.collection import _RandomPolicy
+        from dr_bench.rollout.collection import _RandomPolicy
 
         return [_RandomPolicy(self.policy, np.random.default_rng([self.seed, k])) for k in range(self.episodes)]
 
@@ -535,7 +535,7 @@ def calibrate(
     from backends.base import backend_class
 
     if not isinstance(real, Transitions):
-        raise ValueError(f"real must be Transitions (see dr_bench.transitions.read_transitions), got {type(real).__name__}")
+        raise ValueError(f"real must be Transitions (see dr_bench.rollout.transitions.read_transitions), got {type(real).__name__}")
     backend_class(backend)  # unknown engine: a ValueError listing the valid ones
     if method not in METHODS:
         raise ValueError(f"unknown calibration method {method!r}; methods: {', '.join(METHODS)}")
@@ -599,7 +599,7 @@ def replay_speed(real: Transitions, backend: str = "mujoco", candidates: int = 9
     Each round evaluates ``candidates`` parameter sets (one DROID iteration with central differences on
     four parameters has 9) on every real transition, batched and looped, interleaved; medians.
     """
-    from dr_bench.domain import SOURCE
+    from dr_bench.domain.parameters import SOURCE
 
     probes = [SOURCE.replace(torso_mass=SOURCE.torso_mass + 0.01 * i) for i in range(candidates)]
     rates: dict[str, list[float]] = {"batched": [], "loop": []}

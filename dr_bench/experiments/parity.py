@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from dr_bench.domain import DomainParameters, resolve_domain
+from dr_bench.domain.parameters import DomainParameters, resolve_domain
 from dr_bench.envs.hopper import HopperEnv
 
 #: The engines compared: label -> (backend name, backend options). The first is the reference.

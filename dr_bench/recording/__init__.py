@@ -711,11 +711,11 @@ def _observations(ep: RecordedEpisode) -> np.ndarray:
 
 
 def export_transitions(path: str | Path, out_npz: str | Path, root: str | None = None) -> dict[str, Any]:
-    """Write the recording's episodes (of one root) as a transitions file (see :mod:`dr_bench.transitions`).
+    """Write the recording's episodes (of one root) as a transitions file (see :mod:`dr_bench.rollout.transitions`).
 
     An episode that neither terminated nor was truncated is closed with ``timeouts`` (the data end
     there). Empty episodes are skipped. Returns the file's meta."""
-    from dr_bench.transitions import write_transitions
+    from dr_bench.rollout.transitions import write_transitions
 
     episodes = read_recording(path)
     roots = sorted({e.root for e in episodes})

@@ -17,9 +17,9 @@ import numpy as np
 from tqdm import tqdm
 
 from dr_bench import HOPPER_ENV_ID
-from dr_bench.effects import EffectsArg, apply_effects, normalize_effects
-from dr_bench.domain import resolve_domain
-from dr_bench.transitions import Transitions, validate
+from dr_bench.domain.effects import EffectsArg, apply_effects, normalize_effects
+from dr_bench.domain.parameters import resolve_domain
+from dr_bench.rollout.transitions import Transitions, validate
 
 Policy = Callable[[np.ndarray], np.ndarray]
 BUILTIN_POLICIES = ("random", "smooth")

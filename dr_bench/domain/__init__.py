@@ -1,0 +1,18 @@
+"""Domains of the Hopper: the named physical parameters (:mod:`~dr_bench.domain.parameters`), the
+unmodelled effects built on them (:mod:`~dr_bench.domain.effects`) and domain randomization
+(:mod:`~dr_bench.domain.randomization`)."""
+
+from dr_bench.domain.parameters import (
+    MASS_PARAMETERS,
+    MAX_ACTION_DELAY,
+    NOMINAL_GEAR,
+    PRESETS,
+    SOURCE,
+    TARGET,
+    DomainParameters,
+    load_domain_file,
+    resolve_domain,
+)
+
+__all__ = ["MASS_PARAMETERS", "MAX_ACTION_DELAY", "NOMINAL_GEAR", "PRESETS", "SOURCE", "TARGET", "DomainParameters",
+           "load_domain_file", "resolve_domain"]
