@@ -186,6 +186,13 @@ class Agent(abc.ABC):
 
     algo: ClassVar[str]
     config_class: ClassVar[type]
+    #: algorithm name -> class, filled as each algorithm's module defines its class (load() finds it here)
+    registry: ClassVar[dict[str, type[Agent]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "algo" in cls.__dict__:
+            Agent.registry[cls.algo] = cls
     #: whether the agent trains in a Gymnasium vector env (many envs per policy call)
     vector_env: ClassVar[bool] = False
 
@@ -401,12 +408,10 @@ class Agent(abc.ABC):
                 raise ValueError(
                     f"cannot load model: '{path}' has format version {meta.get('version')!r}, expected {FORMAT_VERSION}"
                 )
-            from dr_bench.agents import AGENTS  # late import: the registry imports this module
-
             algo = meta.get("algo")
-            if algo not in AGENTS:
+            if algo not in Agent.registry:
                 raise ValueError(f"cannot load model: '{path}' is corrupt (unknown algorithm {algo!r})")
-            klass: type[Agent] = AGENTS[algo]
+            klass: type[Agent] = Agent.registry[algo]
             if not issubclass(klass, cls):
                 raise ValueError(f"cannot load model: '{path}' holds a {algo} model, not {cls.algo}")
             try:

@@ -11,6 +11,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from dr_bench import __version__
 from dr_bench.cli.common import CLIError
 
 COMMAND_MODULES = (
@@ -23,11 +24,16 @@ COMMAND_MODULES = (
     "dr_bench.cli.report",
     "dr_bench.cli.inspect",
     "dr_bench.cli.diagnose",
+    "dr_bench.cli.perf",
 )
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports a usage error as one line."""
+    """argparse that reports a usage error as one line and shows every default in ``--help``."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
 
     def error(self, message: str) -> None:  # type: ignore[override]
         print(f"dr-bench: error: {message}", file=sys.stderr)
@@ -36,6 +42,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="dr-bench", description="Study the sim-to-real gap of a Hopper on MuJoCo and PyBullet.")
+    parser.add_argument("--version", action="version", version=f"dr-bench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
@@ -53,6 +60,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("dr-bench: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (dr-bench ... | head): nothing more to say
+        sys.stderr.close()
+        return 0
     return 0
 
 

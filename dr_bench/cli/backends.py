@@ -5,16 +5,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dr_bench.cli.common import RESULTS_DIR, CLIError, report_ratios_and_write
+from backends.base import BACKENDS, backend_class
+from dr_bench.cli.common import RESULTS_DIR, CLIError
+from dr_bench.cli.perf import add_engine_arguments, cmd_engines
+from dr_bench.experiments.parity import compare_engines
 from dr_bench.io import atomic_write_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("backends", help="list the physics engines; benchmark them; measure their parity")
-    p.add_argument("--bench", action="store_true", help="measure env and engine step rates, write results/backends.json")
-    p.add_argument("--steps", type=int, default=5000, help="env steps per candidate and round (bench)")
-    p.add_argument("--repeats", type=int, default=3, help="interleaved rounds (bench)")
-    p.add_argument("--out", help="bench output JSON (default results/backends.json)")
+    p = sub.add_parser("backends", help="list the physics engines; measure their parity")
+    p.add_argument("--bench", action="store_true", help="deprecated: dr-bench perf engines")
+    add_engine_arguments(p)
     p.add_argument("--parity", action="store_true", help="drive both engines with the same actions, write results/parity.json")
     p.add_argument("--parity-steps", type=int, default=100, help="env steps per action sequence (parity)")
     p.add_argument("--parity-out", help="parity output JSON (default results/parity.json)")
@@ -22,37 +23,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_backends(args: argparse.Namespace) -> None:
-    from backends.base import BACKENDS, backend_class
-
     if not (args.bench or args.parity):
         for name in sorted(BACKENDS):
             cls = backend_class(name)
             print(f"{name:10s} {cls.version():10s} {BACKENDS[name]}")
         return
     if args.bench:
-        _backends_bench(args)
+        cmd_engines(args, old="dr-bench backends --bench")
     if args.parity:
         _backends_parity(args)
 
 
-def _backends_bench(args: argparse.Namespace) -> None:
-    from dr_bench.perf.engines import run_benchmark
-
-    if args.steps < 100 or args.repeats < 1:
-        raise CLIError("--steps must be >= 100 and --repeats >= 1")
-    result = run_benchmark(env_steps=args.steps, repeats=args.repeats)
-    print(f"{'env':28s} {'env steps/s':>12s}")
-    for label, rate in result["env_steps_per_s"].items():
-        print(f"{label:28s} {rate:12,.0f}")
-    print(f"{'engine (physics steps)':28s} {'steps/s':>12s}")
-    for label, rate in result["physics_steps_per_s"].items():
-        print(f"{label:28s} {rate:12,.0f}")
-    report_ratios_and_write(result, RESULTS_DIR / "backends.json", args.out)
-
-
 def _backends_parity(args: argparse.Namespace) -> None:
-    from dr_bench.experiments.parity import compare_engines
-
     if args.parity_steps < 10:
         raise CLIError("--parity-steps must be >= 10")
     report = compare_engines(steps=args.parity_steps).as_dict()

@@ -6,6 +6,14 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
+import yaml
+
+from backends.base import backend_settings
+from dr_bench.agents import AGENTS, agent_class
+from dr_bench.agents.ppo import PRESETS
+from dr_bench.domain.parameters import load_domain_file
+from dr_bench.io import atomic_write_json
+
 RESULTS_DIR = Path("results")
 
 
@@ -16,8 +24,6 @@ class CLIError(Exception):
 def parse_value(text: str) -> object:
     """A command-line value: an int, a float (``3e-4`` too, which YAML 1.1 reads as a string), else a
     YAML scalar (true/false, null, strings)."""
-    import yaml
-
     for number in (int, float):
         try:
             return number(text)
@@ -44,8 +50,6 @@ def add_backend_option(parser: argparse.ArgumentParser) -> None:
 
 def backend_options_arg(backend: str, pairs: Sequence[str]) -> dict[str, object]:
     """``--backend-option`` pairs, checked against the engine's own settings (its constructor keywords)."""
-    from backends.base import backend_settings
-
     options = parse_settings(pairs, "--backend-option")
     valid = backend_settings(backend)
     unknown = sorted(set(options) - set(valid))
@@ -57,8 +61,6 @@ def backend_options_arg(backend: str, pairs: Sequence[str]) -> dict[str, object]
 def domain_arg(text: str) -> str | dict[str, float]:
     """A preset name, or a JSON file of parameters (see :func:`dr_bench.domain.load_domain_file`)."""
     if text.endswith(".json"):
-        from dr_bench.domain.parameters import load_domain_file
-
         try:
             return load_domain_file(text)
         except ValueError as exc:
@@ -68,8 +70,6 @@ def domain_arg(text: str) -> str | dict[str, float]:
 
 def report_ratios_and_write(result: dict, default_out: Path, out: str | None) -> None:
     """Print a speed benchmark's ratios against their targets and write its JSON (atomically)."""
-    from dr_bench.io import atomic_write_json
-
     for label, ratio in result["ratios"].items():
         target = result["targets"].get(label)
         verdict = "" if target is None else f"  (target >= {target}: {'met' if ratio >= target else 'NOT met'})"
@@ -93,9 +93,6 @@ def add_many_env_arguments(parser: argparse.ArgumentParser) -> None:
 
 def many_env_config(algo: str, config: dict[str, object], n_envs: int | None, preset: str | None) -> dict[str, object]:
     """The algorithm's hyperparameter overrides with --n-envs and --preset applied (checked)."""
-    from dr_bench.agents import agent_class
-    from dr_bench.agents.ppo import PRESETS
-
     klass = agent_class(algo)
     if n_envs is not None and (n_envs < 1):
         raise CLIError(f"--n-envs must be >= 1, got {n_envs}")
@@ -104,7 +101,7 @@ def many_env_config(algo: str, config: dict[str, object], n_envs: int | None, pr
     if preset is not None and preset not in PRESETS:
         raise CLIError(f"unknown --preset {preset!r}; valid: {', '.join(PRESETS)}")
     if n_envs is not None and n_envs > 1 and not klass.vector_env:
-        valid = ", ".join(name for name in sorted(("a2c", "ppo", "reinforce")) if agent_class(name).vector_env)
+        valid = ", ".join(name for name, klass in AGENTS.items() if klass.vector_env)
         raise CLIError(f"--n-envs {n_envs} needs an algorithm that trains in many envs at once: {valid} "
                        f"({algo} trains in one)")
     config = dict(config)

@@ -1,0 +1,98 @@
+"""``dr-bench perf WHAT``: every speed and memory measurement of the kit, each timed in interleaved rounds
+with medians (:mod:`dr_bench.perf.timer`); each writes its JSON under results/ and prints its ratios."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from dr_bench.cli.common import RESULTS_DIR, CLIError, report_ratios_and_write, threads_arg
+from dr_bench.perf.agents import run_agent_benchmark
+from dr_bench.perf.engines import run_engine_benchmark
+from dr_bench.perf.vector import run_vector_benchmark
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("perf", help="speed and memory measurements, side by side in interleaved rounds")
+    what = p.add_subparsers(dest="what", required=True, parser_class=type(p))
+
+    q = what.add_parser("engines", help="env and engine step rates (the kit on each engine, Gymnasium's Hopper-v5)")
+    add_engine_arguments(q)
+    q.set_defaults(func=cmd_engines)
+
+    q = what.add_parser("agents", help="training steps/s of the one-env agents against plain SB3")
+    add_agent_arguments(q)
+    q.set_defaults(func=cmd_agents)
+
+    q = what.add_parser("vector", help="vector env steps/s against Gymnasium's and SB3's vector envs; many-env PPO")
+    q.add_argument("--n-envs", default="16,64", help="comma-separated env counts")
+    q.add_argument("--env-steps", type=int, default=20_000, help="env steps per env candidate and round")
+    q.add_argument("--ppo-timesteps", type=int, default=40_960, help="training steps of the many-env PPOs per round")
+    q.add_argument("--zoo-timesteps", type=int, default=10_240, help="training steps of the one-env zoo preset per round")
+    q.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
+    q.add_argument("--threads", type=int, help="cores of the kit's vector env and PPO (default: all)")
+    q.add_argument("--no-processes", action="store_true", help="leave out the one-process-per-env candidates")
+    q.add_argument("--out", default=str(RESULTS_DIR / "vector_speed.json"), help="output JSON")
+    q.set_defaults(func=cmd_vector)
+
+
+def add_engine_arguments(parser: argparse.ArgumentParser, out: str = "--out") -> None:
+    parser.add_argument("--steps", type=int, default=5000, help="env steps per candidate and round")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
+    parser.add_argument(out, dest="out", default=str(RESULTS_DIR / "backends.json"), help="output JSON")
+
+
+def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--timesteps", type=int, default=4096, help="training steps per candidate and round")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
+    parser.add_argument("--out", default=str(RESULTS_DIR / "agents_speed.json"), help="output JSON")
+
+
+def deprecated(old: str, new: str) -> None:
+    print(f"dr-bench: note: '{old}' is now '{new}'; the old form will go away", file=sys.stderr)
+
+
+def _table(title: str, rates: dict[str, float], width: int = 40) -> None:
+    print(f"{'candidate':{width}s} {title:>14s}")
+    for label, rate in rates.items():
+        print(f"{label:{width}s} {rate:14,.0f}")
+
+
+def cmd_engines(args: argparse.Namespace, old: str | None = None) -> None:
+    """``old``: the deprecated form the user typed, noted once the arguments are known to be good."""
+    if args.steps < 100 or args.repeats < 1:
+        raise CLIError("--steps must be >= 100 and --repeats >= 1")
+    if old:
+        deprecated(old, "dr-bench perf engines")
+    result = run_engine_benchmark(env_steps=args.steps, repeats=args.repeats)
+    _table("env steps/s", result["env_steps_per_s"])
+    _table("physics steps/s", result["physics_steps_per_s"])
+    report_ratios_and_write(result, RESULTS_DIR / "backends.json", args.out)
+
+
+def cmd_agents(args: argparse.Namespace, old: str | None = None) -> None:
+    if args.timesteps < 512 or args.repeats < 1:
+        raise CLIError(f"--timesteps must be >= 512 (one PPO rollout) and --repeats >= 1, got {args.timesteps}, "
+                       f"{args.repeats}")
+    if old:
+        deprecated(old, "dr-bench perf agents")
+    result = run_agent_benchmark(timesteps=args.timesteps, repeats=args.repeats)
+    print(f"{'candidate':32s} {'steps/CPU s':>12s} {'steps/wall s':>13s}")
+    for label, rate in result["train_steps_per_cpu_s"].items():
+        print(f"{label:32s} {rate:12,.0f} {result['train_steps_per_wall_s'][label]:13,.0f}")
+    report_ratios_and_write(result, RESULTS_DIR / "agents_speed.json", args.out)
+
+
+def cmd_vector(args: argparse.Namespace) -> None:
+    try:
+        ns = tuple(int(v) for v in args.n_envs.split(","))
+    except ValueError:
+        raise CLIError(f"--n-envs takes comma-separated integers, got {args.n_envs!r}") from None
+    counts = (args.env_steps, args.ppo_timesteps, args.zoo_timesteps, args.repeats)
+    if any(n < 1 for n in ns) or any(c < 1 for c in counts):
+        raise CLIError("--n-envs, --env-steps, --ppo-timesteps, --zoo-timesteps and --repeats must be >= 1")
+    result = run_vector_benchmark(ns, args.env_steps, args.ppo_timesteps, args.zoo_timesteps, args.repeats,
+                                  threads_arg(args.threads), with_processes=not args.no_processes)
+    _table("env steps/s", result["env_steps_per_s"])
+    _table("train steps/s", result["train_steps_per_s"])
+    report_ratios_and_write(result, RESULTS_DIR / "vector_speed.json", args.out)
