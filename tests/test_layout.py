@@ -26,7 +26,7 @@ LAYERS = {
     "dr_bench.rollout": 2, "dr_bench.recording": 2,
     "dr_bench.training": 3, "dr_bench.calibration": 3, "dr_bench.diagnosis": 3,
     "dr_bench.experiments": 4, "dr_bench.perf": 4,
-    "dr_bench.cli": 5,
+    "dr_bench.cli": 5, "dr_bench.__main__": 5,
 }
 #: third-party packages a layer must not import (what it must not know about)
 FORBIDDEN = {
@@ -131,7 +131,8 @@ def test_imports_flow_down_the_layers():
 
 
 def test_no_core_module_knows_the_command_line():
-    bad = [f"{m} imports {t}" for m, targets in GRAPH.items() if not m.startswith("dr_bench.cli")
+    entry_points = ("dr_bench.cli", "dr_bench.__main__")  # python -m dr_bench runs the command line
+    bad = [f"{m} imports {t}" for m, targets in GRAPH.items() if not m.startswith(entry_points)
            for t in targets if t.startswith("dr_bench.cli")]
     bad += [f"{m}:{line} imports argparse" for m, p in MODULES.items() if not m.startswith("dr_bench.cli")
             for name, _, line in _imports(p) if name == "argparse"]
