@@ -34,10 +34,11 @@ from tqdm import tqdm
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Agent, Budget, TrainingProgress, agent_class, load_agent, make_agent
 from dr_bench.domain.parameters import resolve_domain
-from dr_bench.rollout.evaluation import Evaluator
+from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
 from dr_bench.io import atomic_write_json, atomic_write_text
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
-from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
+from dr_bench.recording import RecordingObserver, RerunRecorder
+from dr_bench.rollout.evaluation import Evaluator, Policy
 
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
@@ -99,6 +100,10 @@ def read_curve(path: str | Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)]
 
 
+def _deterministic(agent: Agent) -> Policy:
+    return lambda obs: agent.act(obs, deterministic=True)
+
+
 class _Run:
     """State of one run while it trains (the callback, the curve, the checkpoints)."""
 
@@ -138,8 +143,8 @@ class _Run:
         return self.wall_offset + time.perf_counter() - self.started
 
     def evaluate_point(self, agent: Agent, episodes: int | None = None) -> None:
-        result = self.evaluator.evaluate(lambda obs: agent.act(obs, deterministic=True),
-                                         episodes or self.spec.eval_episodes, seed=EVAL_SEED_OFFSET + self.spec.seed)
+        result = self.evaluator.evaluate(_deterministic(agent), episodes or self.spec.eval_episodes,
+                                         seed=EVAL_SEED_OFFSET + self.spec.seed)
         row = {"episodes": agent.episodes, "timesteps": agent.timesteps, "wall_seconds": round(self.wall(), 3),
                "eval_mean": float(result.returns.mean()), "eval_std": float(result.returns.std())}
         self.rows.append(row)
@@ -171,11 +176,9 @@ class _Run:
 def _record_evaluation(evaluator: Evaluator, agent: Agent, episodes: int, seed: int, rerun: str | Path,
                        meta: Mapping[str, Any]) -> Any:
     """Evaluate ``agent`` as usual while recording every episode to ``rerun`` (root ``eval``)."""
-    from dr_bench.recording import RerunRecorder
-
     with RerunRecorder(rerun) as recorder:
-        return evaluator.evaluate(lambda obs: agent.act(obs, deterministic=True), episodes, seed=seed,
-                                  on_episode=lambda log: recorder.log_episode(log, root="eval"), meta=meta)
+        return evaluator.evaluate(_deterministic(agent), episodes, seed=seed,
+                                  observer=RecordingObserver(recorder, root="eval", meta=meta))
 
 
 def default_threads(workers: int = 1) -> int:
@@ -194,67 +197,90 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
         raise ValueError(f"threads must be a positive integer, got {threads!r}")
     out = Path(out)
     if rerun is not None:
-        from dr_bench.recording import RerunRecorder
-
         RerunRecorder(rerun)  # checks the path before any training
-    spec_path = out / "spec.json"
-    if spec_path.exists():
-        existing = without_provenance(json.loads(spec_path.read_text()))
-        if existing != spec.as_dict():
-            raise ValueError(f"{out} holds a different run ({spec_path}); choose another output folder")
-        if (out / "metrics.json").exists():
-            metrics = json.loads((out / "metrics.json").read_text())
-            if rerun is not None:
-                evaluate_model(out / "model.zip", spec.backend, spec.eval_domain, spec.final_episodes or spec.eval_episodes,
-                               EVAL_SEED_OFFSET + spec.seed, spec.backend_options, rerun=rerun)
-            return metrics
-    threads = threads or default_threads()
+    done = _completed_run(spec, out, rerun)
+    if done is not None:
+        return done
     n_envs = agent_class(spec.algo).env_count(spec.config)
-    threads = threads if n_envs > 1 else 1
+    threads = (threads or default_threads()) if n_envs > 1 else 1
     run = _Run(spec, out, progress, threads)  # validates the engine and domains before anything is written
     try:
-        atomic_write_json(spec_path, {**spec.as_dict(), PROVENANCE_KEY: provenance()})
-        if (out / "checkpoint.zip").exists() and (out / "progress.json").exists():
-            agent = load_agent(out / "checkpoint.zip", env=run.env, threads=threads)
-            saved = json.loads((out / "progress.json").read_text())
-            run.rows, run.wall_offset = saved["rows"], float(saved["wall_seconds"])
-            resumed_from = agent.episodes
-        else:
-            agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed, threads=threads)
-            run.evaluate_point(agent)  # the curve starts with the untrained policy
-            resumed_from = None
+        atomic_write_json(out / "spec.json", {**spec.as_dict(), PROVENANCE_KEY: provenance()})
+        agent, resumed_from = _resume_or_start(run, threads)
         agent.learn(spec.budget(), run.callback(agent))
-        at_end = run.rows[-1]["episodes"] == agent.episodes and run.rows[-1]["timesteps"] == agent.timesteps
-        if spec.final_episodes is not None:  # the last point gets its own, larger evaluation
-            if at_end:
-                run.rows.pop()
-            run.evaluate_point(agent, spec.final_episodes)
-        elif not at_end:
-            run.evaluate_point(agent)  # the curve ends where training ended
+        _final_point(run, agent)
         agent.save(out / "model.zip")
         if rerun is not None:
             _record_evaluation(run.evaluator, agent, spec.final_episodes or spec.eval_episodes,
                                EVAL_SEED_OFFSET + spec.seed, rerun,
                                {"model": str(out / "model.zip"), "algo": spec.algo})
-        final = run.rows[-1]
-        metrics = {
-            "spec": spec.as_dict(),
-            "episodes": agent.episodes,
-            "timesteps": agent.timesteps,
-            "wall_seconds": run.wall(),
-            "final_eval_mean": final["eval_mean"],
-            "final_eval_std": final["eval_std"],
-            "best_eval_mean": max(r["eval_mean"] for r in run.rows),
-            "eval_points": len(run.rows),
-            "resumed_from_episode": resumed_from,
-            "n_envs": n_envs,
-            "threads": threads,
-            PROVENANCE_KEY: provenance(),
-        }
+        metrics = _metrics(run, agent, resumed_from, n_envs, threads)
         atomic_write_json(out / "metrics.json", metrics)
         return metrics
     finally:
         run.close()
+
+
+def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None) -> dict[str, Any] | None:
+    """The metrics of ``out`` when it holds this run complete (recording its final agent's evaluation
+    again with ``rerun``); None when the run is still to do. A different run in ``out`` is refused."""
+    spec_path = out / "spec.json"
+    if not spec_path.exists():
+        return None
+    existing = without_provenance(json.loads(spec_path.read_text()))
+    if existing != spec.as_dict():
+        raise ValueError(f"{out} holds a different run ({spec_path}); choose another output folder")
+    if not (out / "metrics.json").exists():
+        return None
+    metrics = json.loads((out / "metrics.json").read_text())
+    if rerun is not None:
+        evaluate_model(out / "model.zip", spec.backend, spec.eval_domain, spec.final_episodes or spec.eval_episodes,
+                       EVAL_SEED_OFFSET + spec.seed, spec.backend_options, rerun=rerun)
+    return metrics
+
+
+def _resume_or_start(run: _Run, threads: int) -> tuple[Agent, int | None]:
+    """The agent of the last checkpoint (and the training episode it resumes from), or a fresh one
+    whose untrained policy is the curve's first point (and None)."""
+    spec, out = run.spec, run.out
+    if (out / "checkpoint.zip").exists() and (out / "progress.json").exists():
+        agent = load_agent(out / "checkpoint.zip", env=run.env, threads=threads)
+        saved = json.loads((out / "progress.json").read_text())
+        run.rows, run.wall_offset = saved["rows"], float(saved["wall_seconds"])
+        return agent, agent.episodes
+    agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed, threads=threads)
+    run.evaluate_point(agent)
+    return agent, None
+
+
+def _final_point(run: _Run, agent: Agent) -> None:
+    """The curve ends where training ended; with ``final_episodes`` that point gets its own, larger evaluation."""
+    last = run.rows[-1]
+    at_end = last["episodes"] == agent.episodes and last["timesteps"] == agent.timesteps
+    if run.spec.final_episodes is not None:
+        if at_end:
+            run.rows.pop()
+        run.evaluate_point(agent, run.spec.final_episodes)
+    elif not at_end:
+        run.evaluate_point(agent)
+
+
+def _metrics(run: _Run, agent: Agent, resumed_from: int | None, n_envs: int, threads: int) -> dict[str, Any]:
+    final = run.rows[-1]
+    return {
+        "spec": run.spec.as_dict(),
+        "episodes": agent.episodes,
+        "timesteps": agent.timesteps,
+        "wall_seconds": run.wall(),
+        "final_eval_mean": final["eval_mean"],
+        "final_eval_std": final["eval_std"],
+        "best_eval_mean": max(r["eval_mean"] for r in run.rows),
+        "eval_points": len(run.rows),
+        "resumed_from_episode": resumed_from,
+        "n_envs": n_envs,
+        "threads": threads,
+        PROVENANCE_KEY: provenance(),
+    }
 
 
 def evaluate_model(
@@ -270,16 +296,14 @@ def evaluate_model(
 
     ``rerun``: also record every episode to this ``.rrd`` file (root ``eval``, episodes 0..N-1)."""
     if episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
     if rerun is not None:
-        from dr_bench.recording import RerunRecorder
-
         RerunRecorder(rerun)  # checks the path before any work
     evaluator = Evaluator(backend, domain, backend_options, pool_size=min(episodes, 10))
     try:
         agent = load_agent(model, env=evaluator.envs[0])
         if rerun is None:
-            result = evaluator.evaluate(lambda obs: agent.act(obs, deterministic=True), episodes, seed=seed)
+            result = evaluator.evaluate(_deterministic(agent), episodes, seed=seed)
         else:
             result = _record_evaluation(evaluator, agent, episodes, seed, rerun,
                                         {"model": str(model), "algo": agent.algo})
@@ -287,4 +311,3 @@ def evaluate_model(
         evaluator.close()
     return {"model": str(model), "algo": agent.algo, "backend": backend,
             "domain": resolve_domain(domain).as_dict(), "seed": seed, **result.summary()}
-

@@ -7,6 +7,7 @@ import json
 from typing import Any
 
 from dr_bench.cli.common import CLIError
+from dr_bench.recording import compare_recordings, export_transitions, read_recording, summarize_recording
 
 DESCRIPTION = """\
 Read a Rerun recording written by dr-bench (--rerun on train, evaluate, ...) without a viewer.
@@ -35,8 +36,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_inspect(args: argparse.Namespace) -> None:
-    from dr_bench.recording import compare_recordings, export_transitions, read_recording, summarize_recording
-
     if args.export:
         if not args.export.endswith(".npz"):
             raise CLIError(f"--export writes a .npz transitions file, got {args.export}")

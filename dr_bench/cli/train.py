@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import shlex
+import tempfile
 from pathlib import Path
 
-from dr_bench.cli.common import CLIError, add_many_env_arguments, domain_arg, many_env_config, parse_settings, threads_arg
+from dr_bench.cli.common import (
+    RESULTS_DIR, CLIError, add_many_env_arguments, domain_arg, many_env_config, parse_settings, threads_arg,
+)
 from dr_bench.io import atomic_write_json
+from dr_bench.perf.recording import benchmark_overhead
+from dr_bench.training import evaluate_model
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -67,10 +73,9 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
-    from dr_bench.training import evaluate_model
-
     if args.bench_rerun:
         return _bench_rerun(args)
+    _check_episodes(args)
     result = evaluate_model(args.model, args.backend, domain_arg(args.domain), args.episodes, args.seed,
                             rerun=args.rerun)
     out = Path(args.out) if args.out else Path(args.model).with_name(f"eval_{args.backend}_{Path(args.domain).stem}.json")
@@ -80,19 +85,19 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
           f"wrote {out}" + (f" and {args.rerun}" if args.rerun else ""))
 
 
+def _check_episodes(args: argparse.Namespace) -> None:
+    if args.episodes < 1:
+        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
+
+
 def _bench_rerun(args: argparse.Namespace) -> None:
-    import shlex
-    import tempfile
-
-    from dr_bench.cli.common import RESULTS_DIR
-    from dr_bench.recording import benchmark_overhead
-
     if args.rerun:
         raise CLIError("--bench-rerun makes its own recordings; leave out --rerun")
     if args.repeats < 1:
         raise CLIError(f"--repeats must be >= 1, got {args.repeats}")
     if not Path(args.model).is_file():
         raise CLIError(f"model {args.model} does not exist")
+    _check_episodes(args)
     with tempfile.TemporaryDirectory(prefix="dr-bench-bench-") as work:
         result = benchmark_overhead(args.model, args.backend, domain_arg(args.domain), args.episodes,
                                     args.repeats, args.seed, workdir=work)

@@ -3,13 +3,17 @@
 Episodes run side by side in a small pool of envs so the policy is queried once per step for all of
 them (a batched forward pass instead of one per env). Episode ``i`` of an evaluation always starts
 from the reset seeded ``seed + i``, so two evaluations with the same seed see the same start states.
+
+The evaluator knows nothing of logging, as Stable-Baselines3's ``evaluate_policy`` with its
+``callback``: an :class:`EpisodeObserver` sees every reset, step and episode end (a recording is one
+such observer, :class:`dr_bench.recording.RecordingObserver`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -17,9 +21,6 @@ import numpy as np
 import dr_bench  # noqa: F401  (registers the env)
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.domain.parameters import DomainParameters
-
-if TYPE_CHECKING:
-    from dr_bench.recording import EpisodeLog
 
 Policy = Callable[[np.ndarray], np.ndarray]  # batch of observations (n, 11) -> actions (n, 3)
 
@@ -42,6 +43,23 @@ class EvalResult:
         }
 
 
+class EpisodeObserver:
+    """What an evaluation shows an observer, episode by episode (hooks that do nothing; override some).
+
+    ``episode`` is the episode's index in the evaluation (its reset seed is ``seed + episode``), ``env``
+    the pool env it runs in. Episodes run interleaved: hooks of different episodes alternate."""
+
+    def on_reset(self, episode: int, env: gym.Env, observation: np.ndarray, reset_seed: int) -> None:
+        """The episode starts: ``env`` was just reset with ``reset_seed``."""
+
+    def on_step(self, episode: int, env: gym.Env, action: np.ndarray, observation: np.ndarray, reward: float,
+                terminated: bool, truncated: bool, info: Mapping[str, Any]) -> None:
+        """``env.step(action)`` returned the rest."""
+
+    def on_end(self, episode: int, env: gym.Env, terminated: bool, truncated: bool) -> None:
+        """The episode ended (right after its last ``on_step``)."""
+
+
 class Evaluator:
     """A reusable pool of envs on one backend and domain for evaluating policies."""
 
@@ -57,26 +75,14 @@ class Evaluator:
             for _ in range(pool_size)
         ]
 
-    def evaluate(
-        self,
-        policy: Policy,
-        episodes: int,
-        seed: int = 0,
-        on_episode: Callable[[EpisodeLog], None] | None = None,
-        meta: Mapping[str, Any] | None = None,
-    ) -> EvalResult:
-        """Run ``episodes`` deterministic episodes. With ``on_episode`` (for recordings), each finished
-        episode is also buffered (states, actions, reward terms; see :mod:`dr_bench.recording`) and
-        handed to it as an :class:`EpisodeLog` numbered by its index in this evaluation, with ``meta``;
-        without it nothing is buffered."""
+    def evaluate(self, policy: Policy, episodes: int, seed: int = 0,
+                 observer: EpisodeObserver | None = None) -> EvalResult:
+        """Run ``episodes`` deterministic episodes; ``observer`` (optional) sees each reset, step and end.
+
+        Each step queries ``policy`` once for all running episodes, in the order they started (that
+        order decides the float32 rounding of a batched forward pass, so it is kept fixed)."""
         if episodes < 1:
             raise ValueError(f"evaluation needs at least one episode, got {episodes}")
-        record = on_episode is not None
-        if record:
-            from dr_bench.recording import EpisodeBuffer
-
-            buffers: dict[int, EpisodeBuffer] = {}
-            state = {id(env): env.unwrapped.state for env in self.envs}  # skips the wrappers each step
         returns = np.zeros(episodes)
         lengths = np.zeros(episodes, dtype=int)
         next_episode = 0
@@ -86,10 +92,8 @@ class Evaluator:
             while free and next_episode < episodes:
                 env = free.pop()
                 obs, _ = env.reset(seed=seed + next_episode)
-                if record:
-                    buffer = buffers[next_episode] = EpisodeBuffer.for_env(
-                        env, next_episode, meta={"reset_seed": seed + next_episode, **dict(meta or {})})
-                    buffer.start(*state[id(env)](), observation=obs)
+                if observer is not None:
+                    observer.on_reset(next_episode, env, obs, seed + next_episode)
                 running[next_episode] = (env, obs)
                 next_episode += 1
             indices = list(running)
@@ -99,11 +103,11 @@ class Evaluator:
                 obs, reward, terminated, truncated, info = env.step(action)
                 returns[i] += reward
                 lengths[i] += 1
-                if record:
-                    buffers[i].add(action, reward, *state[id(env)](), observation=obs, info=info)
+                if observer is not None:
+                    observer.on_step(i, env, action, obs, reward, terminated, truncated, info)
                 if terminated or truncated:
-                    if record:
-                        on_episode(buffers.pop(i).finish(terminated, truncated))
+                    if observer is not None:
+                        observer.on_end(i, env, terminated, truncated)
                     del running[i]
                     free.append(env)
                 else:
