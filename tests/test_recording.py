@@ -16,10 +16,12 @@ import rerun as rr
 
 from backends.base import make_backend
 from dr_bench.cli import main
+from dr_bench.perf.recording import benchmark_overhead
 from dr_bench.recording import (
-    EpisodeBuffer, EpisodeLog, RerunRecorder, compare_recordings, export_transitions, link_capsules, link_poses,
-    read_recording,
+    EpisodeBuffer, EpisodeLog, RecordingObserver, RerunRecorder, compare_recordings, export_transitions,
+    link_capsules, link_poses, read_recording,
 )
+from dr_bench.rollout.evaluation import EpisodeObserver, Evaluator
 from dr_bench.rollout.transitions import read_transitions
 
 
@@ -104,6 +106,73 @@ def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     out = np.zeros(9)
     mujoco.mju_quat2Mat(out, q)
     return out.reshape(3, 3) @ v
+
+
+class _CountingObserver(EpisodeObserver):
+    """Counts what an evaluation shows, and in which order."""
+
+    def __init__(self) -> None:
+        self.resets: list[tuple[int, int]] = []  # (episode, reset seed)
+        self.steps: dict[int, int] = {}
+        self.rewards: dict[int, float] = {}
+        self.ends: list[int] = []
+        self.order: list[int] = []  # episodes of the on_step calls, in call order
+
+    def on_reset(self, episode, env, observation, reset_seed):
+        assert episode not in self.steps, "an episode was reset twice"
+        self.resets.append((episode, reset_seed))
+        self.steps[episode], self.rewards[episode] = 0, 0.0
+
+    def on_step(self, episode, env, action, observation, reward, terminated, truncated, info):
+        assert episode not in self.ends, "a step after the episode's end"
+        self.steps[episode] += 1
+        self.rewards[episode] += reward
+        self.order.append(episode)
+
+    def on_end(self, episode, env, terminated, truncated):
+        assert terminated or truncated
+        self.ends.append(episode)
+
+
+def _policy(obs: np.ndarray) -> np.ndarray:
+    """A fixed, state-dependent policy: episodes differ in length."""
+    return np.tanh(obs[:, [2, 3, 4]] * 3.0)
+
+
+def test_an_observer_sees_exactly_the_evaluations_episodes(backend):
+    evaluator = Evaluator(backend, "target", pool_size=3)
+    try:
+        plain = evaluator.evaluate(_policy, 7, seed=11)
+        counter = _CountingObserver()
+        observed = evaluator.evaluate(_policy, 7, seed=11, observer=counter)
+    finally:
+        evaluator.close()
+    np.testing.assert_array_equal(observed.returns, plain.returns)  # watching changes nothing
+    np.testing.assert_array_equal(observed.lengths, plain.lengths)
+    assert counter.resets == [(k, 11 + k) for k in range(7)]
+    assert [counter.steps[k] for k in range(7)] == plain.lengths.tolist()
+    assert sorted(counter.ends) == list(range(7))
+    assert np.array_equal([counter.rewards[k] for k in range(7)], plain.returns)
+    assert len(counter.order) == plain.lengths.sum()
+    # within a step the running episodes are served in the order they started
+    assert counter.order[:3] == [0, 1, 2]
+
+
+def test_recording_observer_records_what_the_evaluation_returns(tmp_path):
+    evaluator = Evaluator("mujoco", "target", pool_size=2)
+    try:
+        with RerunRecorder(tmp_path / "eval.rrd") as recorder:
+            result = evaluator.evaluate(_policy, 5, seed=3,
+                                        observer=RecordingObserver(recorder, root="eval", meta={"policy": "tanh"}))
+    finally:
+        evaluator.close()
+    episodes = read_recording(tmp_path / "eval.rrd")
+    assert [(e.root, e.episode) for e in episodes] == [("eval", k) for k in range(5)]
+    assert [e.length for e in episodes] == result.lengths.tolist()
+    assert [sum(e.rewards.tolist()) for e in episodes] == result.returns.tolist()  # summed in step order
+    assert [e.meta for e in episodes] == [{"backend": "mujoco", "reset_seed": 3 + k, "policy": "tanh"}
+                                          for k in range(5)]
+    assert all(e.terminated or e.truncated for e in episodes)
 
 
 @pytest.fixture
@@ -232,6 +301,26 @@ def test_bench_rerun_writes_its_figures(tiny_run, tmp_path):
                  "--out", str(out)]) == 0
     result = json.loads(out.read_text())
     assert result["ratio"] > 0 and result["bytes_per_1000_steps"] > 0 and "--bench-rerun" in result["command"]
+
+
+#: the keys of results/recording.json before the measurement moved to dr_bench.perf.recording
+RECORDING_JSON_KEYS = {
+    "model", "backend", "episodes", "repeats", "steps_per_evaluation", "mean_episode_length",
+    "seconds_without_rerun", "seconds_with_rerun", "ratio", "cpu_seconds_without_rerun", "cpu_seconds_with_rerun",
+    "cpu_ratio", "overhead_cpu_seconds", "all_seconds_without", "all_seconds_with", "all_cpu_seconds_without",
+    "all_cpu_seconds_with", "rerun_import_seconds", "recording_bytes", "bytes_per_1000_steps", "rerun_sdk",
+}
+
+
+def test_recording_overhead_keeps_its_result_shape(tiny_run, tmp_path):
+    result = benchmark_overhead(tiny_run / "model.zip", episodes=1, repeats=2, workdir=tmp_path)
+    assert RECORDING_JSON_KEYS <= set(result)
+    for key in ("all_seconds_without", "all_seconds_with", "all_cpu_seconds_without", "all_cpu_seconds_with"):
+        assert len(result[key]) == 2 and all(v > 0 for v in result[key])
+    assert set(result["steps_per_wall_second"]) == {"without_rerun", "with_rerun"}
+    assert result["steps_per_evaluation"] >= 1 and result["recording_bytes"] > 0
+    assert result["rerun_sdk"] == rr.__version__ and result["rerun_import_seconds"] > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["warmup.rrd"]  # the timed recordings are removed
 
 
 def test_export_then_diagnose(tmp_path):
