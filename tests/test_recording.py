@@ -300,7 +300,7 @@ def test_bench_rerun_writes_its_figures(tiny_run, tmp_path):
     assert main(["evaluate", str(tiny_run / "model.zip"), "--episodes", "2", "--bench-rerun", "--repeats", "1",
                  "--out", str(out)]) == 0
     result = json.loads(out.read_text())
-    assert result["ratio"] > 0 and result["bytes_per_1000_steps"] > 0 and "--bench-rerun" in result["command"]
+    assert result["ratio"] > 0 and result["bytes_per_1000_steps"] > 0 and "perf recording" in result["command"]
 
 
 #: the keys of results/recording.json before the measurement moved to dr_bench.perf.recording

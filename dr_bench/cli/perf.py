@@ -4,11 +4,16 @@ with medians (:mod:`dr_bench.perf.timer`); each writes its JSON under results/ a
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
+import tempfile
+from pathlib import Path
 
-from dr_bench.cli.common import RESULTS_DIR, CLIError, report_ratios_and_write, threads_arg
+from dr_bench.cli.common import RESULTS_DIR, CLIError, domain_arg, report_ratios_and_write, threads_arg
+from dr_bench.io import atomic_write_json
 from dr_bench.perf.agents import run_agent_benchmark
 from dr_bench.perf.engines import run_engine_benchmark
+from dr_bench.perf.recording import benchmark_overhead
 from dr_bench.perf.vector import run_vector_benchmark
 
 
@@ -34,6 +39,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--no-processes", action="store_true", help="leave out the one-process-per-env candidates")
     q.add_argument("--out", default=str(RESULTS_DIR / "vector_speed.json"), help="output JSON")
     q.set_defaults(func=cmd_vector)
+
+    q = what.add_parser("recording", help="evaluation with and without a Rerun recording: time ratio and file size")
+    q.add_argument("model", help="a saved model to evaluate")
+    q.add_argument("--backend", default="mujoco")
+    q.add_argument("--domain", default="target", help="preset or a parameters JSON file")
+    q.add_argument("--episodes", type=int, default=50)
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--repeats", type=int, default=5, help="timed runs of each kind")
+    q.add_argument("--out", default=str(RESULTS_DIR / "recording.json"), help="output JSON")
+    q.set_defaults(func=cmd_recording)
 
 
 def add_engine_arguments(parser: argparse.ArgumentParser, out: str = "--out") -> None:
@@ -96,3 +111,27 @@ def cmd_vector(args: argparse.Namespace) -> None:
     _table("env steps/s", result["env_steps_per_s"])
     _table("train steps/s", result["train_steps_per_s"])
     report_ratios_and_write(result, RESULTS_DIR / "vector_speed.json", args.out)
+
+
+def cmd_recording(args: argparse.Namespace, old: str | None = None) -> None:
+    if args.repeats < 1:
+        raise CLIError(f"--repeats must be >= 1, got {args.repeats}")
+    if args.episodes < 1:
+        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
+    if not Path(args.model).is_file():
+        raise CLIError(f"model {args.model} does not exist")
+    if old:
+        deprecated(old, "dr-bench perf recording MODEL")
+    with tempfile.TemporaryDirectory(prefix="dr-bench-bench-") as work:
+        result = benchmark_overhead(args.model, args.backend, domain_arg(args.domain), args.episodes,
+                                    args.repeats, args.seed, workdir=work)
+    result["command"] = (f"dr-bench perf recording {shlex.quote(args.model)} --backend {args.backend} "
+                         f"--domain {shlex.quote(args.domain)} --episodes {args.episodes} --seed {args.seed} "
+                         f"--repeats {args.repeats}")
+    out = Path(args.out or RESULTS_DIR / "recording.json")
+    atomic_write_json(out, result)
+    print(f"{args.episodes} episodes ({result['steps_per_evaluation']} steps), medians of {args.repeats}: "
+          f"wall {result['seconds_without_rerun']:.3f} s without --rerun, {result['seconds_with_rerun']:.3f} s with "
+          f"(ratio {result['ratio']:.3f}); CPU {result['cpu_seconds_without_rerun']:.3f} s against "
+          f"{result['cpu_seconds_with_rerun']:.3f} s (ratio {result['cpu_ratio']:.3f}); recording "
+          f"{result['bytes_per_1000_steps'] / 1e6:.2f} MB per 1,000 steps; wrote {out}")

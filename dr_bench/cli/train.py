@@ -3,22 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import shlex
-import tempfile
 from pathlib import Path
 
+from backends.base import BACKENDS
+from dr_bench.agents import AGENTS
 from dr_bench.cli.common import (
     RESULTS_DIR, CLIError, add_many_env_arguments, domain_arg, many_env_config, parse_settings, threads_arg,
 )
 from dr_bench.io import atomic_write_json
-from dr_bench.perf.recording import benchmark_overhead
-from dr_bench.training import evaluate_model
+from dr_bench.cli.perf import cmd_recording
+from dr_bench.training import RunSpec, evaluate_model, train
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from backends.base import BACKENDS
-    from dr_bench.agents import AGENTS
-
     p = sub.add_parser("train", help="train an agent in one domain, evaluating it in another")
     p.add_argument("--algo", required=True, choices=sorted(AGENTS))
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
@@ -55,8 +52,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
-    from dr_bench.training import RunSpec, train
-
     if (args.timesteps is None) == (args.episodes is None):
         raise CLIError("give exactly one budget: --timesteps N or --episodes N")
     config = many_env_config(args.algo, parse_settings(args.set), args.n_envs, args.preset)
@@ -93,21 +88,4 @@ def _check_episodes(args: argparse.Namespace) -> None:
 def _bench_rerun(args: argparse.Namespace) -> None:
     if args.rerun:
         raise CLIError("--bench-rerun makes its own recordings; leave out --rerun")
-    if args.repeats < 1:
-        raise CLIError(f"--repeats must be >= 1, got {args.repeats}")
-    if not Path(args.model).is_file():
-        raise CLIError(f"model {args.model} does not exist")
-    _check_episodes(args)
-    with tempfile.TemporaryDirectory(prefix="dr-bench-bench-") as work:
-        result = benchmark_overhead(args.model, args.backend, domain_arg(args.domain), args.episodes,
-                                    args.repeats, args.seed, workdir=work)
-    result["command"] = (f"dr-bench evaluate {shlex.quote(args.model)} --backend {args.backend} "
-                         f"--domain {shlex.quote(args.domain)} --episodes {args.episodes} --seed {args.seed} "
-                         f"--bench-rerun --repeats {args.repeats}")
-    out = Path(args.out) if args.out else RESULTS_DIR / "recording.json"
-    atomic_write_json(out, result)
-    print(f"{args.episodes} episodes ({result['steps_per_evaluation']} steps), medians of {args.repeats}: "
-          f"wall {result['seconds_without_rerun']:.3f} s without --rerun, {result['seconds_with_rerun']:.3f} s with "
-          f"(ratio {result['ratio']:.3f}); CPU {result['cpu_seconds_without_rerun']:.3f} s against "
-          f"{result['cpu_seconds_with_rerun']:.3f} s (ratio {result['cpu_ratio']:.3f}); recording "
-          f"{result['bytes_per_1000_steps'] / 1e6:.2f} MB per 1,000 steps; wrote {out}")
+    cmd_recording(args, old="dr-bench evaluate MODEL --bench-rerun")
