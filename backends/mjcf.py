@@ -146,11 +146,31 @@ def load(path: str | Path) -> Model:
         raise MJCFError(f"cannot read MJCF asset {path}: {exc}") from exc
     if root.tag != "mujoco":
         raise MJCFError(f"{path} is not an MJCF file (root element <{root.tag}>, expected <mujoco>)")
+    reader = _Reader(path, _angle_scale(root), _defaults(root, path))
 
+    option = root.find("option")
+    timestep = float(option.get("timestep", "0.002")) if option is not None else 0.002
+    model = Model(timestep=timestep)
+    worldbody = root.find("worldbody")
+    if worldbody is None:
+        raise MJCFError(f"{path}: no <worldbody>")
+    model.world_geoms = [reader.geom(g) for g in worldbody.findall("geom")]
+    for body in worldbody.findall("body"):
+        reader.body_tree(body, None, model.bodies)
+    actuator = root.find("actuator")
+    model.actuators = [reader.motor(m) for m in (actuator if actuator is not None else ())]
+    return model
+
+
+def _angle_scale(root: ET.Element) -> float:
+    """Radians per unit of the asset's angles (MuJoCo's compiler default is degrees)."""
     compiler = root.find("compiler")
     degrees = compiler is None or compiler.get("angle", "degree") == "degree"
-    angle_scale = math.pi / 180.0 if degrees else 1.0
+    return math.pi / 180.0 if degrees else 1.0
 
+
+def _defaults(root: ET.Element, path: Path) -> dict[str, dict[str, str]]:
+    """The asset's ``<default>`` attributes per element kind (joint, geom, motor, ...)."""
     defaults: dict[str, dict[str, str]] = {"joint": {}, "geom": {}, "motor": {}}
     default = root.find("default")
     if default is not None:
@@ -158,48 +178,54 @@ def load(path: str | Path) -> Model:
             if child.tag == "default":
                 raise MJCFError(f"{path}: nested <default> classes are not supported")
             defaults.setdefault(child.tag, {}).update(child.attrib)
+    return defaults
 
-    option = root.find("option")
-    timestep = float(option.get("timestep", "0.002")) if option is not None else 0.002
-    model = Model(timestep=timestep)
 
-    def attr(element: ET.Element, kind: str, name: str, fallback: str | None = None) -> str | None:
-        return element.get(name, defaults.get(kind, {}).get(name, fallback))
+@dataclass(frozen=True)
+class _Reader:
+    """Reads one asset's elements with its ``<default>`` values and its compiler's angle unit."""
 
-    def read_joint(element: ET.Element) -> Joint:
-        jtype = attr(element, "joint", "type", "hinge")
+    path: Path
+    angle_scale: float
+    defaults: dict[str, dict[str, str]]
+
+    def attr(self, element: ET.Element, kind: str, name: str, fallback: str | None = None) -> str | None:
+        return element.get(name, self.defaults.get(kind, {}).get(name, fallback))
+
+    def joint(self, element: ET.Element) -> Joint:
+        jtype = self.attr(element, "joint", "type", "hinge")
         if jtype not in ("hinge", "slide"):
-            raise MJCFError(f"{path}: joint type {jtype!r} is not supported")
-        axis = np.array(_floats(attr(element, "joint", "axis"), (0.0, 0.0, 1.0)))
-        limited = attr(element, "joint", "limited", "false") == "true"
-        joint_range = _floats(attr(element, "joint", "range"))
-        scale = angle_scale if jtype == "hinge" else 1.0
+            raise MJCFError(f"{self.path}: joint type {jtype!r} is not supported")
+        axis = np.array(_floats(self.attr(element, "joint", "axis"), (0.0, 0.0, 1.0)))
+        limited = self.attr(element, "joint", "limited", "false") == "true"
+        joint_range = _floats(self.attr(element, "joint", "range"))
+        scale = self.angle_scale if jtype == "hinge" else 1.0
         return Joint(
             name=element.get("name", ""),
             type=jtype,
             axis=axis / np.linalg.norm(axis),
-            pos=np.array(_floats(attr(element, "joint", "pos"), (0.0, 0.0, 0.0))),
+            pos=np.array(_floats(self.attr(element, "joint", "pos"), (0.0, 0.0, 0.0))),
             range=(joint_range[0] * scale, joint_range[1] * scale) if limited and joint_range else None,
-            armature=float(attr(element, "joint", "armature", "0")),
-            damping=float(attr(element, "joint", "damping", "0")),
-            ref=float(attr(element, "joint", "ref", "0")) * scale,
+            armature=float(self.attr(element, "joint", "armature", "0")),
+            damping=float(self.attr(element, "joint", "damping", "0")),
+            ref=float(self.attr(element, "joint", "ref", "0")) * scale,
         )
 
-    def read_geom(element: ET.Element) -> Geom:
-        gtype = attr(element, "geom", "type", "sphere")
+    def geom(self, element: ET.Element) -> Geom:
+        gtype = self.attr(element, "geom", "type", "sphere")
         if gtype not in ("capsule", "plane"):
-            raise MJCFError(f"{path}: geom type {gtype!r} is not supported")
-        size = _floats(attr(element, "geom", "size"), ())
+            raise MJCFError(f"{self.path}: geom type {gtype!r} is not supported")
+        size = _floats(self.attr(element, "geom", "size"), ())
         fromto = _floats(element.get("fromto"))
         if fromto is not None:
             start, end = np.array(fromto[:3]), np.array(fromto[3:])
             pos, quat = (start + end) / 2.0, _quat_from_z_to(end - start)
             size = (size[0], float(np.linalg.norm(end - start)) / 2.0)
         else:
-            pos = np.array(_floats(attr(element, "geom", "pos"), (0.0, 0.0, 0.0)))
-            quat = np.array(_floats(attr(element, "geom", "quat"), (1.0, 0.0, 0.0, 0.0)))
+            pos = np.array(_floats(self.attr(element, "geom", "pos"), (0.0, 0.0, 0.0)))
+            quat = np.array(_floats(self.attr(element, "geom", "quat"), (1.0, 0.0, 0.0, 0.0)))
             quat = quat / np.linalg.norm(quat)
-        friction = _floats(attr(element, "geom", "friction"), DEFAULT_FRICTION)
+        friction = _floats(self.attr(element, "geom", "friction"), DEFAULT_FRICTION)
         return Geom(
             name=element.get("name", ""),
             type=gtype,
@@ -207,19 +233,20 @@ def load(path: str | Path) -> Model:
             pos=pos,
             quat=quat,
             friction=friction[0],
-            contype=int(attr(element, "geom", "contype", "1")),
-            conaffinity=int(attr(element, "geom", "conaffinity", "1")),
+            contype=int(self.attr(element, "geom", "contype", "1")),
+            conaffinity=int(self.attr(element, "geom", "conaffinity", "1")),
         )
 
-    def read_body(element: ET.Element, parent: str | None) -> None:
+    def body_tree(self, element: ET.Element, parent: str | None, bodies: list[Body]) -> None:
+        """Append the body and then its descendants, depth-first (MuJoCo's order), to ``bodies``."""
         if element.get("quat") or element.get("euler") or element.get("axisangle"):
-            raise MJCFError(f"{path}: body {element.get('name')!r} is rotated; only pos is supported")
-        geoms = tuple(read_geom(g) for g in element.findall("geom"))
+            raise MJCFError(f"{self.path}: body {element.get('name')!r} is rotated; only pos is supported")
+        geoms = tuple(self.geom(g) for g in element.findall("geom"))
         mass, com, inertia, inertia_quat = _body_inertia(geoms, element.get("name", ""))
         body = Body(
             name=element.get("name", ""),
             pos=np.array(_floats(element.get("pos"), (0.0, 0.0, 0.0))),
-            joints=tuple(read_joint(j) for j in element.findall("joint")),
+            joints=tuple(self.joint(j) for j in element.findall("joint")),
             geoms=geoms,
             parent=parent,
             mass=mass,
@@ -227,27 +254,16 @@ def load(path: str | Path) -> Model:
             inertia_diagonal=inertia,
             inertia_quat=inertia_quat,
         )
-        model.bodies.append(body)
+        bodies.append(body)
         for child in element.findall("body"):
-            read_body(child, body.name)
+            self.body_tree(child, body.name, bodies)
 
-    worldbody = root.find("worldbody")
-    if worldbody is None:
-        raise MJCFError(f"{path}: no <worldbody>")
-    model.world_geoms = [read_geom(g) for g in worldbody.findall("geom")]
-    for body in worldbody.findall("body"):
-        read_body(body, None)
-
-    actuator = root.find("actuator")
-    for motor in actuator if actuator is not None else ():
-        if motor.tag != "motor":
-            raise MJCFError(f"{path}: actuator <{motor.tag}> is not supported")
-        ctrl = _floats(attr(motor, "motor", "ctrlrange"), (-1.0, 1.0))
-        model.actuators.append(
-            Actuator(joint=motor.get("joint", ""), gear=float(_floats(motor.get("gear"), (1.0,))[0]),
-                     ctrl_range=(ctrl[0], ctrl[1]))
-        )
-    return model
+    def motor(self, element: ET.Element) -> Actuator:
+        if element.tag != "motor":
+            raise MJCFError(f"{self.path}: actuator <{element.tag}> is not supported")
+        ctrl = _floats(self.attr(element, "motor", "ctrlrange"), (-1.0, 1.0))
+        return Actuator(joint=element.get("joint", ""), gear=float(_floats(element.get("gear"), (1.0,))[0]),
+                        ctrl_range=(ctrl[0], ctrl[1]))
 
 
 def _body_inertia(geoms: tuple[Geom, ...], name: str) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:

@@ -27,6 +27,7 @@ Engine quirks handled here and nowhere else:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -287,9 +288,7 @@ class PyBulletBackend(PhysicsBackend):
     # ------------------------------------------------------------------------------- interface
     @classmethod
     def version(cls) -> str:
-        from importlib.metadata import version
-
-        return version("pybullet")
+        return metadata.version("pybullet")
 
     @property
     def dt(self) -> float:
