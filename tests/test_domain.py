@@ -1,14 +1,28 @@
-"""Domain parameters: presets, overrides by name, refusal of bad values."""
+"""Domain parameters: the table, presets, overrides by name, refusal of bad values (in the domain, its effects
+and its randomizers alike)."""
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dr_bench.domain.parameters import MAX_ACTION_DELAY, PRESETS, SOURCE, TARGET, DomainParameters, resolve_domain
+from dr_bench.domain.effects import EFFECTS, Effect, normalize_effects
+from dr_bench.domain.parameters import (
+    MASS_PARAMETERS,
+    MAX_ACTION_DELAY,
+    PARAMETERS,
+    PRESETS,
+    SOURCE,
+    TARGET,
+    DomainParameters,
+    is_finite_number,
+    resolve_domain,
+)
+from dr_bench.domain.randomization import UniformRandomizer
 
 
 def test_presets_are_the_seed_reports():
@@ -53,13 +67,112 @@ def test_bad_domains_are_refused(domain, message):
 @given(st.sampled_from(DomainParameters.names()), st.floats(allow_nan=True, allow_infinity=True))
 def test_any_value_is_accepted_or_refused_clearly(name, value):
     """Whatever float comes in, the result is valid parameters or a ValueError naming the parameter."""
+    parameter = PARAMETERS[name]
     try:
         params = TARGET.replace(**{name: value})
     except ValueError as exc:
-        assert name in str(exc)
-        finite_positive = math.isfinite(value) and value > 0
-        delay_refused = name == "action_delay" and finite_positive and (value != int(value) or value > MAX_ACTION_DELAY)
-        assert not finite_positive or delay_refused
+        assert name in str(exc) and len(str(exc).splitlines()) == 1
+        assert not (math.isfinite(value) and parameter.contains(value)) or (parameter.integer and value != int(value))
     else:
         assert getattr(params, name) == value
-        assert math.isfinite(value) and value >= 0
+        assert math.isfinite(value) and parameter.bounds[0] <= value <= parameter.bounds[1]
+
+
+# ------------------------------------------------------------------------------ the table
+def test_the_table_gives_the_fields_presets_and_engine_split():
+    assert tuple(PARAMETERS) == DomainParameters.names() == (
+        "torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "joint_armature", "ground_friction",
+        "actuator_gain", "action_delay", "observation_noise")
+    assert TARGET.as_dict() == {p.name: p.target for p in PARAMETERS.values()}
+    assert SOURCE.as_dict() == {p.name: p.source for p in PARAMETERS.values()}
+    assert DomainParameters.physical_names() == tuple(p.name for p in PARAMETERS.values() if p.applied_by == "engine")
+    assert [p.name for p in PARAMETERS.values() if p.applied_by == "env"] == ["action_delay", "observation_noise"]
+    assert MASS_PARAMETERS == {"torso_mass": "torso", "thigh_mass": "thigh", "leg_mass": "leg", "foot_mass": "foot"}
+    assert MAX_ACTION_DELAY == 50 and [p.name for p in PARAMETERS.values() if p.integer] == ["action_delay"]
+    for p in PARAMETERS.values():
+        assert p.contains(p.target) and p.contains(p.source) and math.isfinite(p.bounds[1]) and p.doc and p.unit
+    assert isinstance(TARGET.action_delay, int) and isinstance(TARGET.torso_mass, float)
+
+
+def test_an_absurd_mass_is_refused_naming_its_bound():
+    with pytest.raises(ValueError, match=r"^domain parameter torso_mass must be at most 100 kg, got 1e\+308$"):
+        TARGET.replace(torso_mass=1e308)
+    with pytest.raises(ValueError, match=r"torso_mass must be at most 100 kg"):
+        DomainParameters(torso_mass=1e308)
+
+
+_BOOLEANS = st.sampled_from([True, False, np.True_, np.False_])
+
+
+@given(st.sampled_from(list(PARAMETERS)), _BOOLEANS)
+def test_booleans_are_not_numbers_anywhere(name, flag):
+    with pytest.raises(ValueError, match=f"{name} must be a number"):
+        DomainParameters(**{name: flag})
+    with pytest.raises(ValueError, match=f"{name} must be a number"):
+        TARGET.replace(**{name: flag})
+    with pytest.raises(ValueError, match=f"{name} must be a number"):
+        resolve_domain({name: flag})
+    for effect in (e for e in EFFECTS.values() if e.parameter.name == name):
+        with pytest.raises(ValueError, match=f"effect {effect.name}.*must be a finite number"):
+            effect.check(flag)
+        with pytest.raises(ValueError, match=f"effect {effect.name}"):
+            normalize_effects({effect.name: flag})
+    with pytest.raises(ValueError, match=f"spread phi of {name} must be a number"):
+        UniformRandomizer({name: flag})
+
+
+_VALUES = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6),
+                    st.sampled_from([1e308, -1e308, 10**400, 5e-324, 100.0, 100.0000001, 50, 51, 10.0, 10.5]))
+
+
+@given(st.sampled_from(list(PARAMETERS)), _VALUES)
+def test_every_parameter_s_bounds_hold_in_the_domain_and_its_effects(name, value):
+    """DomainParameters accepts exactly the table's values; each effect accepts a subset of them; both
+    refuse the rest with one line naming the parameter."""
+    parameter = PARAMETERS[name]
+    valid = is_finite_number(value) and parameter.contains(value) and (not parameter.integer or value == int(value))
+    try:
+        params = DomainParameters(**{name: value})
+    except ValueError as exc:
+        assert not valid and f"domain parameter {name} " in str(exc) and "\n" not in str(exc)
+    else:
+        assert valid and getattr(params, name) == value
+    for effect in (e for e in EFFECTS.values() if e.parameter is parameter):
+        try:
+            domain = effect.apply(TARGET, value)
+        except ValueError as exc:
+            assert name in str(exc) and f"effect {effect.name}" in str(exc) and "\n" not in str(exc)
+        else:
+            assert valid and getattr(domain, name) == value
+
+
+@given(st.sampled_from(list(PARAMETERS)), st.floats(0.0, 1.0, exclude_min=True, exclude_max=True),
+       st.floats(0.0, 1.0))
+def test_every_parameter_s_bounds_hold_in_the_randomizer(name, phi, where):
+    """A randomizer is refused, naming the parameter, exactly when its range leaves the parameter's bounds;
+    an accepted one draws valid domains."""
+    parameter = PARAMETERS[name]
+    low, high = parameter.bounds
+    nominal = low + where * (high - low)
+    if parameter.integer:
+        nominal = round(nominal)
+    if not parameter.contains(nominal):
+        return
+    base = TARGET.replace(**{name: nominal})
+    spread = ((1 - phi) * getattr(base, name), (1 + phi) * getattr(base, name))
+    try:
+        randomizer = UniformRandomizer({name: phi}, base=base)
+    except ValueError as exc:
+        assert f"domain parameter {name} " in str(exc) and parameter.interval() in str(exc)
+        assert not (parameter.contains(spread[0]) and parameter.contains(spread[1]))
+    else:
+        assert randomizer.bounds[name] == spread
+        rng = np.random.default_rng(0)
+        assert all(parameter.contains(getattr(randomizer.draw(rng), name)) for _ in range(5))
+
+
+def test_an_effect_s_search_range_must_lie_within_its_parameter():
+    for effect in EFFECTS.values():
+        assert all(effect.parameter.contains(end) for end in effect.bounds)
+    with pytest.raises(ValueError, match=r"effect heavy: its bounds .* leave torso_mass's \(0, 100\] kg"):
+        Effect("heavy", "mass", PARAMETERS["torso_mass"], (1.0, 500.0))

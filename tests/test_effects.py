@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from backends.base import make_backend
-from dr_bench.domain.parameters import TARGET
+from dr_bench.domain.parameters import PARAMETERS, TARGET
 from dr_bench.domain.effects import EFFECTS, apply_effects, get_effect, normalize_effects, parse_effect
 from dr_bench.envs.hopper import INIT_QPOS, state_to_observation
 
@@ -39,6 +39,19 @@ def test_parse_and_normalize():
 def test_bad_effects_are_refused(text):
     with pytest.raises(ValueError):
         parse_effect(text)
+
+
+def test_an_effect_takes_its_unit_and_kind_from_the_parameter_table():
+    for effect in EFFECTS.values():
+        parameter = PARAMETERS[effect.domain_field]
+        assert effect.parameter is parameter and effect.unit == parameter.unit
+        assert effect.integer == parameter.integer and effect.physical == (parameter.applied_by == "engine")
+    assert EFFECTS["armature"].domain_field == "joint_armature"
+    with pytest.raises(ValueError, match=r"^effect armature \(joint_armature\): armature must be in "
+                                         r"\[0.0, 10.0\] kg m\^2, got 11.0$"):
+        parse_effect("armature=11")
+    with pytest.raises(ValueError, match=r"^effect torso_mass: mass must be in \[0.3, 15.0\] kg, got 1e\+308$"):
+        parse_effect("torso_mass=1e308")
 
 
 def test_unknown_effect_lists_the_library():

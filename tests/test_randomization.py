@@ -70,6 +70,15 @@ def test_any_parameter_can_be_randomized_and_descriptions_round_trip():
         RunSpec(algo="reinforce", episodes=2, randomizer={"kind": "uniform", "spreads": {"foot_mass": 2}})
 
 
+def test_a_randomizer_that_would_draw_outside_a_parameter_s_bounds_is_refused():
+    with pytest.raises(ValueError, match=r"^domain parameter action_delay randomized with phi 0.5 around 40 is "
+                                         r"drawn in \[20.0, 60.0\], outside its bounds \[0, 50\] control steps$"):
+        UniformRandomizer({"action_delay": 0.5}, base={"action_delay": 40})
+    with pytest.raises(ValueError, match=r"domain parameter foot_mass .* outside its bounds \(0, 100\] kg"):
+        udr(0.5, base={"foot_mass": 80.0})
+    assert udr(0.25, base={"foot_mass": 80.0}).bounds["foot_mass"] == (60.0, 100.0)
+
+
 def _domains_per_env(monkeypatch) -> dict[int, list]:
     """Record the domain of every episode of every HopperEnv (keyed by env)."""
     seen: dict[int, list] = {}

@@ -12,36 +12,62 @@ or ``effects=["armature=2.0"]``), on ``dr-bench collect --effect armature=2.0``,
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Union
+from typing import Any, Union
 
-from dr_bench.domain.parameters import MAX_ACTION_DELAY, DomainParameters
+from dr_bench.domain.parameters import (
+    MAX_ACTION_DELAY,
+    PARAMETERS,
+    DomainParameter,
+    DomainParameters,
+    is_finite_number,
+)
 
 
 @dataclass(frozen=True)
 class Effect:
-    """An effect: one parameter (``key``, in ``unit``) that sets one domain parameter."""
+    """An effect: one domain parameter of :data:`~dr_bench.domain.parameters.PARAMETERS`, set through
+    ``{key: value}``; a fit searches ``bounds``, which lie within the parameter's own."""
 
-    name: ClassVar[str]
-    key: ClassVar[str]  # the parameter's name in {"key": value}
-    unit: ClassVar[str]
-    domain_field: ClassVar[str]
-    bounds: ClassVar[tuple[float, float]]  # the range a fit searches (and collection accepts)
-    integer: ClassVar[bool] = False
-    physical: ClassVar[bool] = True  # False: the env applies it, the engine never sees it
+    name: str
+    key: str  # the parameter's name in {"key": value}
+    parameter: DomainParameter
+    bounds: tuple[float, float]  # the range a fit searches (and collection accepts)
+
+    def __post_init__(self) -> None:
+        if not all(self.parameter.contains(end) for end in self.bounds):
+            raise ValueError(f"effect {self.name}: its bounds {self.bounds} leave {self.parameter.name}'s "
+                             f"{self.parameter.interval()}")
+
+    @property
+    def unit(self) -> str:
+        return self.parameter.unit
+
+    @property
+    def domain_field(self) -> str:
+        return self.parameter.name
+
+    @property
+    def integer(self) -> bool:
+        return self.parameter.integer
+
+    @property
+    def physical(self) -> bool:
+        """False: the env applies it, the engine never sees it."""
+        return self.parameter.applied_by == "engine"
 
     def check(self, value: float) -> float:
-        """The value as this effect takes it, or a ValueError naming the effect."""
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ValueError(f"effect {self.name}: {self.key} must be a finite number, got {value!r}")
+        """The value as this effect takes it, or a ValueError naming the effect (and its parameter)."""
+        label = self.name if self.name == self.parameter.name else f"{self.name} ({self.parameter.name})"
+        if not is_finite_number(value):
+            raise ValueError(f"effect {label}: {self.key} must be a finite number, got {value!r}")
         low, high = self.bounds
         if not low <= value <= high:
-            raise ValueError(f"effect {self.name}: {self.key} must be in [{low}, {high}] {self.unit}, got {value}")
+            raise ValueError(f"effect {label}: {self.key} must be in [{low}, {high}] {self.unit}, got {value}")
         if self.integer:
             if value != int(value):
-                raise ValueError(f"effect {self.name}: {self.key} must be an integer, got {value}")
+                raise ValueError(f"effect {label}: {self.key} must be an integer, got {value}")
             return int(value)
         return float(value)
 
@@ -53,79 +79,22 @@ class Effect:
         return getattr(domain, self.domain_field)
 
 
-class LinkMass(Effect):
-    """A link's absolute mass (its inertia scales with it, as the domain-parameter rule says)."""
-
-    key, unit, bounds = "mass", "kg", (0.3, 15.0)
-
-
-class TorsoMass(LinkMass):
-    """The torso's absolute mass."""
-
-    name = domain_field = "torso_mass"
-
-
-class ThighMass(LinkMass):
-    """The thigh's absolute mass."""
-
-    name = domain_field = "thigh_mass"
-
-
-class LegMass(LinkMass):
-    """The leg's absolute mass."""
-
-    name = domain_field = "leg_mass"
-
-
-class FootMass(LinkMass):
-    """The foot's absolute mass."""
-
-    name = domain_field = "foot_mass"
-
-
-class JointDamping(Effect):
-    """Viscous damping on the three hinges."""
-
-    name, key, unit, domain_field, bounds = "joint_damping", "damping", "N m s/rad", "joint_damping", (0.0, 20.0)
-
-
-class Armature(Effect):
-    """Reflected rotor inertia on the three hinges."""
-
-    name, key, unit, domain_field, bounds = "armature", "armature", "kg m^2", "joint_armature", (0.0, 10.0)
-
-
-class ActuatorGain(Effect):
-    """A factor on the three motors' gear (1 = 200 N m per unit control)."""
-
-    name, key, unit, domain_field, bounds = "actuator_gain", "gain", "factor", "actuator_gain", (0.1, 3.0)
-
-
-class GroundFriction(Effect):
-    """A factor on the sliding friction of every contact."""
-
-    name, key, unit, domain_field, bounds = "ground_friction", "friction", "factor", "ground_friction", (0.05, 5.0)
-
-
-class ActionDelay(Effect):
-    """Control steps between a command and its effect on the motors."""
-
-    name, key, unit, domain_field, bounds = "action_delay", "steps", "control steps", "action_delay", (0, MAX_ACTION_DELAY)
-    integer, physical = True, False
-
-
-class ObservationNoise(Effect):
-    """Gaussian noise of this std on every observation entry."""
-
-    name, key, unit, domain_field, bounds = "observation_noise", "std", "obs units", "observation_noise", (0.0, 1.0)
-    physical = False
-
-
-EFFECTS: dict[str, Effect] = {
-    cls.name: cls()
-    for cls in (TorsoMass, ThighMass, LegMass, FootMass, JointDamping, Armature, ActuatorGain, GroundFriction,
-                ActionDelay, ObservationNoise)
-}
+MASS_SEARCH = (0.3, 15.0)  # kg, every link
+#: The library, in the order reports list it: a link's absolute mass, damping and armature on the three
+#: hinges, a factor on the motors' gear, a factor on every contact's sliding friction, and the two the
+#: env applies (the motors act on the command of ``steps`` control steps ago; observation noise of this std).
+EFFECTS: dict[str, Effect] = {effect.name: effect for effect in (
+    Effect("torso_mass", "mass", PARAMETERS["torso_mass"], MASS_SEARCH),
+    Effect("thigh_mass", "mass", PARAMETERS["thigh_mass"], MASS_SEARCH),
+    Effect("leg_mass", "mass", PARAMETERS["leg_mass"], MASS_SEARCH),
+    Effect("foot_mass", "mass", PARAMETERS["foot_mass"], MASS_SEARCH),
+    Effect("joint_damping", "damping", PARAMETERS["joint_damping"], (0.0, 20.0)),
+    Effect("armature", "armature", PARAMETERS["joint_armature"], (0.0, 10.0)),
+    Effect("actuator_gain", "gain", PARAMETERS["actuator_gain"], (0.1, 3.0)),
+    Effect("ground_friction", "friction", PARAMETERS["ground_friction"], (0.05, 5.0)),
+    Effect("action_delay", "steps", PARAMETERS["action_delay"], (0, MAX_ACTION_DELAY)),
+    Effect("observation_noise", "std", PARAMETERS["observation_noise"], (0.0, 1.0)),
+)}
 
 #: {"armature": {"armature": 2.0}}: what a report, a collection or an env takes.
 EffectValues = dict[str, dict[str, float]]

@@ -23,19 +23,16 @@ from __future__ import annotations
 
 import abc
 import copy
-import math
 from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from dr_bench.domain.parameters import DomainParameters, resolve_domain
+from dr_bench.domain.parameters import PARAMETERS, DomainParameters, is_finite_number, resolve_domain
 
 #: the seed report's UDR: these masses are randomized, the torso is not
 UDR_PARAMETERS = ("thigh_mass", "leg_mass", "foot_mass")
-#: domain parameters that take integer values (a draw is rounded)
-INTEGER_PARAMETERS = ("action_delay",)
 #: keeps the randomizer's stream apart from the agent's own (both derive from the run seed)
 RANDOMIZER_STREAM = 0x0DA7
 
@@ -73,24 +70,30 @@ class UniformRandomizer(Randomizer):
     def __init__(self, spreads: Mapping[str, float], base: DomainArg = "source") -> None:
         if not isinstance(spreads, Mapping) or not spreads:
             raise ValueError("a uniform randomizer needs at least one parameter: spreads={name: phi}")
-        valid = DomainParameters.names()
         for name, phi in spreads.items():
-            if name not in valid:
-                raise ValueError(f"unknown domain parameter {name!r} to randomize; valid parameters: {', '.join(valid)}")
-            if isinstance(phi, bool) or not isinstance(phi, (int, float)) or not math.isfinite(phi) or not 0 < phi < 1:
+            if name not in PARAMETERS:
+                raise ValueError(f"unknown domain parameter {name!r} to randomize; "
+                                 f"valid parameters: {', '.join(PARAMETERS)}")
+            if not is_finite_number(phi) or not 0 < phi < 1:
                 raise ValueError(f"the spread phi of {name} must be a number in (0, 1), got {phi!r}")
         self.spreads = {name: float(phi) for name, phi in spreads.items()}
         self._base_arg = _base_description(base)
         self.base = resolve_domain(base)
         nominal = self.base.as_dict()
         self.bounds = {name: ((1 - phi) * nominal[name], (1 + phi) * nominal[name]) for name, phi in self.spreads.items()}
+        for name, (low, high) in self.bounds.items():  # refused now rather than at some later draw
+            parameter = PARAMETERS[name]
+            if not (parameter.contains(low) and parameter.contains(high)):
+                raise ValueError(f"domain parameter {name} randomized with phi {self.spreads[name]} around "
+                                 f"{nominal[name]} is drawn in [{low}, {high}], outside its bounds "
+                                 f"{parameter.interval()}")
 
     def draw(self, rng: np.random.Generator) -> DomainParameters:
         values: dict[str, float] = {}
         for name in sorted(self.spreads):  # a fixed order, so a seed gives the same draws
             low, high = self.bounds[name]
             value = float(rng.uniform(low, high))
-            values[name] = round(value) if name in INTEGER_PARAMETERS else value
+            values[name] = round(value) if PARAMETERS[name].integer else value  # action_delay: rounded
         return self.base.replace(**values)
 
     def describe(self) -> dict[str, Any]:
