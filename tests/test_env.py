@@ -8,7 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from dr_bench.domain.parameters import SOURCE, TARGET
-from dr_bench.envs.hopper import INIT_QPOS, OBSERVATION_NAMES, HopperEnv
+from dr_bench.envs.hopper import CONTROL_DT, FRAME_SKIP, INIT_QPOS, OBSERVATION_NAMES, HopperEnv
 
 
 def test_check_env(make_env):
@@ -25,7 +25,8 @@ def test_spaces_shapes_dtypes(make_env):
     assert len(OBSERVATION_NAMES) == 11
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert obs.shape == (11,) and isinstance(reward, float)
-    assert env.unwrapped.dt == pytest.approx(0.008)
+    assert env.unwrapped.dt == CONTROL_DT == pytest.approx(0.008)  # the asset's 0.002 s times FRAME_SKIP
+    assert env.unwrapped.task.frame_skip == FRAME_SKIP == 4
     assert env.spec.max_episode_steps == 1000
 
 

@@ -62,13 +62,12 @@ import numpy as np
 
 from backends.base import PhysicsBackend, backend_class, backend_settings, make_backend
 from dr_bench.domain.parameters import MASS_PARAMETERS, DomainParameters, resolve_domain
-from dr_bench.envs.hopper import observation_to_state, state_to_observation
+from dr_bench.envs.hopper import FRAME_SKIP, observation_to_state, state_to_observation
 from dr_bench.rollout.transitions import Transitions
 
 METHODS = ("droid", "cmaes")
 MODES = ("replay", "rollout")
 DEFAULT_PARAMETERS = tuple(MASS_PARAMETERS)  # torso, thigh, leg, foot mass
-FRAME_SKIP = 4  # physics steps per control step, as the env
 ROLLOUT_SEED_BASE = 1_000_000  # simulated episodes' reset seeds start here (collect uses seed + episode)
 CLIP = (0.01, 10.0)  # DROID's clip on every parameter
 

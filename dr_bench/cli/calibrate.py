@@ -6,8 +6,11 @@ import argparse
 from pathlib import Path
 
 from dr_bench.cli.common import RESULTS_DIR, CLIError, add_backend_option, backend_options_arg, domain_arg
+from dr_bench.domain.parameters import MASS_PARAMETERS
 from dr_bench.io import atomic_write_json
 from dr_bench.provenance import PROVENANCE_KEY, provenance
+
+DEFAULT_PARAMETERS = ",".join(MASS_PARAMETERS)  # the four link masses, as the seed report identifies
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", default="droid", choices=("droid", "cmaes"))
     p.add_argument("--mode", default="replay", choices=("replay", "rollout"),
                    help="replay: one step from each real state; rollout: run the policy in the simulator")
-    p.add_argument("--parameters", default="torso_mass,thigh_mass,leg_mass,foot_mass",
+    p.add_argument("--parameters", default=DEFAULT_PARAMETERS,
                    help="comma-separated domain parameters to identify")
     p.add_argument("--start", default="source", help="start domain: preset or a parameters JSON file")
     p.add_argument("--iterations", type=int, help="DROID iterations M / CMA-ES generations (default 15)")
@@ -144,7 +147,7 @@ def _command(args: argparse.Namespace) -> str:
     parts = ["dr-bench calibrate", f"--real {args.real}", f"--backend {args.backend}", f"--method {args.method}",
              f"--mode {args.mode}"]
     parts += [f"--backend-option {o}" for o in args.backend_option]
-    if args.parameters != "torso_mass,thigh_mass,leg_mass,foot_mass":
+    if args.parameters != DEFAULT_PARAMETERS:
         parts.append(f"--parameters {args.parameters}")
     if args.start != "source":
         parts.append(f"--start {args.start}")

@@ -13,10 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dr_bench.envs.hopper import OBSERVATION_NAMES, VELOCITY_CLIP, observation_to_state, state_to_observation
+from dr_bench.envs.hopper import FRAME_SKIP, OBSERVATION_NAMES, VELOCITY_CLIP, observation_to_state, state_to_observation
 from dr_bench.rollout.transitions import Transitions
 
-FRAME_SKIP = 4  # physics steps per control step in the kit's env (0.008 s)
 MIN_EPISODES_PER_SPLIT = 2
 MIN_ROWS_PER_SPLIT = 100
 HELDOUT_FRACTION = 0.3

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from dr_bench.envs.hopper import OBSERVATION_NAMES, state_to_observation
+from dr_bench.envs.hopper import CONTROL_DT, OBSERVATION_NAMES, state_to_observation
 
 
 def plot_where(report: dict[str, Any], path: str | Path) -> None:
@@ -83,7 +83,7 @@ def record_rerun(path: str | Path, keep: dict[str, Any], report: dict[str, Any],
     after_values = {k: v for k, v in keep["after_values"].items() if k != "observation_noise"}
     after = with_values(domain, after_values)
     held_episodes = sorted(set(int(e) for e in data.episode[keep["held"]]))[:episodes]
-    dt = 0.008
+    dt = CONTROL_DT
     meta = {"source": "dr-bench diagnose", "verdict": report["verdict"]["status"]}
     with RerunRecorder(path) as recorder:
         for k in held_episodes:

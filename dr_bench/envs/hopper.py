@@ -19,13 +19,15 @@ import numpy as np
 from gymnasium import spaces
 
 from backends.base import HOPPER_ASSET, PhysicsBackend, make_backend
-from dr_bench.domain.parameters import DomainParameters, resolve_domain
 from dr_bench.domain.effects import apply_effects
+from dr_bench.domain.parameters import DomainParameters, resolve_domain
 
 #: Names of the 11 observation entries, in order (qpos[1:], then clipped qvel).
 OBSERVATION_NAMES: tuple[str, ...] = (
     "rootz", "rooty", "thigh", "leg", "foot", "vx", "vz", "vrooty", "vthigh", "vleg", "vfoot",
 )
+FRAME_SKIP = 4  # physics steps per control step, Gymnasium's Hopper
+CONTROL_DT = 0.008  # s per control step: the asset's 0.002 s timestep times FRAME_SKIP
 INIT_QPOS = np.array([0.0, 1.25, 0.0, 0.0, 0.0, 0.0])  # Hopper-v5's init_qpos (rootz = torso height)
 VELOCITY_CLIP = 10.0  # Hopper-v5 clips qvel to +-10 in the observation
 
@@ -34,7 +36,7 @@ VELOCITY_CLIP = 10.0  # Hopper-v5 clips qvel to +-10 in the observation
 class HopperTask:
     """The task's settings, shared by the single env and the vector env (their constructor keywords)."""
 
-    frame_skip: int = 4
+    frame_skip: int = FRAME_SKIP
     forward_reward_weight: float = 1.0
     ctrl_cost_weight: float = 1e-3
     healthy_reward: float = 1.0
@@ -89,7 +91,7 @@ class HopperEnv(gym.Env):
         domain: str | Mapping[str, float] | DomainParameters | None = "target",
         effects: Any = None,
         backend_options: Mapping[str, Any] | None = None,
-        frame_skip: int = 4,
+        frame_skip: int = FRAME_SKIP,
         forward_reward_weight: float = 1.0,
         ctrl_cost_weight: float = 1e-3,
         healthy_reward: float = 1.0,

@@ -35,9 +35,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from backends.base import HOPPER_ASSET, RobotBatch, make_batch
-from dr_bench.domain.parameters import DomainParameters, resolve_domain
 from dr_bench.domain.effects import apply_effects
-from dr_bench.envs.hopper import INIT_QPOS, VELOCITY_CLIP, HopperTask
+from dr_bench.domain.parameters import DomainParameters, resolve_domain
+from dr_bench.envs.hopper import FRAME_SKIP, INIT_QPOS, VELOCITY_CLIP, HopperTask
 
 DomainArg = str | Mapping[str, float] | DomainParameters
 _MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
@@ -94,7 +94,7 @@ class HopperVectorEnv(VectorEnv):
         max_episode_steps: int | None = 1000,
         autoreset_mode: str | AutoresetMode = "next_step",
         domain_sampler: Callable[[], DomainArg] | None = None,
-        frame_skip: int = 4,
+        frame_skip: int = FRAME_SKIP,
         forward_reward_weight: float = 1.0,
         ctrl_cost_weight: float = 1e-3,
         healthy_reward: float = 1.0,

@@ -31,9 +31,8 @@ from backends.base import HOPPER_ASSET
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Budget, make_agent
 from dr_bench.agents.ppo import PRESETS, kit_hyperparams, process_zoo_hyperparams
+from dr_bench.envs.hopper import FRAME_SKIP
 from dr_bench.perf.timer import interleaved_rounds, machine, medians, ratio_table
-
-FRAME_SKIP = 4
 
 
 def _vector_rate(make: Callable[[], Any], n: int, steps: int, seed: int) -> float:

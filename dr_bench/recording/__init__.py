@@ -72,15 +72,15 @@ from typing import Any
 
 import numpy as np
 
+from dr_bench.envs.hopper import CONTROL_DT, OBSERVATION_NAMES
+
 APP_ID = "dr-bench"
 FORMAT = "dr-bench-recording/1"
 QPOS_NAMES = ("rootx", "rootz", "rooty", "thigh", "leg", "foot")
 QVEL_NAMES = tuple(f"v{name}" for name in QPOS_NAMES)
 ACTION_NAMES = ("thigh", "leg", "foot")
-OBSERVATION_NAMES = ("rootz", "rooty", "thigh", "leg", "foot", "vx", "vz", "vrooty", "vthigh", "vleg", "vfoot")
 REWARD_TERMS = ("reward_forward", "reward_ctrl", "reward_survive")  # the env's info keys
 LINKS = ("torso", "thigh", "leg", "foot")
-CONTROL_DT = 0.008
 #: link colours per well-known root (others get the first)
 ROOT_COLORS = {"real": (230, 140, 40), "sim_before": (70, 120, 220), "sim_after": (60, 180, 90)}
 DEFAULT_COLOR = (204, 153, 102)
