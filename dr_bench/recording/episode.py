@@ -9,12 +9,13 @@ from typing import Any
 
 import numpy as np
 
+from dr_bench.envs.hopper import CONTROL_DT, OBSERVATION_NAMES
+
 QPOS_NAMES = ("rootx", "rootz", "rooty", "thigh", "leg", "foot")
 QVEL_NAMES = tuple(f"v{name}" for name in QPOS_NAMES)
 ACTION_NAMES = ("thigh", "leg", "foot")
-OBSERVATION_NAMES = ("rootz", "rooty", "thigh", "leg", "foot", "vx", "vz", "vrooty", "vthigh", "vleg", "vfoot")
 REWARD_TERMS = ("reward_forward", "reward_ctrl", "reward_survive")  # the env's info keys
-CONTROL_DT = 0.008
+
 
 @dataclass
 class EpisodeLog:
