@@ -14,20 +14,13 @@ from pathlib import Path
 import pytest
 from scipy import stats
 
-from dr_bench.experiments.benchmark import (
-    CURVE_COLUMNS,
-    Grid,
-    bench_pool,
-    RunKey,
-    TuneSpec,
-    read_domain_file,
-    run_benchmark,
-    run_folder,
-    run_tune,
-    write_reports,
-)
 from dr_bench.cli import main
+from dr_bench.experiments.benchmark import run_benchmark
 from dr_bench.experiments.executors import LocalExecutor, ray_available
+from dr_bench.experiments.grid import Grid, RunKey, calibration_of, calibration_path, read_domain_file, run_folder
+from dr_bench.experiments.tables import CURVE_COLUMNS, write_reports
+from dr_bench.experiments.tune import TuneSpec, run_tune
+from dr_bench.perf.pool import bench_pool
 
 TINY = dict(algos=("reinforce",), backends=("mujoco",), seeds=(0,), episodes=2, eval_every=2, eval_episodes=2)
 
@@ -228,8 +221,6 @@ def test_benchmark_rerun_leaves_one_recording_per_run(tmp_path):
 
 
 def test_droid_rollout_is_the_seed_reports_procedure_with_its_own_cache(tmp_path):
-    from dr_bench.experiments.benchmark import Grid, calibration_of, calibration_path
-
     grid = Grid(configs=("droid", "droid-rollout"), backends=("mujoco",), timesteps=1000)
     assert calibration_of(grid, "droid").mode == "replay"
     assert calibration_of(grid, "droid-rollout").mode == "rollout"
@@ -237,3 +228,46 @@ def test_droid_rollout_is_the_seed_reports_procedure_with_its_own_cache(tmp_path
     assert calibration_path(tmp_path, "mujoco", "droid-rollout").name == "mujoco_rollout.json"
     spec = grid.run_spec(grid.runs()[1], {"preset": "source", "torso_mass": 3.4})
     assert spec.train_domain == {"preset": "source", "torso_mass": 3.4}
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda: Grid(episodes=0), "episodes must be a positive integer"),
+        (lambda: Grid(episodes=2, eval_every=0), "eval_every must be a positive integer"),
+        (lambda: Grid(), "give exactly one budget: timesteps or episodes"),
+        (lambda: TuneSpec(episodes=2, trials=0), "trials must be a positive integer"),
+        (lambda: bench_pool(rounds=0, out=None), "rounds must be a positive integer"),
+    ],
+)
+def test_library_errors_name_parameters_not_options(make, message):
+    with pytest.raises(ValueError) as raised:
+        make()
+    assert str(raised.value).startswith(message) and "--" not in str(raised.value)
+
+
+def test_old_task_targets_still_resolve():
+    from dr_bench.experiments import tasks
+    from dr_bench.experiments.executors import resolve
+
+    assert resolve("dr_bench.experiments.benchmark:execute_run") is tasks.execute_run
+    assert resolve("dr_bench.experiments.benchmark:execute_calibration") is tasks.execute_calibration
+    assert resolve(tasks.RUN_TASK) is tasks.execute_run
+
+
+@pytest.mark.parametrize("command, cls", [("benchmark", Grid), ("tune", TuneSpec)])
+def test_options_come_from_the_configuration_fields(command, cls):
+    import argparse
+    import dataclasses
+
+    from dr_bench.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    options = {a.dest: a for a in sub.choices[command]._actions}
+    for f in dataclasses.fields(cls):
+        if f.name in ("algo_config", "calibration", "stages"):
+            continue
+        option = options[f.name]
+        default = f.default
+        assert option.default == (",".join(map(str, default)) if isinstance(default, tuple) else default), f.name
+        assert option.help == f.metadata["help"].replace("%", "%%")

@@ -1,9 +1,19 @@
-"""``dr-bench benchmark``, ``dr-bench quickstart`` and ``dr-bench tune``."""
+"""``dr-bench benchmark``, ``dr-bench quickstart`` and ``dr-bench tune``.
+
+The options of a configuration object (:class:`~dr_bench.experiments.grid.Grid`,
+:class:`~dr_bench.experiments.tune.TuneSpec`, :class:`~dr_bench.experiments.grid.DroidSetup`) come
+from its fields: ``--eval-every`` is the field ``eval_every``, with the field's default and help
+(:func:`add_fields`); a library error that names a field is reported with its option (:func:`build`).
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
+import types
+import typing
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -15,44 +25,117 @@ from dr_bench.cli.common import (
     parse_value,
     threads_arg,
 )
+from dr_bench.diagnosis import diagnose
+from dr_bench.experiments.benchmark import BenchmarkReport, run_benchmark
+from dr_bench.experiments.executors import EXECUTORS, ray_available
+from dr_bench.experiments.grid import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetup, Grid
+from dr_bench.experiments.tune import TuneSpec, run_tune
+from dr_bench.io import atomic_write_json
+from dr_bench.perf.pool import bench_pool
+from dr_bench.rollout.collection import collect
+from dr_bench.rollout.transitions import read_transitions, write_transitions
 
 QUICKSTART_OUT = "results/quickstart"
 QUICKSTART_TIMESTEPS = 30_000
+BUDGET_ERROR = "give exactly one budget: --timesteps N or --episodes N"
+#: options made by hand: fields read from several options (or none)
+GRID_BY_HAND = ("algo_config", "calibration")
+TUNE_BY_HAND = ("stages", "algo_config", "calibration")
+CALIBRATION_BY_HAND = ("seed", "settings")
+CALIBRATION_PREFIX = "calib-"
+POOL_FLAGS = {"runs": "--bench-runs", "timesteps": "--bench-timesteps", "rounds": "--bench-rounds",
+              "workers": "--workers"}
 
 
-def _list(text: str, flag: str) -> list[str]:
+# ------------------------------------------------------------------------------------ options from fields
+def _flag(name: str, prefix: str = "") -> str:
+    return "--" + prefix + name.replace("_", "-")
+
+
+def _option_fields(cls: type, skip: Sequence[str]) -> list[tuple[dataclasses.Field, Any]]:
+    """(field, its type) of each field of ``cls`` that is one option."""
+    hints = typing.get_type_hints(cls)
+    return [(f, hints[f.name]) for f in dataclasses.fields(cls) if f.name not in skip]
+
+
+def _scalar(kind: Any) -> Any:
+    """``int | None`` -> ``int``; other types as they are."""
+    if isinstance(kind, types.UnionType) or typing.get_origin(kind) is typing.Union:
+        return next(a for a in typing.get_args(kind) if a is not type(None))
+    return kind
+
+
+def add_fields(parser: argparse.ArgumentParser, cls: type, skip: Sequence[str] = (), prefix: str = "") -> None:
+    """One option per field of ``cls``: its flag, default and help from the field (tuples: comma-separated;
+    the fields of a ``one_of`` group: mutually exclusive options)."""
+    groups: dict[str, Any] = {}
+    for f, kind in _option_fields(cls, skip):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        kwargs: dict[str, Any] = {"help": f.metadata["help"].replace("%", "%%")}
+        if "choices" in f.metadata:
+            kwargs["choices"] = f.metadata["choices"]
+        if kind is bool:
+            kwargs["action"] = "store_true"
+        elif typing.get_origin(kind) is tuple:
+            kwargs["default"] = ",".join(map(str, default))
+        else:
+            kwargs["default"] = default
+            if _scalar(kind) is not str:
+                kwargs["type"] = _scalar(kind)
+        one_of = f.metadata.get("one_of")
+        if one_of and one_of not in groups:
+            groups[one_of] = parser.add_mutually_exclusive_group()
+        (groups[one_of] if one_of else parser).add_argument(_flag(f.name, prefix), **kwargs)
+
+
+def _items(text: str, flag: str) -> list[str]:
     items = [t.strip() for t in text.split(",") if t.strip()]
     if not items:
         raise CLIError(f"{flag} needs at least one value")
     return items
 
 
-def _seeds(text: str) -> tuple[int, ...]:
+def _seeds(text: str, flag: str = "--seeds") -> tuple[int, ...]:
     try:
-        return tuple(int(s) for s in _list(text, "--seeds"))
+        return tuple(int(s) for s in _items(text, flag))
     except ValueError:
-        raise CLIError(f"--seeds takes comma-separated integers, got {text!r}") from None
+        raise CLIError(f"{flag} takes comma-separated integers, got {text!r}") from None
 
 
-def _pairs(pairs: list[str], flag: str) -> dict[str, str]:
-    result = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key or not value:
-            raise CLIError(f"{flag} takes NAME=VALUE, got {pair!r}")
-        result[key] = value
-    return result
+def fields_from_args(cls: type, args: argparse.Namespace, skip: Sequence[str] = (), prefix: str = "") -> dict[str, Any]:
+    """The values of :func:`add_fields`' options, as ``cls`` takes them."""
+    values = {}
+    for f, kind in _option_fields(cls, skip):
+        flag = _flag(f.name, prefix)
+        value = getattr(args, flag[2:].replace("-", "_"))
+        if typing.get_origin(kind) is tuple:
+            if typing.get_args(kind)[0] is int:
+                value = _seeds(value, flag)
+            else:  # an empty list where the field's default is one
+                value = tuple(_items(value, flag)) if value.strip() or f.default else ()
+        values[f.name] = value
+    return values
 
 
-def _add_budget(p: argparse.ArgumentParser, required: bool) -> None:
-    budget = p.add_mutually_exclusive_group(required=False)
-    budget.add_argument("--timesteps", type=int, help="budget per run: total env steps")
-    budget.add_argument("--episodes", type=int, help="budget per run: total training episodes")
+def build(cls: type, values: Mapping[str, Any], skip: Sequence[str] = (), prefix: str = "") -> Any:
+    """``cls(**values)``; an error about a field names its option (``eval_every ...`` -> ``--eval-every ...``)."""
+    try:
+        return cls(**values)
+    except ValueError as exc:
+        raise CLIError(flagged(str(exc), {f.name: _flag(f.name, prefix) for f, _ in _option_fields(cls, skip)})) \
+            from None
 
 
+def flagged(message: str, flags: Mapping[str, str]) -> str:
+    """A library error with the option in place of the parameter it starts with (and the budget's options)."""
+    if message.startswith("give exactly one budget"):
+        return BUDGET_ERROR
+    name, _, rest = message.partition(" ")
+    return f"{flags[name]} {rest}" if name in flags else message
+
+
+# ------------------------------------------------------------------------------------ the commands' options
 def _add_executor(p: argparse.ArgumentParser) -> None:
-    from dr_bench.experiments.executors import EXECUTORS
-
     p.add_argument("--workers", type=int, default=2, help="runs at a time (local pool) or Ray CPUs (local Ray)")
     p.add_argument("--executor", default="local", choices=EXECUTORS,
                    help="local: a process pool on this machine; ray: each run a Ray task")
@@ -61,37 +144,20 @@ def _add_executor(p: argparse.ArgumentParser) -> None:
 
 
 def _add_calibration(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--calib-method", default="droid", help="DROID's calibration method: droid or cmaes")
-    p.add_argument("--calib-mode", default="replay", help="replay or rollout")
-    p.add_argument("--calib-policy", default="smooth", help="policy collecting the target data: random, smooth, MODEL")
-    p.add_argument("--calib-episodes", type=int, default=100, help="episodes of target-domain data")
+    add_fields(p, DroidSetup, skip=CALIBRATION_BY_HAND, prefix=CALIBRATION_PREFIX)
     p.add_argument("--calib-set", action="append", default=[], metavar="KEY=VALUE",
                    help="calibration setting (iterations, step, lr, transitions, ...; repeatable; default lr=0.5)")
 
 
-def _calibration(args: argparse.Namespace) -> Any:
-    from dr_bench.experiments.benchmark import DEFAULT_CALIBRATION_SETTINGS, Calibration
-
+def _calibration(args: argparse.Namespace) -> DroidSetup:
     settings = {**DEFAULT_CALIBRATION_SETTINGS, **parse_settings(args.calib_set, "--calib-set")}
-    return Calibration(method=args.calib_method, mode=args.calib_mode, policy=args.calib_policy,
-                       episodes=args.calib_episodes, settings=settings)
+    values = fields_from_args(DroidSetup, args, skip=CALIBRATION_BY_HAND, prefix=CALIBRATION_PREFIX)
+    return build(DroidSetup, {**values, "settings": settings}, CALIBRATION_BY_HAND, CALIBRATION_PREFIX)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from dr_bench.experiments.benchmark import CONFIGS
-
     p = sub.add_parser("benchmark", help="configurations x engines x algorithms x seeds, evaluated on the target domain")
-    p.add_argument("--configs", default=",".join(CONFIGS), help=f"comma-separated, of {', '.join(CONFIGS)}")
-    p.add_argument("--backends", default="mujoco,pybullet")
-    p.add_argument("--algos", default="ppo", help="comma-separated, of reinforce, a2c, ppo")
-    p.add_argument("--seeds", default="0,1,2")
-    _add_budget(p, required=True)
-    p.add_argument("--eval-every", type=int, default=100, help="training episodes between evaluations (K)")
-    p.add_argument("--eval-episodes", type=int, default=50, help="deterministic episodes per evaluation (E)")
-    p.add_argument("--cross-episodes", type=int, help="episodes on the other engine's target (default: E)")
-    p.add_argument("--final-episodes", type=int, help="episodes of each run's last point, after training (default: E)")
-    p.add_argument("--phi", type=float, default=0.5, help="UDR's spread, in (0, 1)")
-    p.add_argument("--droid-udr", action="store_true", help="droid: also randomize (UDR, --phi) around DROID's masses")
+    add_fields(p, Grid, skip=GRID_BY_HAND)
     p.add_argument("--rerun", action="store_true",
                    help="one Rerun recording per run: its final evaluation episodes in runs/<run>/eval.rrd")
     p.add_argument("--droid-params", action="append", default=[], metavar="BACKEND=FILE",
@@ -121,43 +187,48 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_quickstart)
 
     p = sub.add_parser("tune", help="the seed report's hyperparameter grids (staged) or an Optuna search")
-    p.add_argument("--algos", default="a2c", help="comma-separated; each gets its own grid (dr_bench.experiments.benchmark.TUNE_GRIDS)")
+    add_fields(p, TuneSpec, skip=TUNE_BY_HAND)
     p.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="search this instead of the built-in grids (repeatable; one stage; phi and eta allowed)")
-    p.add_argument("--methods", default="", help="also search UDR's phi and/or DROID's eta: udr, droid, udr,droid")
-    p.add_argument("--search", default="grid", choices=("grid", "optuna"))
-    p.add_argument("--trials", type=int, default=20, help="optuna: trials per algorithm")
-    p.add_argument("--backend", default="mujoco")
-    p.add_argument("--seeds", default="0,1,2")
-    _add_budget(p, required=True)
-    p.add_argument("--eval-every", type=int, default=100)
-    p.add_argument("--eval-episodes", type=int, default=50)
-    p.add_argument("--train-domain", default="source")
-    p.add_argument("--eval-domain", help="default: target when phi or eta is searched, else source")
     _add_calibration(p)
     _add_executor(p)
-    p.add_argument("--select", default="lcb", choices=("lcb", "iqm", "mean"),
-                   help="how the best setting is chosen from its seeds' returns: lcb (lower end of the 95 %% "
-                        "t-interval), iqm (interquartile mean) or mean")
-    p.add_argument("--final-episodes", type=int, help="episodes of each run's last point (default: --eval-episodes)")
     add_many_env_arguments(p)
     p.add_argument("--out", required=True, help="results folder (re-running resumes)")
     p.set_defaults(func=cmd_tune)
 
 
+# ------------------------------------------------------------------------------------ the commands
 def _echo(text: str) -> None:
     print(text, flush=True)
 
 
 def _check_executor(args: argparse.Namespace) -> None:
-    from dr_bench.experiments.executors import ray_available
-
     if args.workers < 1:
         raise CLIError(f"--workers must be a positive integer, got {args.workers}")
     if args.ray_address and args.executor != "ray":
         raise CLIError("--ray-address needs --executor ray")
     if args.executor == "ray" and not ray_available():
         raise CLIError("--executor ray needs Ray: pip install 'dr-bench[ray]'")
+
+
+def _pairs(pairs: list[str], flag: str) -> dict[str, str]:
+    result = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key or not value:
+            raise CLIError(f"{flag} takes NAME=VALUE, got {pair!r}")
+        result[key] = value
+    return result
+
+
+def _algo_configs(algos: Sequence[str], overrides: dict[str, Any], args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """Each algorithm's hyperparameter overrides, with --n-envs and --preset applied where they fit."""
+    configs = {}
+    for algo in algos:
+        config = many_env_config(algo, overrides, args.n_envs, args.preset)
+        if config:
+            configs[algo] = config
+    return configs
 
 
 def _report_failures(failed: dict[str, str]) -> None:
@@ -168,47 +239,7 @@ def _report_failures(failed: dict[str, str]) -> None:
         raise SystemExit(1)
 
 
-def cmd_benchmark(args: argparse.Namespace) -> None:
-    from dr_bench.experiments.benchmark import Grid, bench_pool, run_benchmark
-
-    _check_executor(args)
-    if args.bench_pool:
-        if args.executor != "local":
-            raise CLIError("--bench-pool measures the local pool; leave out --executor ray")
-        bench_pool(args.bench_runs, args.bench_timesteps, algo=_list(args.algos, "--algos")[0], workers=args.workers,
-                   rounds=args.bench_rounds, out=args.bench_out, echo=_echo)
-        print(f"wrote {args.bench_out}")
-        return
-    if not args.out:
-        raise CLIError("--out DIR is required")
-    algos = tuple(_list(args.algos, "--algos"))
-    overrides = parse_settings(args.set)
-    algo_config = _algo_configs(algos, overrides, args)
-    grid = Grid(configs=tuple(_list(args.configs, "--configs")), backends=tuple(_list(args.backends, "--backends")),
-                algos=algos, seeds=_seeds(args.seeds), timesteps=args.timesteps, episodes=args.episodes,
-                eval_every=args.eval_every, eval_episodes=args.eval_episodes, phi=args.phi, droid_udr=args.droid_udr,
-                algo_config=algo_config,
-                calibration=_calibration(args), cross_episodes=args.cross_episodes,
-                final_episodes=args.final_episodes)
-    droid_params = _pairs(args.droid_params, "--droid-params")
-    report = run_benchmark(grid, args.out, executor=args.executor, workers=args.workers,
-                           ray_address=args.ray_address, progress=not args.quiet, droid_params=droid_params,
-                           rerun=args.rerun, threads=threads_arg(args.threads))
-    _print_report(report)
-    _report_failures(report.failed)
-
-
-def _algo_configs(algos: tuple[str, ...], overrides: dict[str, Any], args: argparse.Namespace) -> dict[str, dict[str, Any]]:
-    """Each algorithm's hyperparameter overrides, with --n-envs and --preset applied where they fit."""
-    configs = {}
-    for algo in algos:
-        config = many_env_config(algo, overrides, args.n_envs, args.preset)
-        if config:
-            configs[algo] = config
-    return configs
-
-
-def _print_report(report: Any) -> None:
+def _print_report(report: BenchmarkReport) -> None:
     md = report.files.get("summary_md")
     if md is not None and Path(md).is_file():
         print(Path(md).read_text(), end="")
@@ -217,13 +248,40 @@ def _print_report(report: Any) -> None:
           + ", ".join(Path(p).name for p in report.files.values()))
 
 
-def cmd_quickstart(args: argparse.Namespace) -> None:
-    from dr_bench.experiments.benchmark import CONFIGS, Grid, run_benchmark
-
+def cmd_benchmark(args: argparse.Namespace) -> None:
     _check_executor(args)
-    grid = Grid(configs=CONFIGS, backends=("mujoco", "pybullet"), algos=("ppo",), seeds=_seeds(args.seeds),
-                timesteps=args.timesteps, eval_every=100, eval_episodes=10,
-                algo_config=_algo_configs(("ppo",), {}, args))
+    if args.bench_pool:
+        if args.executor != "local":
+            raise CLIError("--bench-pool measures the local pool; leave out --executor ray")
+        try:
+            bench_pool(args.bench_runs, args.bench_timesteps, algo=_items(args.algos, "--algos")[0],
+                       workers=args.workers, rounds=args.bench_rounds, out=args.bench_out, echo=_echo,
+                       progress=not args.quiet)
+        except ValueError as exc:
+            raise CLIError(flagged(str(exc), POOL_FLAGS)) from None
+        print(f"wrote {args.bench_out}")
+        return
+    if not args.out:
+        raise CLIError("--out DIR is required")
+    values = fields_from_args(Grid, args, skip=GRID_BY_HAND)
+    algo_config = _algo_configs(values["algos"], parse_settings(args.set), args)
+    grid = build(Grid, {**values, "algo_config": algo_config, "calibration": _calibration(args)}, GRID_BY_HAND)
+    droid_params = _pairs(args.droid_params, "--droid-params")
+    try:
+        report = run_benchmark(grid, args.out, executor=args.executor, workers=args.workers,
+                               ray_address=args.ray_address, progress=not args.quiet, droid_params=droid_params,
+                               rerun=args.rerun, threads=threads_arg(args.threads))
+    except ValueError as exc:
+        raise CLIError(flagged(str(exc), {"droid_params": "--droid-params"})) from None
+    _print_report(report)
+    _report_failures(report.failed)
+
+
+def cmd_quickstart(args: argparse.Namespace) -> None:
+    _check_executor(args)
+    grid = build(Grid, dict(configs=CONFIGS, backends=("mujoco", "pybullet"), algos=("ppo",), seeds=_seeds(args.seeds),
+                            timesteps=args.timesteps, eval_every=100, eval_episodes=10,
+                            algo_config=_algo_configs(("ppo",), {}, args)), GRID_BY_HAND)
     print(f"quickstart: PPO, {args.timesteps:,} timesteps per run, {len(grid.runs())} runs "
           f"(lower, upper, udr, droid on MuJoCo and PyBullet), evaluated on the target domain; results in {args.out}",
           flush=True)
@@ -237,15 +295,6 @@ def cmd_quickstart(args: argparse.Namespace) -> None:
 
 def _quickstart_diagnosis(out: Path) -> None:
     """The seed report's gap: real = target domain, simulator = source domain (MuJoCo)."""
-    try:
-        from dr_bench.diagnosis import diagnose
-    except ImportError:
-        print("gap diagnosis: not available in this version (dr_bench.diagnosis.diagnose is missing)")
-        return
-    from dr_bench.rollout.collection import collect
-    from dr_bench.io import atomic_write_json
-    from dr_bench.rollout.transitions import read_transitions, write_transitions
-
     data = out / "diagnosis_real.npz"
     if data.is_file():
         real = read_transitions(data)
@@ -277,26 +326,25 @@ def _verdict_text(verdict: Any) -> str:
     return text
 
 
-def _values(text: str, name: str) -> tuple[Any, ...]:
-    return tuple(parse_value(v) for v in _list(text, f"--param {name}"))
+def _stages(params: list[str]) -> tuple[dict[str, tuple[Any, ...]], ...] | None:
+    """--param NAME=V1,V2,... (repeatable): one stage of those values, or None for the built-in grids."""
+    if not params:
+        return None
+    return ({name: tuple(parse_value(v) for v in _items(text, f"--param {name}"))
+             for name, text in _pairs(params, "--param").items()},)
 
 
 def cmd_tune(args: argparse.Namespace) -> None:
-    from dr_bench.experiments.benchmark import TuneSpec, run_tune
-
     _check_executor(args)
-    stages = None
-    if args.param:
-        stages = ({name: _values(text, name) for name, text in _pairs(args.param, "--param").items()},)
-    methods = tuple(_list(args.methods, "--methods")) if args.methods.strip() else ()
-    tune = TuneSpec(algos=tuple(_list(args.algos, "--algos")), stages=stages, methods=methods, search=args.search,
-                    trials=args.trials, backend=args.backend, seeds=_seeds(args.seeds), timesteps=args.timesteps,
-                    episodes=args.episodes, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                    train_domain=args.train_domain, eval_domain=args.eval_domain, calibration=_calibration(args),
-                    algo_config=_algo_configs(tuple(_list(args.algos, "--algos")), {}, args), select=args.select,
-                    final_episodes=args.final_episodes)
-    report = run_tune(tune, args.out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
-                      progress=not args.quiet, threads=threads_arg(args.threads))
+    stages = _stages(args.param)
+    values = fields_from_args(TuneSpec, args, skip=TUNE_BY_HAND)
+    tune = build(TuneSpec, {**values, "stages": stages, "calibration": _calibration(args),
+                            "algo_config": _algo_configs(values["algos"], {}, args)}, TUNE_BY_HAND)
+    try:
+        report = run_tune(tune, args.out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
+                          progress=not args.quiet, threads=threads_arg(args.threads))
+    except ValueError as exc:
+        raise CLIError(flagged(str(exc), {"search": "--search"})) from None
     print(Path(report.files["md"]).read_text(), end="")
     print(f"{report.ran} runs ran; wrote {args.out}: tune.csv, tune.md, tune.json")
     _report_failures(report.failed)

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from dr_bench.cli.common import CLIError
+from dr_bench.experiments.tables import load_runs, plot_curves, summarize, table_markdown, tidy_curves_csv
 from dr_bench.io import atomic_write_json, atomic_write_text
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 
@@ -23,8 +24,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> None:
-    from dr_bench.experiments.tables import load_runs, plot_curves, summarize, table_markdown, tidy_curves_csv
-
     records = load_runs(args.runs)
     if not records:
         raise CLIError(f"none of the {len(args.runs)} folders holds a finished run (metrics.json)")

@@ -6,7 +6,7 @@ the same seeds give the same results on either executor. A task is named by ``"m
 and its arguments must be picklable; it runs in the worker as ``function(*args)``.
 
     with make_executor("local", workers=2) as ex:
-        ex.submit("a", "dr_bench.experiments.benchmark:execute_run", payload)
+        ex.submit("a", "dr_bench.experiments.tasks:execute_run", payload)
         for key, outcome in ex.results():     # as each task finishes; submitting more meanwhile is fine
             print(key, outcome.ok, outcome.value if outcome.ok else outcome.error)
 
@@ -130,7 +130,7 @@ class InlineExecutor(Executor):
 
 
 #: imported once by the fork server, so that a task's process starts with them loaded (saves seconds per run)
-PRELOAD = ("dr_bench.training", "dr_bench.experiments.benchmark", "dr_bench.rollout.evaluation")
+PRELOAD = ("dr_bench.training", "dr_bench.experiments.tasks", "dr_bench.rollout.evaluation")
 
 
 def _context() -> multiprocessing.context.BaseContext:
@@ -153,7 +153,7 @@ class LocalExecutor(Executor):
 
     def __init__(self, workers: int = 2) -> None:
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"--workers must be a positive integer, got {workers!r}")
+            raise ValueError(f"workers must be a positive integer, got {workers!r}")
         self.workers = workers
         self._context = _context()
         self._pending: deque[tuple[Any, str, tuple[Any, ...]]] = deque()
@@ -233,9 +233,9 @@ class RayExecutor(Executor):
 
     def __init__(self, workers: int = 2, address: str | None = None) -> None:
         if not ray_available():
-            raise ValueError("--executor ray needs Ray: pip install 'dr-bench[ray]'")
+            raise ValueError("executor 'ray' needs Ray: pip install 'dr-bench[ray]'")
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"--workers must be a positive integer, got {workers!r}")
+            raise ValueError(f"workers must be a positive integer, got {workers!r}")
         import ray
 
         self.workers, self.address = workers, address
@@ -290,7 +290,7 @@ def make_executor(kind: str = "local", workers: int = 2, ray_address: str | None
     if kind not in EXECUTORS:
         raise ValueError(f"unknown executor {kind!r}; valid: {', '.join(EXECUTORS)}")
     if ray_address is not None and kind != "ray":
-        raise ValueError("--ray-address needs --executor ray")
+        raise ValueError("ray_address needs executor 'ray'")
     if kind == "local":
         return LocalExecutor(workers)
     return RayExecutor(workers, ray_address)

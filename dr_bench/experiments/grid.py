@@ -1,0 +1,280 @@
+"""The benchmark's grid: configurations × backends × algorithms × seeds, and how DROID's masses are obtained.
+
+Configurations (every run is evaluated on the *target* domain of its engine):
+
+``lower``  train in the source domain (the simulator as it is)
+``upper``  train in the target domain (as if training on the real robot)
+``udr``    train in the source domain with uniform domain randomization (:func:`dr_bench.domain.randomization.udr`)
+``droid``  train in the source domain with the masses that DROID identified from data collected in that
+           engine's target domain (:func:`dr_bench.calibration.calibrate`), optionally with UDR around them
+
+Every field of :class:`Grid`, :class:`DroidSetup` (and :class:`dr_bench.experiments.tune.TuneSpec`)
+carries its help in its metadata (:func:`param`); the command line builds its options from them.
+A results folder keeps one set of settings (:meth:`Grid.settings`); its run folders are named by
+:attr:`RunKey.name`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import MISSING, asdict, dataclass, field
+from dataclasses import replace as dataclasses_replace
+from pathlib import Path
+from typing import Any
+
+from backends.base import BACKENDS
+from dr_bench.agents import AGENTS
+from dr_bench.calibration import METHODS, MODES, CalibrationSettings
+from dr_bench.domain.parameters import load_domain_file
+from dr_bench.domain.randomization import udr
+from dr_bench.training import RunSpec
+
+CONFIGS = ("lower", "upper", "udr", "droid")
+#: every configuration a grid may name: CONFIGS (the default grid) and the seed report's own DROID procedure
+ALL_CONFIGS = (*CONFIGS, "droid-rollout")
+CONFIG_DESCRIPTIONS = {
+    "lower": "train source",
+    "upper": "train target",
+    "udr": "train source + UDR",
+    "droid": "train source with DROID's masses (replay identification)",
+    "droid-rollout": "train source with DROID's masses (rollout identification, the seed report's)",
+}
+#: the calibration mode each DROID configuration identifies its masses with
+DROID_MODES = {"droid": None, "droid-rollout": "rollout"}  # None: the grid's DroidSetup.mode (replay)
+BENCHMARK_FILE = "benchmark.json"
+
+
+def param(default: Any = MISSING, *, help: str, default_factory: Any = MISSING, choices: Sequence[str] = (),
+          one_of: str = "") -> Any:
+    """A dataclass field that says what it is (``help``), where it is one of a few names which (``choices``),
+    and the group of fields of which exactly one is given (``one_of``: the budget, timesteps or episodes)."""
+    metadata: dict[str, Any] = {"help": help}
+    if choices:
+        metadata["choices"] = tuple(choices)
+    if one_of:
+        metadata["one_of"] = one_of
+    return field(default=default, default_factory=default_factory, metadata=metadata)
+
+
+# ------------------------------------------------------------------------------------ checks
+def engines() -> tuple[str, ...]:
+    return tuple(sorted(BACKENDS))
+
+
+def algorithms() -> tuple[str, ...]:
+    return tuple(AGENTS)
+
+
+def check_positive_int(name: str, value: Any, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
+def check_names(kind: str, values: Sequence[str], valid: Sequence[str]) -> tuple[str, ...]:
+    values = tuple(values)
+    if not values:
+        raise ValueError(f"give at least one {kind}")
+    for value in values:
+        if value not in valid:
+            raise ValueError(f"unknown {kind} {value!r}; valid: {', '.join(valid)}")
+    if len(set(values)) != len(values):
+        raise ValueError(f"a {kind} is named twice: {', '.join(values)}")
+    return values
+
+
+def check_seeds(seeds: Sequence[int], unique: bool = True) -> tuple[int, ...]:
+    seeds = tuple(seeds)
+    if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+        raise ValueError(f"seeds must be non-negative integers, got {list(seeds)}")
+    if unique and len(set(seeds)) != len(seeds):
+        raise ValueError(f"a seed is named twice: {list(seeds)}")
+    return seeds
+
+
+def check_budget(timesteps: int | None, episodes: int | None) -> None:
+    if (timesteps is None) == (episodes is None):
+        raise ValueError("give exactly one budget: timesteps or episodes")
+    check_positive_int("timesteps", timesteps, allow_none=True)
+    check_positive_int("episodes", episodes, allow_none=True)
+
+
+def check_algo_config(algo_config: Mapping[str, Any]) -> None:
+    unknown = sorted(set(algo_config) - set(algorithms()))
+    if unknown:
+        raise ValueError(f"algo_config names unknown algorithm(s) {', '.join(unknown)}")
+
+
+# ------------------------------------------------------------------------------------ DROID's setup
+DEFAULT_CALIBRATION_SETTINGS: dict[str, Any] = {"lr": 0.5}
+
+
+@dataclass(frozen=True)
+class DroidSetup:
+    """How DROID's parameters are obtained for the ``droid`` configurations (per engine)."""
+
+    # "droid": the report's Algorithm 3; "replay" resets to each real state, "rollout" is the report's way
+    method: str = param("droid", help="DROID's calibration method: droid or cmaes")
+    mode: str = param("replay", help="replay or rollout")
+    policy: str = param("smooth", help="policy collecting the target data: random, smooth, MODEL")
+    episodes: int = param(100, help="episodes of target-domain data")  # smooth policy: about 1,800 transitions
+    seed: int = param(0, help="seed of the collection and of the calibration")
+    # CalibrationSettings fields (iterations, step, lr, ...). DROID's lr 0.5: with calibrate()'s default (0.02)
+    # 30 iterations move the torso only from 2.53 to 2.77 kg (truth 3.53); with 0.5 it reaches 3.48 kg.
+    settings: dict[str, Any] = param(
+        help="calibration settings (iterations, step, lr, transitions, ...; default lr=0.5)",
+        default_factory=lambda: dict(DEFAULT_CALIBRATION_SETTINGS))
+
+    def __post_init__(self) -> None:
+        check_positive_int("calibration episodes", self.episodes)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise ValueError(f"calibration seed must be an integer, got {self.seed!r}")
+        if self.method not in METHODS:
+            raise ValueError(f"unknown calibration method {self.method!r}; methods: {', '.join(METHODS)}")
+        if self.mode not in MODES:
+            raise ValueError(f"unknown calibration mode {self.mode!r}; modes: {', '.join(MODES)}")
+        valid = set(CalibrationSettings.__dataclass_fields__)
+        unknown = sorted(set(self.settings) - valid)
+        if unknown:
+            raise ValueError(f"unknown calibration setting {unknown[0]!r}; settings: {', '.join(sorted(valid))}")
+        CalibrationSettings(**self.settings)  # validates the values
+
+
+# ------------------------------------------------------------------------------------ the grid
+@dataclass(frozen=True)
+class RunKey:
+    config: str
+    backend: str
+    algo: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.config}_{self.backend}_{self.algo}_s{self.seed}"
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A benchmark grid. Lists name what to run; the other fields define every run (see :meth:`settings`)."""
+
+    configs: tuple[str, ...] = param(CONFIGS, help=f"comma-separated, of {', '.join(CONFIGS)}")
+    backends: tuple[str, ...] = param(("mujoco", "pybullet"), help="comma-separated engines")
+    algos: tuple[str, ...] = param(("ppo",), help="comma-separated, of reinforce, a2c, ppo")
+    seeds: tuple[int, ...] = param((0, 1, 2), help="comma-separated training seeds")
+    timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
+    episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
+    eval_every: int = param(100, help="training episodes between evaluations (K)")
+    eval_episodes: int = param(50, help="deterministic episodes per evaluation (E)")
+    phi: float = param(0.5, help="UDR's spread, in (0, 1)")
+    droid_udr: bool = param(False, help="droid: also randomize (UDR with phi) around DROID's masses")
+    algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: hyperparameter overrides",
+                                                   default_factory=dict)
+    calibration: DroidSetup = param(help="how DROID's masses are identified", default_factory=DroidSetup)
+    cross_episodes: int | None = param(None, help="episodes on the other engine's target (default: E)")
+    final_episodes: int | None = param(None, help="episodes of each run's last point, after training (default: E)")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "configs", check_names("configuration", self.configs, ALL_CONFIGS))
+        object.__setattr__(self, "backends", check_names("backend", self.backends, engines()))
+        object.__setattr__(self, "algos", check_names("algorithm", self.algos, algorithms()))
+        object.__setattr__(self, "seeds", check_seeds(self.seeds))
+        check_budget(self.timesteps, self.episodes)
+        check_positive_int("eval_every", self.eval_every)
+        check_positive_int("eval_episodes", self.eval_episodes)
+        check_positive_int("cross_episodes", self.cross_episodes, allow_none=True)
+        check_positive_int("final_episodes", self.final_episodes, allow_none=True)
+        udr(self.phi)  # validates phi in (0, 1)
+        check_algo_config(self.algo_config)
+        if isinstance(self.calibration, Mapping):
+            object.__setattr__(self, "calibration", DroidSetup(**self.calibration))
+
+    def runs(self) -> list[RunKey]:
+        return [RunKey(c, b, a, s) for a in self.algos for b in self.backends for c in self.configs for s in self.seeds]
+
+    def settings(self) -> dict[str, Any]:
+        """What makes two grids' runs the same runs (a results folder keeps one set of settings)."""
+        data = {"timesteps": self.timesteps, "episodes": self.episodes, "eval_every": self.eval_every,
+                "eval_episodes": self.eval_episodes, "phi": self.phi, "droid_udr": self.droid_udr,
+                "algo_config": self.algo_config, "calibration": asdict(self.calibration),
+                "cross_episodes": self.cross_episodes or self.eval_episodes}
+        if self.final_episodes is not None:  # folders made before the setting existed keep their settings
+            data["final_episodes"] = self.final_episodes
+        return json.loads(json.dumps(data))
+
+    def describe(self) -> dict[str, Any]:
+        return {"configs": list(self.configs), "backends": list(self.backends), "algos": list(self.algos),
+                "seeds": list(self.seeds), **self.settings()}
+
+    def run_spec(self, key: RunKey, droid_domain: Mapping[str, Any] | None = None) -> RunSpec:
+        randomizer = None
+        if key.config == "lower":
+            train_domain: str | dict[str, Any] = "source"
+        elif key.config == "upper":
+            train_domain = "target"
+        elif key.config == "udr":
+            train_domain = "source"
+            randomizer = udr(self.phi, base="source").describe()
+        else:  # droid, droid-rollout
+            if droid_domain is None:
+                raise ValueError(f"{key.name}: DROID's parameters for {key.backend} are not known yet")
+            train_domain = dict(droid_domain)
+            if self.droid_udr:
+                randomizer = udr(self.phi, base=train_domain).describe()
+        return RunSpec(algo=key.algo, backend=key.backend, train_domain=train_domain, eval_domain="target",
+                       timesteps=self.timesteps, episodes=self.episodes, seed=key.seed, eval_every=self.eval_every,
+                       eval_episodes=self.eval_episodes, config=dict(self.algo_config.get(key.algo, {})),
+                       randomizer=randomizer, final_episodes=self.final_episodes)
+
+
+def calibration_of(grid: Grid, config: str) -> DroidSetup:
+    """How a DROID configuration identifies its masses: the grid's setup, in that config's mode."""
+    mode = DROID_MODES[config]
+    return grid.calibration if mode is None else dataclasses_replace(grid.calibration, mode=mode)
+
+
+# ------------------------------------------------------------------------------------ results folders
+def run_folder(out: Path, key: RunKey) -> Path:
+    return out / "runs" / key.name
+
+
+def is_complete(folder: Path) -> bool:
+    """A run is complete when training wrote ``metrics.json`` (last) and the cross evaluation ``cross.json``."""
+    return (folder / "metrics.json").is_file() and (folder / "cross.json").is_file()
+
+
+def calibration_path(out: Path, backend: str, config: str = "droid") -> Path:
+    """The cache of a DROID configuration's identified parameters (``droid``: ``<engine>.json``)."""
+    suffix = "" if config == "droid" else "_" + config.removeprefix("droid-")
+    return out / "calibration" / f"{backend}{suffix}.json"
+
+
+def read_domain_file(path: str | Path) -> dict[str, Any]:
+    """DROID's domain from a JSON file (``dr-bench calibrate``'s output or a mapping of parameters);
+    a mapping without a preset is taken on top of the source domain."""
+    domain = load_domain_file(path)
+    return domain if "preset" in domain else {"preset": "source", **domain}
+
+
+def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str) -> None:
+    """Refuse a results folder that holds another ``kind`` of experiment (other settings)."""
+    path = out / file
+    if path.is_file():
+        try:
+            existing = json.loads(path.read_text()).get("settings")
+        except (json.JSONDecodeError, AttributeError):
+            raise ValueError(f"{path} is not readable; choose another output folder") from None
+        if existing != settings:
+            there = existing if isinstance(existing, dict) else {}
+            diffs = [f"{k} {there.get(k)!r} there, {settings.get(k)!r} here"
+                     for k in settings if there.get(k) != settings.get(k)]
+            raise ValueError(f"{out} holds a {kind} with other settings ({'; '.join(diffs)}); "
+                             "choose another output folder")
+    elif out.exists() and not out.is_dir():
+        raise ValueError(f"{out} exists and is not a folder")
+
+
+__all__ = ["ALL_CONFIGS", "BENCHMARK_FILE", "CONFIGS", "CONFIG_DESCRIPTIONS", "DEFAULT_CALIBRATION_SETTINGS",
+           "DROID_MODES", "DroidSetup", "Grid", "RunKey", "calibration_of", "calibration_path", "check_folder",
+           "is_complete", "param", "read_domain_file", "run_folder"]
