@@ -112,3 +112,35 @@ def test_episode_ends_and_select(data):
     one = data.select(np.arange(a, b))
     validate({**one.arrays()})  # a whole episode is a valid file on its own
     assert len(one) == b - a and one.episode_bounds() == [(0, b - a)]
+
+
+# ------------------------------------------------------------------------------------ replay
+def test_replayer_batches_where_the_engine_says_and_gives_the_loop_s_numbers(backend, data):
+    from backends.base import backend_class, make_backend
+    from dr_bench.domain.parameters import SOURCE, TARGET
+    from dr_bench.rollout.replay import Replayer, batches
+
+    assert batches(backend) == backend_class(backend).batched_rollout
+    sims = [make_backend(backend), make_backend(backend)]  # a replayer caches its engine's parameters: one each
+    try:
+        batched, loop = Replayer.from_transitions(sims[0], data), Replayer.from_transitions(sims[1], data, batched=False)
+        assert batched.batched == backend_class(backend).batched_rollout and not loop.batched
+        rows = np.arange(0, len(data), 3)
+        domains = [TARGET, SOURCE, TARGET.replace(action_delay=2)]
+        for a, b in zip(batched.predict_many(domains, rows), loop.predict_many(domains, rows)):
+            np.testing.assert_allclose(a, b, atol=1e-9)
+        assert batched.control_steps == loop.control_steps == 3 * len(rows)
+        # the delay: the command two rows earlier in the episode, zeros at the episode's start
+        a, b = data.episode_bounds()[1]
+        delayed = batched.applied_actions(2)
+        np.testing.assert_array_equal(delayed[a:a + 2], 0.0)
+        np.testing.assert_array_equal(delayed[a + 2:b], data.actions[a:b - 2])
+        owner = np.arange(len(rows)) % 2
+        ctrl = np.stack([data.actions[rows], data.actions[rows]], axis=1)
+        qpos, qvel = batched.rollout_many(domains[:2], owner, batched.qpos[rows], batched.qvel[rows], ctrl)
+        loop_qpos, loop_qvel = loop.rollout_many(domains[:2], owner, loop.qpos[rows], loop.qvel[rows], ctrl)
+        np.testing.assert_allclose(qpos, loop_qpos, atol=1e-9)
+        np.testing.assert_allclose(qvel, loop_qvel, atol=1e-9)
+    finally:
+        for sim in sims:
+            sim.close()

@@ -5,12 +5,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
+from backends.base import BACKENDS
 from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg
+from dr_bench.domain.effects import apply_effects, normalize_effects
+from dr_bench.domain.parameters import resolve_domain
+from dr_bench.recording import EpisodeLog, RerunRecorder
+from dr_bench.rollout.collection import BUILTIN_POLICIES, collect
+from dr_bench.rollout.transitions import Transitions, write_transitions
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from backends.base import BACKENDS
-
     p = sub.add_parser("collect", help="record transitions (the target domain stands in for the real robot)")
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
     p.add_argument("--domain", default="target", help="preset (source, target) or a parameters JSON file")
@@ -30,11 +36,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_collect(args: argparse.Namespace) -> None:
-    from dr_bench.rollout.collection import BUILTIN_POLICIES, collect
-    from dr_bench.domain.parameters import resolve_domain
-    from dr_bench.domain.effects import apply_effects, normalize_effects
-    from dr_bench.rollout.transitions import write_transitions
-
     out = Path(args.out)
     if out.suffix != ".npz":
         raise CLIError(f"--out must name a .npz file, got {args.out}")
@@ -91,13 +92,9 @@ def _command(args: argparse.Namespace) -> str:
     return " ".join(parts)
 
 
-def _record(data, reward_terms: list[dict[str, float]], path: Path) -> None:
+def _record(data: Transitions, reward_terms: list[dict[str, float]], path: Path) -> None:
     """The collected episodes as a Rerun recording, written before the transitions file (both or neither
     on error: a failed recording raises before the .npz is written)."""
-    import numpy as np
-
-    from dr_bench.recording import EpisodeLog, RerunRecorder
-
     with RerunRecorder(path) as recorder:
         for episode, (a, b) in enumerate(data.episode_bounds()):
             terms = {k: np.array([row[k] for row in reward_terms[a:b]]) for k in reward_terms[a]} if reward_terms else {}

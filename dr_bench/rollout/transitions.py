@@ -131,10 +131,20 @@ def validate(arrays: Mapping[str, np.ndarray], source: str = "transitions") -> T
                 row = int(np.argwhere(bad)[0][0])
                 raise ValueError(f"{source}: {key!r} has a non-finite value (NaN or inf) at row {row}")
         checked[key] = value
+    _check_episodes(checked, source)
+    return Transitions(
+        checked["observations"], checked["actions"], checked["next_observations"], checked["rewards"],
+        checked["terminals"], checked["timeouts"], checked.get("infos/qpos"), checked.get("infos/qvel"),
+        checked.get("infos/next_qpos"), checked.get("infos/next_qvel"), _meta(arrays.get("meta"), source),
+    )
+
+
+def _check_episodes(checked: Mapping[str, np.ndarray], source: str) -> None:
+    """The last row ends an episode, and within an episode each row starts where the previous one
+    ended (otherwise rows are out of order)."""
     done = checked["terminals"] | checked["timeouts"]
     if not done[-1]:
         raise ValueError(f"{source}: the last row ends no episode (its terminal or timeout must be true)")
-    # Within an episode each row starts where the previous one ended; otherwise rows are out of order.
     same_episode = ~done[:-1]
     pairs = [("observations", "next_observations")]
     if "infos/qpos" in checked:
@@ -148,18 +158,16 @@ def validate(arrays: Mapping[str, np.ndarray], source: str = "transitions") -> T
                 f"{source}: episode out of order at row {row}: its {now_key!r} is not row {row - 1}'s "
                 f"{next_key!r}, and row {row - 1} ends no episode"
             )
-    meta = arrays.get("meta")
-    meta_dict: dict[str, Any] = {}
-    if meta is not None:
-        try:
-            meta_dict = json.loads(str(np.asarray(meta).item()))
-        except (json.JSONDecodeError, ValueError) as exc:
-            raise ValueError(f"{source}: 'meta' is not a JSON string: {exc}") from None
-    return Transitions(
-        checked["observations"], checked["actions"], checked["next_observations"], checked["rewards"],
-        checked["terminals"], checked["timeouts"], checked.get("infos/qpos"), checked.get("infos/qvel"),
-        checked.get("infos/next_qpos"), checked.get("infos/next_qvel"), meta_dict,
-    )
+
+
+def _meta(meta: np.ndarray | None, source: str) -> dict[str, Any]:
+    """The file's provenance: its ``meta`` JSON string as a dict (empty when there is none)."""
+    if meta is None:
+        return {}
+    try:
+        return json.loads(str(np.asarray(meta).item()))
+    except (json.JSONDecodeError, ValueError) as exc:
+        raise ValueError(f"{source}: 'meta' is not a JSON string: {exc}") from None
 
 
 def read_transitions(path: str | Path) -> Transitions:
