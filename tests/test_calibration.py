@@ -16,10 +16,10 @@ from dr_bench.calibration import (
     RolloutObjective,
     WassersteinDistance,
     calibrate,
-    replay_speed,
     wasserstein_1d,
 )
 from dr_bench.cli import main
+from dr_bench.perf.calibration import replay_speed
 from dr_bench.rollout.collection import collect
 from dr_bench.domain.parameters import SOURCE, TARGET, resolve_domain
 from dr_bench.rollout.transitions import Transitions, write_transitions

@@ -5,20 +5,23 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from backends.base import BACKENDS
+from dr_bench.calibration import METHODS, MODES, CalibrationSettings, calibrate
 from dr_bench.cli.common import RESULTS_DIR, CLIError, add_backend_option, backend_options_arg, domain_arg
 from dr_bench.io import atomic_write_json
+from dr_bench.perf.calibration import RATIO_TARGET, bench_transitions, replay_speed
 from dr_bench.provenance import PROVENANCE_KEY, provenance
+from dr_bench.rollout.collection import BUILTIN_POLICIES
+from dr_bench.rollout.transitions import read_transitions
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from backends.base import BACKENDS
-
     p = sub.add_parser("calibrate", help="identify domain parameters from real transitions (DROID or CMA-ES)")
     p.add_argument("--real", help="transitions file (.npz) recorded on the real system (or the target domain); with --bench, the data replayed")
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
     add_backend_option(p)
-    p.add_argument("--method", default="droid", choices=("droid", "cmaes"))
-    p.add_argument("--mode", default="replay", choices=("replay", "rollout"),
+    p.add_argument("--method", default="droid", choices=METHODS)
+    p.add_argument("--mode", default="replay", choices=MODES,
                    help="replay: one step from each real state; rollout: run the policy in the simulator")
     p.add_argument("--parameters", default="torso_mass,thigh_mass,leg_mass,foot_mass",
                    help="comma-separated domain parameters to identify")
@@ -55,8 +58,6 @@ def _settings(args: argparse.Namespace) -> dict[str, object]:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> None:
-    from dr_bench.calibration import CalibrationSettings
-
     if args.bench:
         _bench(args)
         return
@@ -73,12 +74,8 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
     backend_options = backend_options_arg(args.backend, args.backend_option)
     if args.policy is not None and args.mode != "rollout":
         raise CLIError("--policy applies to --mode rollout only")
-    if args.policy is not None and args.policy not in ("random", "smooth") and not Path(args.policy).is_file():
+    if args.policy is not None and args.policy not in BUILTIN_POLICIES and not Path(args.policy).is_file():
         raise CLIError(f"--policy {args.policy!r} is neither a model file nor random or smooth")
-
-    from dr_bench.calibration import calibrate
-    from dr_bench.rollout.transitions import read_transitions
-
     real = read_transitions(args.real)  # a file failing the checks: ValueError naming the problem
     result = calibrate(real, backend=args.backend, method=args.method, mode=args.mode, parameters=parameters,
                        start=start, policy=args.policy, settings=settings, seed=args.seed, progress=not args.quiet,
@@ -94,19 +91,15 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
 
 
 def _bench(args: argparse.Namespace) -> None:
-    from dr_bench.calibration import replay_speed
-
     if args.bench_repeats < 1 or args.bench_transitions < 10:
         raise CLIError("--bench-repeats must be >= 1 and --bench-transitions >= 10")
     if args.bench_threads is not None and args.bench_threads < 1:
         raise CLIError("--bench-threads must be >= 1")
     if args.real is not None:
-        from dr_bench.rollout.transitions import read_transitions
-
         real = read_transitions(args.real)
         source = str(args.real)
     else:
-        real = _bench_data(args.bench_transitions)
+        real = bench_transitions(args.bench_transitions)
         source = f"collected: target domain, smooth policy, seed 0, first {len(real)} transitions"
     result = replay_speed(real, backend=args.backend, repeats=args.bench_repeats, threads=args.bench_threads)
     result["data"] = source
@@ -117,27 +110,12 @@ def _bench(args: argparse.Namespace) -> None:
     rates = result["steps_per_s"]
     print(f"replay on {args.backend}, {result['candidates']} candidates x {result['transitions']} transitions "
           f"per round, {args.bench_repeats} rounds (medians): batched {rates['batched']:,.0f} physics steps/s, "
-          f"plain loop {rates['loop']:,.0f}; ratio {result['ratio']:.2f} (target >= 1.5: "
-          f"{'met' if result['ratio'] >= 1.5 else 'NOT met'}); max |batched - loop| {result['max_abs_difference']:.1e}; "
+          f"plain loop {rates['loop']:,.0f}; ratio {result['ratio']:.2f} (target >= {RATIO_TARGET}: "
+          f"{'met' if result['ratio'] >= RATIO_TARGET else 'NOT met'}); max |batched - loop| {result['max_abs_difference']:.1e}; "
           f"load average {result['load_average_1min']['before']:.1f} on {result['cpu_count']} CPUs")
     out = Path(args.bench_out or RESULTS_DIR / "calibration_speed.json")
     atomic_write_json(out, result)
     print(f"wrote {out}")
-
-
-def _bench_data(n: int):
-    import numpy as np
-
-    from dr_bench.rollout.collection import collect
-
-    data = collect("mujoco", "target", "smooth", episodes=max(1, n // 15), seed=0)
-    while len(data) < n:
-        data = collect("mujoco", "target", "smooth", episodes=2 * len(data.episode_bounds()), seed=0)
-    rows = np.arange(n)
-    picked = data.select(rows)
-    picked.timeouts = picked.timeouts.copy()
-    picked.timeouts[-1] = True  # the cut ends an episode there
-    return picked
 
 
 def _command(args: argparse.Namespace) -> str:

@@ -17,6 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dr_bench import HOPPER_ENV_ID
+from dr_bench.agents import load_agent
 from dr_bench.domain.effects import EffectsArg, apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.rollout.transitions import Transitions, validate
@@ -24,9 +25,13 @@ from dr_bench.rollout.transitions import Transitions, validate
 Policy = Callable[[np.ndarray], np.ndarray]
 BUILTIN_POLICIES = ("random", "smooth")
 SMOOTH_RHO = 0.8
+ROW_KEYS = ("observations", "actions", "next_observations", "rewards", "terminals", "timeouts",
+            "infos/qpos", "infos/qvel", "infos/next_qpos", "infos/next_qvel")
 
 
-class _RandomPolicy:
+class RandomPolicy:
+    """The built-in policies: ``random`` (i.i.d. uniform) or ``smooth`` (AR(1)), drawing from ``rng``."""
+
     def __init__(self, kind: str, rng: np.random.Generator) -> None:
         self.kind, self.rng, self.previous = kind, rng, np.zeros(3)
 
@@ -39,6 +44,16 @@ class _RandomPolicy:
         noise = self.rng.normal(0.0, 0.6 * np.sqrt(1 - SMOOTH_RHO**2), size=3)
         self.previous = np.clip(SMOOTH_RHO * self.previous + noise, -1.0, 1.0)
         return self.previous.copy()
+
+
+def _policy(policy: str | Path, env: gym.Env, rng: np.random.Generator, deterministic: bool
+            ) -> tuple[Policy, Callable[[], None]]:
+    """The policy to act with and what resets it at an episode's start."""
+    if str(policy) in BUILTIN_POLICIES:
+        actor = RandomPolicy(str(policy), rng)
+        return actor, actor.reset
+    agent = load_agent(policy, env=env)
+    return (lambda obs: agent.act(obs, deterministic=deterministic)), (lambda: None)
 
 
 def collect(
@@ -64,52 +79,42 @@ def collect(
     params = apply_effects(resolve_domain(domain), effect_values)
     env = gym.make(HOPPER_ENV_ID, backend=backend, domain=params, backend_options=dict(backend_options or {}),
                    max_episode_steps=max_episode_steps)
-    rng = np.random.default_rng(seed)
-    if str(policy) in BUILTIN_POLICIES:
-        actor = _RandomPolicy(str(policy), rng)
-        act: Policy = actor
-        reset_policy = actor.reset
-        policy_name = str(policy)
-    else:
-        from dr_bench.agents import load_agent
-
-        agent = load_agent(policy, env=env)
-        act = lambda obs: agent.act(obs, deterministic=deterministic)  # noqa: E731
-        reset_policy = lambda: None  # noqa: E731
-        policy_name = str(policy)
-    rows: dict[str, list[np.ndarray]] = {k: [] for k in (
-        "observations", "actions", "next_observations", "rewards", "terminals", "timeouts",
-        "infos/qpos", "infos/qvel", "infos/next_qpos", "infos/next_qvel")}
+    act, reset_policy = _policy(policy, env, np.random.default_rng(seed), deterministic)
+    rows: dict[str, list[np.ndarray]] = {k: [] for k in ROW_KEYS}
     returns = []
-    base = env.unwrapped
     try:
         for episode in tqdm(range(episodes), disable=not progress, desc=f"collect {backend}", unit="ep"):
-            obs, _ = env.reset(seed=seed + episode)
-            reset_policy()
-            qpos, qvel = base.state()
-            done, total = False, 0.0
-            while not done:
-                action = np.clip(np.asarray(act(obs), dtype=np.float64), -1.0, 1.0)
-                next_obs, reward, terminated, truncated, info = env.step(action)
-                next_qpos, next_qvel = base.state()
-                done = terminated or truncated
-                for key, value in (("observations", obs), ("actions", action), ("next_observations", next_obs),
-                                   ("rewards", reward), ("terminals", terminated), ("timeouts", truncated and not terminated),
-                                   ("infos/qpos", qpos), ("infos/qvel", qvel), ("infos/next_qpos", next_qpos),
-                                   ("infos/next_qvel", next_qvel)):
-                    rows[key].append(np.asarray(value))
-                if on_step is not None:
-                    on_step(episode, {"qpos": next_qpos, "qvel": next_qvel, "action": action, "reward": reward,
-                                      "info": info, "obs": next_obs, "done": done})
-                obs, qpos, qvel, total = next_obs, next_qpos, next_qvel, total + float(reward)
-            returns.append(total)
+            returns.append(_episode(env, act, reset_policy, seed, episode, rows, on_step))
     finally:
         env.close()
     arrays = {k: np.stack(v) for k, v in rows.items()}
     meta = {
         "source": "dr-bench collect", "backend": backend, "backend_options": dict(backend_options or {}),
-        "domain": params.as_dict(), "effects": effect_values, "policy": policy_name,
+        "domain": params.as_dict(), "effects": effect_values, "policy": str(policy),
         "deterministic": deterministic, "episodes": episodes, "seed": seed,
         "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
     }
     return validate({**arrays, "meta": np.array(json.dumps(meta))})
+
+
+def _episode(env: gym.Env, act: Policy, reset_policy: Callable[[], None], seed: int, episode: int,
+             rows: dict[str, list[np.ndarray]], on_step: Callable[[int, dict[str, Any]], None] | None) -> float:
+    """Run episode ``episode`` (reset with ``seed + episode``), appending its rows; its return."""
+    base = env.unwrapped
+    obs, _ = env.reset(seed=seed + episode)
+    reset_policy()
+    qpos, qvel = base.state()
+    done, total = False, 0.0
+    while not done:
+        action = np.clip(np.asarray(act(obs), dtype=np.float64), -1.0, 1.0)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        next_qpos, next_qvel = base.state()
+        done = terminated or truncated
+        for key, value in zip(ROW_KEYS, (obs, action, next_obs, reward, terminated, truncated and not terminated,
+                                         qpos, qvel, next_qpos, next_qvel)):
+            rows[key].append(np.asarray(value))
+        if on_step is not None:
+            on_step(episode, {"qpos": next_qpos, "qvel": next_qvel, "action": action, "reward": reward,
+                              "info": info, "obs": next_obs, "done": done})
+        obs, qpos, qvel, total = next_obs, next_qpos, next_qvel, total + float(reward)
+    return total
