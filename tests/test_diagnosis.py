@@ -276,3 +276,51 @@ def test_mujoco_contacts_match_the_reference_loop():
         if body == "foot":
             assert 0.1 < fast.mean() < 0.9  # both phases occur
     sim.close()
+
+
+# -------------------------------------------------------------------------------- typed report
+def test_report_types_give_the_report_and_its_schema():
+    import dataclasses
+    from pathlib import Path
+
+    from dr_bench.diagnosis import REPORT_SCHEMA, Report, run_diagnosis
+
+    real = data("mujoco", ["actuator_gain=0.7"])
+    diagnosis = run_diagnosis(real, "mujoco", "target", effects=["actuator_gain"], config=FAST)
+    report = diagnosis.report
+    assert isinstance(report, Report) and report.verdict.effects == ["actuator_gain"]
+    as_dict = report.to_dict()
+    assert json.loads(json.dumps(as_dict)) == as_dict  # JSON-able as it is
+    assert list(as_dict) == [f.name for f in dataclasses.fields(Report) if getattr(report, f.name) is not None
+                             or not f.metadata.get("omit_none")]
+    assert "reason" not in as_dict["verdict"] and "return_gap_s" not in as_dict["timing"]  # absent, not null
+    assert set(REPORT_SCHEMA["properties"]) == {f.name for f in dataclasses.fields(Report)}
+    assert {"where", "horizon", "candidates", "verdict", "gap", "return_gap"} <= set(REPORT_SCHEMA["required"])
+    assert REPORT_SCHEMA["properties"]["verdict"]["properties"]["status"]["enum"] == ["explained", "unexplained",
+                                                                                      "no_gap"]
+    assert diagnosis.context.held is not None and diagnosis.after_values == {
+        "actuator_gain": report.verdict.params["actuator_gain"]["gain"]}
+    results = Path(__file__).resolve().parent.parent / "results"
+    written = [results / "quickstart" / "diagnosis.json", *sorted((results / "diagnosis").glob("*gap*.json"))]
+    for path in written:  # the reports the kit wrote still pass
+        if path.is_file():
+            validate_report(json.loads(path.read_text()))
+    bad = copy.deepcopy(as_dict)
+    bad["noise_floor"]["signals"]["vx"]["floor"] = "high"
+    with pytest.raises(ValueError, match="noise_floor.signals.vx.floor must be a number"):
+        validate_report(bad)
+
+
+def test_phase_is_the_simulator_s_own_contacts(backend):
+    from backends.base import make_backend
+    from dr_bench.diagnosis.context import Context
+    from dr_bench.domain.parameters import TARGET
+
+    real = data(backend)
+    sim = make_backend(backend)
+    try:
+        ctx = Context.build(real, sim, TARGET, ["torso_mass"], FAST, 0)
+        np.testing.assert_array_equal(ctx.stance, sim.contacts(ctx.data.qpos, ctx.data.qvel, "foot"))
+        assert 0.1 < ctx.stance.mean() < 0.9 and np.array_equal(ctx.held_stance, ctx.stance[ctx.held])
+    finally:
+        sim.close()

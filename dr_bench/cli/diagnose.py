@@ -3,20 +3,23 @@
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from backends.base import BACKENDS
 from dr_bench.cli.common import RESULTS_DIR, CLIError, add_backend_option, backend_options_arg, domain_arg
+from dr_bench.diagnosis import candidate_names
+from dr_bench.diagnosis.cases import real_world_cases
+from dr_bench.diagnosis.pipeline import diagnose_to_files
+from dr_bench.diagnosis.suite import run_suite
+from dr_bench.io import atomic_write_json
+from dr_bench.perf.diagnosis import GOALS, run_bench
+from dr_bench.rollout.transitions import read_transitions
 
 DIAGNOSIS_RESULTS = RESULTS_DIR / "diagnosis"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from backends.base import BACKENDS
-
     p = sub.add_parser("diagnose", help="diagnose the gap between real transitions and a simulator")
     p.add_argument("real", help="transitions file (.npz) from the real system")
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS), help="the simulator's engine")
@@ -60,35 +63,6 @@ def _names(text: str | None) -> list[str] | None:
 
 
 
-def plot_paths(out: Path) -> tuple[Path, Path]:
-    stem = out.with_suffix("") if out.suffix == ".json" else out
-    return stem.parent / f"{stem.name}_where.png", stem.parent / f"{stem.name}_horizon.png"
-
-
-class _Staged:
-    """Files written to temporary names beside their targets, renamed only when all succeeded."""
-
-    def __init__(self) -> None:
-        self.items: list[tuple[Path, Path]] = []
-
-    def add(self, target: Path, write: Callable[[Path], None]) -> None:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        os.close(fd)
-        self.items.append((Path(tmp), target))
-        write(Path(tmp))
-
-    def commit(self) -> None:
-        for tmp, target in self.items:
-            os.replace(tmp, target)
-        self.items = []
-
-    def discard(self) -> None:
-        for tmp, _ in self.items:
-            tmp.unlink(missing_ok=True)
-        self.items = []
-
-
 def _check_out(out: Path, suffix: str, flag: str) -> None:
     if out.suffix != suffix:
         raise CLIError(f"{flag} must name a {suffix} file, got {out}")
@@ -97,52 +71,6 @@ def _check_out(out: Path, suffix: str, flag: str) -> None:
     parent = out.parent if str(out.parent) else Path(".")
     if parent.exists() and not parent.is_dir():
         raise CLIError(f"{flag}: {parent} is not a folder")
-
-
-def run_diagnosis(real: Any, backend: str, domain: Any, out: Path, effects: list[str] | None = None,
-                  exclude: list[str] | None = None, policy: str | None = None,
-                  backend_options: dict[str, Any] | None = None, seed: int = 0, rerun: Path | None = None,
-                  command: str = "") -> dict[str, Any]:
-    """Diagnose, then write the report, its two plots and the optional recording all or nothing."""
-    import json
-
-    from dr_bench.diagnosis import diagnose, validate_report
-    from dr_bench.diagnosis.outputs import plot_horizon, plot_where
-
-    keep: dict[str, Any] | None = {} if rerun is not None else None
-    report = diagnose(real, backend, domain, effects=effects, exclude=exclude, policy=policy,
-                      backend_options=backend_options, seed=seed, keep=keep)
-    if command:
-        report["command"] = command
-    validate_report(report)
-    where_png, horizon_png = plot_paths(out)
-    report["plots"] = {"where": where_png.name, "horizon": horizon_png.name}
-    staged = _Staged()
-    try:
-        staged.add(where_png, lambda tmp: plot_where(report, tmp))
-        staged.add(horizon_png, lambda tmp: plot_horizon(report, tmp))
-        if rerun is not None:
-            report["rerun"] = str(rerun)
-            staged.add(rerun, lambda tmp: _record(tmp, keep, report))
-        staged.add(out, lambda tmp: tmp.write_text(json.dumps(report, indent=2) + "\n"))
-        staged.commit()
-    finally:
-        staged.discard()
-        if keep and keep.get("backend") is not None:
-            keep["backend"].close()
-    return report
-
-
-def _record(tmp: Path, keep: dict[str, Any], report: dict[str, Any]) -> None:
-    from dr_bench.diagnosis.outputs import record_rerun
-
-    # RerunRecorder insists on a .rrd name: record beside, then move onto the staged temp name.
-    rrd = tmp.with_name(tmp.name + ".rrd")
-    try:
-        record_rerun(rrd, keep, report)
-        os.replace(rrd, tmp)
-    finally:
-        rrd.unlink(missing_ok=True)
 
 
 def summary_lines(report: dict[str, Any]) -> list[str]:
@@ -178,22 +106,22 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
 
 # ------------------------------------------------------------------------------------ commands
 def cmd_diagnose(args: argparse.Namespace) -> None:
-    from dr_bench.diagnosis import candidate_names
-    from dr_bench.rollout.transitions import read_transitions
-
     out = Path(args.out)
     _check_out(out, ".json", "--out")
     rerun = Path(args.rerun) if args.rerun else None
     if rerun is not None:
         _check_out(rerun, ".rrd", "--rerun")
-    candidate_names(_names(args.effects), _names(args.exclude))
+    try:
+        candidate_names(_names(args.effects), _names(args.exclude))
+    except ValueError as exc:
+        raise CLIError(f"--effects/--exclude: {exc}") from None
     if args.policy and not Path(args.policy).is_file():
         raise CLIError(f"policy model {args.policy} does not exist")
     options = backend_options_arg(args.backend, args.backend_option)
     domain = domain_arg(args.domain)
     real = read_transitions(args.real)
-    report = run_diagnosis(real, args.backend, domain, out, _names(args.effects), _names(args.exclude),
-                           args.policy, options, args.seed, rerun, command=_command(args))
+    report = diagnose_to_files(real, args.backend, domain, out, _names(args.effects), _names(args.exclude),
+                               args.policy, options, args.seed, rerun, command=_command(args))
     for line in summary_lines(report):
         print(line)
     written = [str(out), *[str(out.parent / p) for p in report["plots"].values()]]
@@ -214,8 +142,6 @@ def _command(args: argparse.Namespace) -> str:
 
 
 def cmd_suite(args: argparse.Namespace) -> None:
-    from dr_bench.diagnosis.suite import run_suite
-
     if args.cases < 1:
         raise CLIError(f"--cases must be >= 1, got {args.cases}")
     out = Path(args.out)
@@ -232,9 +158,6 @@ def cmd_suite(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    from dr_bench.diagnosis.bench import run_bench
-    from dr_bench.io import atomic_write_json
-
     if args.transitions < 500:
         raise CLIError(f"--transitions must be >= 500, got {args.transitions}")
     result = run_bench(args.transitions, args.backend, args.seed)
@@ -243,20 +166,19 @@ def cmd_bench(args: argparse.Namespace) -> None:
         print(f"{run['transitions']} transitions, {args.backend}, {run['case']}: {t['total_s']:.1f} s (simulation "
               f"{t['simulation_s']:.1f} s, fitting {t['fitting_s']:.1f} s), {run['pairs_fitted']} pairs; verdict "
               f"{run['verdict']['status']} {'+'.join(run['verdict']['effects'])}")
-    print(f"peak RSS {result['peak_rss_mib']:.0f} MiB; goals: <= 60 s {'met' if result['met']['time'] else 'NOT met'}, "
-          f"< 2 GiB {'met' if result['met']['memory'] else 'NOT met'} (load average at start "
+    print(f"peak RSS {result['peak_rss_mib']:.0f} MiB; goals: <= {GOALS['total_s_max']} s "
+          f"{'met' if result['met']['time'] else 'NOT met'}, < {GOALS['peak_rss_mib_max'] // 1024} GiB "
+          f"{'met' if result['met']['memory'] else 'NOT met'} (load average at start "
           f"{result['load_average'][0]:.1f}, MuJoCo {result['mujoco_physics_steps_per_s_single_thread']:,.0f} steps/s)")
     atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 
 
 def cmd_cases(args: argparse.Namespace) -> None:
-    from dr_bench.diagnosis.bench import real_world_cases
-
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CLIError(f"--out {out} exists and is not a folder")
-    for name, report in real_world_cases(out, args.transitions, args.seed, run_diagnosis):
+    for name, report in real_world_cases(out, args.transitions, args.seed):
         print(f"== {name}")
         for line in summary_lines(report):
             print(line)

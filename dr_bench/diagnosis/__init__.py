@@ -5,24 +5,33 @@ causes it, and how far the gap shrinks once that effect is added.
     report = diagnose(real_transitions, backend="mujoco", domain="source")
     report["verdict"]   # {"status": "explained", "effects": ["torso_mass"], "params": {...}, ...}
 
-Modules: :mod:`.data` (start states, split), :mod:`.replay` (batched, timed simulation),
-:mod:`.noise` (the data's noise floor), :mod:`.fit` (fitting effects), :mod:`.core` (the diagnosis and
-its report), :mod:`.schema` (the report's schema), :mod:`.plots`, :mod:`.suite` (blind validation),
-:mod:`.bench` (speed and memory).
+Modules: :mod:`.config` (settings), :mod:`.data` (start states, split), :mod:`.context` (data, split,
+replayer and contact phase of one diagnosis; simulation goes through :mod:`dr_bench.rollout.replay`),
+:mod:`.noise` (the data's noise floor), :mod:`.fit` (fitting effects), :mod:`.scoring` (the gap
+against the floor), :mod:`.search` (singles, pairs, verdict), :mod:`.horizon`, :mod:`.returns`,
+:mod:`.summary` and :mod:`.report` (the typed report and its generated schema), :mod:`.schema`
+(checking a report), :mod:`.core` (the diagnosis), :mod:`.outputs` (plots, Rerun recording),
+:mod:`.pipeline` (a diagnosis with its files), :mod:`.cases` (two real-world-shaped cases),
+:mod:`.suite` (blind validation). Speed and memory: :mod:`dr_bench.perf.diagnosis`.
 """
 
-from dr_bench.diagnosis.core import GAP_METRIC, DiagnosisConfig, candidate_names, diagnose
+from dr_bench.diagnosis.config import GAP_METRIC, DiagnosisConfig
+from dr_bench.diagnosis.core import Diagnosis, candidate_names, diagnose, run_diagnosis
 from dr_bench.diagnosis.data import Dataset, prepare, split_episodes
-from dr_bench.diagnosis.schema import REPORT_SCHEMA, validate_report
+from dr_bench.diagnosis.report import REPORT_SCHEMA, Report
+from dr_bench.diagnosis.schema import validate_report
 
 __all__ = [
     "GAP_METRIC",
     "REPORT_SCHEMA",
     "Dataset",
+    "Diagnosis",
     "DiagnosisConfig",
+    "Report",
     "candidate_names",
     "diagnose",
     "prepare",
+    "run_diagnosis",
     "split_episodes",
     "validate_report",
 ]

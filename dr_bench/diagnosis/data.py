@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dr_bench.envs.hopper import OBSERVATION_NAMES, VELOCITY_CLIP, observation_to_state, state_to_observation
+from dr_bench.envs.hopper import OBSERVATION_NAMES, VELOCITY_CLIP, state_to_observation
+from dr_bench.rollout.replay import delayed_actions, recorded_states
 from dr_bench.rollout.transitions import Transitions
 
-FRAME_SKIP = 4  # physics steps per control step in the kit's env (0.008 s)
 MIN_EPISODES_PER_SPLIT = 2
 MIN_ROWS_PER_SPLIT = 100
 HELDOUT_FRACTION = 0.3
@@ -47,12 +47,7 @@ class Dataset:
     def delayed_actions(self, steps: int) -> np.ndarray:
         """The action the motors apply at each row under a delay of ``steps``: the command ``steps``
         rows earlier in the same episode, zeros before the episode's first ``steps`` rows."""
-        if steps == 0:
-            return self.actions
-        out = np.zeros_like(self.actions)
-        rows = np.flatnonzero(self.t >= steps)
-        out[rows] = self.actions[rows - steps]
-        return out
+        return delayed_actions(self.actions, self.t, steps)
 
     def next_rows(self) -> np.ndarray:
         """For each row, the following row of its episode, or -1 at an episode's last row."""
@@ -63,12 +58,11 @@ class Dataset:
 
 def prepare(real: Transitions) -> Dataset:
     """Start states, targets and bookkeeping from a checked transitions file."""
+    qpos, qvel = recorded_states(real)
     if real.has_state:
-        qpos, qvel = real.qpos.copy(), real.qvel.copy()
         valid = np.ones(len(real), dtype=bool)
         state_obs = state_to_observation(real.qpos, real.qvel)
     else:
-        qpos, qvel = observation_to_state(real.observations)
         valid = (np.abs(real.observations[:, 5:]) < VELOCITY_CLIP - 1e-9).all(axis=1)
         state_obs = None
     bounds = real.episode_bounds()

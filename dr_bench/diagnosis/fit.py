@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dr_bench.diagnosis.replay import Replayer
-from dr_bench.domain.parameters import DomainParameters
+from dr_bench.diagnosis.data import Dataset
 from dr_bench.domain.effects import EFFECTS, Effect
+from dr_bench.domain.parameters import DomainParameters
+from dr_bench.rollout.replay import Replayer
 
 LOG_EFFECTS = {"torso_mass", "thigh_mass", "leg_mass", "foot_mass", "actuator_gain", "ground_friction"}
 GRID_FACTORS = (0.6, 1.0, 1.6)  # log effects: nominal times these
@@ -99,12 +100,17 @@ class _Coordinate:
         return min(u - self.low, self.high - u) <= BOUND_MARGIN * (self.high - self.low)
 
 
+def residual(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: np.ndarray) -> np.ndarray:
+    """Standardized one-step residual of the rows: (prediction - recorded next observation) / spread."""
+    return (replayer.predict(domain, rows) - data.target[rows]) / data.scale
+
+
 class Fitter:
     """Fits effects on the fitting rows of a dataset, in one simulator around a base domain."""
 
-    def __init__(self, replayer: Replayer, base: DomainParameters, rows: np.ndarray,
+    def __init__(self, replayer: Replayer, data: Dataset, base: DomainParameters, rows: np.ndarray,
                  base_residual: np.ndarray | None = None) -> None:
-        self.replayer, self.base, self.rows = replayer, base, rows
+        self.replayer, self.data, self.base, self.rows = replayer, data, base, rows
         self._base_residual = base_residual
         self.evals = 0
 
@@ -112,7 +118,7 @@ class Fitter:
         if not values and self._base_residual is not None:
             return self._base_residual
         self.evals += 1
-        r = self.replayer.residual(with_values(self.base, values), self.rows)
+        r = residual(self.replayer, self.data, with_values(self.base, values), self.rows)
         if not values:
             self._base_residual = r
         return r

@@ -30,16 +30,21 @@ The floor of a signal and phase is the sum of the three, in the gap's units (sta
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from dr_bench.diagnosis.data import Dataset
-from dr_bench.diagnosis.replay import Replayer
+from dr_bench.diagnosis.config import PHASES
+from dr_bench.diagnosis.context import Context
+from dr_bench.diagnosis.data import N_SIGNALS, Dataset
 from dr_bench.domain.parameters import DomainParameters
-from dr_bench.envs.hopper import state_to_observation
+from dr_bench.envs.hopper import VELOCITY_CLIP, state_to_observation
+from dr_bench.rollout.replay import Replayer
 
 #: the regression needs this many rows per feature before it uses the full feature set
 ROWS_PER_FEATURE = 20
 REPLAY_FLOOR_ROWS = 600
+JDIAG_RANGE = (0.2, 1.5)  # plausible mean one-step Jacobian diagonal (a noisy estimate is clipped to it)
 
 
 def local_features(data: Dataset, rows: np.ndarray, stance: np.ndarray) -> np.ndarray:
@@ -72,12 +77,11 @@ def lag_noise(resid: np.ndarray, rows: np.ndarray, data: Dataset, stance: np.nda
     return np.maximum(0.0, -lag1)
 
 
-def propagated_noise(replayer: Replayer, domain: DomainParameters, rows: np.ndarray, sigma2: np.ndarray,
-                     base_prediction: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def propagated_noise(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: np.ndarray,
+                     sigma2: np.ndarray, base_prediction: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """E (J e)^2 per row and signal [len(rows), 11], standardized: the prediction's change when the
     start state moves by noise of the estimated size (one draw per row); and the mean diagonal of the
     one-step Jacobian J_ss [11] (from the same draws; 1 where a signal has no noise)."""
-    data = replayer.data
     n_signals = len(sigma2)
     if not np.any(sigma2 > 0):
         return np.zeros((len(rows), n_signals)), np.ones(n_signals)
@@ -96,12 +100,11 @@ def propagated_noise(replayer: Replayer, domain: DomainParameters, rows: np.ndar
     return change**2, jdiag
 
 
-def replay_floor(replayer: Replayer, domain: DomainParameters, rows: np.ndarray, seed: int = 0
+def replay_floor(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: np.ndarray, seed: int = 0
                  ) -> tuple[np.ndarray, np.ndarray]:
     """The simulator's warm-versus-replayed discrepancy: (rows used [M], squared standardized
     difference [M, 11]). Row i is stepped with its action and the next row's without a reset; the
     second step is compared with a replay from the first step's result."""
-    data = replayer.data
     nxt = data.next_rows()
     usable = rows[nxt[rows] >= 0]
     if len(usable) == 0:
@@ -116,3 +119,59 @@ def replay_floor(replayer: Replayer, domain: DomainParameters, rows: np.ndarray,
     cold_q, cold_v = replayer.rollout(domain, qpos[:, 0], qvel[:, 0], ctrl[:, 1:])
     cold = state_to_observation(cold_q[:, 0], cold_v[:, 0])
     return nxt[usable], ((warm - cold) / data.scale) ** 2
+
+
+@dataclass
+class NoiseFloor:
+    """The noise floor estimated from one model's held-out residual (standardized MS units)."""
+
+    model: tuple[str, ...]  # effects of the model it was estimated from (() for the nominal simulator)
+    rows: np.ndarray  # [n_held, 11] floor of each held-out row and signal: the three pieces summed
+    sensor: np.ndarray  # [11] sensor-noise variance s^2
+    jacobian_diagonal: np.ndarray  # [11] mean one-step Jacobian diagonal J_ss (clipped to JDIAG_RANGE)
+    propagated: dict[str, np.ndarray]  # phase -> [11] noise carried through the start state
+    replay: dict[str, np.ndarray]  # phase -> [11] the simulator's own replay floor
+
+    @property
+    def signal(self) -> np.ndarray:
+        """[11] the floor of each signal, averaged over the held-out rows."""
+        return self.rows.mean(axis=0)
+
+    @property
+    def total(self) -> float:
+        return float(self.signal.sum())
+
+
+def estimate_floor(ctx: Context, effects: tuple[str, ...], domain: DomainParameters, resid: np.ndarray,
+                   pred: np.ndarray) -> NoiseFloor:
+    """The floor from a model's held-out residual ``resid`` and predictions ``pred`` (the model: the
+    simulator in ``domain``, with ``effects``): the three pieces of the module's docstring."""
+    data, held, seed, replayer = ctx.data, ctx.held, ctx.seed, ctx.replayer
+    lag = lag_noise(resid, held, data, ctx.held_stance)
+    _, jdiag = propagated_noise(replayer, data, domain, held, lag, pred, seed)
+    jdiag = np.clip(jdiag, JDIAG_RANGE[0], JDIAG_RANGE[1])
+    sigma2 = lag / jdiag
+    v, _ = propagated_noise(replayer, data, domain, held, sigma2, pred, seed + 1)
+    rows, rf = replay_floor(replayer, data, domain, held, seed)
+    rf_stance = np.array([ctx.stance[r] for r in rows], dtype=bool) if len(rows) else np.zeros(0, bool)
+    floor = np.tile(sigma2, (len(held), 1))
+    propagated, replay = {}, {}
+    for name, mask in zip(PHASES, (ctx.held_stance, ~ctx.held_stance)):
+        v_phase = v[mask].mean(axis=0) if mask.any() else np.zeros(N_SIGNALS)
+        sel = rf_stance if name == "stance" else ~rf_stance
+        r_phase = rf[sel].mean(axis=0) if sel.any() else (rf.mean(axis=0) if len(rf) else np.zeros(N_SIGNALS))
+        floor[mask] += v_phase + r_phase
+        propagated[name], replay[name] = v_phase, r_phase
+    return NoiseFloor(effects, floor, sigma2, jdiag, propagated, replay)
+
+
+def observation_noise(data: Dataset, sensor: np.ndarray) -> tuple[float, str]:
+    """The observation_noise effect's std (absolute units) and how it was estimated: from the
+    observations against the recorded states, or (observation-only file) from the sensor noise ``sensor``."""
+    if data.has_state:
+        diff = data.observations - data.state_observations
+        usable = np.abs(data.state_observations) < VELOCITY_CLIP - 1e-9
+        usable[:, :5] = True
+        return float(np.sqrt(np.mean(diff[usable] ** 2))), "observations against the recorded states"
+    return float(np.sqrt(np.mean(sensor * data.scale**2))), (
+        "the noise floor (an observation-only file cannot tell observation noise from sensor noise)")

@@ -6,22 +6,25 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.figure import Figure
 
-from dr_bench.envs.hopper import OBSERVATION_NAMES, state_to_observation
+from dr_bench.diagnosis.core import Diagnosis
+from dr_bench.diagnosis.fit import with_values
+from dr_bench.domain.effects import EFFECTS
+from dr_bench.envs.hopper import OBSERVATION_NAMES, observation_to_state, state_to_observation
+from dr_bench.recording import EpisodeLog, RerunRecorder
+
+DT = 0.008  # seconds per control step (frame skip 4 of the asset's 2 ms physics steps)
 
 
 def plot_where(report: dict[str, Any], path: str | Path) -> None:
     """Share of the held-out one-step gap by signal, stance and flight stacked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     shares = {(w["signal"], w["phase"]): w["share"] for w in report["where"]}
     names = list(OBSERVATION_NAMES)
     stance = np.array([shares.get((n, "stance"), 0.0) for n in names])
     flight = np.array([shares.get((n, "flight"), 0.0) for n in names])
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig = Figure(figsize=(7, 4.2))
+    ax = fig.subplots()
     y = np.arange(len(names))
     ax.barh(y, stance, color="#b5542c", label="stance (foot on the ground)")
     ax.barh(y, flight, left=stance, color="#4f7fb0", label="flight")
@@ -37,19 +40,14 @@ def plot_where(report: dict[str, Any], path: str | Path) -> None:
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, format="png", dpi=110)
-    plt.close(fig)
 
 
 def plot_horizon(report: dict[str, Any], path: str | Path) -> None:
     """Open-loop rollout error over the horizon, before and after the effects."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     rows = report["horizon"]
     steps = [r["steps"] for r in rows]
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
     ax.plot(steps, [r["before"] for r in rows], "o-", color="#b5542c", label="simulator as given")
     after = report["gap"].get("after_effects") or []
     if not after:
@@ -68,50 +66,44 @@ def plot_horizon(report: dict[str, Any], path: str | Path) -> None:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, format="png", dpi=110)
-    plt.close(fig)
 
 
-def record_rerun(path: str | Path, keep: dict[str, Any], report: dict[str, Any], episodes: int = 5) -> int:
+def record_rerun(path: str | Path, diagnosis: Diagnosis, episodes: int = 5) -> int:
     """Log held-out episodes to a Rerun file: the recorded trajectory (root ``real``) and the
     simulator's open-loop replay of its actions from the episode's first state, before and after the
-    chosen effect (``sim_before``, ``sim_after``). Returns the number of episodes logged."""
-    from dr_bench.diagnosis.fit import with_values
-    from dr_bench.domain.effects import EFFECTS
-    from dr_bench.recording import EpisodeLog, RerunRecorder
-
-    data, replayer, domain = keep["data"], keep["replayer"], keep["domain"]
-    after_values = {k: v for k, v in keep["after_values"].items() if k != "observation_noise"}
+    chosen effect (``sim_before``, ``sim_after``). Returns the number of episodes logged. The
+    diagnosis must still hold its simulator (``run_diagnosis(..., keep_simulator=True)``)."""
+    ctx, report = diagnosis.context, diagnosis.report
+    data, replayer, domain = ctx.data, ctx.replayer, ctx.domain
+    after_values = {k: v for k, v in diagnosis.after_values.items() if k != "observation_noise"}
     after = with_values(domain, after_values)
-    held_episodes = sorted(set(int(e) for e in data.episode[keep["held"]]))[:episodes]
-    dt = 0.008
-    meta = {"source": "dr-bench diagnose", "verdict": report["verdict"]["status"]}
+    held_episodes = sorted(set(int(e) for e in data.episode[ctx.held]))[:episodes]
+    meta = {"source": "dr-bench diagnose", "verdict": report.verdict.status}
     with RerunRecorder(path) as recorder:
         for k in held_episodes:
             a, b = data.bounds[k]
             qpos = np.vstack([data.qpos[a:b], data.qpos[b - 1:b]])
             qvel = np.vstack([data.qvel[a:b], data.qvel[b - 1:b]])
             if data.has_state:
-                real = keep["real"]
+                real = ctx.real
                 qpos[-1], qvel[-1] = real.next_qpos[b - 1], real.next_qvel[b - 1]
             else:  # rootx is not observed: integrate vx for display
-                from dr_bench.envs.hopper import observation_to_state
-
                 qpos[-1], qvel[-1] = observation_to_state(data.target[b - 1])
-                qpos[:, 0] = np.concatenate([[0.0], np.cumsum(qvel[:-1, 0] * dt)])
+                qpos[:, 0] = np.concatenate([[0.0], np.cumsum(qvel[:-1, 0] * DT)])
             obs = np.vstack([data.observations[a:b], data.target[b - 1:b]])
             actions = data.actions[a:b]
             recorder.log_episode(EpisodeLog(qpos, qvel, actions, data.rewards[a:b], observations=obs,
-                                            domain={}, episode=k, dt=dt, meta=meta), root="real")
+                                            domain={}, episode=k, dt=DT, meta=meta), root="real")
             for root, dom in (("sim_before", domain), ("sim_after", after)):
                 ctrl = replayer.applied_actions(dom.action_delay)[a:b][None]
                 sq, sv = replayer.rollout(dom, qpos[:1], qvel[:1], ctrl)
                 sim_q = np.vstack([qpos[:1], sq[0]])
                 sim_v = np.vstack([qvel[:1], sv[0]])
-                forward = np.diff(sim_q[:, 0]) / dt
+                forward = np.diff(sim_q[:, 0]) / DT
                 rewards = 1.0 + forward - 1e-3 * (actions**2).sum(axis=1)
                 recorder.log_episode(EpisodeLog(sim_q, sim_v, actions, rewards,
                                                 observations=state_to_observation(sim_q, sim_v),
-                                                domain=dom.as_dict(), episode=k, dt=dt,
+                                                domain=dom.as_dict(), episode=k, dt=DT,
                                                 effects={} if root == "sim_before" else
                                                 {n: {EFFECTS[n].key: v} for n, v in after_values.items()},
                                                 meta={**meta, "rewards": "healthy + forward - ctrl, healthy assumed"}),

@@ -27,11 +27,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
-from dr_bench.domain.parameters import TARGET
+from dr_bench.diagnosis.core import diagnose
 from dr_bench.domain.effects import EFFECTS
+from dr_bench.domain.parameters import TARGET
 from dr_bench.envs.hopper import state_to_observation
 from dr_bench.io import atomic_write_json, atomic_write_text
+from dr_bench.rollout.collection import collect
 from dr_bench.rollout.transitions import Transitions
 
 #: sensor noise levels: std of the noise on every recorded state signal, as a fraction of its spread
@@ -39,10 +42,13 @@ NOISE_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.05)
 #: case kinds in a repeating schedule (50 % single, 10 % pair, 20 % withheld, 20 % clean)
 SCHEDULE = ("single", "withheld", "single", "clean", "single", "pair", "single", "withheld", "single", "clean")
 EPISODES, SHORT_EPISODES = 120, 30
-#: PyBullet with 100 solver iterations: with Bullet's 20 the geared rotors that emulate armature keep
-#: solver impulses that a replay from (qpos, qvel) cannot restore, a replay floor 40x higher
-PYBULLET_OPTIONS = {"solver_iterations": 100}
-BACKEND_WEIGHTS = {"mujoco": 0.7, "pybullet": 0.3}
+#: the engines cases are made in: engine -> (share of the cases, its settings). PyBullet with 100 solver
+#: iterations: with Bullet's 20 the geared rotors that emulate armature keep solver impulses that a
+#: replay from (qpos, qvel) cannot restore, a replay floor 40x higher
+CASE_ENGINES: dict[str, tuple[float, dict[str, Any]]] = {
+    "mujoco": (0.7, {}),
+    "pybullet": (0.3, {"solver_iterations": 100}),
+}
 
 
 @dataclass
@@ -93,7 +99,7 @@ def make_case(index: int, seed: int) -> CaseSpec:
     # effects go round-robin through a seeded order of the library, by kind
     order = [str(n) for n in np.random.default_rng([seed, 7919]).permutation(names)]
     rank = sum(1 for i in range(index) if SCHEDULE[i % len(SCHEDULE)] == kind)
-    backend = str(rng.choice(list(BACKEND_WEIGHTS), p=list(BACKEND_WEIGHTS.values())))
+    backend = str(rng.choice(list(CASE_ENGINES), p=[share for share, _ in CASE_ENGINES.values()]))
     noise = float(rng.choice(NOISE_LEVELS))
     obs_only = bool(rng.random() < 0.25)
     short = bool(rng.random() < 0.15)
@@ -114,7 +120,7 @@ def make_case(index: int, seed: int) -> CaseSpec:
         obs_only = False  # observation noise in an observation-only file is indistinguishable from sensor noise
     if kind == "withheld":
         exclude = list(chosen)
-    options = dict(PYBULLET_OPTIONS) if backend == "pybullet" else {}
+    options = dict(CASE_ENGINES[backend][1])
     return CaseSpec(index, int(rng.integers(0, 2**31 - 1)), kind, backend, effects, exclude, noise, obs_only,
                     short, near, options)
 
@@ -150,8 +156,7 @@ def observation_only(real: Transitions) -> Transitions:
 
 
 def case_data(spec: CaseSpec) -> Transitions:
-    from dr_bench.rollout.collection import collect
-
+    """The case's "real" data: collected in the target domain with its effects, noise and cuts."""
     real = collect(spec.backend, "target", "smooth", episodes=SHORT_EPISODES if spec.short else EPISODES,
                    seed=spec.seed % 100_000, effects=spec.effects or None, backend_options=spec.backend_options)
     real = add_sensor_noise(real, spec.noise, np.random.default_rng(spec.seed + 1))
@@ -196,8 +201,6 @@ def score_case(spec: CaseSpec, report: dict[str, Any]) -> dict[str, Any]:
 
 def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
     """Make, diagnose and score one case; written to ``out_dir/cases/<name>.json``."""
-    from dr_bench.diagnosis.core import diagnose
-
     t0 = time.perf_counter()
     real = case_data(spec)
     t_data = time.perf_counter() - t0
@@ -217,10 +220,8 @@ def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
 def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Path | None = None,
               progress: bool = True, on_case: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Run (or resume) ``cases`` cases of suite ``seed``; write the tables; return the summary."""
-    from tqdm import tqdm
-
     if cases < 1:
-        raise ValueError(f"--cases must be >= 1, got {cases}")
+        raise ValueError(f"cases must be >= 1, got {cases}")
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"suite output {out_dir} exists and is not a folder")
@@ -324,8 +325,7 @@ def summarize(results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
         "observation-only": _group([r for r in rows if r["obs_only"]]),
         "short file": _group([r for r in rows if r["short"]]),
         "near the limit": _group([r for r in rows if r["near_limit"]]),
-        "mujoco": _group([r for r in rows if r["backend"] == "mujoco"]),
-        "pybullet": _group([r for r in rows if r["backend"] == "pybullet"]),
+        **{engine: _group([r for r in rows if r["backend"] == engine]) for engine in CASE_ENGINES},
     }
     return {"cases": len(rows), "seed": seed, "overall": _group(rows), "by_effect": by_effect,
             "by_noise": by_noise, "by_condition": {k: v for k, v in by_condition.items() if v["cases"]}}

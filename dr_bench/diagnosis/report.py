@@ -1,0 +1,271 @@
+"""The diagnosis report as types: dataclasses whose :meth:`Report.to_dict` is the report's JSON, and
+the JSON Schema (draft 2020-12) generated from them, :data:`REPORT_SCHEMA`.
+
+A field's Python type gives its schema (``float``: number, ``int``: integer, ``list[X]``: array of X,
+``dict[str, X]``: object of X, ``X | None``: X or null, a dataclass: an object with its fields
+required); a field's metadata adds constraints (``schema``: enum, bounds, ...) or leaves the key out
+of the report when it is None (``omit_none``: keys only some reports have, e.g. ``verdict.reason``).
+:func:`dr_bench.diagnosis.schema.validate_report` checks a report read back from a file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+from dr_bench.diagnosis.config import PHASES
+from dr_bench.domain.effects import EFFECTS
+from dr_bench.envs.hopper import OBSERVATION_NAMES
+
+STATUSES = ("explained", "unexplained", "no_gap")
+#: effect name -> {its parameter's key: value}, e.g. {"torso_mass": {"mass": 3.53}}
+Params = dict[str, dict[str, float]]
+PARAMS_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "propertyNames": {"enum": list(EFFECTS)},
+    "additionalProperties": {"type": "object", "additionalProperties": {"type": "number"}, "minProperties": 1,
+                             "maxProperties": 1},
+}
+EFFECT_LIST = {"items": {"enum": list(EFFECTS)}, "maxItems": 2}
+
+
+def _field(schema: dict[str, Any] | None = None, omit_none: bool = False, **options: Any) -> Any:
+    """A dataclass field with schema metadata: ``schema`` merged into the generated one (a ``type`` in
+    it replaces the generated schema), ``omit_none`` leaves the key out when the value is None."""
+    if omit_none:
+        options.setdefault("default", None)
+    return field(metadata={"schema": schema or {}, "omit_none": omit_none}, **options)
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value):
+        return value.to_dict()
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+class _ReportPart:
+    """A dataclass of the report: ``to_dict`` gives its JSON object, fields in declaration order."""
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if value is None and f.metadata.get("omit_none"):
+                continue
+            out[f.name] = _plain(value)
+        return out
+
+
+@dataclass
+class WhereCell(_ReportPart):
+    signal: str = _field({"enum": list(OBSERVATION_NAMES)})
+    phase: str = _field({"enum": list(PHASES)})
+    share: float = _field({"minimum": 0, "maximum": 1})  # of the held-out gap (or raw residual)
+
+
+@dataclass
+class HorizonPoint(_ReportPart):
+    steps: int = _field({"minimum": 1})  # control steps of open-loop rollout
+    before: float = _field()  # RMS standardized observation error, the simulator as given
+    after: float = _field()  # with the effects of the verdict (or the best stand-in)
+    starts: int = _field()  # held-out starts whose episode lasts this long
+
+
+@dataclass
+class Candidate(_ReportPart):
+    effects: list[str] = _field({**EFFECT_LIST, "minItems": 1})
+    params: Params = _field(PARAMS_SCHEMA)
+    explained: float = _field()  # share of the held-out gap removed
+    explained_by_signal: dict[str, float] = _field()  # of each signal that carries the gap
+    gap_after: float = _field()
+    fit_loss: float | None = _field()
+    at_bound: list[str] = _field()
+    accounts_for_gap: bool = _field()
+    reasons: list[str] = _field()  # why not, when it does not
+    replays: int = _field()  # replays its fit took
+
+
+@dataclass
+class Verdict(_ReportPart):
+    status: str = _field({"enum": list(STATUSES)})
+    effects: list[str] = _field(EFFECT_LIST)
+    params: Params = _field(PARAMS_SCHEMA)
+    explained: float = _field()
+    reason: str | None = _field(omit_none=True)  # why unexplained or no gap
+
+
+@dataclass
+class Gap(_ReportPart):
+    metric: str = _field()
+    before: float = _field()
+    after: float = _field()
+    split: str = _field({"const": "held-out"})
+    after_effects: list[str] = _field()
+    raw_before: float = _field()
+    raw_after: float = _field()
+    noise_floor: float = _field()
+    se_before: float = _field()
+    by_signal_before: dict[str, float] = _field()
+
+
+@dataclass
+class ReturnGap(_ReportPart):
+    real: float = _field()  # the data's mean episode return
+    episodes: int = _field()
+    sim_before: float = _field()
+    before: float = _field()  # |simulated - real| mean return, the simulator as given
+    sim_after: float = _field()
+    after: float = _field()  # with the effects of the verdict
+
+
+@dataclass
+class StandIn(_ReportPart):
+    effects: list[str] = _field(EFFECT_LIST)
+    params: Params = _field(PARAMS_SCHEMA)
+    explained: float = _field()
+    reasons: list[str] = _field()
+
+
+@dataclass
+class SignalFloor(_ReportPart):
+    sensor_std: float = _field()
+    floor: float = _field()
+    jacobian_diagonal: float = _field()
+    replay_floor: float = _field()
+
+
+@dataclass
+class NoiseFloorReport(_ReportPart):
+    method: str = _field()
+    estimated_from: list[str] = _field()
+    total: float = _field()
+    signals: dict[str, SignalFloor] = _field()
+    observation_noise_std: float = _field()
+    observation_noise_from: str = _field()
+
+
+@dataclass
+class PairedImprovement(_ReportPart):
+    gain: float = _field()
+    se: float = _field()
+    effects: list[str] = _field()
+
+
+@dataclass
+class DataSummary(_ReportPart):
+    transitions: int = _field()
+    episodes: int = _field()
+    fit_transitions: int = _field()
+    heldout_transitions: int = _field()
+    fit_subsample: int = _field()
+    has_state: bool = _field()
+    unusable_transitions: int = _field()
+    stance_fraction: float = _field()
+    signal_spread: dict[str, float] = _field()
+
+
+@dataclass
+class Simulator(_ReportPart):
+    backend: str = _field()
+    domain: dict[str, float] = _field()
+    frame_skip: int = _field()
+    backend_options: dict[str, Any] = _field(default_factory=dict)
+
+
+@dataclass
+class Timing(_ReportPart):
+    total_s: float = _field()
+    simulation_s: float = _field()
+    fitting_s: float = _field()
+    diagnosis_before_horizon_s: float = _field()
+    replayed_transitions: int = _field()
+    batched_engine: bool = _field()
+    return_gap_s: float | None = _field(omit_none=True)
+
+
+@dataclass
+class Plots(_ReportPart):
+    where: str = _field()  # file names, beside the report
+    horizon: str = _field()
+
+
+@dataclass
+class Report(_ReportPart):
+    """A diagnosis report; the keys after ``timing`` are the files a pipeline wrote beside it."""
+
+    where: list[WhereCell] = _field({"minItems": 1})  # largest share first
+    horizon: list[HorizonPoint] = _field()
+    candidates: list[Candidate] = _field()  # best first
+    verdict: Verdict = _field()
+    gap: Gap = _field()
+    return_gap: ReturnGap | None = _field()
+    stand_in: StandIn | None = _field()
+    noise_floor: NoiseFloorReport = _field()
+    where_basis: str = _field({"enum": ["above_noise_floor", "raw_residual"]})
+    detected_by: str | None = _field()
+    gap_reference: str = _field()
+    best_paired_improvement: PairedImprovement = _field()
+    carrying_signals: list[str] = _field()
+    data: DataSummary = _field()
+    simulator: Simulator = _field()
+    library: list[str] = _field()
+    pairs_fitted: int = _field()
+    method: str = _field()
+    seed: int = _field()
+    timing: Timing = _field()
+    command: str | None = _field(omit_none=True)
+    plots: Plots | None = _field(omit_none=True)
+    rerun: str | None = _field(omit_none=True)
+
+
+# ---------------------------------------------------------------------------------------- schema
+_SCALARS = {float: "number", int: "integer", str: "string", bool: "boolean"}
+
+
+def type_schema(hint: Any) -> dict[str, Any]:
+    """The JSON Schema of a field's type (see the module's docstring)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is Any:
+        return {}
+    if hint in _SCALARS:
+        return {"type": _SCALARS[hint]}
+    if origin in (typing.Union, types.UnionType):
+        inner = [a for a in args if a is not type(None)]
+        schema = type_schema(inner[0]) if len(inner) == 1 else {"anyOf": [type_schema(a) for a in inner]}
+        return {"oneOf": [{"type": "null"}, schema]} if len(inner) < len(args) else schema
+    if origin is list:
+        return {"type": "array", "items": type_schema(args[0])}
+    if origin is dict:
+        return {"type": "object", "additionalProperties": type_schema(args[1])}
+    if dataclasses.is_dataclass(hint):
+        return dataclass_schema(hint)
+    raise TypeError(f"no JSON Schema for {hint!r}")
+
+
+def dataclass_schema(cls: type) -> dict[str, Any]:
+    """An object with the dataclass' fields; every field is required except ``omit_none`` ones."""
+    hints = typing.get_type_hints(cls)
+    properties, required = {}, []
+    for f in dataclasses.fields(cls):
+        extra = f.metadata.get("schema", {})
+        hint = hints[f.name]
+        if f.metadata.get("omit_none"):
+            hint = next(a for a in typing.get_args(hint) if a is not type(None))
+        else:
+            required.append(f.name)
+        properties[f.name] = dict(extra) if "type" in extra else {**type_schema(hint), **extra}
+    return {"type": "object", "required": required, "properties": properties}
+
+
+REPORT_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "dr-bench gap diagnosis report",
+    **dataclass_schema(Report),
+}

@@ -1,0 +1,165 @@
+"""The report of a finished search: where the gap lies, the verdict, the candidates, the noise floor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dr_bench.diagnosis.config import GAP_METRIC, PHASES
+from dr_bench.diagnosis.context import Context
+from dr_bench.diagnosis.data import N_SIGNALS
+from dr_bench.diagnosis.fit import Fit
+from dr_bench.diagnosis.report import (
+    Candidate,
+    DataSummary,
+    Gap,
+    HorizonPoint,
+    NoiseFloorReport,
+    PairedImprovement,
+    Params,
+    Report,
+    SignalFloor,
+    Simulator,
+    StandIn,
+    Timing,
+    Verdict,
+    WhereCell,
+)
+from dr_bench.diagnosis.scoring import Scored
+from dr_bench.diagnosis.search import Outcome
+from dr_bench.domain.effects import EFFECTS
+from dr_bench.envs.hopper import OBSERVATION_NAMES
+from dr_bench.rollout.replay import FRAME_SKIP
+
+FLOOR_METHOD = ("sensor noise from the lag-1 covariance of the best model's held-out residual after "
+                "a local linear model; plus that noise propagated through the start state (a "
+                "perturbed replay); plus the simulator's own replay discrepancy")
+
+
+def params(fit: Fit | None) -> Params:
+    """The report's form of fitted values: effect -> {its parameter's key: value}."""
+    if fit is None:
+        return {}
+    out = {}
+    for name in fit.effects:
+        effect = EFFECTS[name]
+        value = fit.values[name]
+        out[name] = {effect.key: int(round(value)) if effect.integer else float(value)}
+    return out
+
+
+def _where(outcome: Outcome) -> tuple[list[WhereCell], str]:
+    """The nominal simulator's held-out excess per signal and phase (the raw residual when there is
+    no gap), largest share first; and which of the two it is."""
+    base = outcome.nominal.stats
+    basis = "above_noise_floor"
+    cells = {ph: np.maximum(base.by_phase[ph], 0.0) for ph in PHASES}
+    total = sum(float(c.sum()) for c in cells.values())
+    if outcome.status == "no_gap" or total <= 0:
+        basis = "raw_residual"
+        cells = base.raw_by_phase
+        total = sum(float(c.sum()) for c in cells.values())
+    where = [WhereCell(OBSERVATION_NAMES[k], ph, float(cells[ph][k] / total) if total > 0 else 1.0 / (2 * N_SIGNALS))
+             for ph in PHASES for k in range(N_SIGNALS)]
+    where.sort(key=lambda w: -w.share)
+    return where, basis
+
+
+def _candidate(outcome: Outcome, m: Scored) -> Candidate:
+    judge, nominal = outcome.judge, outcome.nominal
+    ok, reasons = judge.passes(m, nominal)
+    s = m.stats
+    return Candidate(
+        effects=list(m.effects), params=params(m.fit), explained=float(s.explained),
+        explained_by_signal={OBSERVATION_NAMES[k]: float(s.explained_by_signal[k])
+                             for k in np.flatnonzero(judge.carrying(nominal.stats))},
+        gap_after=float(max(s.total, 0.0)),
+        fit_loss=None if m.fit is None or not math.isfinite(m.fit.fit_loss) else float(m.fit.fit_loss),
+        at_bound=list(m.fit.at_bound) if m.fit else [], accounts_for_gap=bool(ok), reasons=reasons,
+        replays=int(m.fit.evals) if m.fit else 0,
+    )
+
+
+def _verdict(outcome: Outcome) -> Verdict:
+    chosen, stand_in, status = outcome.chosen, outcome.stand_in, outcome.status
+    verdict = Verdict(status, list(chosen.effects) if chosen else [], params(chosen.fit) if chosen else {},
+                      float(chosen.stats.explained) if chosen else 0.0)
+    if status == "no_gap":
+        verdict.reason = "the simulator matches the data within the data's noise floor"
+    elif status == "unexplained" and outcome.judge.regime == "paired":
+        verdict.reason = (
+            "the gap is smaller than the noise floor's uncertainty: "
+            f"{' + '.join(stand_in.effects) if stand_in else 'a candidate'} improves the held-out predictions "
+            "significantly, but the data cannot tell a cause from a stand-in (more data or less noise would)")
+    elif status == "unexplained":
+        verdict.reason = ("no candidate accounts for the gap down to the noise floor"
+                          + (f"; best stand-in: {' + '.join(stand_in.effects)}" if stand_in else ""))
+    return verdict
+
+
+def _gap(outcome: Outcome) -> Gap:
+    base, after_model, status = outcome.nominal.stats, outcome.after_model, outcome.status
+    before = float(max(base.total, 0.0))
+    after_total = float(max(after_model.stats.total, 0.0)) if after_model else before
+    return Gap(
+        metric=GAP_METRIC, before=before, after=after_total if status != "no_gap" else before, split="held-out",
+        after_effects=list(after_model.effects) if (after_model and status != "no_gap") else [],
+        raw_before=float(base.raw_total),
+        raw_after=float(after_model.stats.raw_total) if after_model else float(base.raw_total),
+        noise_floor=float(outcome.judge.floor.signal.sum()), se_before=float(base.se_total),
+        by_signal_before={n: float(base.excess[k]) for k, n in enumerate(OBSERVATION_NAMES)},
+    )
+
+
+def _stand_in(outcome: Outcome) -> StandIn | None:
+    m = outcome.stand_in
+    if m is None:
+        return None
+    reasons = (outcome.judge.passes(m, outcome.nominal)[1] if outcome.judge.regime == "floor" else
+               ["the gap is within the noise floor's uncertainty: cause and stand-in look alike"])
+    return StandIn(list(m.effects), params(m.fit), float(m.stats.explained), reasons)
+
+
+def _noise_floor(ctx: Context, outcome: Outcome) -> NoiseFloorReport:
+    floor = outcome.judge.floor
+    floor_signal = floor.signal
+    signals = {
+        n: SignalFloor(sensor_std=float(math.sqrt(floor.sensor[k]) * ctx.data.scale[k]),
+                       floor=float(floor_signal[k]), jacobian_diagonal=float(floor.jacobian_diagonal[k]),
+                       replay_floor=float(np.mean([floor.replay[p][k] for p in PHASES])))
+        for k, n in enumerate(OBSERVATION_NAMES)
+    }
+    return NoiseFloorReport(FLOOR_METHOD, list(floor.model), float(floor_signal.sum()), signals,
+                            float(outcome.obs_noise), outcome.obs_noise_how)
+
+
+def _data(ctx: Context, outcome: Outcome) -> DataSummary:
+    data = ctx.data
+    return DataSummary(
+        transitions=int(len(data)), episodes=int(len(data.bounds)), fit_transitions=int(len(ctx.fit_rows)),
+        heldout_transitions=int(len(ctx.held)), fit_subsample=int(outcome.fit_subsample),
+        has_state=bool(data.has_state), unusable_transitions=int((~data.valid).sum()),
+        stance_fraction=float(ctx.stance.mean()),
+        signal_spread={n: float(data.scale[k]) for k, n in enumerate(OBSERVATION_NAMES)},
+    )
+
+
+def build_report(ctx: Context, outcome: Outcome, horizon: list[HorizonPoint], timing: Timing, method: str,
+                 backend_options: dict[str, object]) -> Report:
+    """The report of a diagnosis (``method``: the text of its method; ``return_gap`` is left None)."""
+    judge = outcome.judge
+    where, basis = _where(outcome)
+    return Report(
+        where=where, horizon=horizon, candidates=[_candidate(outcome, m) for m in outcome.candidates],
+        verdict=_verdict(outcome), gap=_gap(outcome), return_gap=None, stand_in=_stand_in(outcome),
+        noise_floor=_noise_floor(ctx, outcome), where_basis=basis, detected_by=judge.detected_by,
+        gap_reference="nominal gap above the noise floor" if judge.regime == "floor" else
+        "held-out improvement of the best candidate (the gap is within the floor's uncertainty)",
+        best_paired_improvement=PairedImprovement(**judge.detection),
+        carrying_signals=[OBSERVATION_NAMES[k] for k in np.flatnonzero(judge.carrying(outcome.nominal.stats))],
+        data=_data(ctx, outcome),
+        simulator=Simulator(ctx.sim.name, ctx.domain.as_dict(), FRAME_SKIP, dict(backend_options)),
+        library=list(ctx.names), pairs_fitted=int(outcome.pairs_tried), method=method, seed=int(ctx.seed),
+        timing=timing,
+    )
