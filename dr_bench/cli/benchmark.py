@@ -30,8 +30,8 @@ from dr_bench.experiments.benchmark import BenchmarkReport, run_benchmark
 from dr_bench.experiments.executors import EXECUTORS, ray_available
 from dr_bench.experiments.grid import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetup, Grid
 from dr_bench.experiments.tune import TuneSpec, run_tune
+from dr_bench.cli.perf import cmd_pool
 from dr_bench.io import atomic_write_json
-from dr_bench.perf.pool import bench_pool
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.transitions import read_transitions, write_transitions
 
@@ -253,14 +253,10 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
     if args.bench_pool:
         if args.executor != "local":
             raise CLIError("--bench-pool measures the local pool; leave out --executor ray")
-        try:
-            bench_pool(args.bench_runs, args.bench_timesteps, algo=_items(args.algos, "--algos")[0],
-                       workers=args.workers, rounds=args.bench_rounds, out=args.bench_out, echo=_echo,
-                       progress=not args.quiet)
-        except ValueError as exc:
-            raise CLIError(flagged(str(exc), POOL_FLAGS)) from None
-        print(f"wrote {args.bench_out}")
-        return
+        args.runs, args.timesteps, args.rounds, args.out = (args.bench_runs, args.bench_timesteps, args.bench_rounds,
+                                                            args.bench_out)
+        args.algo = _items(args.algos, "--algos")[0]
+        return cmd_pool(args, old="dr-bench benchmark --bench-pool", flags=POOL_FLAGS)
     if not args.out:
         raise CLIError("--out DIR is required")
     values = fields_from_args(Grid, args, skip=GRID_BY_HAND)

@@ -7,10 +7,10 @@ from pathlib import Path
 
 from backends.base import BACKENDS
 from dr_bench.calibration import METHODS, MODES, CalibrationSettings, calibrate
-from dr_bench.cli.common import RESULTS_DIR, CLIError, add_backend_option, backend_options_arg, domain_arg
+from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg
 from dr_bench.domain.parameters import MASS_PARAMETERS
+from dr_bench.cli.perf import cmd_calibration
 from dr_bench.io import atomic_write_json
-from dr_bench.perf.calibration import RATIO_TARGET, bench_transitions, replay_speed
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.rollout.collection import BUILTIN_POLICIES
 from dr_bench.rollout.transitions import read_transitions
@@ -94,31 +94,9 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
 
 
 def _bench(args: argparse.Namespace) -> None:
-    if args.bench_repeats < 1 or args.bench_transitions < 10:
-        raise CLIError("--bench-repeats must be >= 1 and --bench-transitions >= 10")
-    if args.bench_threads is not None and args.bench_threads < 1:
-        raise CLIError("--bench-threads must be >= 1")
-    if args.real is not None:
-        real = read_transitions(args.real)
-        source = str(args.real)
-    else:
-        real = bench_transitions(args.bench_transitions)
-        source = f"collected: target domain, smooth policy, seed 0, first {len(real)} transitions"
-    result = replay_speed(real, backend=args.backend, repeats=args.bench_repeats, threads=args.bench_threads)
-    result["data"] = source
-    result["command"] = "dr-bench calibrate --bench" + (f" --real {args.real}" if args.real else
-                                                         f" --bench-transitions {args.bench_transitions}") + \
-        f" --backend {args.backend} --bench-repeats {args.bench_repeats}" + \
-        (f" --bench-threads {args.bench_threads}" if args.bench_threads else "")
-    rates = result["steps_per_s"]
-    print(f"replay on {args.backend}, {result['candidates']} candidates x {result['transitions']} transitions "
-          f"per round, {args.bench_repeats} rounds (medians): batched {rates['batched']:,.0f} physics steps/s, "
-          f"plain loop {rates['loop']:,.0f}; ratio {result['ratio']:.2f} (target >= {RATIO_TARGET}: "
-          f"{'met' if result['ratio'] >= RATIO_TARGET else 'NOT met'}); max |batched - loop| {result['max_abs_difference']:.1e}; "
-          f"load average {result['load_average_1min']['before']:.1f} on {result['cpu_count']} CPUs")
-    out = Path(args.bench_out or RESULTS_DIR / "calibration_speed.json")
-    atomic_write_json(out, result)
-    print(f"wrote {out}")
+    args.transitions, args.repeats, args.threads, args.out = (args.bench_transitions, args.bench_repeats,
+                                                              args.bench_threads, args.bench_out)
+    cmd_calibration(args, old="dr-bench calibrate --bench")
 
 
 def _command(args: argparse.Namespace) -> str:

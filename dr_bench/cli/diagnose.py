@@ -12,8 +12,8 @@ from dr_bench.diagnosis import candidate_names
 from dr_bench.diagnosis.cases import real_world_cases
 from dr_bench.diagnosis.pipeline import diagnose_to_files
 from dr_bench.diagnosis.suite import run_suite
+from dr_bench.cli.perf import cmd_diagnosis
 from dr_bench.io import atomic_write_json
-from dr_bench.perf.diagnosis import GOALS, run_bench
 from dr_bench.rollout.transitions import read_transitions
 
 DIAGNOSIS_RESULTS = RESULTS_DIR / "diagnosis"
@@ -158,20 +158,7 @@ def cmd_suite(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    if args.transitions < 500:
-        raise CLIError(f"--transitions must be >= 500, got {args.transitions}")
-    result = run_bench(args.transitions, args.backend, args.seed)
-    for run in result["runs"]:
-        t = run["timing"]
-        print(f"{run['transitions']} transitions, {args.backend}, {run['case']}: {t['total_s']:.1f} s (simulation "
-              f"{t['simulation_s']:.1f} s, fitting {t['fitting_s']:.1f} s), {run['pairs_fitted']} pairs; verdict "
-              f"{run['verdict']['status']} {'+'.join(run['verdict']['effects'])}")
-    print(f"peak RSS {result['peak_rss_mib']:.0f} MiB; goals: <= {GOALS['total_s_max']} s "
-          f"{'met' if result['met']['time'] else 'NOT met'}, < {GOALS['peak_rss_mib_max'] // 1024} GiB "
-          f"{'met' if result['met']['memory'] else 'NOT met'} (load average at start "
-          f"{result['load_average'][0]:.1f}, MuJoCo {result['mujoco_physics_steps_per_s_single_thread']:,.0f} steps/s)")
-    atomic_write_json(args.out, result)
-    print(f"wrote {args.out}")
+    cmd_diagnosis(args, old="dr-bench diagnose-bench")
 
 
 def cmd_cases(args: argparse.Namespace) -> None:

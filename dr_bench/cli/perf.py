@@ -4,6 +4,7 @@ with medians (:mod:`dr_bench.perf.timer`); each writes its JSON under results/ a
 from __future__ import annotations
 
 import argparse
+from collections.abc import Mapping
 import shlex
 import sys
 import tempfile
@@ -12,8 +13,12 @@ from pathlib import Path
 from dr_bench.cli.common import RESULTS_DIR, CLIError, domain_arg, report_ratios_and_write, threads_arg
 from dr_bench.io import atomic_write_json
 from dr_bench.perf.agents import run_agent_benchmark
+from dr_bench.perf.calibration import RATIO_TARGET, bench_transitions, replay_speed
+from dr_bench.perf.diagnosis import GOALS, run_bench
 from dr_bench.perf.engines import run_engine_benchmark
+from dr_bench.perf.pool import bench_pool
 from dr_bench.perf.recording import benchmark_overhead
+from dr_bench.rollout.transitions import read_transitions
 from dr_bench.perf.vector import run_vector_benchmark
 
 
@@ -49,6 +54,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--repeats", type=int, default=5, help="timed runs of each kind")
     q.add_argument("--out", default=str(RESULTS_DIR / "recording.json"), help="output JSON")
     q.set_defaults(func=cmd_recording)
+
+    q = what.add_parser("pool", help="the local process pool against running the same runs one after another")
+    q.add_argument("--runs", type=int, default=4, help="equal training runs per measurement")
+    q.add_argument("--timesteps", type=int, default=4000, help="training steps per run")
+    q.add_argument("--rounds", type=int, default=3, help="pool and sequential alternate this many times")
+    q.add_argument("--workers", type=int, default=2, help="runs at a time in the pool")
+    q.add_argument("--algo", default="ppo", help="the runs' algorithm")
+    q.add_argument("--quiet", action="store_true", help="no progress bar")
+    q.add_argument("--out", default=str(RESULTS_DIR / "pool_speed.json"), help="output JSON")
+    q.set_defaults(func=cmd_pool)
+
+    q = what.add_parser("calibration", help="calibration's replay: batched against the engine seam's plain loop")
+    q.add_argument("--real", help="a transitions file to replay (default: collected, target domain, smooth policy)")
+    q.add_argument("--backend", default="mujoco")
+    q.add_argument("--transitions", type=int, default=2000, help="transitions to collect when --real is not given")
+    q.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
+    q.add_argument("--threads", type=int, help="rollout threads (default: the engine's)")
+    q.add_argument("--out", default=str(RESULTS_DIR / "calibration_speed.json"), help="output JSON")
+    q.set_defaults(func=cmd_calibration)
+
+    q = what.add_parser("diagnosis", help="time and memory of diagnosing N transitions over the full effect library")
+    q.add_argument("--transitions", type=int, default=10_000)
+    q.add_argument("--backend", default="mujoco")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--out", default=str(RESULTS_DIR / "diagnosis" / "speed.json"), help="output JSON")
+    q.set_defaults(func=cmd_diagnosis)
 
 
 def add_engine_arguments(parser: argparse.ArgumentParser, out: str = "--out") -> None:
@@ -135,3 +166,73 @@ def cmd_recording(args: argparse.Namespace, old: str | None = None) -> None:
           f"(ratio {result['ratio']:.3f}); CPU {result['cpu_seconds_without_rerun']:.3f} s against "
           f"{result['cpu_seconds_with_rerun']:.3f} s (ratio {result['cpu_ratio']:.3f}); recording "
           f"{result['bytes_per_1000_steps'] / 1e6:.2f} MB per 1,000 steps; wrote {out}")
+
+
+def _flagged(message: str, flags: Mapping[str, str]) -> str:
+    name, _, rest = message.partition(" ")
+    return f"{flags[name]} {rest}" if name in flags else message
+
+
+def cmd_pool(args: argparse.Namespace, old: str | None = None, flags: Mapping[str, str] | None = None) -> None:
+    flags = flags or {"runs": "--runs", "timesteps": "--timesteps", "rounds": "--rounds", "workers": "--workers"}
+    for name in ("runs", "timesteps", "rounds", "workers"):
+        if getattr(args, name) < 1:
+            raise CLIError(f"{flags[name]} must be a positive integer, got {getattr(args, name)}")
+    if old:
+        deprecated(old, "dr-bench perf pool")
+    try:
+        bench_pool(args.runs, args.timesteps, algo=args.algo, workers=args.workers, rounds=args.rounds, out=args.out,
+                   echo=lambda text: print(text, flush=True), progress=not args.quiet)
+    except ValueError as exc:
+        raise CLIError(_flagged(str(exc), flags)) from None
+    print(f"wrote {args.out}")
+
+
+def cmd_calibration(args: argparse.Namespace, old: str | None = None) -> None:
+    if args.repeats < 1 or args.transitions < 10:
+        raise CLIError("--repeats must be >= 1 and --transitions >= 10" if not old else
+                       "--bench-repeats must be >= 1 and --bench-transitions >= 10")
+    if args.threads is not None and args.threads < 1:
+        raise CLIError("--threads must be >= 1" if not old else "--bench-threads must be >= 1")
+    if old:
+        deprecated(old, "dr-bench perf calibration")
+    if args.real is not None:
+        real, source = read_transitions(args.real), str(args.real)
+    else:
+        real = bench_transitions(args.transitions)
+        source = f"collected: target domain, smooth policy, seed 0, first {len(real)} transitions"
+    result = replay_speed(real, backend=args.backend, repeats=args.repeats, threads=args.threads)
+    result["data"] = source
+    result["command"] = ("dr-bench perf calibration" + (f" --real {args.real}" if args.real else
+                                                        f" --transitions {args.transitions}")
+                         + f" --backend {args.backend} --repeats {args.repeats}"
+                         + (f" --threads {args.threads}" if args.threads else ""))
+    rates = result["steps_per_s"]
+    print(f"replay on {args.backend}, {result['candidates']} candidates x {result['transitions']} transitions "
+          f"per round, {args.repeats} rounds (medians): batched {rates['batched']:,.0f} physics steps/s, "
+          f"plain loop {rates['loop']:,.0f}; ratio {result['ratio']:.2f} (target >= {RATIO_TARGET}: "
+          f"{'met' if result['ratio'] >= RATIO_TARGET else 'NOT met'}); max |batched - loop| "
+          f"{result['max_abs_difference']:.1e}; load average {result['load_average_1min']['before']:.1f} on "
+          f"{result['cpu_count']} CPUs")
+    out = Path(args.out or RESULTS_DIR / "calibration_speed.json")
+    atomic_write_json(out, result)
+    print(f"wrote {out}")
+
+
+def cmd_diagnosis(args: argparse.Namespace, old: str | None = None) -> None:
+    if args.transitions < 500:
+        raise CLIError(f"--transitions must be >= 500, got {args.transitions}")
+    if old:
+        deprecated(old, "dr-bench perf diagnosis")
+    result = run_bench(args.transitions, args.backend, args.seed)
+    for run in result["runs"]:
+        t = run["timing"]
+        print(f"{run['transitions']} transitions, {args.backend}, {run['case']}: {t['total_s']:.1f} s (simulation "
+              f"{t['simulation_s']:.1f} s, fitting {t['fitting_s']:.1f} s), {run['pairs_fitted']} pairs; verdict "
+              f"{run['verdict']['status']} {'+'.join(run['verdict']['effects'])}")
+    print(f"peak RSS {result['peak_rss_mib']:.0f} MiB; goals: <= {GOALS['total_s_max']} s "
+          f"{'met' if result['met']['time'] else 'NOT met'}, < {GOALS['peak_rss_mib_max'] // 1024} GiB "
+          f"{'met' if result['met']['memory'] else 'NOT met'} (load average at start "
+          f"{result['load_average'][0]:.1f}, MuJoCo {result['mujoco_physics_steps_per_s_single_thread']:,.0f} steps/s)")
+    atomic_write_json(args.out, result)
+    print(f"wrote {args.out}")

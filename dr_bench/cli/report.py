@@ -6,7 +6,15 @@ import argparse
 from pathlib import Path
 
 from dr_bench.cli.common import CLIError
-from dr_bench.experiments.tables import load_runs, plot_curves, summarize, table_markdown, tidy_curves_csv
+from dr_bench.experiments.statistics import plot_intervals
+from dr_bench.experiments.tables import (
+    add_improvements,
+    load_runs,
+    plot_curves,
+    summarize,
+    table_markdown,
+    tidy_curves_csv,
+)
 from dr_bench.io import atomic_write_json, atomic_write_text
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 
@@ -19,6 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--panel", default="backend", help="spec field with one plot panel per value")
     p.add_argument("--x", default="timesteps", choices=("timesteps", "episodes", "wall_seconds"), help="plot x axis")
     p.add_argument("--title", default="", help="plot title")
+    p.add_argument("--against", metavar="FIELD=VALUE",
+                   help="also give each group's probability of improvement over the group equal in the other --by "
+                        "fields whose FIELD is VALUE (e.g. config.baseline=none)")
     p.add_argument("--out", required=True, help="output prefix: writes PREFIX.md, PREFIX.json, PREFIX_curves.csv, PREFIX.png")
     p.set_defaults(func=cmd_report)
 
@@ -29,13 +40,27 @@ def cmd_report(args: argparse.Namespace) -> None:
         raise CLIError(f"none of the {len(args.runs)} folders holds a finished run (metrics.json)")
     by = [k for k in args.by.split(",") if k]
     rows = summarize(records, by)
+    if args.against:
+        field, sep, value = args.against.partition("=")
+        if not sep:
+            raise CLIError(f"--against takes FIELD=VALUE, got {args.against!r}")
+        try:
+            add_improvements(rows, by, field, value)
+        except ValueError as exc:
+            raise CLIError(f"--against: {exc}") from None
     prefix = Path(args.out)
-    table = table_markdown(rows, by)
+    table = table_markdown(rows, by, against=args.against)
     atomic_write_text(prefix.with_name(prefix.name + ".md"), table)
     atomic_write_json(prefix.with_name(prefix.name + ".json"), {"runs": [str(r.path) for r in records], "rows": rows,
                                                                   PROVENANCE_KEY: provenance()})
     atomic_write_text(prefix.with_name(prefix.name + "_curves.csv"), tidy_curves_csv(records, by))
     line_by = [k for k in by if k != args.panel]
     plot_curves(records, args.panel, line_by, prefix.with_name(prefix.name + ".png"), x=args.x, title=args.title)
+    panels: dict[str, list[dict[str, object]]] = {}
+    for row in rows:
+        label = ", ".join(str(row[k]) for k in line_by) or "all"
+        panels.setdefault(str(row.get(args.panel, "")), []).append({"label": label, "mean": row["mean"],
+                                                                   **{k: row[k] for k in ("iqm", "iqm_ci_low", "iqm_ci_high")}})
+    plot_intervals(panels, prefix.with_name(prefix.name + "_intervals.png"), args.title or "final return")
     print(table, end="")
-    print(f"wrote {prefix}.md, .json, _curves.csv, .png ({len(records)} runs)")
+    print(f"wrote {prefix}.md, .json, _curves.csv, .png, _intervals.png ({len(records)} runs)")

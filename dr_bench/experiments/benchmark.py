@@ -104,7 +104,7 @@ def run_benchmark(
         finally:
             bar.close()
     report.files = write_reports(out, grid)
-    report.summary = summary_rows(out, grid)
+    report.summary = summary_rows(out)
     report.wall_seconds = time.perf_counter() - started
     return report
 

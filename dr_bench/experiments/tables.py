@@ -9,8 +9,15 @@ A benchmark folder (:mod:`dr_bench.experiments.benchmark`) gets its tables from 
 
     curves.csv                every curve point: config, backend, algo, seed, episodes, timesteps, eval_mean, ...
     summary.csv, summary.md   final target return per (algo, engine, config): mean, std, 95 % t-interval over
-                              seeds, and the same policies on the other engine's target domain
+                              seeds, IQM with its 95 % stratified-bootstrap interval, and the same policies on
+                              the other engine's target domain; summary.md adds the probabilities of improvement
+    improvement.csv           P(config > lower) and P(config > udr) per (algo, engine), with bootstrap intervals
     curves_<algo>.png         one panel per engine, one line per configuration, band = min-max over seeds
+    intervals_<algo>.png      IQM and its interval per configuration, one panel per engine
+    profiles_<algo>.png       performance profiles (fraction of runs above each return), one panel per engine
+
+Every complete run in the folder counts, whichever command ran it (the folder holds one set of settings), so
+grids with other seeds or engines run into the same folder add up.
 
 and a tuning folder (:mod:`dr_bench.experiments.tune`) its tune.csv and tune.md (:func:`write_tune_tables`).
 """
@@ -31,14 +38,19 @@ import numpy as np
 from matplotlib.figure import Figure
 from scipy import stats
 
-from dr_bench.experiments.grid import Grid, RunKey, is_complete, run_folder
+from dr_bench.experiments.grid import ALL_CONFIGS, Grid, RunKey, is_complete, run_folder
+from dr_bench.experiments.statistics import improvement_probability, iqm, plot_intervals, plot_profiles
 from dr_bench.io import atomic_write, atomic_write_text
 from dr_bench.training import read_curve
 
 CURVE_COLUMNS = ("config", "backend", "algo", "seed", "episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 SUMMARY_COLUMNS = ("algo", "backend", "config", "n", "target_mean", "target_std", "target_ci_low", "target_ci_high",
+                   "iqm", "iqm_ci_low", "iqm_ci_high",
                    "cross_backend", "cross_mean", "cross_std", "cross_ci_low", "cross_ci_high", "timesteps_mean",
                    "episodes_mean", "seeds", "target_per_seed")
+IMPROVEMENT_COLUMNS = ("algo", "backend", "config", "over", "p", "p_ci_low", "p_ci_high", "n", "n_over")
+#: configurations every other one is compared with
+IMPROVEMENT_BASELINES = ("lower", "udr")
 
 
 # ------------------------------------------------------------------------------------ cells and tables
@@ -117,20 +129,41 @@ def summarize(records: Sequence[RunRecord], by: Sequence[str], value: str = "fin
     rows = []
     for key, members in groups.items():
         values = [float(m.metrics[value]) for m in members]
-        rows.append({**dict(zip(by, key)), **interval(values), "seeds": sorted(m.spec["seed"] for m in members),
+        rows.append({**dict(zip(by, key)), **interval(values), **iqm(values),
+                     "seeds": sorted(m.spec["seed"] for m in members),
                      "values": values, "timesteps_mean": float(np.mean([m.metrics["timesteps"] for m in members])),
                      "episodes_mean": float(np.mean([m.metrics["episodes"] for m in members]))})
     return rows
 
 
-def table_markdown(rows: Sequence[dict[str, Any]], by: Sequence[str], label: str = "final return") -> str:
-    head = [*by, "seeds", f"{label} mean ± std", "95 % interval", "per seed", "steps (mean)"]
+def add_improvements(rows: Sequence[dict[str, Any]], by: Sequence[str], field: str, value: Any) -> None:
+    """Give each row ``improvement``: P(a run of it beats a run of the row equal in every other ``by`` field
+    whose ``field`` is ``value``), with its bootstrap interval (None where there is no such row)."""
+    if field not in by:
+        raise ValueError(f"against names {field!r}, which is not one of the grouping fields {', '.join(by)}")
+    rest = [k for k in by if k != field]
+    for row in rows:
+        base = [r for r in rows if str(r[field]) == str(value) and all(r[k] == row[k] for k in rest)]
+        row["improvement"] = (improvement_probability(row["values"], base[0]["values"])
+                              if base and base[0] is not row else None)
+
+
+def table_markdown(rows: Sequence[dict[str, Any]], by: Sequence[str], label: str = "final return",
+                   against: str | None = None) -> str:
+    """A table of ``summarize``'s rows (and of their ``improvement`` over ``against``, where computed)."""
+    head = [*by, "seeds", f"{label} mean ± std", "95 % t-interval", "IQM", "IQM 95 % CI", "per seed", "steps (mean)"]
+    if against:
+        head.append(f"P(> {against}) [95 % CI]")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
         cells = [str(row[k]) for k in by] + [
             str(row["n"]), f"{row['mean']:.1f} ± {row['std']:.1f}", f"[{row['ci_low']:.1f}, {row['ci_high']:.1f}]",
+            f"{row['iqm']:.1f}", f"[{row['iqm_ci_low']:.1f}, {row['iqm_ci_high']:.1f}]",
             ", ".join(f"{v:.1f}" for v in row["values"]), f"{row['timesteps_mean']:,.0f}",
         ]
+        if against:
+            p = row.get("improvement")
+            cells.append("" if p is None else f"{p['p']:.2f} [{p['p_ci_low']:.2f}, {p['p_ci_high']:.2f}]")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -180,10 +213,22 @@ def plot_curves(
 
 
 # ------------------------------------------------------------------------------------ a benchmark folder
-def benchmark_records(out: Path, grid: Grid) -> list[tuple[RunKey, RunRecord, dict[str, Any]]]:
-    """(key, record, cross evaluation) of each complete run of the grid; the record's spec gains its configuration."""
+def folder_keys(out: Path) -> list[RunKey]:
+    """The runs a benchmark folder holds (``runs/<config>_<engine>_<algo>_s<seed>``), in a stable order."""
+    keys = []
+    for folder in sorted((out / "runs").glob("*_*_*_s*")) if (out / "runs").is_dir() else []:
+        config, backend, algo, seed = folder.name.split("_")
+        if seed[1:].isdigit():
+            keys.append(RunKey(config, backend, algo, int(seed[1:])))
+    order = {c: i for i, c in enumerate(ALL_CONFIGS)}
+    return sorted(keys, key=lambda k: (k.algo, k.backend, order.get(k.config, len(order)), k.seed))
+
+
+def benchmark_records(out: Path, grid: Grid | None = None) -> list[tuple[RunKey, RunRecord, dict[str, Any]]]:
+    """(key, record, cross evaluation) of each complete run in the folder (only the grid's, given one); the
+    record's spec gains its configuration."""
     records = []
-    for key in grid.runs():
+    for key in grid.runs() if grid is not None else folder_keys(out):
         folder = run_folder(out, key)
         if not is_complete(folder):
             continue
@@ -194,23 +239,28 @@ def benchmark_records(out: Path, grid: Grid) -> list[tuple[RunKey, RunRecord, di
     return records
 
 
-def summary_rows(out: Path, grid: Grid) -> list[dict[str, Any]]:
-    """One row per (algo, engine, config): the final target return and the other engine's, over seeds."""
-    records = benchmark_records(out, grid)
+def _groups(records: Sequence[tuple[RunKey, RunRecord, dict[str, Any]]]) -> dict[tuple[str, str, str], list]:
+    groups: dict[tuple[str, str, str], list] = {}
+    for member in records:
+        key = member[0]
+        groups.setdefault((key.algo, key.backend, key.config), []).append(member)
+    return groups
+
+
+def summary_rows(out: Path) -> list[dict[str, Any]]:
+    """One row per (algo, engine, config): the final target return (mean, t-interval, IQM and its bootstrap
+    interval) and the other engine's, over seeds."""
     rows = []
-    for algo, backend, config in itertools.product(grid.algos, grid.backends, grid.configs):
-        members = [(k, r, c) for k, r, c in records if (k.algo, k.backend, k.config) == (algo, backend, config)]
-        if not members:
-            continue
-        final = interval([r.metrics["final_eval_mean"] for _, r, _ in members])
+    for (algo, backend, config), members in _groups(benchmark_records(out)).items():
+        finals = [r.metrics["final_eval_mean"] for _, r, _ in members]
+        final = interval(finals)
         row = {"algo": algo, "backend": backend, "config": config, "seeds": [k.seed for k, _, _ in members],
                "n": final["n"], "target_mean": final["mean"], "target_std": final["std"],
-               "target_ci_low": final["ci_low"], "target_ci_high": final["ci_high"],
-               "target_per_seed": [r.metrics["final_eval_mean"] for _, r, _ in members],
+               "target_ci_low": final["ci_low"], "target_ci_high": final["ci_high"], **iqm(finals),
+               "target_per_seed": finals,
                "timesteps_mean": sum(r.metrics["timesteps"] for _, r, _ in members) / len(members),
                "episodes_mean": sum(r.metrics["episodes"] for _, r, _ in members) / len(members)}
-        others = sorted({o for _, _, c in members for o in c})
-        for other in others:
+        for other in sorted({o for _, _, c in members for o in c}):
             cross = interval([c[other]["return_mean"] for _, _, c in members if other in c])
             row.update({"cross_backend": other, "cross_mean": cross["mean"], "cross_std": cross["std"],
                         "cross_ci_low": cross["ci_low"], "cross_ci_high": cross["ci_high"]})
@@ -218,43 +268,84 @@ def summary_rows(out: Path, grid: Grid) -> list[dict[str, Any]]:
     return rows
 
 
-def summary_markdown(rows: Sequence[Mapping[str, Any]], grid: Grid) -> str:
+def improvement_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """P(a run of each configuration beats a run of ``lower``, and of ``udr``), per algorithm and engine."""
+    found = {(r["algo"], r["backend"], r["config"]): r for r in rows}
+    out = []
+    for (algo, backend, config), row in found.items():
+        for over in IMPROVEMENT_BASELINES:
+            base = found.get((algo, backend, over))
+            if base is None or over == config:
+                continue
+            out.append({"algo": algo, "backend": backend, "config": config, "over": over, "n": row["n"],
+                        "n_over": base["n"], **improvement_probability(row["target_per_seed"], base["target_per_seed"])})
+    return out
+
+
+def summary_markdown(rows: Sequence[Mapping[str, Any]], grid: Grid,
+                     improvements: Sequence[Mapping[str, Any]] = ()) -> str:
     budget = f"{grid.timesteps:,} timesteps" if grid.timesteps else f"{grid.episodes:,} episodes"
+    final = f"{grid.final_episodes} episodes at the end, " if grid.final_episodes else ""
     lines = [f"Final return on the target domain ({budget} per run; evaluation every {grid.eval_every} episodes, "
-             f"{grid.eval_episodes} deterministic episodes; mean ± std and 95 % t-interval over seeds). "
-             "The last two columns: the same policies on the other engine's target domain.", "",
-             "| algo | engine | config | seeds | target return | 95 % interval | per seed | other engine | "
-             "other engine's target | 95 % interval |", "|---|---|---|---|---|---|---|---|---|---|"]
+             f"{grid.eval_episodes} deterministic episodes, {final}over seeds: mean ± std and 95 % t-interval; IQM "
+             "and its 95 % stratified-bootstrap interval, rliable). The last two columns: the same policies on "
+             "the other engine's target domain.", "",
+             "| algo | engine | config | seeds | target return | 95 % t-interval | IQM | IQM 95 % CI | per seed | "
+             "other engine | other engine's target | 95 % interval |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
             f"| {r['algo']} | {r['backend']} | {r['config']} | {r['n']} | {fmt(r['target_mean'])} ± {fmt(r['target_std'])} "
-            f"| [{fmt(r['target_ci_low'])}, {fmt(r['target_ci_high'])}] | "
+            f"| [{fmt(r['target_ci_low'])}, {fmt(r['target_ci_high'])}] | {fmt(r['iqm'])} | "
+            f"[{fmt(r['iqm_ci_low'])}, {fmt(r['iqm_ci_high'])}] | "
             f"{', '.join(fmt(v) for v in r['target_per_seed'])} | {r.get('cross_backend', '')} | "
             f"{fmt(r.get('cross_mean'))} ± {fmt(r.get('cross_std'))} | "
             f"[{fmt(r.get('cross_ci_low'))}, {fmt(r.get('cross_ci_high'))}] |")
+    if improvements:
+        lines += ["", "Probability of improvement P(X > Y): the chance that a run of X ends with a higher target return "
+                  "than a run of Y (0.5: no difference), with its 95 % bootstrap interval (rliable).", "",
+                  "| algo | engine | X | Y | P(X > Y) | 95 % CI | runs X, Y |", "|---|---|---|---|---|---|---|"]
+        for r in improvements:
+            lines.append(f"| {r['algo']} | {r['backend']} | {r['config']} | {r['over']} | {r['p']:.2f} | "
+                         f"[{r['p_ci_low']:.2f}, {r['p_ci_high']:.2f}] | {r['n']}, {r['n_over']} |")
     return "\n".join(lines) + "\n"
 
 
+def _interval_plots(out: Path, rows: Sequence[Mapping[str, Any]], algo: str) -> dict[str, Path]:
+    mine = [r for r in rows if r["algo"] == algo]
+    panels: dict[str, list[dict[str, Any]]] = {}
+    groups: dict[str, dict[str, list[float]]] = {}
+    for r in mine:
+        panels.setdefault(r["backend"], []).append({"label": r["config"], "mean": r["target_mean"],
+                                                    **{k: r[k] for k in ("iqm", "iqm_ci_low", "iqm_ci_high")}})
+        groups.setdefault(r["backend"], {})[r["config"]] = r["target_per_seed"]
+    title = f"{algo.upper()}: final return on the target domain"
+    return {f"intervals_{algo}": plot_intervals(panels, out / f"intervals_{algo}.png", title),
+            f"profiles_{algo}": plot_profiles(groups, out / f"profiles_{algo}.png", title)}
+
+
 def write_reports(out: Path, grid: Grid) -> dict[str, Path]:
-    """curves.csv, summary.csv, summary.md and one curves_<algo>.png from the grid's complete runs."""
-    records = benchmark_records(out, grid)
+    """curves.csv, summary.csv, summary.md, improvement.csv and the plots, from every complete run in the folder."""
+    records = benchmark_records(out)
     points = ({"config": key.config, "backend": key.backend, "algo": key.algo, "seed": key.seed,
                **{k: int(v) if k in ("episodes", "timesteps") else v for k, v in point.items()}}
               for key, record, _ in records for point in record.curve)
     files = {"curves": atomic_write_text(out / "curves.csv", csv_text(CURVE_COLUMNS, points))}
-    rows = summary_rows(out, grid)
+    rows = summary_rows(out)
+    improvements = improvement_rows(rows)
     cells = ({k: csv_cell(row.get(k, "")) for k in SUMMARY_COLUMNS} for row in rows)
     files["summary_csv"] = atomic_write_text(out / "summary.csv", csv_text(SUMMARY_COLUMNS, cells))
-    files["summary_md"] = atomic_write_text(out / "summary.md", summary_markdown(rows, grid))
-    for algo in grid.algos:
+    files["improvement_csv"] = atomic_write_text(out / "improvement.csv", csv_text(
+        IMPROVEMENT_COLUMNS, ({k: csv_cell(r.get(k, "")) for k in IMPROVEMENT_COLUMNS} for r in improvements)))
+    files["summary_md"] = atomic_write_text(out / "summary.md", summary_markdown(rows, grid, improvements))
+    for algo in sorted({k.algo for k, _, _ in records}):
         members = [r for k, r, _ in records if k.algo == algo]
-        if members:
-            files[f"plot_{algo}"] = plot_curves(members, panel_by="backend", line_by=["configuration"],
-                                                out=out / f"curves_{algo}.png",
-                                                # the budget's unit: every seed's curve reaches its end
-                                                x="timesteps" if grid.timesteps else "episodes",
-                                                title=f"{algo.upper()}: return on the target domain",
-                                                ylabel="return on the target domain")
+        files[f"plot_{algo}"] = plot_curves(members, panel_by="backend", line_by=["configuration"],
+                                            out=out / f"curves_{algo}.png",
+                                            # the budget's unit: every seed's curve reaches its end
+                                            x="timesteps" if grid.timesteps else "episodes",
+                                            title=f"{algo.upper()}: return on the target domain",
+                                            ylabel="return on the target domain")
+        files.update(_interval_plots(out, rows, algo))
     return files
 
 

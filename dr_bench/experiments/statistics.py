@@ -1,0 +1,129 @@
+"""Statistics that can tell configurations apart with few seeds, from rliable (Agarwal et al. 2021, "Deep
+reinforcement learning at the edge of the statistical precipice", NeurIPS; github.com/google-research/rliable).
+
+- The interquartile mean (IQM: the mean of the middle 50 % of runs) with a 95 % stratified-bootstrap
+  interval: robust to one outlying seed, and tighter than the median.
+- The probability of improvement P(X > Y): the chance that a run of configuration X scores higher than a run
+  of Y (the Mann-Whitney U statistic over all pairs, ties counted half), with its bootstrap interval.
+- Performance profiles: the fraction of runs scoring above each threshold tau, with bootstrap bands.
+
+Scores are one number per run (a run's final return on the target domain); the kit's benchmark has one
+task, so a score matrix is [runs, 1]. Bootstraps are seeded, so the same runs give the same intervals.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from rliable import library as rly
+from rliable import metrics
+
+from dr_bench.io import atomic_write
+
+REPS = 20_000  # bootstrap resamples (rliable's default is 50,000; 20,000 keeps the interval ends within ~1 %)
+CONFIDENCE = 0.95
+BOOTSTRAP_SEED = 0
+
+
+def _scores(values: Sequence[float]) -> np.ndarray:
+    scores = np.asarray(values, dtype=np.float64).reshape(-1, 1)
+    if scores.size == 0 or not np.all(np.isfinite(scores)):
+        raise ValueError(f"scores must be finite numbers, at least one, got {list(values)}")
+    return scores
+
+
+def _state(seed: int) -> np.random.RandomState:
+    return np.random.RandomState(seed)  # rliable (through arch) takes a legacy RandomState
+
+
+class _SeededGlobalRandom:
+    """Seeds numpy's global generator for a block and puts its state back after: parts of rliable's
+    bootstraps draw from it whatever random_state they are given."""
+
+    def __init__(self, seed: int) -> None:
+        self.seed = seed
+
+    def __enter__(self) -> None:
+        self.saved = np.random.get_state()
+        np.random.seed(self.seed)
+
+    def __exit__(self, *exc: object) -> None:
+        np.random.set_state(self.saved)
+
+
+def _estimates(scores: Mapping[str, object], func: object, reps: int, seed: int) -> tuple[dict, dict]:
+    with warnings.catch_warnings(), _SeededGlobalRandom(seed):
+        warnings.simplefilter("ignore", FutureWarning)  # arch deprecates random_state; rliable cannot pass a Generator
+        return rly.get_interval_estimates(scores, func, reps=reps, confidence_interval_size=CONFIDENCE,
+                                          random_state=_state(seed))
+
+
+def iqm(values: Sequence[float], reps: int = REPS, seed: int = BOOTSTRAP_SEED) -> dict[str, float]:
+    """The IQM of one configuration's runs and its 95 % stratified-bootstrap interval."""
+    scores = {"x": _scores(values)}
+    point, interval = _estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps, seed)
+    low, high = interval["x"][:, 0]
+    return {"iqm": float(point["x"][0]), "iqm_ci_low": float(low), "iqm_ci_high": float(high)}
+
+
+def improvement_probability(x: Sequence[float], y: Sequence[float], reps: int = REPS,
+                            seed: int = BOOTSTRAP_SEED) -> dict[str, float]:
+    """P(a run of X scores higher than a run of Y), with its 95 % bootstrap interval."""
+    pair = {"x,y": (_scores(x), _scores(y))}
+    point, interval = _estimates(pair, metrics.probability_of_improvement, reps, seed)
+    low, high = np.asarray(interval["x,y"]).reshape(-1)
+    return {"p": float(point["x,y"]), "p_ci_low": float(low), "p_ci_high": float(high)}
+
+
+def performance_profiles(groups: Mapping[str, Sequence[float]], taus: np.ndarray, reps: int = 2_000,
+                         seed: int = BOOTSTRAP_SEED) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Fraction of each group's runs scoring above each tau, and its 95 % bootstrap band [2, len(taus)]."""
+    with _SeededGlobalRandom(seed):
+        profiles, bands = rly.create_performance_profile({k: _scores(v) for k, v in groups.items()}, taus, reps=reps,
+                                                         confidence_interval_size=CONFIDENCE)
+    return {k: np.asarray(v) for k, v in profiles.items()}, {k: np.asarray(v) for k, v in bands.items()}
+
+
+def plot_intervals(panels: Mapping[str, Sequence[Mapping[str, float]]], path: str | Path, title: str) -> Path:
+    """One panel per key (an engine), one row per entry: IQM (dot) with its 95 % interval (bar) and the mean
+    (cross). Entries are dicts with ``label``, ``iqm``, ``iqm_ci_low``, ``iqm_ci_high`` and ``mean``."""
+    figure = Figure(figsize=(4.2 * max(1, len(panels)), 1.6 + 0.45 * max(len(v) for v in panels.values())))
+    axes = figure.subplots(1, len(panels), squeeze=False)[0]
+    for ax, (panel, rows) in zip(axes, panels.items()):
+        y = np.arange(len(rows))[::-1]
+        for yi, row in zip(y, rows):
+            ax.plot([row["iqm_ci_low"], row["iqm_ci_high"]], [yi, yi], color="tab:blue", linewidth=4, alpha=0.5)
+            ax.plot(row["iqm"], yi, "o", color="tab:blue")
+            ax.plot(row["mean"], yi, "x", color="black")
+        ax.set_yticks(y, [row["label"] for row in rows])
+        ax.set_title(panel)
+        ax.set_xlabel("final return (IQM, 95 % CI; x = mean)")
+        ax.grid(axis="x", alpha=0.3)
+    figure.suptitle(title)
+    figure.tight_layout()
+    return atomic_write(path, lambda tmp: figure.savefig(tmp, format="png", dpi=120))
+
+
+def plot_profiles(panels: Mapping[str, Mapping[str, Sequence[float]]], path: str | Path, title: str) -> Path:
+    """One panel per key (an engine): each group's performance profile with its bootstrap band."""
+    figure = Figure(figsize=(4.6 * max(1, len(panels)), 3.6))
+    axes = figure.subplots(1, len(panels), squeeze=False)[0]
+    for ax, (panel, groups) in zip(axes, panels.items()):
+        top = max(max(v) for v in groups.values())
+        taus = np.linspace(0.0, max(top, 1.0) * 1.05, 101)
+        profiles, bands = performance_profiles(groups, taus)
+        for name, profile in profiles.items():
+            line, = ax.plot(taus, profile, label=name)
+            ax.fill_between(taus, bands[name][0], bands[name][1], color=line.get_color(), alpha=0.15)
+        ax.set_title(panel)
+        ax.set_xlabel("final return threshold tau")
+        ax.set_ylabel("fraction of runs with return > tau")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    figure.suptitle(title)
+    figure.tight_layout()
+    return atomic_write(path, lambda tmp: figure.savefig(tmp, format="png", dpi=120))

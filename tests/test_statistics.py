@@ -1,0 +1,47 @@
+"""rliable's statistics as the kit uses them: IQM with stratified-bootstrap intervals, probability of
+improvement, performance profiles."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dr_bench.experiments.statistics import improvement_probability, iqm, performance_profiles
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    values = [900.0, 1000.0, 1200.0, 2800.0, 3000.0, 5000.0, 100.0, 2000.0]
+    middle = sorted(values)[2:6]
+    assert iqm(values, reps=200)["iqm"] == pytest.approx(np.mean(middle))
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.lists(st.floats(-1e4, 1e4, allow_nan=False), min_size=2, max_size=8))
+def test_iqm_interval_brackets_the_point_and_is_reproducible(values):
+    first, second = iqm(values, reps=300), iqm(values, reps=300)
+    assert first == second
+    assert first["iqm_ci_low"] - 1e-9 <= first["iqm"] <= first["iqm_ci_high"] + 1e-9
+    assert min(values) - 1e-9 <= first["iqm_ci_low"] and first["iqm_ci_high"] <= max(values) + 1e-9
+
+
+def test_probability_of_improvement():
+    assert improvement_probability([2000, 2500, 3000], [900, 1000, 1100], reps=300)["p"] == 1.0
+    same = improvement_probability([1, 2, 3], [1, 2, 3], reps=300)
+    assert same["p"] == 0.5 and same["p_ci_low"] < 0.5 < same["p_ci_high"]
+    assert improvement_probability([1, 2], [3, 4], reps=300)["p"] == 0.0
+
+
+def test_performance_profile_counts_runs_above_each_threshold():
+    profiles, bands = performance_profiles({"a": [1.0, 2.0, 3.0]}, np.array([0.0, 1.5, 2.5, 3.5]), reps=100)
+    np.testing.assert_allclose(profiles["a"], [1.0, 2 / 3, 1 / 3, 0.0])
+    assert bands["a"].shape == (2, 4)
+
+
+@pytest.mark.parametrize("bad", [[], [1.0, math.nan], [math.inf]])
+def test_scores_must_be_finite(bad):
+    with pytest.raises(ValueError, match="finite"):
+        iqm(bad)
