@@ -271,3 +271,22 @@ def test_options_come_from_the_configuration_fields(command, cls):
         default = f.default
         assert option.default == (",".join(map(str, default)) if isinstance(default, tuple) else default), f.name
         assert option.help == f.metadata["help"].replace("%", "%%")
+
+
+def test_a_folder_gains_the_settings_of_configurations_that_join_it(tmp_path):
+    from dr_bench.experiments.grid import Grid, check_folder
+    from dr_bench.io import atomic_write_json
+
+    bounds = Grid(configs=("lower", "upper"), backends=("mujoco",), timesteps=1000)
+    assert "phi" not in bounds.settings() and "calibration" not in bounds.settings()
+    atomic_write_json(tmp_path / "benchmark.json", {"settings": bounds.settings()})
+    udr = Grid(configs=("udr",), backends=("mujoco",), timesteps=1000, phi=0.25)
+    merged = check_folder(tmp_path, "benchmark", udr.settings(), "benchmark.json", merge=True)
+    assert merged["phi"] == 0.25
+    atomic_write_json(tmp_path / "benchmark.json", {"settings": merged})
+    with pytest.raises(ValueError, match="phi 0.25 there, 0.75 here"):
+        check_folder(tmp_path, "benchmark", Grid(configs=("udr",), backends=("mujoco",), timesteps=1000,
+                                                 phi=0.75).settings(), "benchmark.json", merge=True)
+    with pytest.raises(ValueError, match="timesteps"):
+        check_folder(tmp_path, "benchmark", Grid(configs=("lower",), backends=("mujoco",), timesteps=2000).settings(),
+                     "benchmark.json", merge=True)

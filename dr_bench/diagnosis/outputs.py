@@ -88,7 +88,7 @@ def record_rerun(path: str | Path, diagnosis: Diagnosis, episodes: int = 5) -> i
                 qpos[-1], qvel[-1] = real.next_qpos[b - 1], real.next_qvel[b - 1]
             else:  # rootx is not observed: integrate vx for display
                 qpos[-1], qvel[-1] = observation_to_state(data.target[b - 1])
-                qpos[:, 0] = np.concatenate([[0.0], np.cumsum(qvel[:-1, 0] * DT)])
+                qpos[:, 0] = np.concatenate([[0.0], np.cumsum(qvel[:-1, 0] * CONTROL_DT)])
             obs = np.vstack([data.observations[a:b], data.target[b - 1:b]])
             actions = data.actions[a:b]
             recorder.log_episode(EpisodeLog(qpos, qvel, actions, data.rewards[a:b], observations=obs,
@@ -98,7 +98,7 @@ def record_rerun(path: str | Path, diagnosis: Diagnosis, episodes: int = 5) -> i
                 sq, sv = replayer.rollout(dom, qpos[:1], qvel[:1], ctrl)
                 sim_q = np.vstack([qpos[:1], sq[0]])
                 sim_v = np.vstack([qvel[:1], sv[0]])
-                forward = np.diff(sim_q[:, 0]) / DT
+                forward = np.diff(sim_q[:, 0]) / CONTROL_DT
                 rewards = 1.0 + forward - 1e-3 * (actions**2).sum(axis=1)
                 recorder.log_episode(EpisodeLog(sim_q, sim_v, actions, rewards,
                                                 observations=state_to_observation(sim_q, sim_v),

@@ -80,14 +80,14 @@ def run_benchmark(
     """
     out = Path(out)
     started = time.perf_counter()
-    check_folder(out, "benchmark", grid.settings(), BENCHMARK_FILE)
+    settings = check_folder(out, "benchmark", grid.settings(), BENCHMARK_FILE, merge=True)
     given = _given_droid_domains(out, droid_params or {})
     report = BenchmarkReport(out)
     keys = grid.runs()
     todo = [k for k in keys if not is_complete(run_folder(out, k))]
     report.skipped = [k.name for k in keys if k not in todo]
     executor_obj = make_executor(executor, workers, ray_address) if todo else None  # validates before writing
-    status = _StatusFile(out, grid, keys, report.skipped)
+    status = _StatusFile(out, grid, settings, keys, report.skipped)
     out.mkdir(parents=True, exist_ok=True)
     for backend, domain in given.items():
         if not calibration_path(out, backend).is_file():
@@ -125,8 +125,8 @@ def _given_droid_domains(out: Path, droid_params: Mapping[str, str | Path]) -> d
 class _StatusFile:
     """benchmark.json: the grid, its settings and every run's status, rewritten as runs finish."""
 
-    def __init__(self, out: Path, grid: Grid, keys: list[RunKey], complete: list[str]) -> None:
-        self.path, self.grid, self.settings = out / BENCHMARK_FILE, grid, grid.settings()
+    def __init__(self, out: Path, grid: Grid, settings: dict[str, Any], keys: list[RunKey], complete: list[str]) -> None:
+        self.path, self.grid, self.settings = out / BENCHMARK_FILE, grid, settings
         self.runs: dict[str, Any] = {}
         if self.path.is_file():
             self.runs = json.loads(self.path.read_text()).get("runs", {})

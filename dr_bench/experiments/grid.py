@@ -194,11 +194,18 @@ class Grid:
         return [RunKey(c, b, a, s) for a in self.algos for b in self.backends for c in self.configs for s in self.seeds]
 
     def settings(self) -> dict[str, Any]:
-        """What makes two grids' runs the same runs (a results folder keeps one set of settings)."""
+        """What makes two grids' runs the same runs (a results folder keeps one set of settings). φ belongs to
+        the settings only when a configuration uses it (udr, or droid with droid_udr), DROID's setup only
+        when a DROID configuration runs: a folder can first hold lower and upper runs, and later gain udr and
+        droid runs whose φ and η were chosen meanwhile (:func:`check_folder` merges the settings)."""
+        droid = any(c in DROID_MODES for c in self.configs)
         data = {"timesteps": self.timesteps, "episodes": self.episodes, "eval_every": self.eval_every,
-                "eval_episodes": self.eval_episodes, "phi": self.phi, "droid_udr": self.droid_udr,
-                "algo_config": self.algo_config, "calibration": asdict(self.calibration),
+                "eval_episodes": self.eval_episodes, "algo_config": self.algo_config,
                 "cross_episodes": self.cross_episodes or self.eval_episodes}
+        if "udr" in self.configs or (droid and self.droid_udr):
+            data["phi"] = self.phi
+        if droid:
+            data.update(droid_udr=self.droid_udr, calibration=asdict(self.calibration))
         if self.final_episodes is not None:  # folders made before the setting existed keep their settings
             data["final_episodes"] = self.final_episodes
         return json.loads(json.dumps(data))
@@ -257,22 +264,25 @@ def read_domain_file(path: str | Path) -> dict[str, Any]:
     return domain if "preset" in domain else {"preset": "source", **domain}
 
 
-def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str) -> None:
-    """Refuse a results folder that holds another ``kind`` of experiment (other settings)."""
+def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str, merge: bool = False) -> dict[str, Any]:
+    """Refuse a results folder that holds another ``kind`` of experiment: its settings must be these, or with
+    ``merge``, every setting both fix must agree. Returns the folder's settings merged with these."""
     path = out / file
     if path.is_file():
         try:
             existing = json.loads(path.read_text()).get("settings")
         except (json.JSONDecodeError, AttributeError):
             raise ValueError(f"{path} is not readable; choose another output folder") from None
-        if existing != settings:
-            there = existing if isinstance(existing, dict) else {}
-            diffs = [f"{k} {there.get(k)!r} there, {settings.get(k)!r} here"
-                     for k in settings if there.get(k) != settings.get(k)]
-            raise ValueError(f"{out} holds a {kind} with other settings ({'; '.join(diffs)}); "
+        there = existing if isinstance(existing, dict) else {}
+        keys = [k for k in settings if k in there] if merge else sorted(set(settings) | set(there))
+        diffs = [f"{k} {there.get(k)!r} there, {settings.get(k)!r} here" for k in keys if there.get(k) != settings.get(k)]
+        if diffs or not isinstance(existing, dict):
+            raise ValueError(f"{out} holds a {kind} with other settings ({'; '.join(diffs) or 'none readable'}); "
                              "choose another output folder")
-    elif out.exists() and not out.is_dir():
+        return {**there, **settings}
+    if out.exists() and not out.is_dir():
         raise ValueError(f"{out} exists and is not a folder")
+    return dict(settings)
 
 
 __all__ = ["ALL_CONFIGS", "BENCHMARK_FILE", "CONFIGS", "CONFIG_DESCRIPTIONS", "DEFAULT_CALIBRATION_SETTINGS",
