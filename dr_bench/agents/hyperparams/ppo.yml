@@ -26,8 +26,11 @@ dr_bench/Hopper-v0:
                     net_arch=dict(pi=[256, 256], vf=[256, 256])
                   )"
 
-# Many envs per policy call and few, large minibatches (rl_games' EnvPool configs), for a CPU.
-# Chosen by measurement: see results/README.md, "Many-env PPO".
+# Many envs per policy call (rl_games' EnvPool configs), for a CPU: 32 envs x 64 steps = 2,048 samples per
+# update in minibatches of 256, 10 epochs, 256x256 networks with log_std_init -1 (the settings plain SB3 PPO
+# learns Hopper-v5 with in 16 envs), and a fused Adam (the same algorithm, one kernel: 15 % less update time).
+# The learning rate is what dr-bench tune chose over the seed report's PPO grid (1M steps x 3 seeds, MuJoCo).
+# Measured: results/README.md, "Many-env PPO".
 dr_bench/Hopper-v0-many-env:
   normalize: true
   n_envs: 32
@@ -36,7 +39,7 @@ dr_bench/Hopper-v0-many-env:
   batch_size: 256
   n_steps: 64
   gamma: 0.99
-  learning_rate: !!float 3e-4
+  learning_rate: !!float 5e-4
   ent_coef: 0.0
   clip_range: 0.2
   n_epochs: 10
