@@ -1,4 +1,7 @@
-"""Shared fixtures: every test that touches physics runs on both engines through ``backend``."""
+"""Shared fixtures: every test that touches physics runs on both engines through ``backend``.
+
+``tests/unit`` holds fast tests of one part; ``tests/integration`` trains, runs commands and pools, and is
+marked ``slow`` (``python -m pytest -m "not slow"`` runs the unit tests only; CI runs both)."""
 
 from __future__ import annotations
 
@@ -55,3 +58,9 @@ def train_killed_after(monkeypatch: pytest.MonkeyPatch, spec, out, points: int) 
             training.train(spec, out, progress=False)
     finally:
         monkeypatch.setattr(training._Run, "evaluate_point", original)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if "integration" in item.path.parts:
+            item.add_marker(pytest.mark.slow)

@@ -300,7 +300,7 @@ def test_report_types_give_the_report_and_its_schema():
                                                                                       "no_gap"]
     assert diagnosis.context.held is not None and diagnosis.after_values == {
         "actuator_gain": report.verdict.params["actuator_gain"]["gain"]}
-    results = Path(__file__).resolve().parent.parent / "results"
+    results = Path(__file__).resolve().parents[2] / "results"
     written = [results / "quickstart" / "diagnosis.json", *sorted((results / "diagnosis").glob("*gap*.json"))]
     for path in written:  # the reports the kit wrote still pass
         if path.is_file():
