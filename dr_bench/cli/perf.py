@@ -228,7 +228,7 @@ def cmd_diagnosis(args: argparse.Namespace, old: str | None = None) -> None:
     for run in result["runs"]:
         t = run["timing"]
         print(f"{run['transitions']} transitions, {args.backend}, {run['case']}: {t['total_s']:.1f} s (simulation "
-              f"{t['simulation_s']:.1f} s, fitting {t['fitting_s']:.1f} s), {run['pairs_fitted']} pairs; verdict "
+              f"{t['simulation_s']:.1f} s, fitting {t['fitting_s']:.1f} s), {run['sets_fitted']} effect sets; verdict "
               f"{run['verdict']['status']} {'+'.join(run['verdict']['effects'])}")
     print(f"peak RSS {result['peak_rss_mib']:.0f} MiB; goals: <= {GOALS['total_s_max']} s "
           f"{'met' if result['met']['time'] else 'NOT met'}, < {GOALS['peak_rss_mib_max'] // 1024} GiB "

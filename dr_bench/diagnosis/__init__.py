@@ -8,7 +8,7 @@ causes it, and how far the gap shrinks once that effect is added.
 Modules: :mod:`.config` (settings), :mod:`.data` (start states, split), :mod:`.context` (data, split,
 replayer and contact phase of one diagnosis; simulation goes through :mod:`dr_bench.rollout.replay`),
 :mod:`.noise` (the data's noise floor), :mod:`.fit` (fitting effects), :mod:`.scoring` (the gap
-against the floor), :mod:`.search` (singles, pairs, verdict), :mod:`.horizon`, :mod:`.returns`,
+against the floor), :mod:`.search` (singles, forward selection, verdict), :mod:`.horizon`, :mod:`.returns`,
 :mod:`.summary` and :mod:`.report` (the typed report and its generated schema), :mod:`.schema`
 (checking a report), :mod:`.core` (the diagnosis), :mod:`.outputs` (plots, Rerun recording),
 :mod:`.pipeline` (a diagnosis with its files), :mod:`.cases` (two real-world-shaped cases),

@@ -20,10 +20,10 @@ class DiagnosisConfig:
     heldout_fraction: float = 0.3
     fit_rows: int = 1200  # fitting subsample, engines that batch rollouts
     fit_rows_unbatched: int = 500  # engines that replay in a Python loop (PyBullet)
-    pair_rows_fraction: float = 0.6  # pairs are fitted on this share of the fitting subsample
-    pair_top: int = 3  # when the best effect alone fails, pairs are formed from the best this many
-    partners: int = 2  # pairs of the best effect with the partners a linearized step screens best
-    pair_reduction: float = 0.3  # a pair is kept when it removes this share of what its better effect leaves
+    set_rows_fraction: float = 0.6  # sets of effects are fitted on this share of the fitting subsample
+    set_top: int = 3  # while the set fails, forward selection also tries the best this many single effects
+    partners: int = 2  # ... and the additions a linearized step screens best
+    set_reduction: float = 0.3  # an addition is kept when it removes this share of what the set leaves
     detect_min: float = 0.01  # a fitted effect that improves held-out predictions by this share of the floor
     #                            (and significantly) shows a gap even when the floor's uncertainty hides it
     horizon_steps: tuple[int, ...] = (1, 2, 4, 8, 16, 32)
@@ -31,7 +31,7 @@ class DiagnosisConfig:
     z: float = 3.0  # standard errors for "within the floor"
     floor_tolerance: float = 0.15  # relative uncertainty of the estimated noise floor
     signal_tolerance: float = 0.02  # share of a signal's gap a cause may leave (beyond the floor's uncertainty)
-    explained_min: float = 0.995  # share of the total gap a cause must remove (beyond the floor's uncertainty)
+    explained_min: float = 0.9999  # share of the total gap a cause must remove (beyond the floor's uncertainty)
     share_min: float = 0.05  # a signal carries the gap when it holds this share of it
     return_episodes: int = 10
     threads: int | None = None  # an engine that takes a thread count (MuJoCo's mujoco.rollout)

@@ -9,11 +9,15 @@ Method (the report's ``method`` key says the same):
 2. Replay every row once in the simulator from its recorded state (batched), with the recorded action
    (for ``action_delay`` the action ``steps`` rows earlier, zeros before); the residual of each next
    observation is divided by that signal's spread in the data.
-3. Fit every candidate effect on a subsample of the fitting rows (grid, then Gauss-Newton steps).
+3. Fit every candidate effect on a subsample of the fitting rows (grid, then Gauss-Newton steps), and
+   every group of effects (``link_masses``: the four masses) jointly.
 4. Score everything on the held-out rows against the data's noise floor (:mod:`.noise`): the gap is
    the mean squared standardized residual above the floor; a candidate's ``explained`` is the share of
    the nominal gap it removes.
-5. If no single effect accounts for the gap, fit pairs of the best few.
+5. Forward selection: from the best single candidate, add the effect (or group) that most improves
+   the held-out fit, refitting the whole set jointly, while the improvement is significant (a paired
+   comparison on the held-out rows, where sensor noise cancels) and removes a share of what the set
+   leaves; every step is in the report's ``selection``.
 6. Verdict: ``no_gap`` when the nominal gap is within the floor's uncertainty; ``explained`` when a
    candidate removes the gap overall and on every signal that carries it, down to the floor, with no
    fitted value at a search bound; ``unexplained`` otherwise (the best candidate is named as a

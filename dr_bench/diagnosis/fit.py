@@ -6,8 +6,9 @@ minimum of the fitting loss (mean squared standardized residual over the fitting
 Gauss-Newton steps on the residual vector, kept inside the bracket, refine it (a bounded 1-D search
 that converges in a few replays because the residual is nearly linear in the parameter near the
 optimum). ``action_delay`` is an integer: delays 1, 2, ... until the loss has risen twice in a row.
-Pairs: the weaker effect is refitted (grid and Gauss-Newton) with the stronger held at its single fit,
-then both take 2-D Gauss-Newton steps with a finite-difference Jacobian, with step halving.
+Sets (forward selection, :mod:`.search`): an added effect is fitted (grid and Gauss-Newton) with the
+set's effects held at their fits, then all take joint Gauss-Newton steps with a finite-difference
+Jacobian and step halving.
 """
 
 from __future__ import annotations
@@ -26,14 +27,14 @@ LOG_EFFECTS = {"torso_mass", "thigh_mass", "leg_mass", "foot_mass", "actuator_ga
 GRID_FACTORS = (0.6, 1.0, 1.6)  # log effects: nominal times these
 LINEAR_GRID = (0.3, 1.0, 2.5)  # damping, armature: nominal times these
 GN_STEPS = 6
-PAIR_GN_STEPS = 4
+SET_GN_STEPS = 4  # joint steps on a set of effects
 STEP_TOL = 5e-4  # stop when a step changes the (log) parameter by less than this
 BOUND_MARGIN = 0.01  # a fitted value within this fraction of the bounds' span of a bound is "at" it
 
 
 @dataclass
 class Fit:
-    """A fitted candidate: one or two effects with their values."""
+    """A fitted candidate: a set of effects with their values."""
 
     effects: tuple[str, ...]
     values: dict[str, float]
@@ -207,7 +208,7 @@ class Fitter:
         order = tuple(sorted(values, key=list(EFFECTS).index))
         return Fit(order, {n: values[n] for n in order}, losses[best], self.evals - start, at_bound)
 
-    # ----------------------------------------------------------------------------------- pairs
+    # ------------------------------------------------------------------------------------ sets
     def screen_partners(self, first: Fit, others: list[Fit]) -> list[float]:
         """For each other effect, the loss decrease one Gauss-Newton step from its nominal value would
         give with ``first`` held at its fit (one probe replay per effect; a delay is probed one step up)."""
@@ -233,36 +234,47 @@ class Fitter:
             gains.append(float(np.sum(jac * r0)) ** 2 / jj / r0.size if jj > 0 else 0.0)
         return gains
 
-    def fit_pair(self, a: Fit, b: Fit) -> Fit:
-        """Fit two effects together: the second fitted with the first held at its single fit (grid and
-        Gauss-Newton, so a single fit pushed to a bound by the other effect does not trap it), then
-        2-D Gauss-Newton steps on both (an integer delay stays where the 1-D fits put it)."""
+    def fit_set(self, base: Fit | None, added: tuple[str, ...]) -> Fit:
+        """Fit ``added`` (one effect or a group) on top of ``base``'s effects, then all of them jointly.
+
+        Each added effect is first fitted alone (grid and Gauss-Newton) with the others held, so a value
+        pushed to a bound by another effect does not trap the joint fit; then Gauss-Newton steps on every
+        continuous effect of the set at once, with a finite-difference Jacobian and step halving. An
+        integer delay stays where the 1-D fits put it."""
         start = self.evals
-        (na,), (nb,) = a.effects, b.effects
-        if nb == "action_delay":  # hold the delay, fit the other effect
-            a, b, na, nb = b, a, nb, na
-        inner = self.fit_single(nb, fixed={na: a.values[na]})
-        if "action_delay" in (na, nb):
-            inner.evals = self.evals - start
-            return inner
-        coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(self.base)) for n in (na, nb)]
-        u = np.array([coords[0].to_u(inner.values[na]), coords[1].to_u(inner.values[nb])])
-        lows = np.array([c.low for c in coords])
-        highs = np.array([c.high for c in coords])
+        values = dict(base.values) if base is not None else {}
+        values.pop("observation_noise", None)  # modelled, not replayed (see the search)
+        inner: Fit | None = None
+        for name in added:
+            inner = self.fit_single(name, fixed={k: v for k, v in values.items() if k != name})
+            values[name] = inner.values[name]
+        continuous = [n for n in values if n != "action_delay"]
+        if len(continuous) >= 2:
+            fit = self._joint_gauss_newton(values, continuous)
+        else:
+            fit = inner
+        fit.evals = self.evals - start
+        return fit
+
+    def _joint_gauss_newton(self, values: dict[str, float], names: list[str]) -> Fit:
+        """Gauss-Newton steps on ``names`` together (the others held), in the search coordinates."""
+        coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(self.base)) for n in names]
+        u = np.array([c.to_u(values[n]) for c, n in zip(coords, names)])
+        lows, highs = np.array([c.low for c in coords]), np.array([c.high for c in coords])
 
         def values_of(x: np.ndarray) -> dict[str, float]:
-            return {na: coords[0].to_value(float(x[0])), nb: coords[1].to_value(float(x[1]))}
+            return {**values, **{n: c.to_value(float(xi)) for n, c, xi in zip(names, coords, x)}}
 
         r = self.residual(values_of(u))
         loss = self.loss(r)
         h = 0.02
-        for _ in range(PAIR_GN_STEPS):
-            jac = np.empty((r.size, 2))
-            for i in range(2):
+        for _ in range(SET_GN_STEPS):
+            jac = np.empty((r.size, len(names)))
+            for i in range(len(names)):
                 x = u.copy()
                 x[i] = x[i] + h if x[i] + h <= highs[i] else x[i] - h
                 jac[:, i] = ((self.residual(values_of(x)) - r) / (x[i] - u[i])).ravel()
-            jtj = jac.T @ jac + 1e-9 * np.eye(2)
+            jtj = jac.T @ jac + 1e-9 * np.eye(len(names))
             step = -np.linalg.solve(jtj, jac.T @ r.ravel())
             improved = False
             for _halving in range(3):
@@ -274,7 +286,9 @@ class Fitter:
                 step = step / 2
             if not improved or np.max(np.abs(step)) < STEP_TOL:
                 break
-        values = values_of(u)
-        order = tuple(sorted(values, key=list(EFFECTS).index))
-        at_bound = [n for n, c, x in zip((na, nb), coords, u) if c.at_bound(float(x))]
-        return Fit(order, {n: values[n] for n in order}, loss, self.evals - start, at_bound)
+        final = values_of(u)
+        order = tuple(sorted(final, key=list(EFFECTS).index))
+        at_bound = [n for n, c, x in zip(names, coords, u) if c.at_bound(float(x))]
+        if "action_delay" in final and int(round(final["action_delay"])) >= int(EFFECTS["action_delay"].bounds[1]):
+            at_bound.append("action_delay")
+        return Fit(order, {n: final[n] for n in order}, loss, 0, at_bound)

@@ -29,7 +29,7 @@ PARAMS_SCHEMA: dict[str, Any] = {
     "additionalProperties": {"type": "object", "additionalProperties": {"type": "number"}, "minProperties": 1,
                              "maxProperties": 1},
 }
-EFFECT_LIST = {"items": {"enum": list(EFFECTS)}, "maxItems": 2}
+EFFECT_LIST = {"items": {"enum": list(EFFECTS)}, "uniqueItems": True}
 
 
 def _field(schema: dict[str, Any] | None = None, omit_none: bool = False, **options: Any) -> Any:
@@ -152,6 +152,23 @@ class NoiseFloorReport(_ReportPart):
 
 
 @dataclass
+class SelectionStep(_ReportPart):
+    """A step of forward selection: the best addition to the set and whether it was kept."""
+
+    effects: list[str] = _field({**EFFECT_LIST, "minItems": 1})  # the set after the addition
+    added: list[str] = _field({**EFFECT_LIST, "minItems": 1})
+    params: Params = _field(PARAMS_SCHEMA)
+    explained: float = _field()  # held-out share of the gap the set removes
+    gain: float = _field()  # paired held-out improvement over the set before
+    se: float = _field()
+    z: float | None = _field()  # gain / se (None when se is 0)
+    needed: float = _field()  # the improvement a kept step must exceed
+    accepted: bool = _field()
+    reason: str = _field()
+    tried: list[list[str]] = _field()  # every addition fitted at this step (sets after it)
+
+
+@dataclass
 class PairedImprovement(_ReportPart):
     gain: float = _field()
     se: float = _field()
@@ -216,7 +233,8 @@ class Report(_ReportPart):
     data: DataSummary = _field()
     simulator: Simulator = _field()
     library: list[str] = _field()
-    pairs_fitted: int = _field()
+    selection: list[SelectionStep] = _field()  # forward selection from the best single candidate
+    sets_fitted: int = _field()  # sets of two or more effects fitted
     method: str = _field()
     seed: int = _field()
     timing: Timing = _field()

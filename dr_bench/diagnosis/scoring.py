@@ -197,14 +197,14 @@ class Judge:
         reasons = []
         limit = (1 - cfg.explained_min) * base.total + cfg.z * s.se_total + cfg.floor_tolerance * floor_signal.sum()
         if s.total > limit:
-            reasons.append(f"leaves {100 * (1 - s.explained):.0f}% of the held-out gap")
+            reasons.append(f"leaves {_percent(1 - s.explained)} of the held-out gap")
         left = [
             OBSERVATION_NAMES[k] for k in np.flatnonzero(self.carrying(base))
             if s.excess[k] > cfg.signal_tolerance * base.excess[k] + cfg.z * s.se[k]
             + cfg.floor_tolerance * floor_signal[k]
         ]
         if left:
-            shares = ", ".join(f"{name} {100 * (1 - s.explained_by_signal[OBSERVATION_NAMES.index(name)]):.0f}%"
+            shares = ", ".join(f"{name} {_percent(1 - s.explained_by_signal[OBSERVATION_NAMES.index(name)])}"
                                for name in left)
             reasons.append(f"leaves structure above the noise floor in signals that carry the gap ({shares} left)")
         if m.fit is not None and m.fit.at_bound:
@@ -214,7 +214,14 @@ class Judge:
         return not reasons, reasons
 
 
+def _percent(share: float) -> str:
+    """A share as a percentage: whole percents, two significant digits below 1 %."""
+    value = 100 * share
+    return f"{value:.0f}%" if abs(value) >= 1 else f"{value:.2g}%"
+
+
 def rank(models: list[Scored]) -> list[Scored]:
-    """Best first: most of the gap explained (to 12 decimals), then the smaller raw residual."""
-    return sorted(models, key=lambda m: (-round(m.stats.explained, 12), m.stats.raw_total))
+    """Best first: most of the gap explained (to 12 decimals), then fewer effects, then the smaller raw
+    residual."""
+    return sorted(models, key=lambda m: (-round(m.stats.explained, 12), len(m.effects), m.stats.raw_total))
 

@@ -1,14 +1,18 @@
-"""The search over the candidate library: every effect alone, then pairs when no single effect
-accounts for the gap, then the verdict (steps 3 to 6 of the method in :mod:`dr_bench.diagnosis.core`).
+"""The search over the candidate library: every effect (and group) alone, then forward selection of
+an effect set of any size, then the verdict (steps 3 to 6 of the method in :mod:`dr_bench.diagnosis.core`).
 
 Effects are fitted on a subsample of the fitting rows (:mod:`.fit`) and scored on the held-out rows
-(:mod:`.scoring`); the noise floor (:mod:`.noise`) is estimated from the best single model, and again
-from the best pair when a pair beats it.
+(:mod:`.scoring`). Forward selection starts from the best single candidate and adds, one at a time,
+the effect (or group) that most improves the held-out fit, refitting the whole set jointly; it stops
+when the best addition is not significant: it must remove a share of what the set leaves, by more than
+``z`` standard errors of a paired comparison on the same held-out rows (where sensor noise cancels),
+with every effect moved from the simulator's value. The noise floor (:mod:`.noise`) is estimated from
+the best single model and again from each set selection accepts.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -16,10 +20,49 @@ from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.fit import Fit, Fitter, moved, with_values
 from dr_bench.diagnosis.noise import estimate_floor, observation_noise
 from dr_bench.diagnosis.scoring import Judge, Scored, rank
-from dr_bench.domain.effects import EFFECTS
+from dr_bench.domain.effects import EFFECT_GROUPS, EFFECTS
 from dr_bench.domain.parameters import DomainParameters
 
 OBSERVATION_NOISE = ("observation_noise",)
+#: Effects that scale with the robot's inertia. Multiplying all of them by one factor k gives the dynamics
+#: of an actuator gain of 1/k: gravity's acceleration does not depend on mass, Coulomb friction scales
+#: with the normal force and MuJoCo's contacts are mass-normalized (solref), so no data tell the two apart.
+INERTIAL_SCALE = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "armature")
+SCALE_TOLERANCE = 0.03  # relative spread of the factors that still counts as one factor
+
+
+def gain_equivalent(values: dict[str, float], base: DomainParameters) -> float | None:
+    """The actuator gain 1/k that a set of fitted ``values`` amounts to when it scales every effect of
+    :data:`INERTIAL_SCALE` (those not zero in ``base``) by one factor k; None when it does not."""
+    names = [n for n in INERTIAL_SCALE if EFFECTS[n].value_in(base) > 0]
+    if not all(n in values for n in names):
+        return None
+    logs = np.log([values[n] / EFFECTS[n].value_in(base) for n in names])
+    k = float(np.mean(logs))
+    if abs(k) < 0.01 or np.max(np.abs(logs - k)) > SCALE_TOLERANCE:
+        return None
+    return float(np.exp(-k))
+
+
+def effect_key(names: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+    """A set of effects as the search keys it: unique names in the library's order."""
+    return tuple(sorted(set(names), key=list(EFFECTS).index))
+
+
+@dataclass
+class SelectionStep:
+    """One step of forward selection: the best addition to the set, and whether it was kept."""
+
+    effects: tuple[str, ...]  # the set after the addition
+    added: tuple[str, ...]
+    values: dict[str, float]
+    explained: float  # held-out share of the nominal gap the set removes
+    gain: float  # paired held-out improvement over the set before (sum over signals)
+    se: float  # its episode-clustered standard error
+    needed: float  # the improvement a kept step must exceed
+    accepted: bool
+    reason: str
+    tried: list[tuple[str, ...]] = field(default_factory=list)  # every addition fitted at this step
 
 
 @dataclass
@@ -33,9 +76,11 @@ class Outcome:
     stand_in: Scored | None  # the best candidate, when unexplained
     judge: Judge
     fit_subsample: int  # fitting rows the single effects were fitted on
-    pairs_tried: int
+    sets_fitted: int  # effect sets of two or more fitted by forward selection
+    selection: list[SelectionStep]
     obs_noise: float  # the observation_noise effect's std (absolute)
     obs_noise_how: str  # how it was estimated
+    gain_equivalent: float | None = None  # the actuator gain the best candidate amounts to (gain excluded)
 
     @property
     def nominal(self) -> Scored:
@@ -55,25 +100,21 @@ class Search:
         self.rng = np.random.default_rng(ctx.seed)
         self.obs_noise, self.obs_noise_how = 0.0, ""
         self.judge: Judge | None = None
+        self.sets_fitted = 0
 
     def run(self) -> Outcome:
         ctx, cfg = self.ctx, self.cfg
         n_fit = cfg.fit_rows if ctx.replayer.batched else cfg.fit_rows_unbatched
         fit_sub = np.sort(self.rng.choice(ctx.fit_rows, min(n_fit, len(ctx.fit_rows)), replace=False))
         fitter = Fitter(ctx.replayer, ctx.data, ctx.domain, fit_sub)
-        pair_sub = np.sort(self.rng.choice(fit_sub, max(1, int(cfg.pair_rows_fraction * len(fit_sub))), replace=False))
-        pair_fitter = Fitter(ctx.replayer, ctx.data, ctx.domain, pair_sub)
+        set_sub = np.sort(self.rng.choice(fit_sub, max(1, int(cfg.set_rows_fraction * len(fit_sub))), replace=False))
+        set_fitter = Fitter(ctx.replayer, ctx.data, ctx.domain, set_sub)
         physical = [n for n in ctx.names if n != "observation_noise"]
         scored = self._singles(fitter, physical)
-        pairs_tried = 0
-        singles_ranked = rank([m for k, m in scored.items() if len(k) == 1])
-        if self.judge.detected and singles_ranked:
-            pairs = self._pairs_to_fit(scored, singles_ranked, physical, pair_fitter)
-            pairs_tried = self._fit_pairs(scored, pairs, pair_fitter)
-            self._refloor(scored)
-            self.judge.score_all(scored)
-            self._prune_pairs(scored)
-        return self._verdict(scored, len(fit_sub), pairs_tried)
+        selection: list[SelectionStep] = []
+        if self.judge.detected and len(scored) > 1:
+            selection = self._forward_selection(scored, physical, set_fitter)
+        return self._verdict(scored, len(fit_sub), selection)
 
     # ---------------------------------------------------------------------------------- models
     def _domain(self, fit: Fit | None) -> DomainParameters:
@@ -91,6 +132,17 @@ class Search:
         noise = self._modelled_noise() if (fit is not None and "observation_noise" in fit.values) else 0.0
         return Scored(fit, resid, pred, noise)
 
+    def _with_noise(self, physical: Scored | None, nominal: Scored) -> Scored:
+        """``physical`` (None: the nominal simulator) with observation noise modelled: the estimate,
+        not a fit (noise does not change a replay, only the residual it leaves)."""
+        values = dict(physical.fit.values) if physical is not None else {}
+        values["observation_noise"] = self.obs_noise
+        key = effect_key(list(values))
+        base = physical or nominal
+        fit = Fit(key, {k: values[k] for k in key}, base.fit.fit_loss if base.fit else float("nan"), 0,
+                  list(base.fit.at_bound) if base.fit else [])
+        return Scored(fit, base.resid, base.pred, self._modelled_noise())
+
     def _floor(self, model: Scored) -> None:
         """Estimate the noise floor from ``model``'s held-out residual (the best model so far)."""
         floor = estimate_floor(self.ctx, model.effects, self._domain(model.fit), model.resid, model.pred)
@@ -104,97 +156,128 @@ class Search:
     def _best(scored: dict[tuple[str, ...], Scored]) -> Scored:
         return min(scored.values(), key=lambda m: float(np.sum(m.resid**2)))
 
+    def _groups(self, physical: list[str]) -> dict[str, tuple[str, ...]]:
+        """The groups whose members are all in the library."""
+        return {name: members for name, members in EFFECT_GROUPS.items() if all(m in physical for m in members)}
+
     # --------------------------------------------------------------------------------- singles
     def _singles(self, fitter: Fitter, physical: list[str]) -> dict[tuple[str, ...], Scored]:
-        """Every physical effect fitted alone and scored; the floor from the best; observation noise
-        (estimated, not fitted) as a candidate of its own."""
-        singles = {name: fitter.fit_single(name) for name in physical}
+        """Every physical effect fitted alone and every group fitted jointly, scored; the floor from
+        the best; observation noise (estimated, not fitted) as a candidate of its own."""
+        fits = {(name,): fitter.fit_single(name) for name in physical}
+        for members in self._groups(physical).values():
+            fit = fitter.fit_set(None, members)
+            # a group is a candidate only when every member moves: otherwise it is a smaller set, which
+            # the singles and forward selection already reach
+            if all(moved(n, fit.values[n], self.ctx.domain) for n in members):
+                fits[effect_key(members)] = fit
         nominal = self._score_model(None)
         scored: dict[tuple[str, ...], Scored] = {(): nominal}
-        for name, fit in singles.items():
-            scored[(name,)] = self._score_model(fit)
+        for key, fit in fits.items():
+            scored[key] = self._score_model(fit)
         self._floor(self._best(scored))
         if "observation_noise" in self.ctx.names:
-            fit = Fit(OBSERVATION_NOISE, {"observation_noise": self.obs_noise}, float("nan"))
-            scored[OBSERVATION_NOISE] = Scored(fit, nominal.resid, nominal.pred, self._modelled_noise())
+            scored[OBSERVATION_NOISE] = self._with_noise(None, nominal)
         self.judge.score_all(scored)
         return scored
 
-    # ----------------------------------------------------------------------------------- pairs
-    def _pairs_to_fit(self, scored: dict[tuple[str, ...], Scored], singles_ranked: list[Scored],
-                      physical: list[str], pair_fitter: Fitter) -> list[tuple[Scored, Scored]]:
-        """Pairs to try: of the best few when the best effect alone fails; the best effect with the
-        partners a linearized step screens best; observation noise with the physics."""
+    # ------------------------------------------------------------------------ forward selection
+    def _forward_selection(self, scored: dict[tuple[str, ...], Scored], physical: list[str],
+                           set_fitter: Fitter) -> list[SelectionStep]:
+        """Grow the set from the best single candidate, one significant addition at a time (see the
+        module's docstring); every step is recorded, the last (not kept) one too. Sets that selection
+        did not keep leave ``scored``."""
+        current = rank([m for k, m in scored.items() if k])[0]
+        steps: list[SelectionStep] = []
+        kept = {current.effects}
+        while True:
+            tried = self._additions(scored, current, physical, set_fitter)
+            if not tried:
+                break
+            self.judge.score_all(scored)
+            best = min(tried, key=lambda m: m.stats.total)  # modelled observation noise counts here
+            step = self._step(current, best, tried, scored)
+            steps.append(step)
+            if not step.accepted:
+                break
+            current = best
+            kept.add(best.effects)
+            if not best.obs_noise:
+                self._floor(best)
+            self.judge.score_all(scored)
+        for key in [k for k in scored if len(k) >= 2 and k not in kept and k not in self._group_keys(physical)]:
+            del scored[key]
+        self.judge.score_all(scored)
+        for step in steps:  # the explained shares as the final floor gives them
+            if step.effects in scored:
+                step.explained = float(scored[step.effects].stats.explained)
+        return steps
+
+    def _group_keys(self, physical: list[str]) -> set[tuple[str, ...]]:
+        return {effect_key(m) for m in self._groups(physical).values()}
+
+    def _additions(self, scored: dict[tuple[str, ...], Scored], current: Scored, physical: list[str],
+                   set_fitter: Fitter) -> list[Scored]:
+        """Fit the additions worth trying to ``current``: the effects a linearized step screens best
+        (an effect can hide behind a large first one and rank low on its own), the best few single
+        candidates while the set fails, every group, and observation noise."""
+        cfg, judge, nominal = self.cfg, self.judge, scored[()]
+        has_noise = "observation_noise" in current.effects
+        base = None if current.effects == OBSERVATION_NOISE else current
+        in_set = set(current.effects)
+        singles = [scored[(n,)] for n in physical if n not in in_set and (n,) in scored]
+        names: list[tuple[str, ...]] = []
+        if base is None:  # the noise hides the physics: the effects that improve most on their own
+            singles.sort(key=lambda m: -judge.paired(nominal, m)[0])
+            names += [m.effects for m in singles[: cfg.partners]]
+        else:
+            gains = set_fitter.screen_partners(base.fit, [m.fit for m in singles])
+            names += [m.effects for g, m in sorted(zip(gains, singles), key=lambda g: -g[0])[: cfg.partners] if g > 0]
+            if not judge.passes(current, nominal)[0]:
+                names += [m.effects for m in rank(singles)[: cfg.set_top] if m.stats.explained > 0]
+        names += [members for members in self._groups(physical).values()
+                  if effect_key(members) in scored and not set(members) <= in_set]
+        tried: list[Scored] = []
+        for added in dict.fromkeys(names):
+            key = effect_key(current.effects + added)
+            if key not in scored:
+                if base is None:
+                    physical_model = scored[effect_key(added)]
+                else:
+                    physical_model = self._score_model(set_fitter.fit_set(base.fit, added))
+                    self.sets_fitted += 1
+                scored[key] = self._with_noise(physical_model, nominal) if has_noise else physical_model
+            tried.append(scored[key])
+        if not has_noise and self.obs_noise > 0 and self.ctx.data.has_state and "observation_noise" in self.ctx.names:
+            key = effect_key(current.effects + OBSERVATION_NOISE)
+            scored.setdefault(key, self._with_noise(current, nominal))
+            tried.append(scored[key])
+        return [m for m in tried if m.effects != current.effects]
+
+    def _step(self, current: Scored, best: Scored, tried: list[Scored],
+              scored: dict[tuple[str, ...], Scored]) -> SelectionStep:
+        """Whether ``best`` is a significant improvement on ``current`` (see the module's docstring)."""
         cfg, judge = self.cfg, self.judge
-        first = singles_ranked[0]
-        pairs: list[tuple[Scored, Scored]] = []
-        if not judge.passes(first, scored[()])[0]:
-            top = [m for m in singles_ranked[: cfg.pair_top] if m.stats.explained > 0]
-            pairs += [(top[i], top[j]) for i in range(len(top)) for j in range(i + 1, len(top))]
-        # Partners of the best effect, screened by the improvement one linearized step would give on
-        # top of it (a second effect can hide behind a large first one and rank low on its own).
-        others = [scored[(n,)] for n in physical if (n,) != first.effects and (n,) in scored]
-        if first.effects != OBSERVATION_NOISE and others:
-            gains = pair_fitter.screen_partners(first.fit, [m.fit for m in others])
-            ranked = sorted(zip(gains, others), key=lambda g: -g[0])
-            pairs += [(first, m) for g, m in ranked[: cfg.partners] if g > 0]
-        if OBSERVATION_NOISE in scored and self.obs_noise > 0 and self.ctx.data.has_state:
-            noise = scored[OBSERVATION_NOISE]
-            if first is noise:  # the noise hides the physics: pair it with the effects that improve most
-                physical_ranked = sorted(others, key=lambda m: -judge.paired(scored[()], m)[0])
-                pairs += [(noise, m) for m in physical_ranked[: cfg.partners]]
-            else:
-                pairs += [(first, noise)]
-        return pairs
-
-    def _fit_pairs(self, scored: dict[tuple[str, ...], Scored], pairs: list[tuple[Scored, Scored]],
-                   pair_fitter: Fitter) -> int:
-        """Fit and score each new pair (a pair with observation noise adds the estimate to the other
-        effect's fit); returns how many were tried."""
-        seen: set[tuple[str, ...]] = set()
-        tried = 0
-        for a, b in pairs:
-            key = tuple(sorted(a.effects + b.effects, key=list(EFFECTS).index))
-            if key in seen or len(set(key)) < 2:
-                continue
-            seen.add(key)
-            if "observation_noise" in key:
-                other = a if b.effects == OBSERVATION_NOISE else b
-                values = {**other.fit.values, "observation_noise": self.obs_noise}
-                fit = Fit(key, {k: values[k] for k in key}, other.fit.fit_loss, 0, list(other.fit.at_bound))
-                scored[key] = Scored(fit, other.resid, other.pred, self._modelled_noise())
-            else:
-                fit = pair_fitter.fit_pair(a.fit, b.fit)
-                scored[fit.effects] = self._score_model(fit)
-            tried += 1
-        return tried
-
-    def _refloor(self, scored: dict[tuple[str, ...], Scored]) -> None:
-        """A physical pair that beats the model the floor came from gives the floor again."""
-        new_best = self._best(scored)
-        if new_best.effects != self.judge.floor.model and len(new_best.effects) == 2 and \
-                "observation_noise" not in new_best.effects:
-            self._floor(new_best)
-
-    def _prune_pairs(self, scored: dict[tuple[str, ...], Scored]) -> None:
-        """Drop a pair unless it removes a good share of what its better effect leaves, significantly,
-        with both effects moved from the simulator's values."""
-        cfg, judge = self.cfg, self.judge
-        floor_total = judge.floor.total
-        for key in [k for k in scored if len(k) == 2]:
-            pair = scored[key]
-            better = min([scored[(n,)] for n in key if (n,) in scored], key=lambda m: m.stats.total)
-            left = max(better.stats.total, 0.0)
-            gain, se = judge.paired(better, pair)
-            if pair.obs_noise and not better.obs_noise:  # modelled noise: no paired evidence
-                gain, se = better.stats.total - pair.stats.total, pair.stats.se_total
-            enough = max(cfg.z * se, cfg.detect_min * floor_total, 1e-4 * max(scored[()].stats.total, 0.0))
-            both_moved = all(moved(n, pair.fit.values[n], self.ctx.domain) for n in key)
-            if not (gain >= cfg.pair_reduction * left and gain > enough and both_moved):
-                del scored[key]
+        gain, se = judge.paired(current, best)
+        if best.obs_noise and not current.obs_noise:  # modelled noise: no paired evidence
+            gain, se = current.stats.total - best.stats.total, best.stats.se_total
+        left = max(current.stats.total, 0.0)
+        needed = max(cfg.z * se, cfg.detect_min * judge.floor.total, 1e-4 * max(scored[()].stats.total, 0.0),
+                     cfg.set_reduction * left)
+        added = tuple(n for n in best.effects if n not in current.effects)
+        unmoved = [n for n in added if not moved(n, best.fit.values[n], self.ctx.domain)]
+        if unmoved:
+            accepted, reason = False, f"{', '.join(unmoved)} not moved from the simulator's value"
+        elif gain <= needed:
+            accepted, reason = False, "not significant" if gain <= cfg.z * se else "too small a share of what the set leaves"
+        else:
+            accepted, reason = True, "significant"
+        return SelectionStep(best.effects, added, dict(best.fit.values), float(best.stats.explained), float(gain),
+                             float(se), float(needed), accepted, reason, [m.effects for m in tried])
 
     # --------------------------------------------------------------------------------- verdict
-    def _verdict(self, scored: dict[tuple[str, ...], Scored], fit_subsample: int, pairs_tried: int) -> Outcome:
+    def _verdict(self, scored: dict[tuple[str, ...], Scored], fit_subsample: int,
+                 selection: list[SelectionStep]) -> Outcome:
         judge = self.judge
         candidates = rank([m for k, m in scored.items() if k])
         status, chosen = "unexplained", None
@@ -208,6 +291,12 @@ class Search:
         else:
             chosen = next((m for m in candidates if judge.passes(m, scored[()])[0]), None)
             status = "explained" if chosen is not None else status
+        equivalent = None
+        if chosen is not None and "actuator_gain" not in self.ctx.names:
+            # a uniform scaling of the inertia stands in for the excluded gain: not a cause the data can name
+            equivalent = gain_equivalent(chosen.fit.values, self.ctx.domain)
+            if equivalent is not None:
+                status, chosen = "unexplained", None
         stand_in = None if (status != "unexplained" or not candidates) else candidates[0]
-        return Outcome(scored, candidates, status, chosen, stand_in, judge, fit_subsample, pairs_tried,
-                       self.obs_noise, self.obs_noise_how)
+        return Outcome(scored, candidates, status, chosen, stand_in, judge, fit_subsample, self.sets_fitted,
+                       selection, self.obs_noise, self.obs_noise_how, equivalent)

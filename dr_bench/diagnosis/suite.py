@@ -5,9 +5,12 @@ the engine's nominal (``target``) domain, optionally with sensor noise on the re
 observation-only file, a short file or an effect near the limit of what the data shows; it is then
 diagnosed against that nominal domain, seeing only the data. Kinds:
 
-- ``single`` / ``pair``: the effects are in the candidate library; the right answer is those effects;
+- ``single`` / ``pair`` / ``multi`` (2 to 4 effects at once): the effects are in the candidate
+  library; the right answer is that set;
 - ``withheld``: the true effect is excluded from the library (``exclude``); the right answer is
   ``unexplained``, not some other effect;
+- ``multi_withheld``: 2 to 4 effects at once, one of them excluded; the right answer is ``unexplained``
+  (the others alone are not the cause);
 - ``clean``: no effect; the right answer is ``no_gap``.
 
 Case ``i`` of seed ``S`` is the same whatever the number of cases, so a suite can be extended or
@@ -39,8 +42,13 @@ from dr_bench.rollout.transitions import Transitions
 
 #: sensor noise levels: std of the noise on every recorded state signal, as a fraction of its spread
 NOISE_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.05)
-#: case kinds in a repeating schedule (50 % single, 10 % pair, 20 % withheld, 20 % clean)
-SCHEDULE = ("single", "withheld", "single", "clean", "single", "pair", "single", "withheld", "single", "clean")
+#: case kinds in a repeating schedule (35 % single, 10 % pair, 15 % multi, 15 % withheld, 10 %
+#: multi_withheld, 15 % clean); its first ten are the schedule suites had before the multi kinds
+SCHEDULE = ("single", "withheld", "single", "clean", "single", "pair", "single", "withheld", "single", "clean",
+            "multi", "single", "multi_withheld", "pair", "clean", "multi", "single", "withheld", "multi",
+            "multi_withheld")
+IN_LIBRARY = ("single", "pair", "multi")
+WITHHELD = ("withheld", "multi_withheld")
 EPISODES, SHORT_EPISODES = 120, 30
 #: the engines cases are made in: engine -> (share of the cases, its settings). PyBullet with 100 solver
 #: iterations: with Bullet's 20 the geared rotors that emulate armature keep solver impulses that a
@@ -111,6 +119,10 @@ def make_case(index: int, seed: int) -> CaseSpec:
     elif kind == "pair":
         first = order[rank % len(order)]
         chosen = [first, str(rng.choice([n for n in names if n != first]))]
+    elif kind in ("multi", "multi_withheld"):
+        first = order[rank % len(order)]
+        others = [n for n in names if n != first]
+        chosen = [first] + [str(n) for n in rng.choice(others, int(rng.integers(1, 4)), replace=False)]
     else:
         chosen = []
     for name in chosen:
@@ -120,6 +132,8 @@ def make_case(index: int, seed: int) -> CaseSpec:
         obs_only = False  # observation noise in an observation-only file is indistinguishable from sensor noise
     if kind == "withheld":
         exclude = list(chosen)
+    elif kind == "multi_withheld":
+        exclude = [chosen[int(rng.integers(0, len(chosen)))]]
     options = dict(CASE_ENGINES[backend][1])
     return CaseSpec(index, int(rng.integers(0, 2**31 - 1)), kind, backend, effects, exclude, noise, obs_only,
                     short, near, options)
@@ -175,7 +189,7 @@ def score_case(spec: CaseSpec, report: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {"status": verdict["status"], "verdict_effects": "+".join(verdict["effects"]),
                            "top": "+".join(cands[0]["effects"]) if cands else "",
                            "top_explained": cands[0]["explained"] if cands else float("nan")}
-    if spec.kind in ("single", "pair"):
+    if spec.kind in IN_LIBRARY:
         out["top1"] = bool(cands) and set(cands[0]["effects"]) == truth
         out["correct"] = verdict["status"] == "explained" and set(verdict["effects"]) == truth
         match = next((c for c in cands if set(c["effects"]) == truth), None)
@@ -189,7 +203,7 @@ def score_case(spec: CaseSpec, report: dict[str, Any]) -> dict[str, Any]:
             out["shrinkage"] = float(match["explained"])
         else:
             out["param_error"], out["shrinkage"] = float("nan"), float("nan")
-    elif spec.kind == "withheld":
+    elif spec.kind in WITHHELD:
         out["correct"] = verdict["status"] == "unexplained"
         out["false_verdict"] = verdict["status"] == "explained"  # named a wrong effect
     else:
@@ -284,8 +298,8 @@ def _median(values: list[float]) -> float:
 
 
 def _group(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    lib = [r for r in rows if r["kind"] in ("single", "pair")]
-    withheld = [r for r in rows if r["kind"] == "withheld"]
+    lib = [r for r in rows if r["kind"] in IN_LIBRARY]
+    withheld = [r for r in rows if r["kind"] in WITHHELD]
     clean = [r for r in rows if r["kind"] == "clean"]
     return {
         "cases": len(rows),
@@ -327,7 +341,9 @@ def summarize(results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
         "near the limit": _group([r for r in rows if r["near_limit"]]),
         **{engine: _group([r for r in rows if r["backend"] == engine]) for engine in CASE_ENGINES},
     }
-    return {"cases": len(rows), "seed": seed, "overall": _group(rows), "by_effect": by_effect,
+    by_kind = {kind: _group([r for r in rows if r["kind"] == kind]) for kind in dict.fromkeys(SCHEDULE)
+               if any(r["kind"] == kind for r in rows)}
+    return {"cases": len(rows), "seed": seed, "overall": _group(rows), "by_kind": by_kind, "by_effect": by_effect,
             "by_noise": by_noise, "by_condition": {k: v for k, v in by_condition.items() if v["cases"]}}
 
 
@@ -346,8 +362,9 @@ COLUMNS = ("cases", "in_library", "top1", "verdict_correct", "param_error_median
 
 def summary_markdown(summary: dict[str, Any], command: str) -> str:
     lines = [f"# Diagnosis suite: {summary['cases']} cases, seed {summary['seed']}", "", f"`{command}`", "",
-             "Rates are fractions of the cases in the row; in-library = single and pair cases (the right "
-             "answer is their effects), withheld = the true effect excluded (right answer: unexplained), "
+             "Rates are fractions of the cases in the row; in-library = single, pair and multi cases (the right "
+             "answer is their effect set), withheld = the true effect (or, in multi_withheld, one of the "
+             "effects) excluded (right answer: unexplained), "
              "clean = no effect (right answer: no_gap). top1: the best-ranked candidate is the true effect "
              "set; verdict_correct: status explained with the true effects; param error: |fitted - true| / "
              "true, median over in-library cases; shrinkage: held-out explained fraction of the true "
@@ -355,7 +372,8 @@ def summary_markdown(summary: dict[str, Any], command: str) -> str:
              "(explained) although the true one was withheld.", ""]
     header = "| group | " + " | ".join(COLUMNS) + " |"
     rule = "|" + "---|" * (len(COLUMNS) + 1)
-    for title, groups in (("Overall", {"all": summary["overall"]}), ("By effect", summary["by_effect"]),
+    for title, groups in (("Overall", {"all": summary["overall"]}), ("By kind", summary.get("by_kind", {})),
+                          ("By effect", summary["by_effect"]),
                           ("By sensor noise level (fraction of each signal's spread)", summary["by_noise"]),
                           ("By condition", summary["by_condition"])):
         lines += [f"## {title}", "", header, rule]
@@ -375,7 +393,8 @@ def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir
     buffer = io.StringIO()
     writer = csv.writer(buffer)
     writer.writerow(["table", "group", *COLUMNS])
-    for title, groups in (("overall", {"all": summary["overall"]}), ("effect", summary["by_effect"]),
+    for title, groups in (("overall", {"all": summary["overall"]}), ("kind", summary.get("by_kind", {})),
+                          ("effect", summary["by_effect"]),
                           ("noise", summary["by_noise"]), ("condition", summary["by_condition"])):
         for name, g in groups.items():
             writer.writerow([title, name, *[g[c] for c in COLUMNS]])

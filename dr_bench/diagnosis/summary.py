@@ -20,6 +20,7 @@ from dr_bench.diagnosis.report import (
     Params,
     Report,
     SignalFloor,
+    SelectionStep,
     Simulator,
     StandIn,
     Timing,
@@ -81,6 +82,11 @@ def _candidate(outcome: Outcome, m: Scored) -> Candidate:
     )
 
 
+def _gain_equivalence(gain: float) -> str:
+    return (f"it scales the link masses, damping and armature by one factor, which is the same dynamics as an "
+            f"actuator gain of {gain:.4g} (excluded from the library): the data cannot tell the two apart")
+
+
 def _verdict(outcome: Outcome) -> Verdict:
     chosen, stand_in, status = outcome.chosen, outcome.stand_in, outcome.status
     verdict = Verdict(status, list(chosen.effects) if chosen else [], params(chosen.fit) if chosen else {},
@@ -92,6 +98,9 @@ def _verdict(outcome: Outcome) -> Verdict:
             "the gap is smaller than the noise floor's uncertainty: "
             f"{' + '.join(stand_in.effects) if stand_in else 'a candidate'} improves the held-out predictions "
             "significantly, but the data cannot tell a cause from a stand-in (more data or less noise would)")
+    elif status == "unexplained" and outcome.gain_equivalent is not None:
+        verdict.reason = (f"{' + '.join(stand_in.effects)} accounts for the gap, but "
+                          + _gain_equivalence(outcome.gain_equivalent))
     elif status == "unexplained":
         verdict.reason = ("no candidate accounts for the gap down to the noise floor"
                           + (f"; best stand-in: {' + '.join(stand_in.effects)}" if stand_in else ""))
@@ -118,6 +127,8 @@ def _stand_in(outcome: Outcome) -> StandIn | None:
         return None
     reasons = (outcome.judge.passes(m, outcome.nominal)[1] if outcome.judge.regime == "floor" else
                ["the gap is within the noise floor's uncertainty: cause and stand-in look alike"])
+    if outcome.gain_equivalent is not None:
+        reasons.append(_gain_equivalence(outcome.gain_equivalent))
     return StandIn(list(m.effects), params(m.fit), float(m.stats.explained), reasons)
 
 
@@ -145,6 +156,16 @@ def _data(ctx: Context, outcome: Outcome) -> DataSummary:
     )
 
 
+def _selection(outcome: Outcome) -> list[SelectionStep]:
+    out = []
+    for step in outcome.selection:
+        fit = Fit(step.effects, step.values, float("nan"))
+        out.append(SelectionStep(list(step.effects), list(step.added), params(fit), step.explained, step.gain,
+                                 step.se, step.gain / step.se if step.se > 0 else None, step.needed,
+                                 step.accepted, step.reason, [list(t) for t in step.tried]))
+    return out
+
+
 def build_report(ctx: Context, outcome: Outcome, horizon: list[HorizonPoint], timing: Timing, method: str,
                  backend_options: dict[str, object]) -> Report:
     """The report of a diagnosis (``method``: the text of its method; ``return_gap`` is left None)."""
@@ -160,6 +181,6 @@ def build_report(ctx: Context, outcome: Outcome, horizon: list[HorizonPoint], ti
         carrying_signals=[OBSERVATION_NAMES[k] for k in np.flatnonzero(judge.carrying(outcome.nominal.stats))],
         data=_data(ctx, outcome),
         simulator=Simulator(ctx.sim.name, ctx.domain.as_dict(), FRAME_SKIP, dict(backend_options)),
-        library=list(ctx.names), pairs_fitted=int(outcome.pairs_tried), method=method, seed=int(ctx.seed),
+        library=list(ctx.names), selection=_selection(outcome), sets_fitted=int(outcome.sets_fitted), method=method, seed=int(ctx.seed),
         timing=timing,
     )

@@ -96,6 +96,13 @@ EFFECTS: dict[str, Effect] = {effect.name: effect for effect in (
     Effect("observation_noise", "std", PARAMETERS["observation_noise"], (0.0, 1.0)),
 )}
 
+#: Effects a diagnosis also fits together as one candidate: a change that moves all of them at once (a
+#: model compiled with other densities makes every link heavier) is found as a whole, where adding the
+#: masses one by one lets an early one compensate for the others.
+EFFECT_GROUPS: dict[str, tuple[str, ...]] = {
+    "link_masses": ("torso_mass", "thigh_mass", "leg_mass", "foot_mass"),
+}
+
 #: {"armature": {"armature": 2.0}}: what a report, a collection or an env takes.
 EffectValues = dict[str, dict[str, float]]
 EffectsArg = Union[Mapping[str, Any], Iterable[str], None]

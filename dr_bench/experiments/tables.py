@@ -361,8 +361,8 @@ def write_tune_tables(out: Path, trials: Sequence[Mapping[str, Any]], best: Mapp
              for row in trials)
     files = {"csv": atomic_write_text(out / "tune.csv", csv_text(TUNE_COLUMNS, cells))}
     budget = f"{tune.timesteps:,} timesteps" if tune.timesteps else f"{tune.episodes:,} episodes"
-    rule = {"lcb": "the lower end of the 95 % t-interval of the mean over seeds", "iqm": "the interquartile mean over seeds",
-            "mean": "the mean over seeds"}[tune.select]
+    rule = {"lcb": "lower end of the 95 % t-interval of the mean over seeds", "iqm": "interquartile mean over seeds",
+            "mean": "mean over seeds"}[tune.select]
     lines = [f"Best setting per algorithm ({tune.search} search on {tune.backend}, {budget} per run, seeds "
              f"{list(tune.seeds)}; a run's score is its final return on the eval domain; the best setting has the "
              f"highest {rule}).", "",

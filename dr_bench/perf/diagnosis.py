@@ -63,7 +63,7 @@ def run_bench(transitions: int = 10_000, backend: str = "mujoco", seed: int = 0)
         report = diagnose(real, backend, domain, exclude=exclude, seed=seed)
         wall = time.perf_counter() - start
         runs.append({"case": label, "transitions": len(real), "timing": {**report["timing"], "wall_s": wall},
-                     "verdict": report["verdict"], "pairs_fitted": report["pairs_fitted"],
+                     "verdict": report["verdict"], "sets_fitted": report["sets_fitted"],
                      "peak_rss_mib_so_far": _peak_rss_mib()})
         return len(real) / wall
 

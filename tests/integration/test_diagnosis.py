@@ -111,6 +111,73 @@ def test_delay_and_a_pair():
     assert abs(verdict["params"]["torso_mass"]["mass"] - 5.0) < 0.25
 
 
+THREE = ["torso_mass=5.0", "actuator_gain=0.8", "joint_damping=2.0"]
+
+
+def test_three_effects_at_once_are_selected_one_by_one():
+    real = data("mujoco", THREE, episodes=40)
+    report = diagnose(real, "mujoco", "target",
+                      effects=["torso_mass", "actuator_gain", "joint_damping", "armature", "foot_mass"], config=FAST)
+    validate_report(report)
+    verdict = report["verdict"]
+    assert verdict["status"] == "explained"
+    assert set(verdict["effects"]) == {"torso_mass", "actuator_gain", "joint_damping"}
+    assert abs(verdict["params"]["torso_mass"]["mass"] - 5.0) < 0.25
+    assert abs(verdict["params"]["actuator_gain"]["gain"] - 0.8) < 0.04
+    steps = report["selection"]
+    kept = [s for s in steps if s["accepted"]]
+    assert len(kept) >= 1 and set(kept[-1]["effects"]) == set(verdict["effects"])
+    assert all(s["z"] is None or s["z"] > 0 for s in kept) and steps[-1]["reason"]
+    assert report["sets_fitted"] >= len(kept)
+
+
+def test_one_of_three_withheld_is_unexplained():
+    real = data("mujoco", THREE, episodes=40)
+    report = diagnose(real, "mujoco", "target",
+                      effects=["torso_mass", "joint_damping", "armature", "foot_mass", "leg_mass"], config=FAST)
+    validate_report(report)
+    assert report["verdict"]["status"] == "unexplained" and report["stand_in"]["effects"]
+
+
+def test_a_uniformly_heavier_robot_is_not_named_for_a_withheld_gain():
+    # every inertia, the damping and the armature x k is exactly an actuator gain of 1/k: with the gain
+    # excluded, selection finds that set, and the verdict must say the data cannot tell them apart
+    real = data("mujoco", ["actuator_gain=0.75"], episodes=40)
+    report = diagnose(real, "mujoco", "target", exclude=["actuator_gain", "observation_noise"], config=FAST)
+    validate_report(report)
+    assert report["verdict"]["status"] == "unexplained" and "actuator gain of 0.75" in report["verdict"]["reason"]
+    stand_in = report["stand_in"]
+    assert {"torso_mass", "joint_damping", "armature"} <= set(stand_in["effects"]) and stand_in["explained"] > 0.999
+
+
+def test_gain_equivalent_of_a_uniform_scaling():
+    from dr_bench.diagnosis.search import gain_equivalent
+    from dr_bench.domain.parameters import TARGET
+
+    scaled = {n: 1.25 * getattr(TARGET, n) for n in ("torso_mass", "thigh_mass", "leg_mass", "foot_mass")}
+    scaled |= {"joint_damping": 1.25 * TARGET.joint_damping, "armature": 1.25 * TARGET.joint_armature}
+    assert gain_equivalent(scaled, TARGET) == pytest.approx(0.8)
+    assert gain_equivalent({**scaled, "ground_friction": 2.0}, TARGET) == pytest.approx(0.8)
+    assert gain_equivalent({**scaled, "armature": TARGET.joint_armature}, TARGET) is None  # not one factor
+    masses_only = {k: v for k, v in scaled.items() if k.endswith("_mass")}
+    assert gain_equivalent(masses_only, TARGET) is None  # rotors and damping unscaled: not the same dynamics
+
+
+def test_every_link_heavier_is_the_link_masses_group(backend):
+    # the masses MuJoCo >= 2.1.1 compiles for Gymnasium's Hopper-v5 (2.5-4.4 % above the kit's target)
+    masses = {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}
+    real = data(backend, [f"{k}={v}" for k, v in masses.items()], episodes=40)
+    report = diagnose(real, backend, "target", effects=[*masses, "actuator_gain", "armature"], config=FAST)
+    top = report["candidates"][0]
+    assert set(top["effects"]) == set(masses) and top["explained"] > 0.95
+    if backend == "mujoco":  # exact replay: each mass within 2 %, and the verdict names the four. PyBullet's
+        # inexact replay from (qpos, qvel) hides a 3 % change in the floor's uncertainty on this small file:
+        # the group still ranks first, but the masses are off by up to ~16 % and the verdict is unexplained
+        for name, true in masses.items():
+            assert abs(top["params"][name]["mass"] / true - 1) < 0.02, name
+        assert report["verdict"]["status"] == "explained" and set(report["verdict"]["effects"]) == set(masses)
+
+
 # -------------------------------------------------------------------------------------- schema
 def test_report_schema_rejects_broken_reports():
     real = data("mujoco", ["actuator_gain=0.7"])
@@ -195,10 +262,15 @@ def test_cli_subprocess_exit_status(tmp_path):
 # --------------------------------------------------------------------------------------- suite
 def test_suite_cases_are_deterministic_and_scored():
     assert make_case(7, 3) == make_case(7, 3)
-    kinds = [make_case(i, 0).kind for i in range(10)]
-    assert kinds.count("single") == 5 and kinds.count("clean") == 2 and kinds.count("withheld") == 2
+    kinds = [make_case(i, 0).kind for i in range(20)]
+    assert kinds.count("single") == 7 and kinds.count("clean") == 3 and kinds.count("withheld") == 3
+    assert kinds.count("multi") == 3 and kinds.count("multi_withheld") == 2 and kinds.count("pair") == 2
     withheld = next(make_case(i, 0) for i in range(10) if make_case(i, 0).kind == "withheld")
     assert withheld.exclude == list(withheld.effects)
+    for multi in (make_case(i, 0) for i in range(40) if kinds[i % 20] in ("multi", "multi_withheld")):
+        assert 2 <= len(multi.effects) <= 4
+        assert len(multi.exclude) == (1 if multi.kind == "multi_withheld" else 0)
+        assert set(multi.exclude) <= set(multi.effects)
     report = {"verdict": {"status": "unexplained", "effects": [], "params": {}, "explained": 0.0},
               "candidates": [{"effects": ["armature"], "params": {"armature": {"armature": 1.3}}, "explained": 0.9}]}
     score = score_case(withheld, report)
