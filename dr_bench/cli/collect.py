@@ -1,8 +1,10 @@
-"""``dr-bench collect``: record transitions from any backend and domain into one D4RL-style ``.npz``."""
+"""``dr-bench collect``: record transitions from any backend and domain, or from any Gymnasium env with
+Hopper's layout (``--gym-env``), into one D4RL-style ``.npz``."""
 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +14,7 @@ from dr_bench.cli.common import CLIError, add_backend_option, backend_options_ar
 from dr_bench.domain.effects import apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.recording import EpisodeLog, RerunRecorder
-from dr_bench.rollout.collection import BUILTIN_POLICIES, collect
+from dr_bench.rollout.collection import BUILTIN_POLICIES, collect, collect_gym
 from dr_bench.rollout.transitions import Transitions, write_transitions
 
 
@@ -32,10 +34,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output transitions file (.npz)")
     p.add_argument("--rerun", metavar="FILE.rrd", help="also record the episodes to a Rerun recording (root 'collect')")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--gym-env", metavar="ID", help="collect from this registered Gymnasium env instead (Hopper's "
+                   "11 observations and 3 actions, e.g. Hopper-v5; the full state when it is a MuJoCo env), with "
+                   "--policy random or smooth")
+    p.add_argument("--gym-kwargs", metavar="JSON", default="{}", help="keyword arguments for gymnasium.make")
     p.set_defaults(func=cmd_collect)
 
 
 def cmd_collect(args: argparse.Namespace) -> None:
+    if args.gym_env:
+        _collect_gym(args)
+        return
     out = Path(args.out)
     if out.suffix != ".npz":
         raise CLIError(f"--out must name a .npz file, got {args.out}")
@@ -75,6 +84,43 @@ def cmd_collect(args: argparse.Namespace) -> None:
           f"mean, {min(lengths)}-{max(lengths)}; return {written.meta['return_mean']:.1f} ± "
           f"{written.meta['return_std']:.1f}) on {args.backend}, domain {args.domain}, policy {policy}, "
           f"effects {effect_text}; wrote {out}")
+
+
+def _gym_kwargs(text: str) -> dict:
+    try:
+        kwargs = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CLIError(f"--gym-kwargs is not JSON: {exc}") from None
+    if not isinstance(kwargs, dict):
+        raise CLIError(f"--gym-kwargs must be a JSON object, got {text}")
+    return kwargs
+
+
+def _collect_gym(args: argparse.Namespace) -> None:
+    """``collect --gym-env``: a Gymnasium env as the real system (the kit's own options do not apply)."""
+    out = Path(args.out)
+    if out.suffix != ".npz":
+        raise CLIError(f"--out must name a .npz file, got {args.out}")
+    if out.is_dir():
+        raise CLIError(f"--out {args.out} is a directory")
+    ignored = [flag for flag, used in (("--effect", args.effect), ("--backend-option", args.backend_option),
+                                       ("--stochastic", args.stochastic), ("--rerun", args.rerun)) if used]
+    if ignored:
+        raise CLIError(f"{', '.join(ignored)} do not apply to --gym-env (the env is collected as it is)")
+    if args.policy not in BUILTIN_POLICIES:
+        raise CLIError(f"--policy with --gym-env must be one of {', '.join(BUILTIN_POLICIES)}, got {args.policy!r}")
+    kwargs = _gym_kwargs(args.gym_kwargs)
+    if args.episodes < 1:
+        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
+    data = collect_gym(args.gym_env, kwargs, policy=args.policy, episodes=args.episodes, seed=args.seed,
+                       max_episode_steps=args.max_episode_steps, progress=not args.quiet)
+    data.meta["command"] = (f"dr-bench collect --gym-env {args.gym_env} --gym-kwargs '{args.gym_kwargs}' --policy "
+                            f"{args.policy} --episodes {args.episodes} --seed {args.seed} --out {args.out}")
+    written = write_transitions(out, data)
+    state = "full state" if data.qpos is not None else "observations only"
+    print(f"collected {len(written)} transitions in {len(written.episode_bounds())} episodes from {args.gym_env} "
+          f"({state}; return {written.meta['return_mean']:.1f} ± {written.meta['return_std']:.1f}), policy "
+          f"{args.policy}; wrote {out}")
 
 
 def _command(args: argparse.Namespace) -> str:

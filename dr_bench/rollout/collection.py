@@ -3,6 +3,9 @@
 Policies: a saved agent (deterministic or stochastic), ``"random"`` (i.i.d. uniform actions) or
 ``"smooth"`` (an AR(1) process: a_t = 0.8 a_{t-1} + 0.36 e_t, clipped; it hops around longer than
 i.i.d. noise and excites the dynamics at lower frequencies, which calibration needs).
+
+:func:`collect_gym` collects from any registered Gymnasium env with Hopper's layout (11 observations,
+3 actions), such as Gymnasium's own ``Hopper-v5``, as a "real" system made outside the kit.
 """
 
 from __future__ import annotations
@@ -94,6 +97,67 @@ def collect(
         "deterministic": deterministic, "episodes": episodes, "seed": seed,
         "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
     }
+    return validate({**arrays, "meta": np.array(json.dumps(meta))})
+
+
+HOPPER_OBSERVATIONS, HOPPER_ACTIONS, HOPPER_DOFS = 11, 3, 6
+
+
+def _mujoco_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray] | None:
+    """(qpos, qvel) of a MuJoCo env with Hopper's 6 degrees of freedom (``env.unwrapped.data``), else None."""
+    data = getattr(env.unwrapped, "data", None)
+    qpos, qvel = getattr(data, "qpos", None), getattr(data, "qvel", None)
+    if qpos is None or qvel is None or np.shape(qpos) != (HOPPER_DOFS,) or np.shape(qvel) != (HOPPER_DOFS,):
+        return None
+    return np.array(qpos, dtype=np.float64), np.array(qvel, dtype=np.float64)
+
+
+def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy: str = "smooth", episodes: int = 10,
+                seed: int = 0, max_episode_steps: int = 1000, progress: bool = False) -> Transitions:
+    """Run a built-in policy for ``episodes`` episodes in the Gymnasium env ``env_id`` (made with
+    ``env_kwargs``), episode k reset with ``seed + k``; its transitions, with the full state when the env
+    is a MuJoCo one (``env.unwrapped.data``), observations only otherwise. ValueError for an env whose
+    spaces are not Hopper's."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if policy not in BUILTIN_POLICIES:
+        raise ValueError(f"policy for a Gymnasium env must be one of {', '.join(BUILTIN_POLICIES)}, got {policy!r}")
+    try:
+        env = gym.make(env_id, max_episode_steps=max_episode_steps, **dict(env_kwargs or {}))
+    except (gym.error.Error, TypeError, ValueError, OSError) as exc:  # unknown id, bad keyword, missing file
+        raise ValueError(f"cannot make Gymnasium env {env_id!r}: {exc}") from None
+    try:
+        obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
+        if obs_shape != (HOPPER_OBSERVATIONS,) or act_shape != (HOPPER_ACTIONS,):
+            raise ValueError(f"Gymnasium env {env_id!r} has observations of shape {obs_shape} and actions of shape "
+                             f"{act_shape}; Hopper's are ({HOPPER_OBSERVATIONS},) and ({HOPPER_ACTIONS},)")
+        low, high = env.action_space.low, env.action_space.high
+        actor = RandomPolicy(policy, np.random.default_rng(seed))
+        rows: dict[str, list[np.ndarray]] = {k: [] for k in ROW_KEYS}
+        returns, has_state = [], _mujoco_state(env) is not None
+        for episode in tqdm(range(episodes), disable=not progress, desc=f"collect {env_id}", unit="ep"):
+            obs, _ = env.reset(seed=seed + episode)
+            actor.reset()
+            state, done, total = _mujoco_state(env), False, 0.0
+            while not done:
+                # the policies act in [-1, 1]; an env with other bounds gets them mapped onto its own
+                action = low + (np.clip(actor(obs), -1.0, 1.0) + 1.0) * (high - low) / 2.0
+                next_obs, reward, terminated, truncated, _ = env.step(action)
+                next_state = _mujoco_state(env)
+                done = terminated or truncated
+                values = (obs, action, next_obs, reward, terminated, truncated and not terminated)
+                if has_state:
+                    values += (*state, *next_state)
+                for key, value in zip(ROW_KEYS, values):
+                    rows[key].append(np.asarray(value))
+                obs, state, total = next_obs, next_state, total + float(reward)
+            returns.append(total)
+    finally:
+        env.close()
+    arrays = {k: np.stack(v) for k, v in rows.items() if v}
+    meta = {"source": f"gymnasium:{env_id}", "env_kwargs": dict(env_kwargs or {}), "policy": policy,
+            "episodes": episodes, "seed": seed, "has_state": has_state,
+            "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns))}
     return validate({**arrays, "meta": np.array(json.dumps(meta))})
 
 

@@ -130,3 +130,32 @@ def test_collect_rerun_records_the_same_episodes(backend, tmp_path):
     again = read_transitions(tmp_path / "again.npz")
     for key in ("observations", "actions", "next_observations", "rewards", "qpos", "next_qvel"):
         np.testing.assert_allclose(getattr(again, key), getattr(data, key), rtol=0, atol=1e-9, err_msg=key)
+
+
+def test_collect_from_a_gymnasium_env_with_its_full_state(tmp_path, capsys):
+    from dr_bench.envs.hopper import state_to_observation
+
+    out = tmp_path / "gym.npz"
+    assert run_cli(["collect", "--gym-env", "Hopper-v5", "--policy", "smooth", "--episodes", "3", "--seed", "1",
+                    "--out", str(out), "--quiet"]) == 0
+    assert "from Hopper-v5 (full state" in capsys.readouterr().out
+    data = read_transitions(out)
+    assert data.has_state and len(data.episode_bounds()) == 3 and data.meta["source"] == "gymnasium:Hopper-v5"
+    # the recorded state is the one Gymnasium observed: its observation is Hopper-v5's of that state
+    np.testing.assert_allclose(data.observations, state_to_observation(data.qpos, data.qvel), atol=1e-12)
+    np.testing.assert_allclose(data.next_observations, state_to_observation(data.next_qpos, data.next_qvel),
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--gym-env", "CartPole-v1"], "Hopper's are (11,) and (3,)"),
+    (["--gym-env", "Nosuch-v0"], "cannot make Gymnasium env 'Nosuch-v0'"),
+    (["--gym-env", "Hopper-v5", "--gym-kwargs", "[1]"], "--gym-kwargs must be a JSON object"),
+    (["--gym-env", "Hopper-v5", "--effect", "armature=2"], "--effect do not apply to --gym-env"),
+])
+def test_bad_gymnasium_input_one_line_exit_2_no_file(tmp_path, capsys, extra, expected):
+    out = tmp_path / "gym.npz"
+    assert run_cli(["collect", *extra, "--episodes", "1", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expected in err[0]
+    assert not out.exists() and not list(tmp_path.iterdir())

@@ -139,6 +139,20 @@ def test_one_of_three_withheld_is_unexplained():
     assert report["verdict"]["status"] == "unexplained" and report["stand_in"]["effects"]
 
 
+def test_gymnasium_hopper_v5_is_the_kit_s_target_with_its_compiled_masses():
+    # data made outside the kit: Gymnasium's Hopper-v5, whose MuJoCo compiles other link masses
+    from dr_bench.rollout.collection import collect_gym
+
+    real = collect_gym("Hopper-v5", policy="smooth", episodes=60, seed=0)
+    report = diagnose(real, "mujoco", "target", config=FAST)
+    verdict = report["verdict"]
+    assert verdict["status"] == "explained"
+    assert set(verdict["effects"]) == {"torso_mass", "thigh_mass", "leg_mass", "foot_mass"}
+    for name, mass in {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}.items():
+        assert abs(verdict["params"][name]["mass"] / mass - 1) < 0.02, name
+    assert verdict["explained"] > 0.95
+
+
 def test_a_uniformly_heavier_robot_is_not_named_for_a_withheld_gain():
     # every inertia, the damping and the armature x k is exactly an actuator gain of 1/k: with the gain
     # excluded, selection finds that set, and the verdict must say the data cannot tell them apart
