@@ -256,6 +256,21 @@ class Fitter:
         fit.evals = self.evals - start
         return fit
 
+    def refit(self, names: tuple[str, ...], start: dict[str, float]) -> Fit:
+        """Fit the effects ``names`` jointly, starting from ``start``'s values (an effect dropped from a set:
+        the others take up what they can of its share)."""
+        start_evals = self.evals
+        values = {n: start[n] for n in names if n != "observation_noise"}
+        continuous = [n for n in values if n != "action_delay"]
+        if len(continuous) >= 2:
+            fit = self._joint_gauss_newton(values, continuous)
+        elif continuous:
+            fit = self.fit_single(continuous[0], fixed={k: v for k, v in values.items() if k != continuous[0]})
+        else:
+            fit = self._fit_delay()
+        fit.evals = self.evals - start_evals
+        return fit
+
     def _joint_gauss_newton(self, values: dict[str, float], names: list[str]) -> Fit:
         """Gauss-Newton steps on ``names`` together (the others held), in the search coordinates."""
         coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(self.base)) for n in names]

@@ -153,10 +153,12 @@ class NoiseFloorReport(_ReportPart):
 
 @dataclass
 class SelectionStep(_ReportPart):
-    """A step of forward selection: the best addition to the set and whether it was kept."""
+    """A step of the selection: forward, the best addition to the set and whether it was kept; backward,
+    an effect removed because keeping it was not significant."""
 
-    effects: list[str] = _field({**EFFECT_LIST, "minItems": 1})  # the set after the addition
-    added: list[str] = _field({**EFFECT_LIST, "minItems": 1})
+    effects: list[str] = _field({**EFFECT_LIST, "minItems": 1})  # the set after the step
+    added: list[str] = _field(EFFECT_LIST)  # forward selection's addition ...
+    removed: list[str] = _field(EFFECT_LIST)  # ... or backward elimination's removal
     params: Params = _field(PARAMS_SCHEMA)
     explained: float = _field()  # held-out share of the gap the set removes
     gain: float = _field()  # paired held-out improvement over the set before

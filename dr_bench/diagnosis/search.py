@@ -53,8 +53,8 @@ def effect_key(names: tuple[str, ...] | list[str]) -> tuple[str, ...]:
 class SelectionStep:
     """One step of forward selection: the best addition to the set, and whether it was kept."""
 
-    effects: tuple[str, ...]  # the set after the addition
-    added: tuple[str, ...]
+    effects: tuple[str, ...]  # the set after the step
+    added: tuple[str, ...]  # what the step adds (forward) ...
     values: dict[str, float]
     explained: float  # held-out share of the nominal gap the set removes
     gain: float  # paired held-out improvement over the set before (sum over signals)
@@ -63,6 +63,7 @@ class SelectionStep:
     accepted: bool
     reason: str
     tried: list[tuple[str, ...]] = field(default_factory=list)  # every addition fitted at this step
+    removed: tuple[str, ...] = ()  # ... or removes (backward elimination; gain: what keeping it gains)
 
 
 @dataclass
@@ -205,13 +206,57 @@ class Search:
             if not best.obs_noise:
                 self._floor(best)
             self.judge.score_all(scored)
-        for key in [k for k in scored if len(k) >= 2 and k not in kept and k not in self._group_keys(physical)]:
+        current, removed = self._eliminate(scored, current, set_fitter, steps)
+        kept = {k for k in kept | {current.effects} if not set(k) & removed}
+        for key in [k for k in scored if len(k) >= 2 and k not in kept
+                    and (k not in self._group_keys(physical) or set(k) & removed)]:
             del scored[key]
         self.judge.score_all(scored)
         for step in steps:  # the explained shares as the final floor gives them
             if step.effects in scored:
                 step.explained = float(scored[step.effects].stats.explained)
         return steps
+
+    def _eliminate(self, scored: dict[tuple[str, ...], Scored], current: Scored, set_fitter: Fitter,
+                   steps: list[SelectionStep]) -> tuple[Scored, set[str]]:
+        """Backward elimination: drop, one at a time, the effect whose removal (the rest refitted) costs
+        the held-out fit least, while that cost is not significant (a group's member that did not move
+        for the data, an early effect that later ones made redundant). Returns the set and what left it."""
+        nominal, removed = scored[()], set()
+        while len(current.effects) >= 2:
+            without = []
+            for name in current.effects:
+                key = effect_key([n for n in current.effects if n != name])
+                if key not in scored:
+                    physical_key = tuple(n for n in key if n != "observation_noise")
+                    fit = set_fitter.refit(physical_key, current.fit.values)
+                    self.sets_fitted += 1
+                    model = self._score_model(fit)
+                    scored[key] = self._with_noise(model, nominal) if "observation_noise" in key else model
+                without.append((name, scored[key]))
+            self.judge.score_all(scored)
+            costs = [(name, m, *self._cost(m, current, scored, share=False)) for name, m in without]
+            name, model, gain, se, needed = min(costs, key=lambda c: c[2] - c[4])
+            if gain > needed:
+                break
+            steps.append(SelectionStep(model.effects, (), dict(model.fit.values) if model.fit else {},
+                                       float(model.stats.explained), float(gain), float(se), float(needed), True,
+                                       "removed: keeping it is not significant", [m.effects for _, m in without],
+                                       (name,)))
+            current, removed = model, removed | {name}
+        return current, removed
+
+    def _cost(self, smaller: Scored, larger: Scored, scored: dict[tuple[str, ...], Scored],
+              share: bool = True) -> tuple[float, float, float]:
+        """What ``larger`` gains on ``smaller`` (paired, held out), its SE, and the gain needed: significant,
+        and with ``share`` (an addition) also ``set_reduction`` of what ``smaller`` leaves."""
+        cfg, judge = self.cfg, self.judge
+        gain, se = judge.paired(smaller, larger)
+        if larger.obs_noise and not smaller.obs_noise:  # modelled noise: no paired evidence
+            gain, se = smaller.stats.total - larger.stats.total, larger.stats.se_total
+        needed = max(cfg.z * se, cfg.detect_min * judge.floor.total, 1e-4 * max(scored[()].stats.total, 0.0),
+                     cfg.set_reduction * max(smaller.stats.total, 0.0) if share else 0.0)
+        return float(gain), float(se), float(needed)
 
     def _group_keys(self, physical: list[str]) -> set[tuple[str, ...]]:
         return {effect_key(m) for m in self._groups(physical).values()}
@@ -257,13 +302,8 @@ class Search:
     def _step(self, current: Scored, best: Scored, tried: list[Scored],
               scored: dict[tuple[str, ...], Scored]) -> SelectionStep:
         """Whether ``best`` is a significant improvement on ``current`` (see the module's docstring)."""
-        cfg, judge = self.cfg, self.judge
-        gain, se = judge.paired(current, best)
-        if best.obs_noise and not current.obs_noise:  # modelled noise: no paired evidence
-            gain, se = current.stats.total - best.stats.total, best.stats.se_total
-        left = max(current.stats.total, 0.0)
-        needed = max(cfg.z * se, cfg.detect_min * judge.floor.total, 1e-4 * max(scored[()].stats.total, 0.0),
-                     cfg.set_reduction * left)
+        cfg = self.cfg
+        gain, se, needed = self._cost(current, best, scored)
         added = tuple(n for n in best.effects if n not in current.effects)
         unmoved = [n for n in added if not moved(n, best.fit.values[n], self.ctx.domain)]
         if unmoved:

@@ -160,7 +160,8 @@ def _selection(outcome: Outcome) -> list[SelectionStep]:
     out = []
     for step in outcome.selection:
         fit = Fit(step.effects, step.values, float("nan"))
-        out.append(SelectionStep(list(step.effects), list(step.added), params(fit), step.explained, step.gain,
+        out.append(SelectionStep(list(step.effects), list(step.added), list(step.removed), params(fit),
+                                 step.explained, step.gain,
                                  step.se, step.gain / step.se if step.se > 0 else None, step.needed,
                                  step.accepted, step.reason, [list(t) for t in step.tried]))
     return out
