@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from dr_bench.diagnosis.outputs import plot_horizon, plot_where, record_rerun
 from dr_bench.diagnosis.report import Plots
 from dr_bench.diagnosis.schema import validate_report
 from dr_bench.domain.parameters import DomainParameters
+from dr_bench.io import temp_file_beside
 from dr_bench.rollout.transitions import Transitions
 
 
@@ -36,11 +36,9 @@ class _Staged:
         self.items: list[tuple[Path, Path]] = []
 
     def add(self, target: Path, write: Callable[[Path], None]) -> None:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        os.close(fd)
-        self.items.append((Path(tmp), target))
-        write(Path(tmp))
+        tmp = temp_file_beside(target)
+        self.items.append((tmp, target))
+        write(tmp)
 
     def commit(self) -> None:
         for tmp, target in self.items:

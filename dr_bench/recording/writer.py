@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 import uuid
 from collections.abc import Mapping, Sequence
 from functools import lru_cache
@@ -18,6 +17,7 @@ import rerun as rr
 
 from backends import mjcf
 from backends.base import HOPPER_ASSET
+from dr_bench.io import temp_file_beside
 from dr_bench.recording.episode import ACTION_NAMES, OBSERVATION_NAMES, QPOS_NAMES, QVEL_NAMES, EpisodeLog
 
 APP_ID = "dr-bench"
@@ -175,13 +175,9 @@ class RerunRecorder:
         self._closed = True
         if discard:
             return None
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        os.close(fd)
-        tmp_path = Path(tmp)
+        tmp_path = temp_file_beside(self.path)
         try:
             self._write(tmp_path)
-            os.chmod(tmp_path, 0o644)
             self.bytes_written = tmp_path.stat().st_size
             os.replace(tmp_path, self.path)
         finally:
