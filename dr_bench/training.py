@@ -35,13 +35,16 @@ from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Agent, Budget, TrainingProgress, agent_class, load_agent, make_agent
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
-from dr_bench.io import atomic_write_json, atomic_write_text
+from dr_bench.io import (
+    LOCK_FILE, atomic_write_json, atomic_write_text, check_output_file, check_output_folder, locked_folder,
+)
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
 from dr_bench.recording import RecordingObserver, RerunRecorder
 from dr_bench.rollout.evaluation import Evaluator, Policy
 
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
+RESTART_HINT = "remove the run folder (or that file and checkpoint.zip) to start the run over"
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,8 @@ class RunSpec:
     randomizer: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         self.budget()  # validates
         if self.eval_every < 1 or self.eval_episodes < 1:
             raise ValueError(f"eval_every and eval_episodes must be >= 1, got {self.eval_every}, {self.eval_episodes}")
@@ -127,7 +132,7 @@ class _Run:
                 self.env = self.randomized = RandomizedDomain(self.env, spec.randomizer, seed=spec.seed)
         saved = out / "progress.json"
         if self.randomized is not None and (out / "checkpoint.zip").exists() and saved.exists():
-            state = json.loads(saved.read_text()).get("randomizer_state")  # resuming: draw on where it stopped
+            state = read_run_file(saved).get("randomizer_state")  # resuming: draw on where it stopped
             if state is not None:
                 self.randomized.restore(state)
         self.evaluator = Evaluator(spec.backend, spec.eval_domain, spec.backend_options,
@@ -192,22 +197,43 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
 
     ``rerun``: also record the final agent's evaluation episodes to this ``.rrd`` file. ``threads``: cores
     a many-env run may use (torch and the engine batch; None: all of this machine's); a one-env run
-    always uses one, as it always has, so its results do not change."""
+    always uses one, as it always has, so its results do not change.
+
+    The folder is locked while the run writes it (a second command on it is refused, naming this
+    process). A run started here that fails with an error leaves the folder as it found it, so a
+    corrected command can use it; an interrupted run keeps its checkpoint and resumes."""
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
         raise ValueError(f"threads must be a positive integer, got {threads!r}")
-    out = Path(out)
+    out = check_output_folder(out, "run folder")
     if rerun is not None:
+        check_output_file(rerun, "recording file")
         RerunRecorder(rerun)  # checks the path before any training
-    done = _completed_run(spec, out, rerun)
-    if done is not None:
-        return done
+    before = set(out.iterdir()) if out.is_dir() else set()
+    with locked_folder(out):  # another process writing the folder: refused here, nothing touched
+        try:
+            done = _completed_run(spec, out, rerun)
+            return done if done is not None else _train(spec, out, progress, rerun, threads)
+        except Exception:
+            if out / "spec.json" not in before:  # a fresh run that failed: nothing of it stays
+                _remove_new_files(out, before)
+            raise
+
+
+def _remove_new_files(out: Path, before: set[Path]) -> None:
+    """Remove the files this command made in ``out`` (all but the lock, which its release removes)."""
+    for path in set(out.iterdir()) - before:
+        if path.name != LOCK_FILE and (path.is_file() or path.is_symlink()):
+            path.unlink(missing_ok=True)
+
+
+def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, threads: int | None) -> dict[str, Any]:
     n_envs = agent_class(spec.algo).env_count(spec.config)
     threads = (threads or default_threads()) if n_envs > 1 else 1
     run = _Run(spec, out, progress, threads)  # validates the engine and domains before anything is written
     try:
         atomic_write_json(out / "spec.json", {**spec.as_dict(), PROVENANCE_KEY: provenance()})
         agent, resumed_from = _resume_or_start(run, threads)
-        agent.learn(spec.budget(), run.callback(agent))
+        _learn(agent, spec, run)
         _final_point(run, agent)
         agent.save(out / "model.zip")
         if rerun is not None:
@@ -221,18 +247,38 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
         run.close()
 
 
+def _learn(agent: Agent, spec: RunSpec, run: _Run) -> None:
+    """Train to the budget; a run whose numbers blow up (NaN actions, invalid distributions) gets one line."""
+    try:
+        agent.learn(spec.budget(), run.callback(agent))
+    except (ValueError, RuntimeError) as exc:
+        text = " ".join(str(exc).split())
+        if "nan" in text.lower() or "invalid values" in text or "inf" in text.lower():
+            raise ValueError(f"training diverged after {agent.timesteps} steps: the policy's numbers became NaN or "
+                             f"infinite ({text[:60]}...); lower the learning rate or check the domain") from None
+        raise
+
+
+def read_run_file(path: Path) -> Any:
+    """A run folder's JSON file; a corrupt one is named in a one-line ValueError."""
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path} is corrupt (not valid JSON: {exc}); {RESTART_HINT}") from None
+
+
 def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None) -> dict[str, Any] | None:
     """The metrics of ``out`` when it holds this run complete (recording its final agent's evaluation
     again with ``rerun``); None when the run is still to do. A different run in ``out`` is refused."""
     spec_path = out / "spec.json"
     if not spec_path.exists():
         return None
-    existing = without_provenance(json.loads(spec_path.read_text()))
+    existing = without_provenance(read_run_file(spec_path))
     if existing != spec.as_dict():
         raise ValueError(f"{out} holds a different run ({spec_path}); choose another output folder")
     if not (out / "metrics.json").exists():
         return None
-    metrics = json.loads((out / "metrics.json").read_text())
+    metrics = read_run_file(out / "metrics.json")
     if rerun is not None:
         evaluate_model(out / "model.zip", spec.backend, spec.eval_domain, spec.final_episodes or spec.eval_episodes,
                        EVAL_SEED_OFFSET + spec.seed, spec.backend_options, rerun=rerun)
@@ -244,9 +290,12 @@ def _resume_or_start(run: _Run, threads: int) -> tuple[Agent, int | None]:
     whose untrained policy is the curve's first point (and None)."""
     spec, out = run.spec, run.out
     if (out / "checkpoint.zip").exists() and (out / "progress.json").exists():
+        saved = read_run_file(out / "progress.json")
+        try:
+            run.rows, run.wall_offset = list(saved["rows"]), float(saved["wall_seconds"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{out / 'progress.json'} is corrupt (no {exc}); {RESTART_HINT}") from None
         agent = load_agent(out / "checkpoint.zip", env=run.env, threads=threads)
-        saved = json.loads((out / "progress.json").read_text())
-        run.rows, run.wall_offset = saved["rows"], float(saved["wall_seconds"])
         return agent, agent.episodes
     agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed, threads=threads)
     run.evaluate_point(agent)

@@ -35,7 +35,7 @@ def make_env(backend: str):
         env.close()
 
 
-class RunKilled(Exception):
+class RunKilled(BaseException):
     """Raised in place of a kill signal by :func:`train_killed_after`."""
 
 

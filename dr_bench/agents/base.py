@@ -18,10 +18,11 @@ import io
 import json
 import os
 import random
-import tempfile
+import typing
 import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -30,6 +31,9 @@ import torch
 from gymnasium import spaces
 from gymnasium.vector import VectorEnv
 from torch import nn
+
+from dr_bench.agents.values import check_value_type
+from dr_bench.io import atomic_write
 
 FORMAT = "dr-bench-model"
 FORMAT_VERSION = 1
@@ -240,6 +244,9 @@ class Agent(abc.ABC):
             unknown = sorted(set(config) - set(valid))
             if unknown:
                 raise ValueError(f"unknown {cls.algo} config key(s) {', '.join(unknown)}; valid: {', '.join(valid)}")
+            hints = typing.get_type_hints(cls.config_class)
+            for key, value in config.items():
+                check_value_type(f"{cls.algo} hyperparameter {key}", value, hints[key])
             try:
                 return cls.config_class(**config)
             except TypeError as exc:  # e.g. a string where a number belongs: '<=' not supported ...
@@ -359,24 +366,19 @@ class Agent(abc.ABC):
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the whole agent state to one file, atomically (temp file + ``os.replace``)."""
-        path = os.fspath(path)
         files = {RNG_FILE: tensor_to_bytes(self._generator.get_state()), **self._payload()}
         meta = json.dumps(self._meta())
-        directory = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".drb", dir=directory)
-        try:
-            with os.fdopen(fd, "wb") as handle:
+
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as handle:
                 with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_DEFLATED) as archive:
                     archive.writestr(META_FILE, meta)
                     for name, data in files.items():
                         archive.writestr(name, data)
                 handle.flush()
                 os.fsync(handle.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+
+        atomic_write(os.path.abspath(os.fspath(path)), write)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], env: gym.Env | VectorEnv | None = None, threads: int = 1) -> Agent:

@@ -41,6 +41,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, Ve
 from torch import nn
 
 from dr_bench.agents.base import Agent, Budget, EpisodeCallback
+from dr_bench.agents.values import check_value_type
 from dr_bench.agents.vec_env import SB3VecEnv
 
 #: zoo keys handled here rather than passed to the PPO constructor
@@ -250,12 +251,17 @@ class PPOAgent(Agent):
         """As :meth:`Agent._coerce_config`; keys that are not PPOConfig fields are zoo keys and go into
         ``overrides`` (``--set n_steps=256`` as rl-zoo3's ``--hyperparams n_steps:256``)."""
         if isinstance(config, Mapping):
+            check_value_type("ppo hyperparameter overrides", config.get("overrides"), dict[str, Any] | None)
             fields = {f.name for f in dataclasses.fields(PPOConfig)}
             zoo_keys = {k: v for k, v in config.items() if k not in fields}
             if zoo_keys:
                 config = {k: v for k, v in config.items() if k in fields}
                 config["overrides"] = {**dict(config.get("overrides") or {}), **zoo_keys}
         config = super()._coerce_config(config)
+        arguments = inspect.signature(PPO.__init__).parameters
+        for key, value in config.overrides.items():  # SB3 would fail on them later, after files are written
+            if key in arguments and key not in _ZOO_KEYS:
+                check_value_type(f"ppo hyperparameter {key}", value, arguments[key].annotation)
         process_zoo_hyperparams(config.entry())  # unknown or misspelled zoo keys: refused now
         return config
 
@@ -337,6 +343,10 @@ class PPOAgent(Agent):
         setup = self._zoo_setup()
         self.zoo_n_timesteps = setup.n_timesteps
         self.vec_normalize = None
+        if setup.normalize_kwargs is not None and "vecnormalize.pkl" not in files:
+            # Without its statistics the policy would see raw observations and act differently.
+            raise ValueError("its settings normalize observations but it holds no VecNormalize statistics "
+                             "(vecnormalize.pkl)")
         venv: VecEnv | None = self._make_venv() if self.env is not None else None
         if "vecnormalize.pkl" in files:
             self.vec_normalize = pickle.loads(files["vecnormalize.pkl"])  # noqa: S301 - SB3's own format

@@ -20,6 +20,7 @@ from typing import Any
 from dr_bench.cli.common import (
     CLIError,
     add_many_env_arguments,
+    flagged,
     many_env_config,
     parse_settings,
     parse_value,
@@ -37,7 +38,6 @@ from dr_bench.rollout.transitions import read_transitions, write_transitions
 
 QUICKSTART_OUT = "results/quickstart"
 QUICKSTART_TIMESTEPS = 30_000
-BUDGET_ERROR = "give exactly one budget: --timesteps N or --episodes N"
 #: options made by hand: fields read from several options (or none)
 GRID_BY_HAND = ("algo_config", "calibration")
 TUNE_BY_HAND = ("stages", "algo_config", "calibration")
@@ -124,14 +124,6 @@ def build(cls: type, values: Mapping[str, Any], skip: Sequence[str] = (), prefix
     except ValueError as exc:
         raise CLIError(flagged(str(exc), {f.name: _flag(f.name, prefix) for f, _ in _option_fields(cls, skip)})) \
             from None
-
-
-def flagged(message: str, flags: Mapping[str, str]) -> str:
-    """A library error with the option in place of the parameter it starts with (and the budget's options)."""
-    if message.startswith("give exactly one budget"):
-        return BUDGET_ERROR
-    name, _, rest = message.partition(" ")
-    return f"{flags[name]} {rest}" if name in flags else message
 
 
 # ------------------------------------------------------------------------------------ the commands' options

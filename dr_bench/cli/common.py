@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import yaml
@@ -12,13 +12,22 @@ from backends.base import backend_settings
 from dr_bench.agents import AGENTS, agent_class
 from dr_bench.agents.ppo import PRESETS
 from dr_bench.domain.parameters import load_domain_file
-from dr_bench.io import atomic_write_json
+from dr_bench.io import atomic_write_json, check_output_file
 
 RESULTS_DIR = Path("results")
+BUDGET_ERROR = "give exactly one budget: --timesteps N or --episodes N"
 
 
 class CLIError(Exception):
     """A user error: printed as one line, exit status 2."""
+
+
+def flagged(message: str, flags: Mapping[str, str]) -> str:
+    """A library error with the option in place of the parameter it starts with (and the budget's options)."""
+    if message.startswith("give exactly one budget"):
+        return BUDGET_ERROR
+    name, _, rest = message.partition(" ")
+    return f"{flags[name]} {rest}" if name in flags else message
 
 
 def parse_value(text: str) -> object:
@@ -41,6 +50,15 @@ def parse_settings(pairs: Sequence[str], flag: str = "--set") -> dict[str, objec
             raise CLIError(f"{flag} takes KEY=VALUE, got {pair!r}")
         settings[key] = parse_value(value)
     return settings
+
+
+def output_file(path: str | Path, flag: str, suffix: str | None = None) -> Path:
+    """An output file named by ``flag``, checked before any work: its suffix, not a folder, in a folder that
+    is (or can be made) writable."""
+    path = Path(path)
+    if suffix is not None and path.suffix != suffix:
+        raise CLIError(f"{flag} must name a {suffix} file, got {path}")
+    return check_output_file(path, flag)
 
 
 def add_backend_option(parser: argparse.ArgumentParser) -> None:

@@ -10,7 +10,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from dr_bench.cli.common import RESULTS_DIR, CLIError, domain_arg, report_ratios_and_write, threads_arg
+from dr_bench.cli.common import RESULTS_DIR, CLIError, domain_arg, flagged, report_ratios_and_write, threads_arg
 from dr_bench.io import atomic_write_json
 from dr_bench.perf.agents import run_agent_benchmark
 from dr_bench.perf.calibration import RATIO_TARGET, bench_transitions, replay_speed
@@ -168,11 +168,6 @@ def cmd_recording(args: argparse.Namespace, old: str | None = None) -> None:
           f"{result['bytes_per_1000_steps'] / 1e6:.2f} MB per 1,000 steps; wrote {out}")
 
 
-def _flagged(message: str, flags: Mapping[str, str]) -> str:
-    name, _, rest = message.partition(" ")
-    return f"{flags[name]} {rest}" if name in flags else message
-
-
 def cmd_pool(args: argparse.Namespace, old: str | None = None, flags: Mapping[str, str] | None = None) -> None:
     flags = flags or {"runs": "--runs", "timesteps": "--timesteps", "rounds": "--rounds", "workers": "--workers"}
     for name in ("runs", "timesteps", "rounds", "workers"):
@@ -184,7 +179,7 @@ def cmd_pool(args: argparse.Namespace, old: str | None = None, flags: Mapping[st
         bench_pool(args.runs, args.timesteps, algo=args.algo, workers=args.workers, rounds=args.rounds, out=args.out,
                    echo=lambda text: print(text, flush=True), progress=not args.quiet)
     except ValueError as exc:
-        raise CLIError(_flagged(str(exc), flags)) from None
+        raise CLIError(flagged(str(exc), flags)) from None
     print(f"wrote {args.out}")
 
 

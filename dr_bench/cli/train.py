@@ -8,11 +8,15 @@ from pathlib import Path
 from backends.base import BACKENDS
 from dr_bench.agents import AGENTS
 from dr_bench.cli.common import (
-    RESULTS_DIR, CLIError, add_many_env_arguments, domain_arg, many_env_config, parse_settings, threads_arg,
+    RESULTS_DIR, CLIError, add_many_env_arguments, domain_arg, flagged, many_env_config, parse_settings, threads_arg,
 )
-from dr_bench.io import atomic_write_json
+from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.cli.perf import cmd_recording
 from dr_bench.training import RunSpec, evaluate_model, train
+
+
+#: RunSpec fields whose errors name them, and the option that sets each
+SPEC_FLAGS = {"seed": "--seed"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -56,11 +60,14 @@ def cmd_train(args: argparse.Namespace) -> None:
         raise CLIError("give exactly one budget: --timesteps N or --episodes N")
     config = many_env_config(args.algo, parse_settings(args.set), args.n_envs, args.preset)
     threads = threads_arg(args.threads)
-    spec = RunSpec(
-        algo=args.algo, backend=args.backend, train_domain=domain_arg(args.train_domain),
-        eval_domain=domain_arg(args.eval_domain), timesteps=args.timesteps, episodes=args.episodes,
-        seed=args.seed, eval_every=args.eval_every, eval_episodes=args.eval_episodes, config=config,
-    )
+    try:
+        spec = RunSpec(
+            algo=args.algo, backend=args.backend, train_domain=domain_arg(args.train_domain),
+            eval_domain=domain_arg(args.eval_domain), timesteps=args.timesteps, episodes=args.episodes,
+            seed=args.seed, eval_every=args.eval_every, eval_episodes=args.eval_episodes, config=config,
+        )
+    except ValueError as exc:
+        raise CLIError(flagged(str(exc), SPEC_FLAGS)) from None
     metrics = train(spec, args.out, progress=not args.quiet, rerun=args.rerun, threads=threads)
     print(f"{spec.algo} on {spec.backend}, seed {spec.seed}: {metrics['episodes']} episodes, "
           f"{metrics['timesteps']} steps, final eval {metrics['final_eval_mean']:.1f} ± {metrics['final_eval_std']:.1f} "
@@ -71,9 +78,12 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     if args.bench_rerun:
         return _bench_rerun(args)
     _check_episodes(args)
+    out = Path(args.out) if args.out else Path(args.model).with_name(f"eval_{args.backend}_{Path(args.domain).stem}.json")
+    check_output_file(out, "--out" if args.out else "output file (beside the model; choose another with --out)")
+    if args.rerun:
+        check_output_file(args.rerun, "--rerun")
     result = evaluate_model(args.model, args.backend, domain_arg(args.domain), args.episodes, args.seed,
                             rerun=args.rerun)
-    out = Path(args.out) if args.out else Path(args.model).with_name(f"eval_{args.backend}_{Path(args.domain).stem}.json")
     atomic_write_json(out, result)
     print(f"return {result['return_mean']:.1f} ± {result['return_std']:.1f} (min {result['return_min']:.1f}, "
           f"max {result['return_max']:.1f}), length {result['length_mean']:.0f} over {result['episodes']} episodes; "
