@@ -7,7 +7,7 @@ from pathlib import Path
 
 from backends.base import BACKENDS
 from dr_bench.calibration import METHODS, MODES, CalibrationSettings, calibrate
-from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg
+from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg, output_file
 from dr_bench.domain.parameters import MASS_PARAMETERS
 from dr_bench.cli.perf import cmd_calibration
 from dr_bench.io import atomic_write_json
@@ -68,9 +68,7 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
         raise CLIError("--real is required (a transitions file), unless --bench")
     if args.out is None:
         raise CLIError("--out is required (the parameters JSON to write)")
-    out = Path(args.out)
-    if out.suffix != ".json":
-        raise CLIError(f"--out must name a .json file, got {args.out}")
+    out = output_file(args.out, "--out", ".json")
     settings = CalibrationSettings(**_settings(args))  # nonsense settings: ValueError, one line
     parameters = tuple(p.strip() for p in args.parameters.split(",") if p.strip())
     start = domain_arg(args.start)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from backends.base import BACKENDS
-from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg
+from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg, output_file
 from dr_bench.domain.effects import apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.recording import EpisodeLog, RerunRecorder
@@ -36,11 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_collect(args: argparse.Namespace) -> None:
-    out = Path(args.out)
-    if out.suffix != ".npz":
-        raise CLIError(f"--out must name a .npz file, got {args.out}")
-    if out.is_dir():
-        raise CLIError(f"--out {args.out} is a directory")
+    out = output_file(args.out, "--out", ".npz")
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
     if args.max_episode_steps < 1:
@@ -55,8 +51,8 @@ def cmd_collect(args: argparse.Namespace) -> None:
             raise CLIError(f"--policy {policy!r} is neither a model file nor one of: {', '.join(BUILTIN_POLICIES)}")
     elif args.stochastic:
         raise CLIError(f"--stochastic applies to a model policy; {policy!r} is random already")
-    if args.rerun and not args.rerun.endswith(".rrd"):
-        raise CLIError(f"--rerun must name a .rrd file, got {args.rerun}")
+    if args.rerun:
+        output_file(args.rerun, "--rerun", ".rrd")
     reward_terms: list[dict[str, float]] = []
     on_step = (lambda episode, row: reward_terms.append(
         {k: float(v) for k, v in row["info"].items() if k.startswith("reward_")})) if args.rerun else None

@@ -7,13 +7,15 @@ from pathlib import Path
 from typing import Any
 
 from backends.base import BACKENDS
-from dr_bench.cli.common import RESULTS_DIR, CLIError, add_backend_option, backend_options_arg, domain_arg
+from dr_bench.cli.common import (
+    RESULTS_DIR, CLIError, add_backend_option, backend_options_arg, domain_arg, output_file,
+)
 from dr_bench.diagnosis import candidate_names
 from dr_bench.diagnosis.cases import real_world_cases
-from dr_bench.diagnosis.pipeline import diagnose_to_files
+from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.suite import run_suite
 from dr_bench.cli.perf import cmd_diagnosis
-from dr_bench.io import atomic_write_json
+from dr_bench.io import atomic_write_json, check_output_folder
 from dr_bench.rollout.transitions import read_transitions
 
 DIAGNOSIS_RESULTS = RESULTS_DIR / "diagnosis"
@@ -63,16 +65,6 @@ def _names(text: str | None) -> list[str] | None:
 
 
 
-def _check_out(out: Path, suffix: str, flag: str) -> None:
-    if out.suffix != suffix:
-        raise CLIError(f"{flag} must name a {suffix} file, got {out}")
-    if out.is_dir():
-        raise CLIError(f"{flag} {out} is a folder")
-    parent = out.parent if str(out.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise CLIError(f"{flag}: {parent} is not a folder")
-
-
 def summary_lines(report: dict[str, Any]) -> list[str]:
     v, gap = report["verdict"], report["gap"]
     lines = []
@@ -106,11 +98,10 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
 
 # ------------------------------------------------------------------------------------ commands
 def cmd_diagnose(args: argparse.Namespace) -> None:
-    out = Path(args.out)
-    _check_out(out, ".json", "--out")
-    rerun = Path(args.rerun) if args.rerun else None
-    if rerun is not None:
-        _check_out(rerun, ".rrd", "--rerun")
+    out = output_file(args.out, "--out", ".json")
+    for plot in plot_paths(out):  # written beside the report
+        output_file(plot, "--out's plot")
+    rerun = output_file(args.rerun, "--rerun", ".rrd") if args.rerun else None
     try:
         candidate_names(_names(args.effects), _names(args.exclude))
     except ValueError as exc:
@@ -144,9 +135,7 @@ def _command(args: argparse.Namespace) -> str:
 def cmd_suite(args: argparse.Namespace) -> None:
     if args.cases < 1:
         raise CLIError(f"--cases must be >= 1, got {args.cases}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"--out {out} exists and is not a folder")
+    out = check_output_folder(args.out, "--out")
     summary = run_suite(args.cases, args.seed, out, args.results_dir or None, progress=not args.quiet)
     o = summary["overall"]
     print(f"{summary['cases']} cases (seed {args.seed}): top-1 {o['top1']:.2f}, verdict correct {o['verdict_correct']:.2f}, "
@@ -162,9 +151,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
 
 
 def cmd_cases(args: argparse.Namespace) -> None:
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"--out {out} exists and is not a folder")
+    out = check_output_folder(args.out, "--out")
     for name, report in real_world_cases(out, args.transitions, args.seed):
         print(f"== {name}")
         for line in summary_lines(report):

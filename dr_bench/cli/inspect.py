@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Any
 
-from dr_bench.cli.common import CLIError
+from dr_bench.cli.common import CLIError, output_file
 from dr_bench.recording import compare_recordings, export_transitions, read_recording, summarize_recording
 
 DESCRIPTION = """\
@@ -39,6 +39,7 @@ def cmd_inspect(args: argparse.Namespace) -> None:
     if args.export:
         if not args.export.endswith(".npz"):
             raise CLIError(f"--export writes a .npz transitions file, got {args.export}")
+        output_file(args.export, "--export")
         meta = export_transitions(args.file, args.export, root=args.root)
         print(f"wrote {args.export}: {meta['episodes']} episodes of root {meta['root']!r} from {args.file}")
         return

@@ -44,7 +44,7 @@ from dr_bench.experiments.grid import (
 from dr_bench.experiments.tables import summary_rows, write_reports
 # the task targets of folders and scripts that name them here ("dr_bench.experiments.benchmark:execute_run")
 from dr_bench.experiments.tasks import CALIBRATION_TASK, RUN_TASK, execute_calibration, execute_run  # noqa: F401
-from dr_bench.io import atomic_write_json, atomic_write_text
+from dr_bench.io import atomic_write_json, atomic_write_text, locked_folder
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.training import default_threads
 
@@ -81,32 +81,35 @@ def run_benchmark(
     out = Path(out)
     started = time.perf_counter()
     settings = check_folder(out, "benchmark", grid.settings(), BENCHMARK_FILE, merge=True)
-    given = _given_droid_domains(out, droid_params or {})
-    report = BenchmarkReport(out)
-    keys = grid.runs()
-    todo = [k for k in keys if not is_complete(run_folder(out, k))]
-    report.skipped = [k.name for k in keys if k not in todo]
-    executor_obj = make_executor(executor, workers, ray_address) if todo else None  # validates before writing
-    status = _StatusFile(out, grid, settings, keys, report.skipped)
-    out.mkdir(parents=True, exist_ok=True)
-    for backend, domain in given.items():
-        if not calibration_path(out, backend).is_file():
-            atomic_write_json(calibration_path(out, backend), {"backend": backend, "source": "file",
-                                                               "file": str(droid_params[backend]), "domain": domain})
-    status.save()
-    if executor_obj is not None:
-        bar = tqdm(total=len(todo), unit="run", disable=not progress, desc=f"benchmark ({executor_obj.describe()})")
-        write = echo or (bar.write if progress else (lambda s: None))
-        driver = _Driver(grid, out, report, status, bar, write, rerun, threads or default_threads(workers))
-        try:
-            with executor_obj as ex:
-                driver.run(ex, todo)
-        finally:
-            bar.close()
-    report.files = write_reports(out, grid)
-    report.summary = summary_rows(out)
-    report.wall_seconds = time.perf_counter() - started
-    return report
+    with locked_folder(out):  # a second driver on this folder is refused, naming this one
+        given = _given_droid_domains(out, droid_params or {})
+        report = BenchmarkReport(out)
+        keys = grid.runs()
+        todo = [k for k in keys if not is_complete(run_folder(out, k))]
+        report.skipped = [k.name for k in keys if k not in todo]
+        executor_obj = make_executor(executor, workers, ray_address) if todo else None  # validates before writing
+        status = _StatusFile(out, grid, settings, keys, report.skipped)
+        out.mkdir(parents=True, exist_ok=True)
+        for backend, domain in given.items():
+            if not calibration_path(out, backend).is_file():
+                atomic_write_json(calibration_path(out, backend),
+                                  {"backend": backend, "source": "file", "file": str(droid_params[backend]),
+                                   "domain": domain})
+        status.save()
+        if executor_obj is not None:
+            bar = tqdm(total=len(todo), unit="run", disable=not progress,
+                       desc=f"benchmark ({executor_obj.describe()})")
+            write = echo or (bar.write if progress else (lambda s: None))
+            driver = _Driver(grid, out, report, status, bar, write, rerun, threads or default_threads(workers))
+            try:
+                with executor_obj as ex:
+                    driver.run(ex, todo)
+            finally:
+                bar.close()
+        report.files = write_reports(out, grid)
+        report.summary = summary_rows(out)
+        report.wall_seconds = time.perf_counter() - started
+        return report
 
 
 def _given_droid_domains(out: Path, droid_params: Mapping[str, str | Path]) -> dict[str, dict[str, Any]]:

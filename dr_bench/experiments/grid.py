@@ -28,6 +28,7 @@ from dr_bench.agents import AGENTS
 from dr_bench.calibration import METHODS, MODES, CalibrationSettings
 from dr_bench.domain.parameters import load_domain_file
 from dr_bench.domain.randomization import udr
+from dr_bench.io import check_output_folder
 from dr_bench.training import RunSpec
 
 CONFIGS = ("lower", "upper", "udr", "droid")
@@ -267,6 +268,7 @@ def read_domain_file(path: str | Path) -> dict[str, Any]:
 def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str, merge: bool = False) -> dict[str, Any]:
     """Refuse a results folder that holds another ``kind`` of experiment: its settings must be these, or with
     ``merge``, every setting both fix must agree. Returns the folder's settings merged with these."""
+    check_output_folder(out, f"{kind} folder")
     path = out / file
     if path.is_file():
         try:

@@ -44,7 +44,7 @@ from dr_bench.experiments.grid import (
 )
 from dr_bench.experiments.tables import interval, write_tune_tables
 from dr_bench.experiments.tasks import CALIBRATION_TASK, RUN_TASK
-from dr_bench.io import atomic_write_json
+from dr_bench.io import atomic_write_json, locked_folder
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.training import RunSpec, default_threads
 
@@ -238,41 +238,42 @@ def run_tune(
     out = Path(out)
     settings = tune.settings()
     check_folder(out, "tuning", settings, TUNE_FILE)
-    if tune.search == "optuna":
+    with locked_folder(out):  # a second driver on this folder is refused, naming this one
+        if tune.search == "optuna":
+            try:
+                import optuna  # noqa: F401
+            except ImportError:
+                raise ValueError("search optuna needs Optuna: pip install 'dr-bench[tune]'") from None
+        report = TuneReport(out)
+        executor_obj = make_executor(executor, workers, ray_address)
+        out.mkdir(parents=True, exist_ok=True)
+        bar = tqdm(total=0, unit="run", disable=not progress, desc=f"tune ({executor_obj.describe()})")
+        write = echo or (bar.write if progress else (lambda s: None))
+
+        def save() -> None:
+            atomic_write_json(out / TUNE_FILE, {"tune": {**settings, "algos": list(tune.algos), "search": tune.search,
+                                                         "seeds": list(tune.seeds)}, PROVENANCE_KEY: provenance(),
+                                                "settings": settings, "best": report.best, "trials": report.trials,
+                                                "failed": report.failed})
+
+        save()
         try:
-            import optuna  # noqa: F401
-        except ImportError:
-            raise ValueError("search optuna needs Optuna: pip install 'dr-bench[tune]'") from None
-    report = TuneReport(out)
-    executor_obj = make_executor(executor, workers, ray_address)
-    out.mkdir(parents=True, exist_ok=True)
-    bar = tqdm(total=0, unit="run", disable=not progress, desc=f"tune ({executor_obj.describe()})")
-    write = echo or (bar.write if progress else (lambda s: None))
-
-    def save() -> None:
-        atomic_write_json(out / TUNE_FILE, {"tune": {**settings, "algos": list(tune.algos), "search": tune.search,
-                                                     "seeds": list(tune.seeds)}, PROVENANCE_KEY: provenance(),
-                                            "settings": settings, "best": report.best, "trials": report.trials,
-                                            "failed": report.failed})
-
-    save()
-    try:
-        with executor_obj as ex:
-            runner = _TuneRunner(tune, out, ex, report, bar, write, save, threads or default_threads(workers))
-            for algo in tune.algos:
-                if tune.search == "grid":
-                    runner.grid_search(algo)
-                else:
-                    runner.optuna_search(algo, batch=max(1, workers // len(tune.seeds)))
-                scored = [r for r in report.trials if r["algo"] == algo and r["complete"]]
-                if scored:
-                    report.best[algo] = max(scored, key=tune.score)
-                save()
-    finally:
-        bar.close()
-    report.files = write_tune_tables(out, report.trials, report.best, tune)
-    save()
-    return report
+            with executor_obj as ex:
+                runner = _TuneRunner(tune, out, ex, report, bar, write, save, threads or default_threads(workers))
+                for algo in tune.algos:
+                    if tune.search == "grid":
+                        runner.grid_search(algo)
+                    else:
+                        runner.optuna_search(algo, batch=max(1, workers // len(tune.seeds)))
+                    scored = [r for r in report.trials if r["algo"] == algo and r["complete"]]
+                    if scored:
+                        report.best[algo] = max(scored, key=tune.score)
+                    save()
+        finally:
+            bar.close()
+        report.files = write_tune_tables(out, report.trials, report.best, tune)
+        save()
+        return report
 
 
 class _TuneRunner:
