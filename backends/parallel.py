@@ -39,7 +39,7 @@ _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 _WORKER_JOIN_SECONDS = 5.0
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Ask Linux to SIGTERM this process when its parent dies (a no-op elsewhere)."""
     if not sys.platform.startswith("linux"):
         return
@@ -110,7 +110,7 @@ def _serve(conn: Connection, memory_fd: int) -> None:
 
 def _worker_main(argv: Sequence[str]) -> None:
     """Entry of ``python -m backends.parallel SOCKET_FD MEMORY_FD`` (started by :class:`ProcessBatch`)."""
-    _die_with_parent()
+    die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the parent, which closes the batch
     conn = Connection(int(argv[0]))
     try:

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from dr_bench import __version__
@@ -49,9 +51,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised where the command is, so that its ``finally`` blocks stop its workers."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process at once
+    raise Terminated
+
+
+def _os_error(exc: OSError) -> str:
+    """An output-path error as one line: the path and the reason."""
+    if exc.filename is None:
+        return " ".join(str(exc).split())
+    where = f"{exc.filename} -> {exc.filename2}" if exc.filename2 else str(exc.filename)
+    return f"{where}: {(exc.strerror or str(exc)).lower()}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    main_thread = threading.current_thread() is threading.main_thread()  # signal handlers live there only
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
         args.func(args)
     except (CLIError, ValueError, FileNotFoundError) as exc:
@@ -60,9 +81,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("dr-bench: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("dr-bench: terminated", file=sys.stderr)
+        return 143
     except BrokenPipeError:  # the reader went away (dr-bench ... | head): nothing more to say
         sys.stderr.close()
         return 0
+    except OSError as exc:  # an output path that failed despite the checks (disk full, a race, ...)
+        print(f"dr-bench: error: {_os_error(exc)}", file=sys.stderr)
+        return 2
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
     return 0
 
 

@@ -20,7 +20,12 @@ import importlib
 import importlib.util
 import multiprocessing
 import os
+import select
+import signal
+import socket
 import sys
+import threading
+import time
 import traceback
 from collections import deque
 from collections.abc import Iterator
@@ -28,7 +33,11 @@ from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any
 
+from backends.parallel import die_with_parent
+
 EXECUTORS = ("local", "ray")
+_PROBE_SECONDS = 5.0  # to open a connection to a Ray cluster's address
+_STOP_SECONDS = 5.0  # a stopped worker's time to unwind before it is killed
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
@@ -66,16 +75,64 @@ def run_task(target: str, args: tuple[Any, ...]) -> Any:
     return resolve(target)(*args)
 
 
-def _child(conn: Any, target: str, args: tuple[Any, ...]) -> None:
+def _stop(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)  # unwinds the task: its locks are released, its checkpoint stays
+
+
+def _watch_driver(driver: int) -> None:
+    """SIGTERM this worker when the driver process ends, however it ends. Its parent is the fork server,
+    which outlives the driver while any worker holds the fork server's liveness pipe (every worker does),
+    so the parent-death signal alone would never come."""
+    try:
+        handle: int | None = os.pidfd_open(driver)
+    except ProcessLookupError:
+        os.kill(os.getpid(), signal.SIGTERM)
+        return
+    except (AttributeError, OSError):  # no pidfd (not Linux >= 5.3): poll
+        handle = None
+
+    def watch() -> None:
+        if handle is not None:
+            select.select([handle], [], [])
+        else:
+            while _alive(driver):
+                time.sleep(0.5)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="driver-watch", daemon=True).start()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass
+    return True
+
+
+def _child(conn: Any, driver: int, target: str, args: tuple[Any, ...]) -> None:
+    signal.signal(signal.SIGTERM, _stop)
+    parent = os.getppid()
+    die_with_parent()  # the fork server: a worker never outlives it
+    if os.getppid() != parent:  # it died before the request took effect
+        os._exit(143)
+    _watch_driver(driver)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the driver, which stops every worker
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)  # engines print banners from C ("pybullet build time"); results come through the pipe
     os.close(devnull)
     try:
         message: tuple[str, Any] = ("ok", run_task(target, args))
+    except SystemExit:
+        raise  # stopped by the driver: nothing to report
     except BaseException as exc:  # noqa: BLE001 - reported to the parent
         message = ("error", _one_line(exc), traceback.format_exc())
     try:
         conn.send(message)
+    except OSError:  # the driver is gone or stopped listening
+        pass
     finally:
         conn.close()
 
@@ -167,7 +224,7 @@ class LocalExecutor(Executor):
         while self._pending and len(self._running) < self.workers:
             key, target, args = self._pending.popleft()
             receiver, sender = self._context.Pipe(duplex=False)
-            process = self._context.Process(target=_child, args=(sender, target, args))
+            process = self._context.Process(target=_child, args=(sender, os.getpid(), target, args))
             process.start()
             sender.close()
             self._running[key] = (process, receiver)
@@ -209,10 +266,14 @@ class LocalExecutor(Executor):
 
     def close(self) -> None:
         self._pending.clear()
-        for process, receiver in self._running.values():
+        for process, _ in self._running.values():
             if process.is_alive():
-                process.terminate()  # only processes this executor started
-            process.join(timeout=5)
+                process.terminate()  # only processes this executor started; all at once, then wait
+        for process, receiver in self._running.values():
+            process.join(timeout=_STOP_SECONDS)
+            if process.is_alive():  # stuck in native code: it has had its chance
+                process.kill()
+                process.join()
             receiver.close()
         self._running.clear()
 
@@ -244,7 +305,7 @@ class RayExecutor(Executor):
             if address is None:
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
             else:
-                ray.init(address=address, log_to_driver=False, configure_logging=False)
+                _join_cluster(ray, address)
             self._started = True
         self._remote = ray.remote(num_cpus=1, max_calls=1, max_retries=0)(run_task)
         self._refs: dict[Any, Any] = {}  # object ref -> key
@@ -280,6 +341,37 @@ class RayExecutor(Executor):
 
     def describe(self) -> str:
         return f"ray ({self.address or f'local, {self.workers} CPUs'})"
+
+
+#: what a client needs to join a cluster started with ``ray start --head`` (Ray >= 2.60 turns token auth on)
+RAY_AUTH_HINT = ("if the cluster uses token authentication (ray start --head turns it on), set RAY_AUTH_MODE=token "
+                 "and copy the head node's ~/.ray/auth_token to this machine (or set RAY_AUTH_TOKEN_PATH)")
+
+
+def _probe(address: str) -> None:
+    """Refuse at once an address where nothing listens: ray.init would retry it for minutes."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return  # "auto" and other forms: Ray resolves them
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=_PROBE_SECONDS).close()
+    except OSError as exc:
+        raise ValueError(f"cannot join the Ray cluster at {address}: nothing answers there ({exc.strerror or exc}); "
+                         "check the address (the head node's ray start prints it) and that the cluster "
+                         f"runs; {RAY_AUTH_HINT}") from None
+
+
+def _join_cluster(ray: Any, address: str) -> None:
+    """``ray.init(address)``, with a cluster that cannot be reached or refuses this client as one line."""
+    _probe(address)
+    try:
+        ray.init(address=address, log_to_driver=False, configure_logging=False)
+    except Exception as exc:  # noqa: BLE001 - ConnectionError, AuthenticationError, RuntimeError, ...
+        ray.shutdown()
+        auth = isinstance(exc, getattr(ray.exceptions, "AuthenticationError", ())) or "auth" in str(exc).lower()
+        reason = "it refused this client's authentication" if auth else "it cannot be reached"
+        raise ValueError(f"cannot join the Ray cluster at {address}: {reason} ({type(exc).__name__}); check the "
+                         f"address and that the cluster runs (ray status on its head node); {RAY_AUTH_HINT}") from None
 
 
 def make_executor(kind: str = "local", workers: int = 2, ray_address: str | None = None) -> Executor:
