@@ -197,11 +197,18 @@ def _episodes(source: str | Path | Sequence[RecordedEpisode]) -> list[RecordedEp
     return read_recording(source) if isinstance(source, (str, Path)) else list(source)
 
 
+def _of_root(episodes: list[RecordedEpisode], root: str | None, which: str) -> list[RecordedEpisode]:
+    if root is None:
+        return episodes
+    chosen = [e for e in episodes if e.root == root]
+    if not chosen:
+        roots = ", ".join(sorted({e.root for e in episodes})) or "none"
+        raise ValueError(f"the {which} recording has no root {root!r}; its roots: {roots}")
+    return chosen
+
+
 def _pair_episodes(a: list[RecordedEpisode], b: list[RecordedEpisode], root_a: str | None, root_b: str | None):
-    if root_a is not None:
-        a = [e for e in a if e.root == root_a]
-    if root_b is not None:
-        b = [e for e in b if e.root == root_b]
+    a, b = _of_root(a, root_a, "first"), _of_root(b, root_b, "second")
     roots_a, roots_b = {e.root for e in a}, {e.root for e in b}
     if roots_a == roots_b:
         by_b = {e.key: e for e in b}

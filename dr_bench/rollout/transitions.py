@@ -102,7 +102,7 @@ def validate(arrays: Mapping[str, np.ndarray], source: str = "transitions") -> T
     for key in REQUIRED:
         if key not in arrays:
             raise ValueError(f"{source}: missing key {key!r} (a transitions file has {', '.join(REQUIRED)})")
-    n = len(np.asarray(arrays["actions"]))
+    n = len(np.asarray(arrays["observations"]))
     if n == 0:
         raise ValueError(f"{source}: no transitions")
     shapes = {"observations": (n, OBS_DIM), "actions": (n, ACT_DIM), "next_observations": (n, OBS_DIM),
@@ -115,6 +115,8 @@ def validate(arrays: Mapping[str, np.ndarray], source: str = "transitions") -> T
     checked: dict[str, np.ndarray] = {}
     for key, shape in shapes.items():
         value = np.asarray(arrays[key])
+        if value.ndim >= 1 and len(value) != n:  # the arrays disagree on the count: name the one that differs
+            raise ValueError(f"{source}: {key!r} has {len(value)} rows but 'observations' has {n}")
         if value.shape != shape:
             raise ValueError(f"{source}: {key!r} has shape {value.shape}, expected {shape}")
         if key in ("terminals", "timeouts"):
@@ -175,6 +177,11 @@ def read_transitions(path: str | Path) -> Transitions:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"transitions file {path} does not exist")
+    with open(path, "rb") as handle:
+        magic = handle.read(6)
+    if not magic.startswith(b"PK"):  # np.load takes anything else for a pickle and says so
+        kind = "a single .npy array" if magic == b"\x93NUMPY" else "not a zip archive"
+        raise ValueError(f"{path}: not a readable .npz transitions file ({kind}; dr-bench collect writes them)")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {key: data[key] for key in data.files}
