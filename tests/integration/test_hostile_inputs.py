@@ -1,0 +1,263 @@
+"""The hostile inputs of issue 15, replayed: what a careless user types, and what must come back.
+
+Each command case: the command line, its exit status (2; 130 or 143 for a signal), the words of the
+single line on stderr, and that nothing was left behind (the folder as it was before). Process cases
+start real commands and signal them, with tiny budgets.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dr_bench.cli import main
+from dr_bench.io import LOCK_FILE
+
+TINY = ["--eval-every", "1", "--eval-episodes", "1", "--quiet"]
+#: a run that lasts far longer than any test waits for it
+LONG = ["--episodes", "100000", "--eval-every", "1000", "--eval-episodes", "1", "--quiet"]
+
+
+@pytest.fixture
+def place(tmp_path: Path) -> Path:
+    """A folder holding the things a careless user points commands at."""
+    (tmp_path / "afile").write_text("not a folder\n")
+    for folder in ("adir", "adir.npz", "adir.json", "adir.rrd", "r_where.png"):
+        (tmp_path / folder).mkdir()
+    (tmp_path / "heavy.json").write_text(json.dumps({"torso_mass": 1e308}))
+    (tmp_path / "bool.json").write_text('{"torso_mass": true}')
+    (tmp_path / "text.npz").write_text("observations,actions\n1,2\n")
+    n = 5
+    obs = np.zeros((n, 11))
+    np.savez(tmp_path / "short.npz", observations=obs, actions=np.zeros((n - 1, 3)), next_observations=obs,
+             rewards=np.zeros(n), terminals=np.ones(n, bool), timeouts=np.zeros(n, bool))
+    return tmp_path
+
+
+def _tree(root: Path) -> dict[str, int]:
+    return {str(p.relative_to(root)): p.stat().st_size if p.is_file() else -1 for p in root.rglob("*")}
+
+
+def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, list[str]]:
+    capsys.readouterr()
+    code = main(argv)
+    return code, capsys.readouterr().err.strip().splitlines()
+
+
+T = "reinforce"
+CASES = {
+    # everything checked before anything is written
+    "seed -1": (["train", "--algo", T, "--episodes", "2", "--seed", "-1", "--out", "run"], "--seed must be a non-negative integer"),
+    "int field refuses 2.5": (["train", "--algo", T, "--episodes", "2", "--set", "hidden_size=2.5", "--out", "run"],
+                              "hidden_size has the wrong type: it must be an integer, got 2.5"),
+    "NaN learning rate": (["train", "--algo", T, "--episodes", "2", "--set", "learning_rate=nan", "--out", "run"],
+                          "learning_rate must be a finite number"),
+    "a2c batch_size 1.5": (["train", "--algo", "a2c", "--episodes", "2", "--set", "batch_size=1.5", "--out", "run"],
+                           "batch_size has the wrong type: it must be an integer, got 1.5"),
+    "ppo zoo key 2.5": (["train", "--algo", "ppo", "--timesteps", "64", "--set", "n_steps=2.5", "--out", "run"],
+                        "n_steps has the wrong type: it must be an integer"),
+    "ppo bad overrides": (["train", "--algo", "ppo", "--timesteps", "64", "--set", "overrides=5", "--out", "run"],
+                          "overrides has the wrong type: it must be a mapping"),
+    "1e308 kg torso": (["train", "--algo", T, "--episodes", "2", "--train-domain", "heavy.json", "--out", "run"],
+                       "torso_mass must be at most 100 kg"),
+    "true as a mass": (["train", "--algo", T, "--episodes", "2", "--eval-domain", "bool.json", "--out", "run"],
+                       "torso_mass must be a number, got True"),
+    # output paths, before any work
+    "collect: parent is a file": (["collect", "--episodes", "1", "--out", "afile/x.npz"], "afile is a file, not a folder"),
+    "collect: target is a folder": (["collect", "--episodes", "1", "--out", "adir.npz"], "adir.npz is a folder, not a file"),
+    "collect: recording is a folder": (["collect", "--episodes", "1", "--out", "x.npz", "--rerun", "adir.rrd"],
+                                       "adir.rrd is a folder, not a file"),
+    "calibrate: target is a folder": (["calibrate", "--real", "short.npz", "--out", "adir.json"], "adir.json is a folder"),
+    "calibrate: parent is a file": (["calibrate", "--real", "short.npz", "--out", "afile/p.json"], "afile is a file"),
+    "diagnose: parent is a file": (["diagnose", "short.npz", "--out", "afile/r.json"], "afile is a file, not a folder"),
+    "diagnose: its plot is a folder": (["diagnose", "short.npz", "--out", "r.json"], "r_where.png is a folder"),
+    "evaluate: target is a folder": (["evaluate", "model.zip", "--out", "adir"], "adir is a folder, not a file"),
+    "evaluate: parent is a file": (["evaluate", "model.zip", "--out", "afile/e.json"], "afile is a file, not a folder"),
+    "train: folder is a file": (["train", "--algo", T, "--episodes", "2", "--out", "afile"], "afile is a file, not a folder"),
+    "train: parent is a file": (["train", "--algo", T, "--episodes", "2", "--out", "afile/run"], "afile is a file"),
+    "train: recording is a folder": (["train", "--algo", T, "--episodes", "2", "--rerun", "adir.rrd", "--out", "run"],
+                                     "adir.rrd is a folder, not a file"),
+    "benchmark: folder is a file": (["benchmark", "--algos", T, "--episodes", "2", "--out", "afile"], "afile is a file"),
+    "tune: folder is a file": (["tune", "--algos", T, "--timesteps", "100", "--out", "afile"], "afile is a file"),
+    "inspect --export: target is a folder": (["inspect", "x.rrd", "--export", "adir.npz"], "adir.npz is a folder"),
+    "inspect --export: parent is a file": (["inspect", "x.rrd", "--export", "afile/x.npz"], "afile is a file"),
+    # messages that name the problem
+    "text file named .npz": (["calibrate", "--real", "text.npz", "--out", "p.json"], "text.npz: not a readable .npz"),
+    "actions shorter than observations": (["calibrate", "--real", "short.npz", "--out", "p.json"],
+                                          "'actions' has 4 rows but 'observations' has 5"),
+    "Ray cluster not there": (["benchmark", "--algos", T, "--episodes", "2", "--executor", "ray", "--ray-address",
+                               "127.0.0.1:1", "--out", "bench"], "cannot join the Ray cluster at 127.0.0.1:1"),
+}
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_a_hostile_input_gets_one_line_exit_2_and_leaves_nothing(name, place, capsys, monkeypatch):
+    argv, words = CASES[name]
+    monkeypatch.chdir(place)
+    before = _tree(place)
+    code, err = _run(argv, capsys)
+    assert (code, len(err)) == (2, 1), err
+    assert err[0].startswith("dr-bench: error: ") and words in err[0], err
+    assert _tree(place) == before
+
+
+def test_a_read_only_folder_is_named_before_any_work(place, capsys, monkeypatch):
+    if os.geteuid() == 0:
+        pytest.skip("root writes into read-only folders (tests/unit/test_io.py checks the rule itself)")
+    monkeypatch.chdir(place)
+    (place / "ro").mkdir(mode=0o555)
+    for argv in (["collect", "--episodes", "1", "--out", "ro/x.npz"], ["train", "--algo", T, "--episodes", "2",
+                                                                        "--out", "ro/run"]):
+        code, err = _run(argv, capsys)
+        assert (code, len(err)) == (2, 1) and "ro is read-only" in err[0], err
+
+
+def test_a_failed_fresh_run_leaves_nothing_and_the_corrected_command_runs_there(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    code, err = _run(["train", "--algo", T, "--episodes", "3", *TINY, "--set", "learning_rate=1e30", "--out", out],
+                     capsys)
+    assert (code, len(err)) == (2, 1) and "training diverged" in err[0], err
+    assert not (tmp_path / "run").exists()
+    previous = os.umask(0o022)
+    try:
+        code, err = _run(["train", "--algo", T, "--episodes", "3", *TINY, "--out", out], capsys)
+    finally:
+        os.umask(previous)
+    assert code == 0, err
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in (tmp_path / "run").iterdir()}
+    assert set(modes) == {"spec.json", "curve.csv", "checkpoint.zip", "progress.json", "model.zip", "metrics.json"}
+    assert set(modes.values()) == {0o644}, modes  # the umask's mode, not mkstemp's 0600
+
+
+def test_a_corrupt_progress_file_is_named(tmp_path, capsys):
+    argv = ["train", "--algo", T, "--episodes", "2", *TINY, "--out", str(tmp_path / "run")]
+    assert _run(argv, capsys)[0] == 0
+    for name in ("metrics.json", "model.zip"):
+        (tmp_path / "run" / name).unlink()
+    (tmp_path / "run" / "progress.json").write_text('{"rows": [')
+    code, err = _run(argv, capsys)
+    assert (code, len(err)) == (2, 1) and f"{tmp_path / 'run' / 'progress.json'} is corrupt" in err[0], err
+
+
+def test_a_ppo_model_without_its_normalizer_statistics_is_refused(tmp_path, capsys):
+    run = tmp_path / "run"
+    argv = ["train", "--algo", "ppo", "--timesteps", "64", "--set", "n_steps=32", "--set", "batch_size=32", *TINY,
+            "--out", str(run)]
+    assert _run(argv, capsys)[0] == 0
+    with zipfile.ZipFile(run / "model.zip") as archive:
+        files = {n: archive.read(n) for n in archive.namelist()}
+    assert "vecnormalize.pkl" in files  # the zoo preset normalizes observations
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for name, data in files.items():
+            if name != "vecnormalize.pkl":
+                archive.writestr(name, data)
+    (tmp_path / "bare.zip").write_bytes(buffer.getvalue())
+    code, err = _run(["evaluate", str(tmp_path / "bare.zip"), "--episodes", "1", "--out", str(tmp_path / "e.json")],
+                     capsys)
+    assert (code, len(err)) == (2, 1) and "no VecNormalize statistics" in err[0], err
+    assert not (tmp_path / "e.json").exists()
+
+
+def test_comparing_by_a_root_that_is_not_there_names_it(tmp_path, capsys):
+    rrd = str(tmp_path / "a.rrd")
+    code, err = _run(["collect", "--episodes", "1", "--max-episode-steps", "5", "--quiet", "--rerun", rrd,
+                      "--out", str(tmp_path / "a.npz")], capsys)
+    assert code == 0, err
+    code, err = _run(["inspect", rrd, "--compare", rrd, "--root", "nosuch"], capsys)
+    assert (code, len(err)) == (2, 1) and "no root 'nosuch'; its roots: collect" in err[0], err
+
+
+# ------------------------------------------------------------------------------------ processes
+def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[2]),
+                                                        os.environ.get("PYTHONPATH", "")])}
+    return subprocess.Popen([sys.executable, "-m", "dr_bench.cli", *argv], cwd=cwd, env=env, text=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def _holder(lock: Path, process: subprocess.Popen, seconds: float = 90.0) -> int:
+    """The PID in ``lock`` once it is there (the command started writing)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        text = lock.read_text().strip() if lock.is_file() else ""
+        if text:
+            return int(text)
+        assert process.poll() is None, process.stderr.read()
+        time.sleep(0.2)
+    raise AssertionError(f"no lock {lock} after {seconds} s")
+
+
+def _wait_for(path: Path, process: subprocess.Popen, seconds: float = 90.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not path.is_file():
+        assert process.poll() is None, process.stderr.read()
+        assert time.monotonic() < deadline, f"no {path} after {seconds} s"
+        time.sleep(0.2)
+
+
+def _gone(pid: int, seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def test_a_second_command_on_a_locked_run_folder_is_refused_and_a_dead_holders_lock_taken_over(tmp_path, capsys):
+    argv = ["train", "--algo", T, *LONG, "--out", str(tmp_path / "run")]
+    first = _start(argv, tmp_path)
+    try:
+        holder = _holder(tmp_path / "run" / LOCK_FILE, first)
+        assert holder == first.pid
+        code, err = _run(argv, capsys)
+        assert (code, len(err)) == (2, 1) and f"in use by process {first.pid}" in err[0], err
+        _wait_for(tmp_path / "run" / "checkpoint.zip", first)
+        first.kill()  # SIGKILL: no cleanup, the lock file stays
+        first.wait(timeout=10)
+    finally:
+        if first.poll() is None:
+            first.kill()
+    assert (tmp_path / "run" / LOCK_FILE).is_file() and (tmp_path / "run" / "checkpoint.zip").is_file()
+    code, err = _run(["train", "--algo", T, "--episodes", "2", *TINY, "--out", str(tmp_path / "run")], capsys)
+    assert code == 2 and len(err) == 2, err
+    assert f"took over the lock of {tmp_path / 'run'} left by process {first.pid}" in err[0]
+    assert "holds a different run" in err[1]
+    assert not (tmp_path / "run" / LOCK_FILE).exists()
+
+
+@pytest.mark.parametrize("signum, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGKILL, -9)])
+def test_benchmark_workers_stop_with_their_driver_and_the_run_stays_resumable(tmp_path, signum, status):
+    argv = ["benchmark", "--configs", "lower", "--backends", "mujoco", "--algos", T, "--seeds", "0", *LONG,
+            "--workers", "1", "--out", "bench"]
+    driver = _start(argv, tmp_path)
+    run = tmp_path / "bench" / "runs" / "lower_mujoco_reinforce_s0"
+    try:
+        worker = _holder(run / LOCK_FILE, driver)
+        assert worker != driver.pid
+        _wait_for(run / "checkpoint.zip", driver)
+        driver.send_signal(signum)
+        assert driver.wait(timeout=20) == status
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+    assert _gone(worker, 10.0), f"worker {worker} outlived its driver"
+    err = driver.stderr.read().strip().splitlines()
+    if signum != signal.SIGKILL:
+        assert err == [f"dr-bench: {'terminated' if signum == signal.SIGTERM else 'interrupted'}"]
+        assert not (run / LOCK_FILE).exists()
+    assert {"spec.json", "checkpoint.zip", "progress.json"} <= {p.name for p in run.iterdir()}  # resumes from there
