@@ -240,13 +240,34 @@ def test_a_second_command_on_a_locked_run_folder_is_refused_and_a_dead_holders_l
     assert not (tmp_path / "run" / LOCK_FILE).exists()
 
 
-@pytest.mark.parametrize("signum, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGKILL, -9)])
-def test_benchmark_workers_stop_with_their_driver_and_the_run_stays_resumable(tmp_path, signum, status):
-    argv = ["benchmark", "--configs", "lower", "--backends", "mujoco", "--algos", T, "--seeds", "0", *LONG,
-            "--workers", "1", "--out", "bench"]
-    driver = _start(argv, tmp_path)
-    run = tmp_path / "bench" / "runs" / "lower_mujoco_reinforce_s0"
+DRIVERS = {
+    "benchmark": ["benchmark", "--configs", "lower", "--backends", "mujoco", "--algos", T, "--seeds", "0", *LONG,
+                  "--workers", "1", "--out", "out"],
+    "tune": ["tune", "--algos", T, "--param", "learning_rate=0.001", "--seeds", "0", *LONG, "--workers", "1",
+             "--out", "out"],
+}
+
+
+def _run_folder(root: Path, driver: subprocess.Popen, seconds: float = 90.0) -> Path:
+    """The folder of the run a worker trains (the one its lock is in) once it has started."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        locks = list((root / "runs").rglob(LOCK_FILE)) if (root / "runs").is_dir() else []
+        if locks:
+            return locks[0].parent
+        assert driver.poll() is None, driver.stderr.read()
+        time.sleep(0.2)
+    raise AssertionError(f"no run started under {root} after {seconds} s")
+
+
+@pytest.mark.parametrize("command, signum, status", [
+    ("benchmark", signal.SIGTERM, 143), ("benchmark", signal.SIGINT, 130), ("benchmark", signal.SIGKILL, -9),
+    ("tune", signal.SIGTERM, 143),
+])
+def test_workers_stop_with_their_driver_and_the_run_stays_resumable(tmp_path, command, signum, status):
+    driver = _start(DRIVERS[command], tmp_path)
     try:
+        run = _run_folder(tmp_path / "out", driver)
         worker = _holder(run / LOCK_FILE, driver)
         assert worker != driver.pid
         _wait_for(run / "checkpoint.zip", driver)
@@ -259,5 +280,5 @@ def test_benchmark_workers_stop_with_their_driver_and_the_run_stays_resumable(tm
     err = driver.stderr.read().strip().splitlines()
     if signum != signal.SIGKILL:
         assert err == [f"dr-bench: {'terminated' if signum == signal.SIGTERM else 'interrupted'}"]
-        assert not (run / LOCK_FILE).exists()
+        assert not (run / LOCK_FILE).exists() and not (tmp_path / "out" / LOCK_FILE).exists()
     assert {"spec.json", "checkpoint.zip", "progress.json"} <= {p.name for p in run.iterdir()}  # resumes from there
