@@ -22,6 +22,7 @@ import csv
 import io
 import json
 import os
+import re
 import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
@@ -201,7 +202,8 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
 
     The folder is locked while the run writes it (a second command on it is refused, naming this
     process). A run started here that fails with an error leaves the folder as it found it, so a
-    corrected command can use it; an interrupted run keeps its checkpoint and resumes."""
+    corrected command can use it; an interrupted run (or one stopped by an OSError) keeps its
+    checkpoint and resumes."""
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
         raise ValueError(f"threads must be a positive integer, got {threads!r}")
     out = check_output_folder(out, "run folder")
@@ -213,8 +215,10 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
         try:
             done = _completed_run(spec, out, rerun)
             return done if done is not None else _train(spec, out, progress, rerun, threads)
-        except Exception:
-            if out / "spec.json" not in before:  # a fresh run that failed: nothing of it stays
+        except Exception as exc:
+            # A fresh run that failed stays only when the cause lies outside it (disk full, a file system
+            # gone): then resuming is what the user wants. Bad settings or a diverging run fail again.
+            if out / "spec.json" not in before and not isinstance(exc, OSError):
                 _remove_new_files(out, before)
             raise
 
@@ -253,7 +257,7 @@ def _learn(agent: Agent, spec: RunSpec, run: _Run) -> None:
         agent.learn(spec.budget(), run.callback(agent))
     except (ValueError, RuntimeError) as exc:
         text = " ".join(str(exc).split())
-        if "nan" in text.lower() or "invalid values" in text or "inf" in text.lower():
+        if re.search(r"\bnan\b|\binf\b|invalid values", text, re.IGNORECASE):
             raise ValueError(f"training diverged after {agent.timesteps} steps: the policy's numbers became NaN or "
                              f"infinite ({text[:60]}...); lower the learning rate or check the domain") from None
         raise
@@ -294,7 +298,8 @@ def _resume_or_start(run: _Run, threads: int) -> tuple[Agent, int | None]:
         try:
             run.rows, run.wall_offset = list(saved["rows"]), float(saved["wall_seconds"])
         except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"{out / 'progress.json'} is corrupt (no {exc}); {RESTART_HINT}") from None
+            raise ValueError(f"{out / 'progress.json'} is corrupt (a missing or bad entry: {exc}); {RESTART_HINT}") \
+                from None
         agent = load_agent(out / "checkpoint.zip", env=run.env, threads=threads)
         return agent, agent.episodes
     agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed, threads=threads)
