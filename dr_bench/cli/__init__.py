@@ -51,12 +51,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class Terminated(BaseException):
-    """SIGTERM, raised where the command is, so that its ``finally`` blocks stop its workers."""
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is, so that its ``finally`` blocks stop its workers. A kind of
+    KeyboardInterrupt, which extensions that check signals (Ray's wait) pass on; ``received`` tells it
+    apart where they pass on a plain KeyboardInterrupt in its place."""
+
+    received = False
 
 
 def _on_sigterm(signum: int, frame: object) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process at once
+    Terminated.received = True
     raise Terminated
 
 
@@ -72,6 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     main_thread = threading.current_thread() is threading.main_thread()  # signal handlers live there only
+    Terminated.received = False
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
         args.func(args)
@@ -79,11 +85,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"dr-bench: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        if Terminated.received:
+            print("dr-bench: terminated", file=sys.stderr)
+            return 143
         print("dr-bench: interrupted", file=sys.stderr)
         return 130
-    except Terminated:
-        print("dr-bench: terminated", file=sys.stderr)
-        return 143
     except BrokenPipeError:  # the reader went away (dr-bench ... | head): nothing more to say
         sys.stderr.close()
         return 0

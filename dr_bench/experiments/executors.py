@@ -37,7 +37,8 @@ from backends.parallel import die_with_parent
 
 EXECUTORS = ("local", "ray")
 _PROBE_SECONDS = 5.0  # to open a connection to a Ray cluster's address
-_STOP_SECONDS = 5.0  # a stopped worker's time to unwind before it is killed
+_STOP_SECONDS = 5.0
+_RAY_WAIT_SECONDS = 0.5  # a stopped worker's time to unwind before it is killed
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
@@ -302,11 +303,15 @@ class RayExecutor(Executor):
         self.workers, self.address = workers, address
         self._started = False
         if not ray.is_initialized():
+            handler = signal.getsignal(signal.SIGTERM)
             if address is None:
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
             else:
                 _join_cluster(ray, address)
             self._started = True
+            if handler is not None and threading.current_thread() is threading.main_thread():
+                # ray.init installs its own SIGTERM handler, which ends the driver before close() cancels its tasks
+                signal.signal(signal.SIGTERM, handler)
         self._remote = ray.remote(num_cpus=1, max_calls=1, max_retries=0)(run_task)
         self._refs: dict[Any, Any] = {}  # object ref -> key
 
@@ -317,7 +322,8 @@ class RayExecutor(Executor):
         import ray
 
         while self._refs:
-            done, _ = ray.wait(list(self._refs), num_returns=1)
+            # with a timeout: a blocked ray.wait would hold SIGTERM and Ctrl-C off until a task ends
+            done, _ = ray.wait(list(self._refs), num_returns=1, timeout=_RAY_WAIT_SECONDS)
             for ref in done:
                 key = self._refs.pop(ref)
                 try:
