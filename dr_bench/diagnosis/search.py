@@ -24,24 +24,29 @@ from dr_bench.domain.effects import EFFECT_GROUPS, EFFECTS
 from dr_bench.domain.parameters import DomainParameters
 
 OBSERVATION_NOISE = ("observation_noise",)
-#: Effects that scale with the robot's inertia. Multiplying all of them by one factor k gives the dynamics
-#: of an actuator gain of 1/k: gravity's acceleration does not depend on mass, Coulomb friction scales
-#: with the normal force and MuJoCo's contacts are mass-normalized (solref), so no data tell the two apart.
-INERTIAL_SCALE = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "armature")
-SCALE_TOLERANCE = 0.03  # relative spread of the factors that still counts as one factor
+#: Effects whose common scaling leaves the dynamics unchanged: every link mass, the joint damping, the
+#: armature and the motors' gain, all times one factor k, give the same accelerations (gravity's does not
+#: depend on mass, Coulomb friction scales with the normal force and MuJoCo's contacts are mass-normalized,
+#: solref). So a set that scales all of them but one, X, by k is X scaled by 1/k, and no data tell the two
+#: apart.
+SCALE_INVARIANT = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "armature", "actuator_gain")
+SCALE_TOLERANCE = 0.15  # spread of the log factors that counts as one (weakly seen ones scatter under noise)
 
 
-def gain_equivalent(values: dict[str, float], base: DomainParameters) -> float | None:
-    """The actuator gain 1/k that a set of fitted ``values`` amounts to when it scales every effect of
-    :data:`INERTIAL_SCALE` (those not zero in ``base``) by one factor k; None when it does not."""
-    names = [n for n in INERTIAL_SCALE if EFFECTS[n].value_in(base) > 0]
-    if not all(n in values for n in names):
+def scale_equivalent(values: dict[str, float], base: DomainParameters) -> tuple[str, float] | None:
+    """The one effect X a set of fitted ``values`` amounts to, and X's value, when the set scales every other
+    effect of :data:`SCALE_INVARIANT` (those not zero in ``base``) by one factor k: X at its value in ``base``
+    over k. None when it does not."""
+    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
+    missing = [n for n in names if n not in values]
+    if len(missing) != 1:
         return None
-    logs = np.log([values[n] / EFFECTS[n].value_in(base) for n in names])
+    logs = np.log([values[n] / EFFECTS[n].value_in(base) for n in names if n in values])
     k = float(np.mean(logs))
     if abs(k) < 0.01 or np.max(np.abs(logs - k)) > SCALE_TOLERANCE:
         return None
-    return float(np.exp(-k))
+    (other,) = missing
+    return other, float(EFFECTS[other].value_in(base) * np.exp(-k))
 
 
 def effect_key(names: tuple[str, ...] | list[str]) -> tuple[str, ...]:
@@ -81,7 +86,7 @@ class Outcome:
     selection: list[SelectionStep]
     obs_noise: float  # the observation_noise effect's std (absolute)
     obs_noise_how: str  # how it was estimated
-    gain_equivalent: float | None = None  # the actuator gain the best candidate amounts to (gain excluded)
+    equivalent: tuple[str, float] | None = None  # the excluded effect (and value) the best candidate amounts to
 
     @property
     def nominal(self) -> Scored:
@@ -331,12 +336,12 @@ class Search:
         else:
             chosen = next((m for m in candidates if judge.passes(m, scored[()])[0]), None)
             status = "explained" if chosen is not None else status
-        equivalent = None
-        if chosen is not None and "actuator_gain" not in self.ctx.names:
-            # a uniform scaling of the inertia stands in for the excluded gain: not a cause the data can name
-            equivalent = gain_equivalent(chosen.fit.values, self.ctx.domain)
-            if equivalent is not None:
-                status, chosen = "unexplained", None
+        equivalent = scale_equivalent(chosen.fit.values, self.ctx.domain) if chosen is not None else None
+        if equivalent is not None and equivalent[0] not in self.ctx.names:
+            # a common scaling stands in for an excluded effect: not a cause the data can name
+            status, chosen = "unexplained", None
+        else:
+            equivalent = None
         stand_in = None if (status != "unexplained" or not candidates) else candidates[0]
         return Outcome(scored, candidates, status, chosen, stand_in, judge, fit_subsample, self.sets_fitted,
                        selection, self.obs_noise, self.obs_noise_how, equivalent)

@@ -82,9 +82,11 @@ def _candidate(outcome: Outcome, m: Scored) -> Candidate:
     )
 
 
-def _gain_equivalence(gain: float) -> str:
-    return (f"it scales the link masses, damping and armature by one factor, which is the same dynamics as an "
-            f"actuator gain of {gain:.4g} (excluded from the library): the data cannot tell the two apart")
+def _equivalence(name: str, value: float) -> str:
+    effect = EFFECTS[name]
+    return (f"it scales the link masses, joint damping, armature and motor gain, all but {name}, by one factor, "
+            f"which is the same dynamics as {name} alone at {effect.key}={value:.4g} (excluded from the library): "
+            "the data cannot tell the two apart")
 
 
 def _verdict(outcome: Outcome) -> Verdict:
@@ -98,9 +100,8 @@ def _verdict(outcome: Outcome) -> Verdict:
             "the gap is smaller than the noise floor's uncertainty: "
             f"{' + '.join(stand_in.effects) if stand_in else 'a candidate'} improves the held-out predictions "
             "significantly, but the data cannot tell a cause from a stand-in (more data or less noise would)")
-    elif status == "unexplained" and outcome.gain_equivalent is not None:
-        verdict.reason = (f"{' + '.join(stand_in.effects)} accounts for the gap, but "
-                          + _gain_equivalence(outcome.gain_equivalent))
+    elif status == "unexplained" and outcome.equivalent is not None:
+        verdict.reason = f"{' + '.join(stand_in.effects)} accounts for the gap, but " + _equivalence(*outcome.equivalent)
     elif status == "unexplained":
         verdict.reason = ("no candidate accounts for the gap down to the noise floor"
                           + (f"; best stand-in: {' + '.join(stand_in.effects)}" if stand_in else ""))
@@ -127,8 +128,8 @@ def _stand_in(outcome: Outcome) -> StandIn | None:
         return None
     reasons = (outcome.judge.passes(m, outcome.nominal)[1] if outcome.judge.regime == "floor" else
                ["the gap is within the noise floor's uncertainty: cause and stand-in look alike"])
-    if outcome.gain_equivalent is not None:
-        reasons.append(_gain_equivalence(outcome.gain_equivalent))
+    if outcome.equivalent is not None:
+        reasons.append(_equivalence(*outcome.equivalent))
     return StandIn(list(m.effects), params(m.fit), float(m.stats.explained), reasons)
 
 

@@ -159,22 +159,27 @@ def test_a_uniformly_heavier_robot_is_not_named_for_a_withheld_gain():
     real = data("mujoco", ["actuator_gain=0.75"], episodes=40)
     report = diagnose(real, "mujoco", "target", exclude=["actuator_gain", "observation_noise"], config=FAST)
     validate_report(report)
-    assert report["verdict"]["status"] == "unexplained" and "actuator gain of 0.75" in report["verdict"]["reason"]
+    assert report["verdict"]["status"] == "unexplained" and "actuator_gain alone at gain=0.75" in report["verdict"]["reason"]
     stand_in = report["stand_in"]
     assert {"torso_mass", "joint_damping", "armature"} <= set(stand_in["effects"]) and stand_in["explained"] > 0.999
 
 
-def test_gain_equivalent_of_a_uniform_scaling():
-    from dr_bench.diagnosis.search import gain_equivalent
+def test_scale_equivalent_of_a_common_scaling():
+    from dr_bench.diagnosis.search import scale_equivalent
     from dr_bench.domain.parameters import TARGET
 
     scaled = {n: 1.25 * getattr(TARGET, n) for n in ("torso_mass", "thigh_mass", "leg_mass", "foot_mass")}
     scaled |= {"joint_damping": 1.25 * TARGET.joint_damping, "armature": 1.25 * TARGET.joint_armature}
-    assert gain_equivalent(scaled, TARGET) == pytest.approx(0.8)
-    assert gain_equivalent({**scaled, "ground_friction": 2.0}, TARGET) == pytest.approx(0.8)
-    assert gain_equivalent({**scaled, "armature": TARGET.joint_armature}, TARGET) is None  # not one factor
+    name, value = scale_equivalent(scaled, TARGET)
+    assert name == "actuator_gain" and value == pytest.approx(0.8)
+    assert scale_equivalent({**scaled, "ground_friction": 2.0}, TARGET)[0] == "actuator_gain"
+    # all but the armature scaled, the gain too: the armature over k
+    no_armature = {**{k: v for k, v in scaled.items() if k != "armature"}, "actuator_gain": 1.25}
+    name, value = scale_equivalent(no_armature, TARGET)
+    assert name == "armature" and value == pytest.approx(TARGET.joint_armature / 1.25)
+    assert scale_equivalent({**scaled, "armature": TARGET.joint_armature}, TARGET) is None  # not one factor
     masses_only = {k: v for k, v in scaled.items() if k.endswith("_mass")}
-    assert gain_equivalent(masses_only, TARGET) is None  # rotors and damping unscaled: not the same dynamics
+    assert scale_equivalent(masses_only, TARGET) is None  # two of the scale-invariant effects unscaled
 
 
 def test_every_link_heavier_is_the_link_masses_group(backend):
