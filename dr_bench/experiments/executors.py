@@ -354,13 +354,15 @@ RAY_AUTH_HINT = ("if the cluster uses token authentication (ray start --head tur
                  "and copy the head node's ~/.ray/auth_token to this machine (or set RAY_AUTH_TOKEN_PATH)")
 
 
-def _probe(address: str) -> None:
-    """Refuse at once an address where nothing listens: ray.init would retry it for minutes."""
+def _probe(address: str) -> bool:
+    """Refuse at once an address where nothing listens: ray.init would retry it for minutes. True when
+    something answered there (False: a form Ray resolves itself, such as "auto")."""
     host, sep, port = address.removeprefix("ray://").rpartition(":")
     if not sep or not port.isdigit():
-        return  # "auto" and other forms: Ray resolves them
+        return False  # "auto" and other forms: Ray resolves them
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=_PROBE_SECONDS).close()
+        return True
     except OSError as exc:
         raise ValueError(f"cannot join the Ray cluster at {address}: nothing answers there ({exc.strerror or exc}); "
                          "check the address (the head node's ray start prints it) and that the cluster "
@@ -369,13 +371,16 @@ def _probe(address: str) -> None:
 
 def _join_cluster(ray: Any, address: str) -> None:
     """``ray.init(address)``, with a cluster that cannot be reached or refuses this client as one line."""
-    _probe(address)
+    answered = _probe(address)
     try:
         ray.init(address=address, log_to_driver=False, configure_logging=False)
     except Exception as exc:  # noqa: BLE001 - ConnectionError, AuthenticationError, RuntimeError, ...
         ray.shutdown()
         auth = isinstance(exc, getattr(ray.exceptions, "AuthenticationError", ())) or "auth" in str(exc).lower()
-        reason = "it refused this client's authentication" if auth else "it cannot be reached"
+        # Ray 2.60 reports a refused token as a ConnectionError after its retries (its log says InvalidAuthToken)
+        reason = ("it refused this client's authentication" if auth else
+                  "something answers there but the client could not join (a refused token looks like this)"
+                  if answered else "it cannot be reached")
         raise ValueError(f"cannot join the Ray cluster at {address}: {reason} ({type(exc).__name__}); check the "
                          f"address and that the cluster runs (ray status on its head node); {RAY_AUTH_HINT}") from None
 

@@ -39,7 +39,7 @@ def test_an_address_where_nothing_listens_is_refused_at_once_without_asking_ray(
 
 @pytest.mark.parametrize("error, reason", [
     (AuthenticationError("Unauthenticated: token mismatch"), "refused this client's authentication"),
-    (ConnectionError("Could not find any running Ray instance"), "it cannot be reached"),
+    (ConnectionError("Could not find any running Ray instance"), "something answers there but the client could not join"),
 ])
 def test_a_cluster_that_answers_but_refuses_is_one_line_with_the_token_settings(error, reason):
     with socket.socket() as server:
