@@ -14,11 +14,15 @@ numbered 0..E-1; a run that is already complete is evaluated again from ``model.
 
 Every evaluation point is followed by a checkpoint, so a killed run restarted with the same spec
 resumes from its last point: no curve point is lost or repeated and it ends at the same budget.
+progress.json is the commit point of a checkpoint: it names the SHA-256 of the checkpoint it belongs to,
+and the checkpoint before it is kept as checkpoint.previous.zip until that write is done, so a run killed
+between the two writes resumes from the pair that matches.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import os
@@ -46,6 +50,7 @@ from dr_bench.rollout.evaluation import Evaluator, Policy
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
 RESTART_HINT = "remove the run folder (or that file and checkpoint.zip) to start the run over"
+CHECKPOINT, PREVIOUS_CHECKPOINT, PROGRESS = "checkpoint.zip", "checkpoint.previous.zip", "progress.json"
 
 
 @dataclass(frozen=True)
@@ -131,9 +136,9 @@ class _Run:
                                 backend_options=spec.backend_options)
             if spec.randomizer is not None:
                 self.env = self.randomized = RandomizedDomain(self.env, spec.randomizer, seed=spec.seed)
-        saved = out / "progress.json"
-        if self.randomized is not None and (out / "checkpoint.zip").exists() and saved.exists():
-            state = read_run_file(saved).get("randomizer_state")  # resuming: draw on where it stopped
+        self.saved = _committed_progress(out)
+        if self.randomized is not None and self.saved is not None:
+            state = self.saved.get("randomizer_state")  # resuming: draw on where it stopped
             if state is not None:
                 self.randomized.restore(state)
         self.evaluator = Evaluator(spec.backend, spec.eval_domain, spec.backend_options,
@@ -156,11 +161,15 @@ class _Run:
         self.rows.append(row)
         self.bar.set_postfix(eval=f"{row['eval_mean']:.0f}")
         atomic_write_text(self.out / "curve.csv", _curve_csv(self.rows))
-        agent.save(self.out / "checkpoint.zip")
-        saved = {"rows": self.rows, "wall_seconds": self.wall()}
+        # Keep the committed checkpoint until progress.json names the new one (see the module docstring).
+        if (self.out / CHECKPOINT).exists():
+            os.replace(self.out / CHECKPOINT, self.out / PREVIOUS_CHECKPOINT)
+        agent.save(self.out / CHECKPOINT)
+        saved = {"rows": self.rows, "wall_seconds": self.wall(), "checkpoint_sha256": _sha256(self.out / CHECKPOINT)}
         if self.randomized is not None:
             saved["randomizer_state"] = self.randomized.state()
-        atomic_write_json(self.out / "progress.json", saved)
+        atomic_write_json(self.out / PROGRESS, saved)
+        (self.out / PREVIOUS_CHECKPOINT).unlink(missing_ok=True)
 
     def callback(self, agent: Agent):
         budget = self.spec.budget()
@@ -289,18 +298,45 @@ def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None) -> dict[s
     return metrics
 
 
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _committed_progress(out: Path) -> dict[str, Any] | None:
+    """progress.json, with checkpoint.zip made the checkpoint it names; None for a run that starts over.
+
+    A kill between a checkpoint's two writes leaves progress.json naming checkpoint.previous.zip; that one is
+    put back. progress.json from before checkpoints were named (no ``checkpoint_sha256``) goes with
+    checkpoint.zip as it is.
+    """
+    progress, current, previous = out / PROGRESS, out / CHECKPOINT, out / PREVIOUS_CHECKPOINT
+    if not progress.exists():
+        current.unlink(missing_ok=True)  # a checkpoint never committed
+        previous.unlink(missing_ok=True)
+        return None
+    saved = read_run_file(progress)
+    wanted = saved.get("checkpoint_sha256") if isinstance(saved, dict) else None
+    if wanted is not None and not (current.exists() and _sha256(current) == wanted):
+        if not (previous.exists() and _sha256(previous) == wanted):
+            raise ValueError(f"{progress} names a checkpoint that is not in {out}; {RESTART_HINT}")
+        os.replace(previous, current)
+    previous.unlink(missing_ok=True)
+    if not current.exists():
+        raise ValueError(f"{progress} has no {CHECKPOINT} beside it; {RESTART_HINT}")
+    return saved
+
+
 def _resume_or_start(run: _Run, threads: int) -> tuple[Agent, int | None]:
     """The agent of the last checkpoint (and the training episode it resumes from), or a fresh one
     whose untrained policy is the curve's first point (and None)."""
-    spec, out = run.spec, run.out
-    if (out / "checkpoint.zip").exists() and (out / "progress.json").exists():
-        saved = read_run_file(out / "progress.json")
+    spec, out, saved = run.spec, run.out, run.saved
+    if saved is not None:
         try:
             run.rows, run.wall_offset = list(saved["rows"]), float(saved["wall_seconds"])
         except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"{out / 'progress.json'} is corrupt (a missing or bad entry: {exc}); {RESTART_HINT}") \
+            raise ValueError(f"{out / PROGRESS} is corrupt (a missing or bad entry: {exc}); {RESTART_HINT}") \
                 from None
-        agent = load_agent(out / "checkpoint.zip", env=run.env, threads=threads)
+        agent = load_agent(out / CHECKPOINT, env=run.env, threads=threads)
         return agent, agent.episodes
     agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed, threads=threads)
     run.evaluate_point(agent)

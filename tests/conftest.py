@@ -5,6 +5,8 @@ marked ``slow`` (``python -m pytest -m "not slow"`` runs the unit tests only; CI
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import pytest
 
@@ -58,6 +60,29 @@ def train_killed_after(monkeypatch: pytest.MonkeyPatch, spec, out, points: int) 
             training.train(spec, out, progress=False)
     finally:
         monkeypatch.setattr(training._Run, "evaluate_point", original)
+
+
+def train_killed_between_writes(monkeypatch: pytest.MonkeyPatch, spec, out, points: int) -> None:
+    """Run ``train(spec, out)`` as if killed after the ``points``-th checkpoint.zip was written but before the
+    progress.json that commits it."""
+    from dr_bench import training
+
+    original = training.atomic_write_json
+    calls = {"n": 0}
+
+    def dies_before_progress(path, data):
+        if Path(path).name == training.PROGRESS:
+            calls["n"] += 1
+            if calls["n"] == points:
+                raise RunKilled
+        return original(path, data)
+
+    monkeypatch.setattr(training, "atomic_write_json", dies_before_progress)
+    try:
+        with pytest.raises(RunKilled):
+            training.train(spec, out, progress=False)
+    finally:
+        monkeypatch.setattr(training, "atomic_write_json", original)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

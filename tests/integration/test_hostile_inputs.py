@@ -226,13 +226,13 @@ def test_a_second_command_on_a_locked_run_folder_is_refused_and_a_dead_holders_l
         assert holder == first.pid
         code, err = _run(argv, capsys)
         assert (code, len(err)) == (2, 1) and f"in use by process {first.pid}" in err[0], err
-        _wait_for(tmp_path / "run" / "checkpoint.zip", first)
+        _wait_for(tmp_path / "run" / "progress.json", first)  # the first checkpoint is committed
         first.kill()  # SIGKILL: no cleanup, the lock file stays
         first.wait(timeout=10)
     finally:
         if first.poll() is None:
             first.kill()
-    assert (tmp_path / "run" / LOCK_FILE).is_file() and (tmp_path / "run" / "checkpoint.zip").is_file()
+    assert (tmp_path / "run" / LOCK_FILE).is_file() and (tmp_path / "run" / "progress.json").is_file()
     code, err = _run(["train", "--algo", T, "--episodes", "2", *TINY, "--out", str(tmp_path / "run")], capsys)
     assert code == 2 and len(err) == 2, err
     assert f"took over the lock of {tmp_path / 'run'} left by process {first.pid}" in err[0]
@@ -270,7 +270,7 @@ def test_workers_stop_with_their_driver_and_the_run_stays_resumable(tmp_path, co
         run = _run_folder(tmp_path / "out", driver)
         worker = _holder(run / LOCK_FILE, driver)
         assert worker != driver.pid
-        _wait_for(run / "checkpoint.zip", driver)
+        _wait_for(run / "progress.json", driver)  # written after checkpoint.zip: the first checkpoint is committed
         driver.send_signal(signum)
         assert driver.wait(timeout=20) == status
     finally:
@@ -281,4 +281,6 @@ def test_workers_stop_with_their_driver_and_the_run_stays_resumable(tmp_path, co
     if signum != signal.SIGKILL:
         assert err == [f"dr-bench: {'terminated' if signum == signal.SIGTERM else 'interrupted'}"]
         assert not (run / LOCK_FILE).exists() and not (tmp_path / "out" / LOCK_FILE).exists()
-    assert {"spec.json", "checkpoint.zip", "progress.json"} <= {p.name for p in run.iterdir()}  # resumes from there
+    names = {p.name for p in run.iterdir()}
+    # Resumes from there: a committed checkpoint (the kill may land between a checkpoint and its progress.json).
+    assert {"spec.json", "progress.json"} <= names and names & {"checkpoint.zip", "checkpoint.previous.zip"}

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import train_killed_after
+from conftest import train_killed_after, train_killed_between_writes
 
 from dr_bench import training
 from dr_bench.domain.parameters import SOURCE, TARGET
@@ -133,6 +133,21 @@ def test_resume_draws_exactly_what_the_whole_run_draws(tmp_path, monkeypatch):
     whole = read_curve(tmp_path / "whole" / "curve.csv")
     again = read_curve(tmp_path / "killed" / "curve.csv")
     assert [(r["timesteps"], r["eval_mean"]) for r in again] == [(r["timesteps"], r["eval_mean"]) for r in whole]
+
+
+def test_a_kill_between_a_checkpoint_and_its_progress_resumes_from_the_pair_before(tmp_path, monkeypatch):
+    spec = RunSpec(algo="reinforce", backend="mujoco", episodes=6, eval_every=2, eval_episodes=2, seed=2,
+                   randomizer=udr(0.5).describe())
+    train(spec, tmp_path / "whole", progress=False)
+    train_killed_between_writes(monkeypatch, spec, tmp_path / "killed", points=3)
+    names = {p.name for p in (tmp_path / "killed").iterdir()}
+    assert {"checkpoint.zip", "checkpoint.previous.zip", "progress.json"} <= names  # point 3 written, not committed
+    resumed = train(spec, tmp_path / "killed", progress=False)
+    assert resumed["resumed_from_episode"] == 2  # from point 2, the last committed pair
+    whole = read_curve(tmp_path / "whole" / "curve.csv")
+    again = read_curve(tmp_path / "killed" / "curve.csv")
+    assert [(r["timesteps"], r["eval_mean"]) for r in again] == [(r["timesteps"], r["eval_mean"]) for r in whole]
+    assert not (tmp_path / "killed" / "checkpoint.previous.zip").exists()
 
 
 def test_wrapper_rewinds_a_reset_that_was_never_stepped():
