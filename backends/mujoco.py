@@ -276,6 +276,9 @@ class MujocoBatch(RobotBatch):
         self._geom_friction = self._batch.expand("geom_friction")
         self._actuator_gear = self._batch.expand("actuator_gear")
         self._batch.set_const()
+        reset = mujoco.MjData(lone.model)  # freshly made: as after mj_resetData
+        self._reset_row = np.empty(self._batch.state.shape[1])
+        mujoco.mj_getState(lone.model, reset, self._reset_row, mujoco.mjtState.mjSTATE_INTEGRATION)
 
     @property
     def n(self) -> int:
@@ -319,11 +322,13 @@ class MujocoBatch(RobotBatch):
         qpos, qvel = _state_rows(rows, qpos, qvel)
         if not rows.size:
             return
-        # MujocoBackend.set_state: mj_resetData (clears the warm start), place, mj_forward.
-        self._batch.reset(rows, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        # MujocoBackend.set_state is mj_resetData (clears the warm start), place, mj_forward. Here the same
+        # state rows are written directly: a reset row is the model's default mjSTATE_INTEGRATION state, and
+        # mj_forward changes no state, only derived fields, which no one reads from this batch. Batch.reset
+        # and Batch.forward would wake the thread pool for a row or two, at several physics steps' cost.
+        self._batch.state[rows] = self._reset_row
         self._qpos[rows] = qpos
         self._qvel[rows] = qvel
-        self._batch.forward(rows)
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
         return self._qpos.copy(), self._qvel.copy()
