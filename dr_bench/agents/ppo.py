@@ -24,9 +24,10 @@ import importlib.util
 import inspect
 import io
 import json
+import math
 import os
 import pickle
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -181,7 +182,41 @@ def process_zoo_hyperparams(hyperparams: Mapping[str, Any]) -> ZooSetup:
     unknown = sorted(set(hp) - valid)
     if unknown:
         raise ValueError(f"zoo key(s) {', '.join(unknown)} are not PPO arguments")
+    _check_ranges(hp, n_envs)
     return ZooSetup(hp, normalize_kwargs, n_envs, n_timesteps)
+
+
+#: PPO arguments and the values SB3 accepts (it asserts on some, trains silently on others: n_epochs=0)
+_RANGES: dict[str, tuple[str, Callable[[float], bool]]] = {
+    "n_steps": ("a positive integer", lambda v: v >= 1 and float(v).is_integer()),
+    "batch_size": ("an integer >= 2", lambda v: v >= 2 and float(v).is_integer()),  # SB3 issue #440
+    "n_epochs": ("a positive integer", lambda v: v >= 1 and float(v).is_integer()),
+    "learning_rate": ("positive", lambda v: v > 0),
+    "gamma": ("in (0, 1]", lambda v: 0 < v <= 1),
+    "gae_lambda": ("in [0, 1]", lambda v: 0 <= v <= 1),
+    "clip_range": ("positive", lambda v: v > 0),
+    "clip_range_vf": ("positive", lambda v: v > 0),
+    "ent_coef": ("non-negative", lambda v: v >= 0),
+    "vf_coef": ("non-negative", lambda v: v >= 0),
+    "max_grad_norm": ("positive", lambda v: v > 0),
+    "target_kl": ("positive", lambda v: v > 0),
+}
+
+
+def _check_ranges(hp: Mapping[str, Any], n_envs: int) -> None:
+    """Refuse values SB3 would assert on (a traceback) or silently train with; one line naming the key."""
+    for key, (wanted, accepts) in _RANGES.items():
+        value = hp.get(key)
+        if isinstance(value, ZooLinearSchedule):
+            value = value.initial_value
+        if value is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+            continue  # absent, or a type check's business (check_value_type)
+        if not (math.isfinite(value) and accepts(value)):
+            raise ValueError(f"ppo hyperparameter {key} must be {wanted}, got {value!r}")
+    if n_envs < 1:
+        raise ValueError(f"ppo hyperparameter n_envs must be a positive integer, got {n_envs!r}")
+    if "n_steps" in hp and hp["n_steps"] * n_envs < 2:
+        raise ValueError(f"ppo hyperparameters n_steps * n_envs must be at least 2, got {hp['n_steps']} * {n_envs}")
 
 
 class _StoppablePPO(PPO):
