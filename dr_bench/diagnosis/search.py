@@ -55,8 +55,9 @@ def effect_key(names: tuple[str, ...] | list[str]) -> tuple[str, ...]:
 
 
 @dataclass
-class SelectionStep:
-    """One step of forward selection: the best addition to the set, and whether it was kept."""
+class SearchStep:
+    """One step of the search's selection (forward or backward), as the search keeps it; the report's
+    :class:`~dr_bench.diagnosis.report.SelectionStep` is its published form (lists, z, params)."""
 
     effects: tuple[str, ...]  # the set after the step
     added: tuple[str, ...]  # what the step adds (forward) ...
@@ -83,7 +84,7 @@ class Outcome:
     judge: Judge
     fit_subsample: int  # fitting rows the single effects were fitted on
     sets_fitted: int  # effect sets of two or more fitted by forward selection
-    selection: list[SelectionStep]
+    selection: list[SearchStep]
     obs_noise: float  # the observation_noise effect's std (absolute)
     obs_noise_how: str  # how it was estimated
     equivalent: tuple[str, float] | None = None  # the excluded effect (and value) the best candidate amounts to
@@ -117,7 +118,7 @@ class Search:
         set_fitter = Fitter(ctx.replayer, ctx.data, ctx.domain, set_sub)
         physical = [n for n in ctx.names if n != "observation_noise"]
         scored = self._singles(fitter, physical)
-        selection: list[SelectionStep] = []
+        selection: list[SearchStep] = []
         if self.judge.detected and len(scored) > 1:
             selection = self._forward_selection(scored, physical, set_fitter)
         return self._verdict(scored, len(fit_sub), selection)
@@ -189,12 +190,12 @@ class Search:
 
     # ------------------------------------------------------------------------ forward selection
     def _forward_selection(self, scored: dict[tuple[str, ...], Scored], physical: list[str],
-                           set_fitter: Fitter) -> list[SelectionStep]:
+                           set_fitter: Fitter) -> list[SearchStep]:
         """Grow the set from the best single candidate, one significant addition at a time (see the
         module's docstring); every step is recorded, the last (not kept) one too. Sets that selection
         did not keep leave ``scored``."""
         current = rank([m for k, m in scored.items() if k])[0]
-        steps: list[SelectionStep] = []
+        steps: list[SearchStep] = []
         kept = {current.effects}
         while True:
             tried = self._additions(scored, current, physical, set_fitter)
@@ -223,7 +224,7 @@ class Search:
         return steps
 
     def _eliminate(self, scored: dict[tuple[str, ...], Scored], current: Scored, set_fitter: Fitter,
-                   steps: list[SelectionStep]) -> tuple[Scored, set[str]]:
+                   steps: list[SearchStep]) -> tuple[Scored, set[str]]:
         """Backward elimination: drop, one at a time, the effect whose removal (the rest refitted) costs
         the held-out fit least, while that cost is not significant (a group's member that did not move
         for the data, an early effect that later ones made redundant). Returns the set and what left it."""
@@ -244,7 +245,7 @@ class Search:
             name, model, gain, se, needed = min(costs, key=lambda c: c[2] - c[4])
             if gain > needed:
                 break
-            steps.append(SelectionStep(model.effects, (), dict(model.fit.values) if model.fit else {},
+            steps.append(SearchStep(model.effects, (), dict(model.fit.values) if model.fit else {},
                                        float(model.stats.explained), float(gain), float(se), float(needed), True,
                                        "removed: keeping it is not significant", [m.effects for _, m in without],
                                        (name,)))
@@ -305,7 +306,7 @@ class Search:
         return [m for m in tried if m.effects != current.effects]
 
     def _step(self, current: Scored, best: Scored, tried: list[Scored],
-              scored: dict[tuple[str, ...], Scored]) -> SelectionStep:
+              scored: dict[tuple[str, ...], Scored]) -> SearchStep:
         """Whether ``best`` is a significant improvement on ``current`` (see the module's docstring)."""
         cfg = self.cfg
         gain, se, needed = self._cost(current, best, scored)
@@ -317,12 +318,12 @@ class Search:
             accepted, reason = False, "not significant" if gain <= cfg.z * se else "too small a share of what the set leaves"
         else:
             accepted, reason = True, "significant"
-        return SelectionStep(best.effects, added, dict(best.fit.values), float(best.stats.explained), float(gain),
+        return SearchStep(best.effects, added, dict(best.fit.values), float(best.stats.explained), float(gain),
                              float(se), float(needed), accepted, reason, [m.effects for m in tried])
 
     # --------------------------------------------------------------------------------- verdict
     def _verdict(self, scored: dict[tuple[str, ...], Scored], fit_subsample: int,
-                 selection: list[SelectionStep]) -> Outcome:
+                 selection: list[SearchStep]) -> Outcome:
         judge = self.judge
         candidates = rank([m for k, m in scored.items() if k])
         status, chosen = "unexplained", None
