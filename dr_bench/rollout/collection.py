@@ -83,11 +83,15 @@ def collect(
     env = gym.make(HOPPER_ENV_ID, backend=backend, domain=params, backend_options=dict(backend_options or {}),
                    max_episode_steps=max_episode_steps)
     act, reset_policy = _policy(policy, env, np.random.default_rng(seed), deterministic)
+
+    def clipped(obs: np.ndarray) -> np.ndarray:
+        return np.clip(np.asarray(act(obs), dtype=np.float64), -1.0, 1.0)
+
     rows: dict[str, list[np.ndarray]] = {k: [] for k in ROW_KEYS}
     returns = []
     try:
         for episode in tqdm(range(episodes), disable=not progress, desc=f"collect {backend}", unit="ep"):
-            returns.append(_episode(env, act, reset_policy, seed, episode, rows, on_step))
+            returns.append(_episode(env, clipped, reset_policy, seed, episode, rows, _kit_state, on_step))
     finally:
         env.close()
     arrays = {k: np.stack(v) for k, v in rows.items()}
@@ -101,6 +105,10 @@ def collect(
 
 
 HOPPER_OBSERVATIONS, HOPPER_ACTIONS, HOPPER_DOFS = 11, 3, 6
+
+
+def _kit_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
+    return env.unwrapped.state()
 
 
 def _mujoco_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray] | None:
@@ -133,25 +141,14 @@ def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy
                              f"{act_shape}; Hopper's are ({HOPPER_OBSERVATIONS},) and ({HOPPER_ACTIONS},)")
         low, high = env.action_space.low, env.action_space.high
         actor = RandomPolicy(policy, np.random.default_rng(seed))
+
+        def act(obs: np.ndarray) -> np.ndarray:  # the policies act in [-1, 1]; mapped onto the env's bounds
+            return low + (np.clip(actor(obs), -1.0, 1.0) + 1.0) * (high - low) / 2.0
+
         rows: dict[str, list[np.ndarray]] = {k: [] for k in ROW_KEYS}
-        returns, has_state = [], _mujoco_state(env) is not None
-        for episode in tqdm(range(episodes), disable=not progress, desc=f"collect {env_id}", unit="ep"):
-            obs, _ = env.reset(seed=seed + episode)
-            actor.reset()
-            state, done, total = _mujoco_state(env), False, 0.0
-            while not done:
-                # the policies act in [-1, 1]; an env with other bounds gets them mapped onto its own
-                action = low + (np.clip(actor(obs), -1.0, 1.0) + 1.0) * (high - low) / 2.0
-                next_obs, reward, terminated, truncated, _ = env.step(action)
-                next_state = _mujoco_state(env)
-                done = terminated or truncated
-                values = (obs, action, next_obs, reward, terminated, truncated and not terminated)
-                if has_state:
-                    values += (*state, *next_state)
-                for key, value in zip(ROW_KEYS, values):
-                    rows[key].append(np.asarray(value))
-                obs, state, total = next_obs, next_state, total + float(reward)
-            returns.append(total)
+        has_state = _mujoco_state(env) is not None
+        returns = [_episode(env, act, actor.reset, seed, episode, rows, _mujoco_state if has_state else None)
+                   for episode in tqdm(range(episodes), disable=not progress, desc=f"collect {env_id}", unit="ep")]
     finally:
         env.close()
     arrays = {k: np.stack(v) for k, v in rows.items() if v}
@@ -162,23 +159,27 @@ def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy
 
 
 def _episode(env: gym.Env, act: Policy, reset_policy: Callable[[], None], seed: int, episode: int,
-             rows: dict[str, list[np.ndarray]], on_step: Callable[[int, dict[str, Any]], None] | None) -> float:
-    """Run episode ``episode`` (reset with ``seed + episode``), appending its rows; its return."""
-    base = env.unwrapped
+             rows: dict[str, list[np.ndarray]],
+             state_of: Callable[[gym.Env], tuple[np.ndarray, np.ndarray] | None] | None,
+             on_step: Callable[[int, dict[str, Any]], None] | None = None) -> float:
+    """Run episode ``episode`` (reset with ``seed + episode``), appending its rows (with the full state
+    ``state_of(env)`` gives, none without it); its return."""
     obs, _ = env.reset(seed=seed + episode)
     reset_policy()
-    qpos, qvel = base.state()
+    state = state_of(env) if state_of is not None else None
     done, total = False, 0.0
     while not done:
-        action = np.clip(np.asarray(act(obs), dtype=np.float64), -1.0, 1.0)
+        action = np.asarray(act(obs), dtype=np.float64)
         next_obs, reward, terminated, truncated, info = env.step(action)
-        next_qpos, next_qvel = base.state()
+        next_state = state_of(env) if state_of is not None else None
         done = terminated or truncated
-        for key, value in zip(ROW_KEYS, (obs, action, next_obs, reward, terminated, truncated and not terminated,
-                                         qpos, qvel, next_qpos, next_qvel)):
+        values = (obs, action, next_obs, reward, terminated, truncated and not terminated)
+        if state is not None:
+            values += (*state, *next_state)
+        for key, value in zip(ROW_KEYS, values):
             rows[key].append(np.asarray(value))
         if on_step is not None:
-            on_step(episode, {"qpos": next_qpos, "qvel": next_qvel, "action": action, "reward": reward,
+            on_step(episode, {"qpos": next_state[0], "qvel": next_state[1], "action": action, "reward": reward,
                               "info": info, "obs": next_obs, "done": done})
-        obs, qpos, qvel, total = next_obs, next_qpos, next_qvel, total + float(reward)
+        obs, state, total = next_obs, next_state, total + float(reward)
     return total
