@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from dr_bench.diagnosis.pipeline import diagnose_to_files
+from dr_bench.io import locked_folder
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.transitions import Transitions
 
@@ -63,12 +64,13 @@ def real_world_cases(out: str | Path, transitions: int, seed: int) -> list[tuple
     ``case`` (what the case is) added after it was written."""
     out = Path(out)
     done = []
-    for name, what, real_spec, sim_spec in CASES:
-        real_backend, real_domain, real_options = real_spec
-        sim_backend, sim_domain, sim_options = sim_spec
-        real = collect_transitions(transitions, real_backend, real_domain, seed, real_options)
-        report = diagnose_to_files(real, sim_backend, sim_domain, out / f"{name}.json", backend_options=sim_options,
-                                   seed=seed, command=_command(out, transitions, seed, name, real_spec, sim_spec))
-        report["case"] = what
-        done.append((name, report))
+    with locked_folder(out):  # a second run on this folder is refused, naming this one
+        for name, what, real_spec, sim_spec in CASES:
+            real_backend, real_domain, real_options = real_spec
+            sim_backend, sim_domain, sim_options = sim_spec
+            real = collect_transitions(transitions, real_backend, real_domain, seed, real_options)
+            report = diagnose_to_files(real, sim_backend, sim_domain, out / f"{name}.json", backend_options=sim_options,
+                                       seed=seed, command=_command(out, transitions, seed, name, real_spec, sim_spec))
+            report["case"] = what
+            done.append((name, report))
     return done

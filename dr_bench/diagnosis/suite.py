@@ -36,7 +36,7 @@ from dr_bench.diagnosis.core import diagnose
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 from dr_bench.envs.hopper import state_to_observation
-from dr_bench.io import atomic_write_json, atomic_write_text
+from dr_bench.io import atomic_write_json, atomic_write_text, locked_folder
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.transitions import Transitions
 
@@ -239,6 +239,12 @@ def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Pat
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"suite output {out_dir} exists and is not a folder")
+    with locked_folder(out_dir):  # a second suite on this folder is refused, naming this one
+        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case)
+
+
+def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | None, progress: bool,
+               on_case: Callable[[dict[str, Any]], None] | None) -> dict[str, Any]:
     results = []
     specs = [make_case(i, seed) for i in range(cases)]
     todo = []

@@ -15,6 +15,7 @@ import pytest
 from dr_bench.cli import main
 from dr_bench.rollout.collection import collect
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, prepare, split_episodes, validate_report
+from dr_bench.io import LOCK_FILE
 from dr_bench.diagnosis.suite import add_sensor_noise, make_case, observation_only, score_case
 from dr_bench.rollout.transitions import Transitions, validate, write_transitions
 
@@ -318,6 +319,24 @@ def test_suite_resumes_and_writes_tables(tmp_path, monkeypatch):
     for name in ("suite.md", "suite_cases.csv", "suite_summary.csv"):
         assert (tmp_path / "s" / name).is_file() and (tmp_path / "r" / name).is_file()
     assert "| all |" in (tmp_path / "s" / "suite.md").read_text()
+    assert not (tmp_path / "s" / LOCK_FILE).exists()
+
+
+def test_a_second_suite_on_a_folder_in_use_is_refused(tmp_path, monkeypatch):
+    import dr_bench.diagnosis.suite as suite
+
+    seen = []
+
+    def second_suite_meanwhile(spec, out_dir):
+        with pytest.raises(ValueError, match="is in use by"):
+            suite.run_suite(1, 0, out_dir, progress=False)
+        seen.append(spec.index)
+        raise KeyboardInterrupt  # stop the first suite here
+
+    monkeypatch.setattr(suite, "run_case", second_suite_meanwhile)
+    with pytest.raises(KeyboardInterrupt):
+        suite.run_suite(1, 0, tmp_path / "s", progress=False)
+    assert seen == [0] and not (tmp_path / "s").exists()  # the lock went with the first suite; nothing left
 
 
 def test_cli_rerun_recording(tmp_path):
