@@ -28,6 +28,8 @@ GRID_FACTORS = (0.6, 1.0, 1.6)  # log effects: nominal times these
 LINEAR_GRID = (0.3, 1.0, 2.5)  # damping, armature: nominal times these
 GN_STEPS = 6
 SET_GN_STEPS = 4  # joint steps on a set of effects
+FD_STEP = 0.02  # finite-difference step of a Jacobian column, in the search coordinate
+INTERVAL_Z = 1.959964  # two-sided 95 % normal quantile
 STEP_TOL = 5e-4  # stop when a step changes the (log) parameter by less than this
 BOUND_MARGIN = 0.01  # a fitted value within this fraction of the bounds' span of a bound is "at" it
 
@@ -101,6 +103,11 @@ class _Coordinate:
         return min(u - self.low, self.high - u) <= BOUND_MARGIN * (self.high - self.low)
 
 
+def _tolerance(coord: _Coordinate, u: float) -> float:
+    """The smallest step Gauss-Newton takes in ``coord`` at ``u`` (relative for log effects)."""
+    return STEP_TOL if coord.log else STEP_TOL * max(1.0, abs(u))
+
+
 def residual(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: np.ndarray) -> np.ndarray:
     """Standardized one-step residual of the rows: (prediction - recorded next observation) / spread."""
     return (replayer.predict(domain, rows) - data.target[rows]) / data.scale
@@ -160,7 +167,7 @@ class Fitter:
                    fixed: dict[str, float] | None = None) -> float:
         """Secant Gauss-Newton steps on the residual vector within [lo, hi]; ``points`` is updated."""
         fixed = fixed or {}
-        tol = STEP_TOL if coord.log else STEP_TOL * max(1.0, abs(u_best))
+        tol = _tolerance(coord, u_best)
         for _ in range(GN_STEPS):
             others = [u for u in points if u != u_best]
             if not others:
@@ -282,7 +289,7 @@ class Fitter:
 
         r = self.residual(values_of(u))
         loss = self.loss(r)
-        h = 0.02
+        h = FD_STEP
         for _ in range(SET_GN_STEPS):
             jac = np.empty((r.size, len(names)))
             for i in range(len(names)):
@@ -307,3 +314,45 @@ class Fitter:
         if "action_delay" in final and int(round(final["action_delay"])) >= int(EFFECTS["action_delay"].bounds[1]):
             at_bound.append("action_delay")
         return Fit(order, {n: final[n] for n in order}, loss, 0, at_bound)
+
+
+def _cluster_sums(x: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """Sums of the rows of ``x`` [n, k] within each group: [groups, k]."""
+    _, index = np.unique(groups, return_inverse=True)
+    out = np.zeros((index.max() + 1, x.shape[1]))
+    np.add.at(out, index, x)
+    return out
+
+
+def confidence_intervals(fitter: Fitter, values: dict[str, float], groups: np.ndarray,
+                         z: float = INTERVAL_Z) -> dict[str, tuple[float, float]]:
+    """95 % intervals of the fitted continuous effects in ``values``, from the Gauss-Newton linearization at
+    the fit with the episode-clustered sandwich covariance (the one-step residuals of an episode are
+    correlated; Cameron & Miller 2015, "A practitioner's guide to cluster-robust inference", eq. 11, with
+    the G/(G-1) factor). ``groups``: the episode of each of the fitter's rows. Computed in the search
+    coordinate (log for masses, gain and friction: intervals are then multiplicative) and clipped to the
+    effect's bounds. An integer delay and the observation noise get none. k replays for k effects.
+
+    They cover the fit's sampling error, not a bias: sensor noise on the recorded start states biases the
+    fit itself (errors in variables; at 2 % noise a gain of 0.8 came out 0.792 [0.787, 0.798]), and so
+    does an inexact replay (PyBullet at its default solver iterations)."""
+    names = [n for n in values if n not in ("action_delay", "observation_noise")]
+    if not names or len(np.unique(groups)) < 2:
+        return {}
+    coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(fitter.base)) for n in names]
+    u = np.array([c.to_u(values[n]) for c, n in zip(coords, names)])
+    r = fitter.residual(values)  # [rows, 11]
+    jac = np.empty((*r.shape, len(names)))
+    for i, c in enumerate(coords):
+        x = u[i] + FD_STEP if u[i] + FD_STEP <= c.high else u[i] - FD_STEP
+        jac[..., i] = (fitter.residual({**values, names[i]: c.to_value(float(x))}) - r) / (x - u[i])
+    flat = jac.reshape(-1, len(names))
+    bread = np.linalg.pinv(flat.T @ flat)
+    scores = _cluster_sums(np.einsum("rsk,rs->rk", jac, r), groups)  # per-episode J' r
+    n_groups = len(scores)
+    cov = bread @ (scores.T @ scores) @ bread * n_groups / (n_groups - 1)
+    # widened by the fit's stopping tolerance: Gauss-Newton stops once a step is below it, so on clean data
+    # the optimizer's error, not the data's, is what an interval must cover
+    half = z * np.sqrt(np.clip(np.diag(cov), 0.0, None)) + np.array([_tolerance(c, ui) for c, ui in zip(coords, u)])
+    return {n: (c.to_value(float(ui - h)), c.to_value(float(ui + h)))
+            for n, c, ui, h in zip(names, coords, u, half)}

@@ -30,6 +30,13 @@ PARAMS_SCHEMA: dict[str, Any] = {
                              "maxProperties": 1},
 }
 EFFECT_LIST = {"items": {"enum": list(EFFECTS)}, "uniqueItems": True}
+#: effect name -> [low, high], the 95 % confidence interval of its parameter (continuous effects)
+Intervals = dict[str, list[float]]
+INTERVALS_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "propertyNames": {"enum": list(EFFECTS)},
+    "additionalProperties": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+}
 
 
 def _field(schema: dict[str, Any] | None = None, omit_none: bool = False, **options: Any) -> Any:
@@ -99,6 +106,7 @@ class Verdict(_ReportPart):
     params: Params = _field(PARAMS_SCHEMA)
     explained: float = _field()
     reason: str | None = _field(omit_none=True)  # why unexplained or no gap
+    intervals: Intervals | None = _field(INTERVALS_SCHEMA, omit_none=True)  # of params, when explained
 
 
 @dataclass
@@ -131,6 +139,7 @@ class StandIn(_ReportPart):
     params: Params = _field(PARAMS_SCHEMA)
     explained: float = _field()
     reasons: list[str] = _field()
+    intervals: Intervals | None = _field(INTERVALS_SCHEMA, omit_none=True)  # of params
 
 
 @dataclass

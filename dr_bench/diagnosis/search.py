@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dr_bench.diagnosis.context import Context
-from dr_bench.diagnosis.fit import Fit, Fitter, moved, with_values
+from dr_bench.diagnosis.fit import Fit, Fitter, confidence_intervals, moved, with_values
 from dr_bench.diagnosis.noise import estimate_floor, observation_noise
 from dr_bench.diagnosis.scoring import Judge, Scored, rank
 from dr_bench.domain.effects import EFFECT_GROUPS, EFFECTS
@@ -88,6 +88,8 @@ class Outcome:
     obs_noise: float  # the observation_noise effect's std (absolute)
     obs_noise_how: str  # how it was estimated
     equivalent: tuple[str, float] | None = None  # the excluded effect (and value) the best candidate amounts to
+    #: 95 % intervals of the after-model's continuous parameters (see :func:`.fit.confidence_intervals`)
+    intervals: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     @property
     def nominal(self) -> Scored:
@@ -121,7 +123,11 @@ class Search:
         selection: list[SearchStep] = []
         if self.judge.detected and len(scored) > 1:
             selection = self._forward_selection(scored, physical, set_fitter)
-        return self._verdict(scored, len(fit_sub), selection)
+        outcome = self._verdict(scored, len(fit_sub), selection)
+        model = outcome.after_model
+        if outcome.status != "no_gap" and model is not None and model.fit is not None:
+            outcome.intervals = confidence_intervals(fitter, model.fit.values, ctx.data.episode[fit_sub])
+        return outcome
 
     # ---------------------------------------------------------------------------------- models
     def _domain(self, fit: Fit | None) -> DomainParameters:

@@ -89,10 +89,16 @@ def _equivalence(name: str, value: float) -> str:
             "the data cannot tell the two apart")
 
 
+def _intervals(outcome: Outcome) -> dict[str, list[float]]:
+    return {name: [float(low), float(high)] for name, (low, high) in outcome.intervals.items()}
+
+
 def _verdict(outcome: Outcome) -> Verdict:
     chosen, stand_in, status = outcome.chosen, outcome.stand_in, outcome.status
     verdict = Verdict(status, list(chosen.effects) if chosen else [], params(chosen.fit) if chosen else {},
                       float(chosen.stats.explained) if chosen else 0.0)
+    if chosen is not None:
+        verdict.intervals = _intervals(outcome) or None
     if status == "no_gap":
         verdict.reason = "the simulator matches the data within the data's noise floor"
     elif status == "unexplained" and outcome.judge.regime == "paired":
@@ -130,7 +136,7 @@ def _stand_in(outcome: Outcome) -> StandIn | None:
                ["the gap is within the noise floor's uncertainty: cause and stand-in look alike"])
     if outcome.equivalent is not None:
         reasons.append(_equivalence(*outcome.equivalent))
-    return StandIn(list(m.effects), params(m.fit), float(m.stats.explained), reasons)
+    return StandIn(list(m.effects), params(m.fit), float(m.stats.explained), reasons, _intervals(outcome) or None)
 
 
 def _noise_floor(ctx: Context, outcome: Outcome) -> NoiseFloorReport:

@@ -66,6 +66,11 @@ def test_recovers_a_known_effect(backend):
     verdict = report["verdict"]
     assert verdict["status"] == "explained" and verdict["effects"] == ["actuator_gain"]
     assert abs(verdict["params"]["actuator_gain"]["gain"] - 0.7) < 0.035
+    # The 95 % interval holds the fit and, on clean MuJoCo data, the truth. PyBullet's replay from (qpos, qvel)
+    # is inexact at its default solver iterations: its fit is about 2 % low (0.686 [0.673, 0.699] measured).
+    low, high = verdict["intervals"]["actuator_gain"]
+    assert low < verdict["params"]["actuator_gain"]["gain"] < high and (low < 0.7 < high or backend == "pybullet")
+    assert high - low < 0.05
     assert report["candidates"][0]["effects"] == ["actuator_gain"] and verdict["explained"] > 0.8
     assert report["gap"]["after"] < 0.2 * report["gap"]["before"]
     assert report["horizon"][-1]["after"] < report["horizon"][-1]["before"]
