@@ -65,17 +65,28 @@ def _names(text: str | None) -> list[str] | None:
 
 
 
+def _params_text(part: dict[str, Any]) -> str:
+    """``torso_mass mass=3.53 [3.52, 3.54]``: fitted values with their 95 % intervals when the report has them."""
+    intervals = part.get("intervals") or {}
+
+    def one(name: str, key: str, value: float) -> str:
+        low_high = intervals.get(name)
+        return f"{name} {key}={value:.4g}" + (f" [{low_high[0]:.4g}, {low_high[1]:.4g}]" if low_high else "")
+
+    return ", ".join(one(n, k, val) for n, p in part["params"].items() for k, val in p.items())
+
+
 def summary_lines(report: dict[str, Any]) -> list[str]:
     v, gap = report["verdict"], report["gap"]
     lines = []
     head = f"verdict: {v['status']}"
     if v["effects"]:
-        params = ", ".join(f"{n} {k}={val:.4g}" for n, p in v["params"].items() for k, val in p.items())
+        params = _params_text(v)
         head += f" by {' + '.join(v['effects'])} ({params}), explains {100 * v['explained']:.0f}% of the held-out gap"
     lines.append(head)
     if report.get("stand_in"):
         s = report["stand_in"]
-        params = ", ".join(f"{n} {k}={val:.4g}" for n, p in s["params"].items() for k, val in p.items())
+        params = _params_text(s)
         lines.append(f"best stand-in (not the cause): {' + '.join(s['effects'])} ({params}) explains "
                      f"{100 * s['explained']:.0f}% but {'; '.join(s['reasons'])}")
     lines.append(f"gap (held-out, above the noise floor {gap['noise_floor']:.3g}): {gap['before']:.3g} -> "
