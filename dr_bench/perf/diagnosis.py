@@ -1,4 +1,4 @@
-"""The diagnosis' speed and memory (``dr-bench diagnose-bench``): two diagnoses of one data size.
+"""The diagnosis' speed and memory (``dr-bench perf diagnosis``): two diagnoses of one data size.
 
 The seed gap (real = target domain, simulator = source domain, the full library), then a harder case
 of the same size (actuator gain 0.75 withheld from the library, so that no single effect explains the
@@ -23,7 +23,8 @@ from dr_bench.domain.parameters import TARGET
 from dr_bench.perf.timer import interleaved_rounds, machine
 from dr_bench.rollout.transitions import Transitions
 
-GOALS = {"total_s_max": 60, "peak_rss_mib_max": 2048}
+#: issue 13: 10,000 transitions with the full library and forward selection in at most 20 s on this machine
+GOALS = {"total_s_max": 20, "peak_rss_mib_max": 2048}
 #: label, the simulator's domain, effects added to the real (target) data, effects left out of the library
 BENCH_CASES = (
     ("seed gap (real = target, simulator = source), full library", "source", None, None),
@@ -68,11 +69,11 @@ def run_bench(transitions: int = 10_000, backend: str = "mujoco", seed: int = 0)
         return len(real) / wall
 
     rates = interleaved_rounds({case[0]: lambda case=case: measure(*case) for case in BENCH_CASES}, 1,
-                               desc="diagnose-bench", progress=False)
+                               desc="perf diagnosis", progress=False)
     peak = _peak_rss_mib()
     main = runs[0]
     return {
-        "command": f"dr-bench diagnose-bench --transitions {transitions} --backend {backend} --seed {seed}",
+        "command": f"dr-bench perf diagnosis --transitions {transitions} --backend {backend} --seed {seed}",
         "what": main["case"],
         "transitions": main["transitions"],
         "library": list(EFFECTS),
