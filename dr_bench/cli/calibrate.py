@@ -13,14 +13,14 @@ from dr_bench.cli.perf import cmd_calibration
 from dr_bench.io import atomic_write_json
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.rollout.collection import BUILTIN_POLICIES
-from dr_bench.rollout.transitions import read_transitions
+from dr_bench.rollout.datasets import load_transitions
 
 DEFAULT_PARAMETERS = ",".join(MASS_PARAMETERS)  # the four link masses, as the seed report identifies
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="identify domain parameters from real transitions (DROID or CMA-ES)")
-    p.add_argument("--real", help="transitions file (.npz) recorded on the real system (or the target domain); with --bench, the data replayed")
+    p.add_argument("--real", help="transitions (a .npz file or a Minari dataset folder or id) recorded on the real system (or the target domain); with --bench, the data replayed")
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
     add_backend_option(p)
     p.add_argument("--method", default="droid", choices=METHODS)
@@ -77,7 +77,7 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
         raise CLIError("--policy applies to --mode rollout only")
     if args.policy is not None and args.policy not in BUILTIN_POLICIES and not Path(args.policy).is_file():
         raise CLIError(f"--policy {args.policy!r} is neither a model file nor random or smooth")
-    real = read_transitions(args.real)  # a file failing the checks: ValueError naming the problem
+    real = load_transitions(args.real)  # a file failing the checks: ValueError naming the problem
     result = calibrate(real, backend=args.backend, method=args.method, mode=args.mode, parameters=parameters,
                        start=start, policy=args.policy, settings=settings, seed=args.seed, progress=not args.quiet,
                        backend_options=backend_options)

@@ -10,12 +10,21 @@ from pathlib import Path
 import numpy as np
 
 from backends.base import BACKENDS
-from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg, output_file
+from dr_bench.cli.common import (
+    CLIError,
+    add_backend_option,
+    add_format_option,
+    backend_options_arg,
+    domain_arg,
+    output_file,
+    transitions_output,
+    write_transitions_as,
+)
 from dr_bench.domain.effects import apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.recording import EpisodeLog, RerunRecorder
 from dr_bench.rollout.collection import BUILTIN_POLICIES, collect, collect_gym
-from dr_bench.rollout.transitions import Transitions, write_transitions
+from dr_bench.rollout.transitions import Transitions
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,7 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="an unmodelled effect added to the domain, e.g. armature=2.0 (repeatable)")
     p.add_argument("--stochastic", action="store_true", help="sample a model policy's actions (default: its mean)")
     p.add_argument("--max-episode-steps", type=int, default=1000, help="time limit per episode")
-    p.add_argument("--out", required=True, help="output transitions file (.npz)")
+    p.add_argument("--out", required=True, help="output transitions file (.npz), or with --format minari a Minari "
+                                                "dataset (folder or id)")
+    add_format_option(p, "--out")
     p.add_argument("--rerun", metavar="FILE.rrd", help="also record the episodes to a Rerun recording (root 'collect')")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--gym-env", metavar="ID", help="collect from this registered Gymnasium env instead (Hopper's "
@@ -45,7 +56,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
     if args.gym_env:
         _collect_gym(args)
         return
-    out = output_file(args.out, "--out", ".npz")
+    out = transitions_output(args.out, args.format, "--out")
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
     if args.max_episode_steps < 1:
@@ -73,13 +84,13 @@ def cmd_collect(args: argparse.Namespace) -> None:
     data.meta["command"] = _command(args)
     if args.rerun:
         _record(data, reward_terms, Path(args.rerun))
-    written = write_transitions(out, data)
+    written, where = write_transitions_as(out, data, args.format)
     lengths = [b - a for a, b in written.episode_bounds()]
     effect_text = ", ".join(f"{k}={next(iter(v.values()))}" for k, v in effects.items()) or "none"
     print(f"collected {len(written)} transitions in {len(lengths)} episodes (length {sum(lengths) / len(lengths):.1f} "
           f"mean, {min(lengths)}-{max(lengths)}; return {written.meta['return_mean']:.1f} ± "
           f"{written.meta['return_std']:.1f}) on {args.backend}, domain {args.domain}, policy {policy}, "
-          f"effects {effect_text}; wrote {out}")
+          f"effects {effect_text}; wrote {where}")
 
 
 def _gym_kwargs(text: str) -> dict:
@@ -94,7 +105,7 @@ def _gym_kwargs(text: str) -> dict:
 
 def _collect_gym(args: argparse.Namespace) -> None:
     """``collect --gym-env``: a Gymnasium env as the real system (the kit's own options do not apply)."""
-    out = output_file(args.out, "--out", ".npz")
+    out = transitions_output(args.out, args.format, "--out")
     ignored = [flag for flag, used in (("--effect", args.effect), ("--backend-option", args.backend_option),
                                        ("--stochastic", args.stochastic), ("--rerun", args.rerun)) if used]
     if ignored:
@@ -107,12 +118,13 @@ def _collect_gym(args: argparse.Namespace) -> None:
     data = collect_gym(args.gym_env, kwargs, policy=args.policy, episodes=args.episodes, seed=args.seed,
                        max_episode_steps=args.max_episode_steps, progress=not args.quiet)
     data.meta["command"] = (f"dr-bench collect --gym-env {args.gym_env} --gym-kwargs '{args.gym_kwargs}' --policy "
-                            f"{args.policy} --episodes {args.episodes} --seed {args.seed} --out {args.out}")
-    written = write_transitions(out, data)
+                            f"{args.policy} --episodes {args.episodes} --seed {args.seed} --out {args.out}"
+                            + (" --format minari" if args.format == "minari" else ""))
+    written, where = write_transitions_as(out, data, args.format)
     state = "full state" if data.qpos is not None else "observations only"
     print(f"collected {len(written)} transitions in {len(written.episode_bounds())} episodes from {args.gym_env} "
           f"({state}; return {written.meta['return_mean']:.1f} ± {written.meta['return_std']:.1f}), policy "
-          f"{args.policy}; wrote {out}")
+          f"{args.policy}; wrote {where}")
 
 
 def _command(args: argparse.Namespace) -> str:
@@ -127,6 +139,8 @@ def _command(args: argparse.Namespace) -> str:
     if args.rerun:
         parts.append(f"--rerun {args.rerun}")
     parts.append(f"--out {args.out}")
+    if args.format != "npz":
+        parts.append(f"--format {args.format}")
     return " ".join(parts)
 
 

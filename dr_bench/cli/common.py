@@ -13,6 +13,8 @@ from dr_bench.agents import AGENTS, agent_class
 from dr_bench.agents.ppo import PRESETS
 from dr_bench.domain.parameters import load_domain_file
 from dr_bench.io import atomic_write_json, check_output_file
+from dr_bench.rollout.datasets import minari_target, write_minari
+from dr_bench.rollout.transitions import Transitions, write_transitions
 
 RESULTS_DIR = Path("results")
 BUDGET_ERROR = "give exactly one budget: --timesteps N or --episodes N"
@@ -59,6 +61,38 @@ def output_file(path: str | Path, flag: str, suffix: str | None = None) -> Path:
     if suffix is not None and path.suffix != suffix:
         raise CLIError(f"{flag} must name a {suffix} file, got {path}")
     return check_output_file(path, flag)
+
+
+TRANSITIONS_FORMATS = ("npz", "minari")
+
+
+def add_format_option(parser: argparse.ArgumentParser, flag: str) -> None:
+    parser.add_argument("--format", choices=TRANSITIONS_FORMATS, default="npz",
+                        help=f"npz: {flag} names a .npz transitions file; minari: {flag} names a Minari dataset, a "
+                             "folder or an id namespace/name-vN (kept under MINARI_DATASETS_PATH, default "
+                             "~/.minari/datasets; needs the minari extra)")
+
+
+def transitions_output(text: str, data_format: str, flag: str) -> str | Path:
+    """Where transitions of ``data_format`` go, checked before any work (nothing written)."""
+    if data_format == "npz":
+        return output_file(text, flag, ".npz")
+    if Path(text).suffix == ".npz":
+        raise CLIError(f"{flag} {text} names a .npz file, but --format minari writes a Minari dataset (a folder or "
+                       "an id namespace/name-vN)")
+    try:
+        minari_target(text)
+    except ValueError as exc:
+        raise CLIError(f"{flag}: {exc}") from None
+    return text
+
+
+def write_transitions_as(target: str | Path, data: Transitions, data_format: str) -> tuple[Transitions, str]:
+    """Write ``data`` where :func:`transitions_output` said; what was written and a name for it."""
+    if data_format == "npz":
+        return write_transitions(target, data), str(target)
+    folder, dataset_id = write_minari(target, data)
+    return data, f"Minari dataset {dataset_id} ({folder})"
 
 
 def add_backend_option(parser: argparse.ArgumentParser) -> None:

@@ -16,14 +16,14 @@ from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.suite import run_suite
 from dr_bench.cli.perf import cmd_diagnosis
 from dr_bench.io import atomic_write_json, check_output_folder
-from dr_bench.rollout.transitions import read_transitions
+from dr_bench.rollout.datasets import load_transitions
 
 DIAGNOSIS_RESULTS = RESULTS_DIR / "diagnosis"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("diagnose", help="diagnose the gap between real transitions and a simulator")
-    p.add_argument("real", help="transitions file (.npz) from the real system")
+    p.add_argument("real", help="transitions from the real system: a .npz file, or a Minari dataset (folder or id)")
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS), help="the simulator's engine")
     p.add_argument("--domain", default="target", help="the simulator's domain: preset or a parameters JSON file")
     add_backend_option(p)
@@ -110,7 +110,7 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
         raise CLIError(f"policy model {args.policy} does not exist")
     options = backend_options_arg(args.backend, args.backend_option)
     domain = domain_arg(args.domain)
-    real = read_transitions(args.real)
+    real = load_transitions(args.real)
     report = diagnose_to_files(real, args.backend, domain, out, _names(args.effects), _names(args.exclude),
                                args.policy, options, args.seed, rerun, command=_command(args))
     for line in summary_lines(report):

@@ -6,8 +6,8 @@ import argparse
 import json
 from typing import Any
 
-from dr_bench.cli.common import CLIError, output_file
-from dr_bench.recording import compare_recordings, export_transitions, read_recording, summarize_recording
+from dr_bench.cli.common import CLIError, add_format_option, transitions_output, write_transitions_as
+from dr_bench.recording import compare_recordings, read_recording, recorded_transitions, summarize_recording
 
 DESCRIPTION = """\
 Read a Rerun recording written by dr-bench (--rerun on train, evaluate, ...) without a viewer.
@@ -17,6 +17,8 @@ Read a Rerun recording written by dr-bench (--rerun on train, evaluate, ...) wit
                                                and number; by number when each file has one root)
   dr-bench inspect A.rrd --export out.npz      A's episodes as a transitions file (dr_bench.rollout.transitions),
        [--root NAME]                           e.g. for diagnose; --root picks one root of several
+  dr-bench inspect A.rrd --export DATASET      the same as a Minari dataset (a folder or an id namespace/name-vN)
+       --format minari
 
 A missing, truncated or foreign file is refused with one line on stderr (exit status 2).
 """
@@ -28,20 +30,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("file", metavar="FILE.rrd", help="a recording written by dr-bench")
     action = p.add_mutually_exclusive_group()
     action.add_argument("--compare", metavar="B.rrd", help="compare FILE.rrd's trajectories with this one's")
-    action.add_argument("--export", metavar="OUT.npz", help="write FILE.rrd's episodes as a transitions file")
+    action.add_argument("--export", metavar="OUT.npz", help="write FILE.rrd's episodes as a transitions file "
+                                                           "(or with --format minari a Minari dataset)")
     p.add_argument("--root", help="with --export: the entity root to export (needed when the file has several); "
                                   "with --compare: the root to take from both files")
+    add_format_option(p, "--export")
     p.add_argument("--json", action="store_true", help="print the summary or comparison as JSON")
     p.set_defaults(func=cmd_inspect)
 
 
 def cmd_inspect(args: argparse.Namespace) -> None:
+    if args.format != "npz" and not args.export:
+        raise CLIError(f"--format {args.format} applies to --export only")
     if args.export:
-        if not args.export.endswith(".npz"):
-            raise CLIError(f"--export writes a .npz transitions file, got {args.export}")
-        output_file(args.export, "--export")
-        meta = export_transitions(args.file, args.export, root=args.root)
-        print(f"wrote {args.export}: {meta['episodes']} episodes of root {meta['root']!r} from {args.file}")
+        target = transitions_output(args.export, args.format, "--export")
+        data = recorded_transitions(args.file, root=args.root)
+        _, where = write_transitions_as(target, data, args.format)
+        print(f"wrote {where}: {data.meta['episodes']} episodes of root {data.meta['root']!r} from {args.file}")
         return
     if args.compare:
         a, b = read_recording(args.file), read_recording(args.compare)

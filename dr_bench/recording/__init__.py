@@ -72,12 +72,14 @@ from dr_bench.recording.episode import (
     RecordedEpisode,
 )
 from dr_bench.recording.observer import RecordingObserver
-from dr_bench.recording.reader import compare_recordings, export_transitions, read_recording, summarize_recording
+from dr_bench.recording.reader import (
+    compare_recordings, export_transitions, read_recording, recorded_transitions, summarize_recording,
+)
 from dr_bench.recording.writer import APP_ID, FORMAT, LINKS, RerunRecorder, link_capsules, link_poses
 
 __all__ = [
     "ACTION_NAMES", "APP_ID", "CONTROL_DT", "FORMAT", "LINKS", "OBSERVATION_NAMES", "QPOS_NAMES", "QVEL_NAMES",
     "REWARD_TERMS", "EpisodeBuffer", "EpisodeLog", "RecordedEpisode", "RecordingObserver", "RerunRecorder",
-    "compare_recordings", "export_transitions", "link_capsules", "link_poses", "read_recording",
+    "compare_recordings", "export_transitions", "link_capsules", "link_poses", "read_recording", "recorded_transitions",
     "summarize_recording",
 ]

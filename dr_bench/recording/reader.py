@@ -18,7 +18,7 @@ from rerun.chunk import RrdReader
 from dr_bench.envs.hopper import VELOCITY_CLIP
 from dr_bench.recording.episode import ACTION_NAMES, OBSERVATION_NAMES, QPOS_NAMES, RecordedEpisode
 from dr_bench.recording.writer import FORMAT
-from dr_bench.rollout.transitions import write_transitions
+from dr_bench.rollout.transitions import Transitions, validate, write_transitions
 
 _INFO_ENTITY = re.compile(r"^/?(?P<root>.+)/episode_info$")
 _FORMAT_FAMILY = FORMAT.rsplit("/", 1)[0] + "/"  # any version of the format is read
@@ -280,10 +280,16 @@ def export_transitions(path: str | Path, out_npz: str | Path, root: str | None =
 
     An episode that neither terminated nor was truncated is closed with ``timeouts`` (the data end
     there). Empty episodes are skipped. Returns the file's meta."""
+    data = recorded_transitions(path, root)
+    write_transitions(out_npz, data)
+    return data.meta
+
+
+def recorded_transitions(path: str | Path, root: str | None = None) -> Transitions:
+    """The recording's episodes (of one root) as checked transitions, as :func:`export_transitions` writes them."""
     chosen = _episodes_of_root(path, read_recording(path), root)
-    meta = _export_meta(path, chosen)
-    write_transitions(out_npz, _transition_arrays(chosen), meta)
-    return meta
+    arrays = _transition_arrays(chosen)
+    return validate({**arrays, "meta": np.array(json.dumps(_export_meta(path, chosen)))}, source=str(path))
 
 
 def _episodes_of_root(path: str | Path, episodes: list[RecordedEpisode], root: str | None) -> list[RecordedEpisode]:
