@@ -94,7 +94,7 @@ def collect(
     meta = {
         "source": "dr-bench collect", "backend": backend, "backend_options": dict(backend_options or {}),
         "domain": params.as_dict(), "effects": effect_values, "policy": str(policy),
-        "deterministic": deterministic, "episodes": episodes, "seed": seed,
+        "deterministic": deterministic, "episodes": episodes, "seed": seed, "max_episode_steps": max_episode_steps,
         "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
     }
     return validate({**arrays, "meta": np.array(json.dumps(meta))})
@@ -156,7 +156,7 @@ def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy
         env.close()
     arrays = {k: np.stack(v) for k, v in rows.items() if v}
     meta = {"source": f"gymnasium:{env_id}", "env_kwargs": dict(env_kwargs or {}), "policy": policy,
-            "episodes": episodes, "seed": seed, "has_state": has_state,
+            "episodes": episodes, "seed": seed, "max_episode_steps": max_episode_steps, "has_state": has_state,
             "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns))}
     return validate({**arrays, "meta": np.array(json.dumps(meta))})
 

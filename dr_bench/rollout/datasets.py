@@ -9,7 +9,9 @@ Each episode stores its T + 1 observations and T actions, rewards, terminations 
 Minari does. What the kit adds goes where Minari keeps extras: the full state before each observation
 in the episode's ``infos`` (``qpos``, ``qvel``, T + 1 rows each), each episode's reset seed in its
 ``seed``, and the Transitions' ``meta`` (domain parameters, effects, policy, command, ...) under the
-dataset metadata key ``dr_bench``. Reading such a dataset back gives the same arrays and meta; a
+dataset metadata key ``dr_bench``; the env that made the data (the kit's Hopper with the collection's
+backend and domain, or the Gymnasium env collected) is the dataset's env spec, so that Minari's
+``recover_environment`` makes it again. Reading such a dataset back gives the same arrays and meta; a
 dataset made elsewhere (say ``minari.DataCollector`` around Gymnasium's ``Hopper-v5``) loads as
 observations only, with its episodes' seeds in ``meta["reset_seeds"]``.
 
@@ -21,18 +23,23 @@ equal).
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import os
 import re
 import secrets
 import shutil
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
+from dr_bench import HOPPER_ENV_ID
 from dr_bench.io import check_output_folder
 from dr_bench.rollout.transitions import ACT_DIM, OBS_DIM, STATE_DIM, Transitions, read_transitions, validate
 
@@ -102,18 +109,13 @@ def read_minari(folder: str | Path, name: str | None = None) -> Transitions:
     transitions file. Its spaces must be Hopper's: observations (11,), actions (3,)."""
     minari = require_minari()
     source = name or str(folder)
-    try:
+    with _readable(source):
         dataset = minari.MinariDataset(str(folder))
-        _check_spaces(dataset.observation_space, dataset.action_space, source)
+    _check_spaces(dataset.observation_space, dataset.action_space, source)
+    with _readable(source):
         episodes = list(dataset.iterate_episodes())
         seeds = [m.get("seed") for m in dataset.storage.get_episode_metadata(dataset.episode_indices)]
         metadata = dataset.storage.metadata
-    except ImportError as exc:  # h5py or pyarrow, which Minari imports for the dataset's format
-        raise ValueError(f"{source}: {exc}") from None
-    except (KeyError, AssertionError, OSError, TypeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{source}: not a readable Minari dataset ({type(exc).__name__}: {exc})") from None
-    except ValueError as exc:
-        raise ValueError(f"{source}: not a readable Minari dataset ({exc})") from None
     arrays = _rows(episodes, source)
     kit_meta = metadata.get(META_KEY)
     if isinstance(kit_meta, dict):
@@ -129,6 +131,20 @@ def read_minari(folder: str | Path, name: str | None = None) -> Transitions:
         if any(s is not None for s in seeds):
             meta["reset_seeds"] = [None if s is None else int(s) for e, s in zip(episodes, seeds) if len(e.rewards)]
     return validate({**arrays, "meta": np.array(json.dumps(meta))}, source=source)
+
+
+@contextlib.contextmanager
+def _readable(source: str) -> Iterator[None]:
+    """Minari's errors on a broken dataset (its asserts, missing keys, unreadable files) as one ValueError line."""
+    try:
+        yield
+    except ImportError as exc:  # h5py or pyarrow, which Minari imports for the dataset's format
+        raise ValueError(f"{source}: {exc}") from None
+    except (KeyError, AssertionError, OSError, TypeError, json.JSONDecodeError) as exc:
+        why = f"{type(exc).__name__}: {exc}" if str(exc) else "its metadata or episodes fail Minari's own checks"
+        raise ValueError(f"{source}: not a readable Minari dataset ({why})") from None
+    except ValueError as exc:
+        raise ValueError(f"{source}: not a readable Minari dataset ({exc})") from None
 
 
 def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space, source: str) -> None:
@@ -215,7 +231,8 @@ def write_minari(target: str | Path, data: Transitions) -> tuple[Path, str]:
     tmp.mkdir()  # with the mode the umask gives (mkdtemp's would be 0700)
     try:
         storage = MinariStorage.new(tmp / "data", observation_space=_box(OBS_DIM, np.inf),
-                                    action_space=_box(ACT_DIM, 1.0), data_format=DATA_FORMAT)
+                                    action_space=_box(ACT_DIM, 1.0), env_spec=_env_spec(data.meta),
+                                    data_format=DATA_FORMAT)
         storage.update_metadata(_dataset_metadata(dataset_id, data, minari.__version__))
         storage.update_episodes(_episode_buffers(data, EpisodeBuffer))
         storage.update_episode_metadata(storage.apply(minari.EpisodeMetadataCallback()))
@@ -244,6 +261,27 @@ def _remove(tmp: Path, made: list[Path]) -> None:
 def _box(dim: int, bound: float) -> spaces.Box:
     """Hopper's space as the data are stored: float64 (the kit's actions are float64 after clipping)."""
     return spaces.Box(-bound, bound, shape=(dim,), dtype=np.float64)
+
+
+def _env_spec(meta: Mapping[str, Any]) -> EnvSpec | None:
+    """The env that made the data, so that Minari's ``recover_environment`` makes it again: the kit's Hopper
+    with the collection's backend and domain (effects included), or the Gymnasium env collected; None
+    for other sources."""
+    source = str(meta.get("source", ""))
+    if source == "dr-bench collect" and isinstance(meta.get("domain"), Mapping):
+        env_id = HOPPER_ENV_ID
+        kwargs = {"backend": meta.get("backend", "mujoco"), "domain": dict(meta["domain"]),
+                  "backend_options": dict(meta.get("backend_options") or {})}
+    elif source.startswith("gymnasium:"):
+        env_id, kwargs = source.partition(":")[2], dict(meta.get("env_kwargs") or {})
+    else:
+        return None
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.Error:  # an env not registered in this process: the data still go, without it
+        return None
+    steps = meta.get("max_episode_steps", spec.max_episode_steps)
+    return dataclasses.replace(spec, kwargs={**spec.kwargs, **kwargs}, max_episode_steps=steps)
 
 
 def _dataset_metadata(dataset_id: str, data: Transitions, version: str) -> dict[str, Any]:

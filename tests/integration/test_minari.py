@@ -58,6 +58,13 @@ def test_round_trip_keeps_every_array_and_the_meta(backend, tmp_path, datasets_r
     seeds = [m["seed"] for m in dataset.storage.get_episode_metadata(dataset.episode_indices)]
     assert seeds == [7 + k for k in range(len(bounds))]
     assert dataset.storage.metadata[META_KEY]["domain"]["joint_armature"] == 2.0
+    # its env spec makes the collection's env again (backend, domain with the effect, time limit)
+    env = dataset.recover_environment()
+    assert env.spec.max_episode_steps == 60 and env.unwrapped.backend_name == backend
+    obs, _ = env.reset(seed=7)
+    np.testing.assert_array_equal(obs, data.observations[0])
+    np.testing.assert_array_equal(env.step(data.actions[0])[0], data.next_observations[0])
+    env.close()
     # and a folder path keeps its name as the dataset id; the .npz written from it is the same again
     _, folder_id = write_minari(tmp_path / "hopper-real", data)
     assert folder_id == "hopper-real-v0"
