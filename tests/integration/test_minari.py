@@ -106,7 +106,7 @@ def test_a_data_collector_dataset_is_diagnosed_as_observations_only(tmp_path, ca
     assert report["data"]["has_state"] is False and report["data"]["transitions"] == n
 
 
-def test_collect_and_inspect_export_write_minari_datasets(tmp_path, datasets_root, capsys):
+def test_collect_and_inspect_export_write_minari_datasets_that_calibrate_reads(tmp_path, datasets_root, capsys):
     rrd = tmp_path / "real.rrd"
     assert run_cli(["collect", "--policy", "smooth", "--episodes", "3", "--max-episode-steps", "50", "--seed", "2",
                     "--rerun", str(rrd), "--format", "minari", "--out", "real/collect-v1", "--quiet"]) == 0
@@ -118,6 +118,11 @@ def test_collect_and_inspect_export_write_minari_datasets(tmp_path, datasets_roo
     exported = load_transitions(tmp_path / "exported")
     assert_same(read_transitions(tmp_path / "exported.npz"), exported)
     np.testing.assert_allclose(exported.next_qpos, collected.next_qpos, atol=1e-6)  # the recording's float32
+    params = tmp_path / "params.json"
+    assert run_cli(["calibrate", "--real", "real/collect-v1", "--method", "cmaes", "--iterations", "2",
+                    "--transitions", "30", "--out", str(params), "--quiet"]) == 0
+    report = json.loads(params.read_text())
+    assert report["real"]["path"] == "real/collect-v1" and report["real"]["transitions"] == len(collected)
 
 
 def _foreign_dataset(dataset_id: str) -> None:
