@@ -381,17 +381,20 @@ def evaluate_model(
     seed: int = 0,
     backend_options: Mapping[str, Any] | None = None,
     rerun: str | Path | None = None,
+    trust_model: bool = False,
 ) -> dict[str, Any]:
-    """Load a saved agent and evaluate it deterministically; returns the summary figures.
+    """Load a saved agent (a dr-bench model, an SB3 PPO zip or an rl-zoo3 folder) and evaluate it
+    deterministically; returns the summary figures.
 
-    ``rerun``: also record every episode to this ``.rrd`` file (root ``eval``, episodes 0..N-1)."""
+    ``rerun``: also record every episode to this ``.rrd`` file (root ``eval``, episodes 0..N-1).
+    ``trust_model``: the model's pickled parts may be read (see :func:`dr_bench.agents.load_agent`)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if rerun is not None:
         RerunRecorder(rerun)  # checks the path before any work
     evaluator = Evaluator(backend, domain, backend_options, pool_size=min(episodes, 10))
     try:
-        agent = load_agent(model, env=evaluator.envs[0])
+        agent = load_agent(model, env=evaluator.envs[0], trust_model=trust_model)
         if rerun is None:
             result = evaluator.evaluate(_deterministic(agent), episodes, seed=seed)
         else:

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import os
+import zipfile
 from typing import Any
 
 import gymnasium as gym
@@ -18,15 +19,18 @@ from gymnasium.vector import VectorEnv
 
 from dr_bench.agents.a2c import A2CAgent, A2CConfig
 from dr_bench.agents.base import (
+    META_FILE,
     Agent,
     Budget,
     EpisodeCallback,
     GaussianMLPPolicy,
     TrainingProgress,
+    UntrustedModelError,
     seed_everything,
 )
 from dr_bench.agents.ppo import PPOAgent, PPOConfig
 from dr_bench.agents.reinforce import ReinforceAgent, ReinforceConfig, reinforce_weights
+from dr_bench.agents.sb3_policy import SB3PolicyAgent, load_sb3_policy
 
 #: algorithm name -> Agent class, in name order
 AGENTS: dict[str, type[Agent]] = dict(sorted(Agent.registry.items()))
@@ -48,9 +52,24 @@ def make_agent(name: str, env: gym.Env | VectorEnv, config: Any = None, seed: in
     return agent_class(name)(env, config, seed, threads)
 
 
-def load_agent(path: str | os.PathLike[str], env: gym.Env | VectorEnv | None = None, threads: int = 1) -> Agent:
-    """Load any dr-bench model file; see :meth:`Agent.load`."""
-    return Agent.load(path, env, threads)
+def load_agent(path: str | os.PathLike[str], env: gym.Env | VectorEnv | None = None, threads: int = 1,
+               trust_model: bool = False) -> Agent:
+    """Load any dr-bench model file (:meth:`Agent.load`), or, to act with it, a plain SB3 PPO zip or an
+    rl-zoo3 model folder (:func:`load_sb3_policy`). Nothing is unpickled unless ``trust_model``: a file
+    that only unpickling reads raises :class:`UntrustedModelError`."""
+    if os.path.isdir(path) or _is_plain_sb3_zip(path):
+        return load_sb3_policy(path, env, trust_model)
+    return Agent.load(path, env, threads, trust_model)
+
+
+def _is_plain_sb3_zip(path: str | os.PathLike[str]) -> bool:
+    """A readable zip with SB3's ``data`` and without the kit's meta.json."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = set(archive.namelist())
+    except (zipfile.BadZipFile, OSError):
+        return False  # Agent.load says what is wrong with it
+    return "data" in names and META_FILE not in names
 
 
 __all__ = [
@@ -65,7 +84,9 @@ __all__ = [
     "PPOConfig",
     "ReinforceAgent",
     "ReinforceConfig",
+    "SB3PolicyAgent",
     "TrainingProgress",
+    "UntrustedModelError",
     "agent_class",
     "load_agent",
     "make_agent",

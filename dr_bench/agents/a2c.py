@@ -171,7 +171,7 @@ class A2CAgent(Agent):
         }
         return {"state.pt": tensor_to_bytes(state)}
 
-    def _restore(self, files: Mapping[str, bytes]) -> None:
+    def _restore(self, files: Mapping[str, bytes], trust_model: bool = False) -> None:
         state = tensor_from_bytes(files["state.pt"])
         self._build()
         self.actor.load_state_dict(state["actor"])

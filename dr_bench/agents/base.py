@@ -32,6 +32,7 @@ from gymnasium import spaces
 from gymnasium.vector import VectorEnv
 from torch import nn
 
+from dr_bench.agents.sb3_files import UntrustedModelError, one_line, read_json_entry, untrusted
 from dr_bench.agents.values import check_value_type
 from dr_bench.io import atomic_write
 
@@ -159,10 +160,6 @@ def _check_spaces(env: gym.Env | VectorEnv) -> tuple[spaces.Box, spaces.Box]:
     if not isinstance(act_space, spaces.Box):
         raise ValueError(f"dr-bench agents need a Box action space, got {act_space}")
     return obs_space, act_space
-
-
-def _one_line(exc: BaseException) -> str:
-    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
 
 
 def tensor_to_bytes(obj: Any) -> bytes:
@@ -347,8 +344,9 @@ class Agent(abc.ABC):
         """Algorithm-specific checkpoint files (name -> bytes)."""
 
     @abc.abstractmethod
-    def _restore(self, files: Mapping[str, bytes]) -> None:
-        """Rebuild networks, optimizer and pending data from ``_payload``'s files."""
+    def _restore(self, files: Mapping[str, bytes], trust_model: bool = False) -> None:
+        """Rebuild networks, optimizer and pending data from ``_payload``'s files; a part that can be read
+        only by unpickling raises UntrustedModelError (naming that part) unless ``trust_model``."""
 
     def _meta(self) -> dict[str, Any]:
         return {
@@ -381,8 +379,10 @@ class Agent(abc.ABC):
         atomic_write(os.path.abspath(os.fspath(path)), write)
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], env: gym.Env | VectorEnv | None = None, threads: int = 1) -> Agent:
+    def load(cls, path: str | os.PathLike[str], env: gym.Env | VectorEnv | None = None, threads: int = 1,
+             trust_model: bool = False) -> Agent:
         """Load an agent saved with :meth:`save`; ``env`` (optional) is the env to keep training in.
+        ``trust_model``: also read parts that only unpickling reads (UntrustedModelError without it).
 
         Raises ``ValueError`` (one line) when the file is missing, is not a dr-bench model,
         is corrupt, holds another algorithm than ``cls``, or when ``env``'s observation or
@@ -401,9 +401,9 @@ class Agent(abc.ABC):
             if META_FILE not in archive.namelist():
                 raise ValueError(f"cannot load model: '{path}' is not a dr-bench model file (no {META_FILE})")
             try:
-                meta = json.loads(archive.read(META_FILE))
-            except Exception as exc:  # CRC error, bad JSON, ...
-                raise ValueError(f"cannot load model: '{path}' is corrupt ({_one_line(exc)})") from exc
+                meta = read_json_entry(archive, META_FILE)
+            except ValueError as exc:
+                raise ValueError(f"cannot load model: '{path}' {exc}") from None
             if not isinstance(meta, dict) or meta.get("format") != FORMAT:
                 raise ValueError(f"cannot load model: '{path}' is not a dr-bench model file (wrong format tag)")
             if meta.get("version") != FORMAT_VERSION:
@@ -421,7 +421,7 @@ class Agent(abc.ABC):
                 obs_space = _box_from_json(meta["observation_space"])
                 act_space = _box_from_json(meta["action_space"])
             except Exception as exc:
-                raise ValueError(f"cannot load model: '{path}' is corrupt ({_one_line(exc)})") from exc
+                raise ValueError(f"cannot load model: '{path}' is corrupt ({one_line(exc)})") from exc
 
         if env is not None:
             env_obs, env_act = _check_spaces(env)
@@ -438,7 +438,9 @@ class Agent(abc.ABC):
             agent._timesteps = int(meta["timesteps"])
             agent._rng.bit_generator.state = meta["numpy_rng"]
             agent._generator.set_state(tensor_from_bytes(files[RNG_FILE]))
-            agent._restore(files)
+            agent._restore(files, trust_model)
+        except UntrustedModelError as exc:
+            raise untrusted(path, str(exc)) from None
         except Exception as exc:
-            raise ValueError(f"cannot load model: '{path}' is corrupt ({_one_line(exc)})") from exc
+            raise ValueError(f"cannot load model: '{path}' is corrupt ({one_line(exc)})") from exc
         return agent

@@ -14,7 +14,13 @@ as rl_games' EnvPool configs do. ``zoo_env_id`` reads an entry of the installed 
 instead. Entries are processed the way rl-zoo3's ``ExperimentManager`` does (``policy_kwargs``/``normalize`` strings evaluated with ``nn`` in
 scope, ``lin_<x>`` schedules, ``normalize`` -> ``VecNormalize`` with the algorithm's gamma).
 ``rl_zoo3`` itself is not imported: importing it monkeypatches ``gymnasium.wrappers.TimeLimit``
-process-wide (``rl_zoo3/gym_patches.py``). Its ``SimpleLinearSchedule`` is reproduced here.
+process-wide (``rl_zoo3/gym_patches.py``). Its ``SimpleLinearSchedule`` is reproduced in
+``sb3_files.ZooLinearSchedule``.
+
+A PPO model file is a plain SB3 zip (``PPO.load`` opens it) with the kit's entries beside SB3's:
+``meta.json`` and ``rng.pt`` (:class:`dr_bench.agents.base.Agent`) and ``vecnormalize.npz`` (the
+VecNormalize statistics as arrays). The kit reads it without unpickling (``sb3_files``);
+``sb3_policy.load_sb3_policy`` reads plain SB3 zips and rl-zoo3 model folders, to act.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ import inspect
 import io
 import json
 import os
-import pickle
+import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,7 +46,11 @@ from gymnasium.vector import VectorEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 from torch import nn
 
-from dr_bench.agents.base import Agent, Budget, EpisodeCallback
+from dr_bench.agents.base import RNG_FILE, Agent, Budget, EpisodeCallback
+from dr_bench.agents.sb3_files import (
+    VECNORMALIZE_NPZ, VECNORMALIZE_PKL, UntrustedModelError, ZooLinearSchedule, load_sb3_zip, vecnormalize_from_npz,
+    vecnormalize_from_pickle, vecnormalize_to_npz, zip_bytes,
+)
 from dr_bench.agents.values import check_value_type
 from dr_bench.agents.vec_env import SB3VecEnv
 
@@ -95,19 +105,6 @@ class PPOConfig:
         if self.n_envs is not None:
             hp["n_envs"] = self.n_envs
         return hp
-
-
-class ZooLinearSchedule:
-    """rl-zoo3's SimpleLinearSchedule: initial_value * progress_remaining (1 -> 0)."""
-
-    def __init__(self, initial_value: float) -> None:
-        self.initial_value = float(initial_value)
-
-    def __call__(self, progress_remaining: float) -> float:
-        return progress_remaining * self.initial_value
-
-    def __repr__(self) -> str:
-        return f"ZooLinearSchedule(initial_value={self.initial_value})"
 
 
 def zoo_hyperparams_path() -> str:
@@ -331,29 +328,43 @@ class PPOAgent(Agent):
     def _payload(self) -> dict[str, bytes]:
         buffer = io.BytesIO()
         self.model.save(buffer)
-        files = {"sb3_model.zip": buffer.getvalue()}
+        with zipfile.ZipFile(buffer) as archive:  # SB3's own entries, at the top of the kit's zip
+            files = {name: archive.read(name) for name in archive.namelist()}
         if self.vec_normalize is not None:
-            files["vecnormalize.pkl"] = pickle.dumps(self.vec_normalize)
+            files[VECNORMALIZE_NPZ] = vecnormalize_to_npz(self.vec_normalize)
         return files
 
-    def _restore(self, files: Mapping[str, bytes]) -> None:
+    def _restore(self, files: Mapping[str, bytes], trust_model: bool = False) -> None:
         n_envs = self.env_count(self.config)
         if n_envs > 1 and self.env is not None and not isinstance(self.env, VectorEnv):
             self.env = None  # a many-env model loaded beside one env: it acts (evaluation), it does not train
         setup = self._zoo_setup()
         self.zoo_n_timesteps = setup.n_timesteps
-        self.vec_normalize = None
-        if setup.normalize_kwargs is not None and "vecnormalize.pkl" not in files:
+        if LEGACY_SB3_FILE in files:  # the kit's files before SB3-native models: SB3's zip nested, stats pickled
+            sb3_zip = files[LEGACY_SB3_FILE]
+        else:
+            sb3_zip = zip_bytes({n: c for n, c in files.items() if n not in (RNG_FILE, VECNORMALIZE_NPZ)})
+        stats = [name for name in (VECNORMALIZE_NPZ, VECNORMALIZE_PKL) if name in files]
+        if setup.normalize_kwargs is not None and not stats:
             # Without its statistics the policy would see raw observations and act differently.
             raise ValueError("its settings normalize observations but it holds no VecNormalize statistics "
-                             "(vecnormalize.pkl)")
+                             f"({VECNORMALIZE_NPZ})")
+        if VECNORMALIZE_PKL in stats and not trust_model:
+            raise UntrustedModelError(f"holds its VecNormalize statistics as {VECNORMALIZE_PKL}")
         venv: VecEnv | None = self._make_venv() if self.env is not None else None
-        if "vecnormalize.pkl" in files:
-            self.vec_normalize = pickle.loads(files["vecnormalize.pkl"])  # noqa: S301 - SB3's own format
-            if venv is not None:
-                self.vec_normalize.set_venv(venv)
-                venv = self.vec_normalize
-        self.model = _StoppablePPO.load(io.BytesIO(files["sb3_model.zip"]), env=venv, device="cpu")
+        self.vec_normalize = None
+        if stats:
+            content = files[stats[0]]
+            self.vec_normalize = (vecnormalize_from_npz(content, self.observation_space, self.action_space, venv)
+                                  if stats[0] == VECNORMALIZE_NPZ else vecnormalize_from_pickle(content, venv))
+            venv = self.vec_normalize if venv is not None else None
+        self.model = load_sb3_zip(_StoppablePPO, sb3_zip, venv, trust_model, act_only=False,
+                                  spaces={"observation_space": self.observation_space,
+                                       "action_space": self.action_space})
         self.model._dr_threads = self.threads
         if self.model.num_timesteps != self._timesteps:
             raise ValueError(f"counter mismatch: meta says {self._timesteps} timesteps, SB3 model {self.model.num_timesteps}")
+
+
+#: the SB3 zip inside the kit's PPO files of format 1 before SB3-native models
+LEGACY_SB3_FILE = "sb3_model.zip"

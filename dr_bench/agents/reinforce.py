@@ -169,7 +169,7 @@ class ReinforceAgent(Agent):
         state = {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(), "pending": pending}
         return {"state.pt": tensor_to_bytes(state)}
 
-    def _restore(self, files: Mapping[str, bytes]) -> None:
+    def _restore(self, files: Mapping[str, bytes], trust_model: bool = False) -> None:
         state = tensor_from_bytes(files["state.pt"])
         self._build()
         self.policy.load_state_dict(state["policy"])

@@ -14,6 +14,7 @@ import threading
 from collections.abc import Sequence
 
 from dr_bench import __version__
+from dr_bench.agents import UntrustedModelError
 from dr_bench.cli.common import CLIError
 
 COMMAND_MODULES = (
@@ -81,6 +82,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
         args.func(args)
+    except UntrustedModelError as exc:
+        print(f"dr-bench: error: {exc}; pass --trust-model to read it (only for a file from a source you trust)",
+              file=sys.stderr)
+        return 2
     except (CLIError, ValueError, FileNotFoundError) as exc:
         print(f"dr-bench: error: {exc}", file=sys.stderr)
         return 2

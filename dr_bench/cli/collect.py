@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from backends.base import BACKENDS
-from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg, output_file
+from dr_bench.cli.common import (
+    CLIError, add_backend_option, add_trust_model_argument, backend_options_arg, domain_arg, output_file,
+)
 from dr_bench.domain.effects import apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.recording import EpisodeLog, RerunRecorder
@@ -24,7 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--domain", default="target", help="preset (source, target) or a parameters JSON file")
     add_backend_option(p)
     p.add_argument("--policy", default="random",
-                   help="a saved model file, 'random' (uniform actions) or 'smooth' (AR(1) noise)")
+                   help="a saved model (dr-bench, SB3 PPO zip or rl-zoo3 folder), 'random' (uniform actions) or "
+                        "'smooth' (AR(1) noise)")
+    add_trust_model_argument(p)
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0, help="episode k resets with seed + k")
     p.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
@@ -56,7 +60,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
     apply_effects(resolve_domain(domain), effects)  # unknown preset or parameter: refused before any work
     policy = args.policy
     if policy not in BUILTIN_POLICIES:
-        if not Path(policy).is_file():
+        if not Path(policy).exists():
             raise CLIError(f"--policy {policy!r} is neither a model file nor one of: {', '.join(BUILTIN_POLICIES)}")
     elif args.stochastic:
         raise CLIError(f"--stochastic applies to a model policy; {policy!r} is random already")
@@ -68,7 +72,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
     data = collect(
         backend=args.backend, domain=domain, policy=policy, episodes=args.episodes, seed=args.seed,
         effects=effects, deterministic=not args.stochastic, max_episode_steps=args.max_episode_steps,
-        backend_options=backend_options, progress=not args.quiet, on_step=on_step,
+        backend_options=backend_options, progress=not args.quiet, on_step=on_step, trust_model=args.trust_model,
     )
     data.meta["command"] = _command(args)
     if args.rerun:
@@ -96,7 +100,8 @@ def _collect_gym(args: argparse.Namespace) -> None:
     """``collect --gym-env``: a Gymnasium env as the real system (the kit's own options do not apply)."""
     out = output_file(args.out, "--out", ".npz")
     ignored = [flag for flag, used in (("--effect", args.effect), ("--backend-option", args.backend_option),
-                                       ("--stochastic", args.stochastic), ("--rerun", args.rerun)) if used]
+                                       ("--stochastic", args.stochastic), ("--rerun", args.rerun),
+                                       ("--trust-model", args.trust_model)) if used]
     if ignored:
         raise CLIError(f"{', '.join(ignored)} do not apply to --gym-env (the env is collected as it is)")
     if args.policy not in BUILTIN_POLICIES:
@@ -122,6 +127,8 @@ def _command(args: argparse.Namespace) -> str:
     parts += [f"--effect {e}" for e in args.effect]
     if args.stochastic:
         parts.append("--stochastic")
+    if args.trust_model:
+        parts.append("--trust-model")
     if args.max_episode_steps != 1000:
         parts.append(f"--max-episode-steps {args.max_episode_steps}")
     if args.rerun:

@@ -61,6 +61,12 @@ def output_file(path: str | Path, flag: str, suffix: str | None = None) -> Path:
     return check_output_file(path, flag)
 
 
+def add_trust_model_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--trust-model", action="store_true",
+                        help="also read a model's pickled parts (e.g. an rl-zoo3 vecnormalize.pkl): unpickling runs "
+                             "code from the file, so only for files from a source you trust")
+
+
 def add_backend_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backend-option", action="append", default=[], metavar="KEY=VALUE",
                         help="engine setting, e.g. solver_iterations=100 or emulate_armature=false (repeatable)")

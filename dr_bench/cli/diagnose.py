@@ -8,7 +8,7 @@ from typing import Any
 
 from backends.base import BACKENDS
 from dr_bench.cli.common import (
-    RESULTS_DIR, CLIError, add_backend_option, backend_options_arg, domain_arg, output_file,
+    RESULTS_DIR, CLIError, add_backend_option, add_trust_model_argument, backend_options_arg, domain_arg, output_file,
 )
 from dr_bench.diagnosis import candidate_names
 from dr_bench.diagnosis.cases import real_world_cases
@@ -29,7 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_backend_option(p)
     p.add_argument("--effects", help="candidate effects to consider, comma-separated (default: the whole library)")
     p.add_argument("--exclude", help="effects to leave out of the library, comma-separated")
-    p.add_argument("--policy", metavar="MODEL", help="a saved model: also measure the return gap")
+    p.add_argument("--policy", metavar="MODEL",
+                   help="a saved model (dr-bench, SB3 PPO zip or rl-zoo3 folder): also measure the return gap")
+    add_trust_model_argument(p)
     p.add_argument("--seed", type=int, default=0, help="split and subsampling seed")
     p.add_argument("--out", required=True, help="report JSON; plots go beside it (<stem>_where.png, <stem>_horizon.png)")
     p.add_argument("--rerun", metavar="FILE.rrd",
@@ -106,13 +108,14 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
         candidate_names(_names(args.effects), _names(args.exclude))
     except ValueError as exc:
         raise CLIError(f"--effects/--exclude: {exc}") from None
-    if args.policy and not Path(args.policy).is_file():
+    if args.policy and not Path(args.policy).exists():
         raise CLIError(f"policy model {args.policy} does not exist")
     options = backend_options_arg(args.backend, args.backend_option)
     domain = domain_arg(args.domain)
     real = read_transitions(args.real)
     report = diagnose_to_files(real, args.backend, domain, out, _names(args.effects), _names(args.exclude),
-                               args.policy, options, args.seed, rerun, command=_command(args))
+                               args.policy, options, args.seed, rerun, command=_command(args),
+                               trust_model=args.trust_model)
     for line in summary_lines(report):
         print(line)
     written = [str(out), *[str(out.parent / p) for p in report["plots"].values()]]
@@ -128,6 +131,8 @@ def _command(args: argparse.Namespace) -> str:
     for flag in ("effects", "exclude", "policy"):
         if getattr(args, flag):
             parts += [f"--{flag}", getattr(args, flag)]
+    if args.trust_model:
+        parts.append("--trust-model")
     parts += ["--seed", str(args.seed), "--out", args.out]
     return " ".join(parts)
 

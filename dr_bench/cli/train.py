@@ -8,7 +8,8 @@ from pathlib import Path
 from backends.base import BACKENDS
 from dr_bench.agents import AGENTS
 from dr_bench.cli.common import (
-    RESULTS_DIR, CLIError, add_many_env_arguments, domain_arg, flagged, many_env_config, parse_settings, threads_arg,
+    RESULTS_DIR, CLIError, add_many_env_arguments, add_trust_model_argument, domain_arg, flagged, many_env_config,
+    parse_settings, threads_arg,
 )
 from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.cli.perf import cmd_recording
@@ -41,7 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a saved model deterministically")
-    p.add_argument("model")
+    p.add_argument("model", help="a dr-bench model, a Stable-Baselines3 PPO zip or an rl-zoo3 model folder")
+    add_trust_model_argument(p)
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
     p.add_argument("--domain", default="target", help="preset or a parameters JSON file")
     p.add_argument("--episodes", type=int, default=50)
@@ -83,7 +85,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     if args.rerun:
         check_output_file(args.rerun, "--rerun")
     result = evaluate_model(args.model, args.backend, domain_arg(args.domain), args.episodes, args.seed,
-                            rerun=args.rerun)
+                            rerun=args.rerun, trust_model=args.trust_model)
     atomic_write_json(out, result)
     print(f"return {result['return_mean']:.1f} ± {result['return_std']:.1f} (min {result['return_min']:.1f}, "
           f"max {result['return_max']:.1f}), length {result['length_mean']:.0f} over {result['episodes']} episodes; "

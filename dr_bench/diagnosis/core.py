@@ -39,7 +39,7 @@ from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.horizon import horizon
 from dr_bench.diagnosis.report import Report, Timing
-from dr_bench.diagnosis.returns import return_gap
+from dr_bench.diagnosis.returns import load_policy, return_gap
 from dr_bench.diagnosis.search import Search
 from dr_bench.diagnosis.summary import build_report
 from dr_bench.domain.effects import EFFECTS, get_effect
@@ -149,11 +149,13 @@ def run_diagnosis(
     seed: int = 0,
     config: DiagnosisConfig | None = None,
     keep_simulator: bool = False,
+    trust_model: bool = False,
 ) -> Diagnosis:
     """Diagnose the gap between ``real`` transitions and a simulator (a backend and a domain).
 
     ``effects`` restricts the candidate library, ``exclude`` removes effects from it; ``policy`` (a
-    saved model) adds the return gap. ``backend``: an engine's name (the simulator is made here and
+    saved model, or an SB3 zip or rl-zoo3 folder; ``trust_model`` lets its pickled parts be read) adds the
+    return gap. ``backend``: an engine's name (the simulator is made here and
     closed unless ``keep_simulator``, when :meth:`Diagnosis.close` closes it) or a backend instance.
     """
     cfg = config or DiagnosisConfig()
@@ -161,16 +163,17 @@ def run_diagnosis(
         real = read_transitions(real)
     names = candidate_names(effects, exclude)
     sim_domain = resolve_domain(domain)
-    if policy is not None and not Path(policy).is_file():
+    if policy is not None and not Path(policy).exists():
         raise ValueError(f"policy model {policy} does not exist")
     options = dict(backend_options or {})
     sim = _simulator(backend, options, cfg.threads)
     owns = isinstance(backend, str)
     try:
+        agent = load_policy(policy, sim.name, sim_domain, options, trust_model) if policy is not None else None
         report, ctx, after_values = _diagnose(sim, real, sim_domain, names, cfg, seed, options)
-        if policy is not None:
+        if agent is not None:
             t = time.perf_counter()
-            report.return_gap = return_gap(real, policy, sim.name, sim_domain, after_values, options, cfg, seed)
+            report.return_gap = return_gap(real, agent, sim.name, sim_domain, after_values, options, cfg, seed)
             report.timing.return_gap_s = time.perf_counter() - t
     except BaseException:
         if owns:
@@ -192,6 +195,8 @@ def diagnose(
     backend_options: Mapping[str, Any] | None = None,
     seed: int = 0,
     config: DiagnosisConfig | None = None,
+    trust_model: bool = False,
 ) -> dict[str, Any]:
     """:func:`run_diagnosis`'s report as a JSON-able dict (see :data:`dr_bench.diagnosis.REPORT_SCHEMA`)."""
-    return run_diagnosis(real, backend, domain, effects, exclude, policy, backend_options, seed, config).report.to_dict()
+    return run_diagnosis(real, backend, domain, effects, exclude, policy, backend_options, seed, config,
+                         trust_model=trust_model).report.to_dict()

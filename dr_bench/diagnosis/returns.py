@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from dr_bench import HOPPER_ENV_ID
-from dr_bench.agents import load_agent
+from dr_bench.agents import Agent, load_agent
 from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.fit import with_values
 from dr_bench.diagnosis.report import ReturnGap
@@ -19,19 +19,29 @@ from dr_bench.rollout.evaluation import Evaluator
 from dr_bench.rollout.transitions import Transitions
 
 
-def return_gap(real: Transitions, policy: str | os.PathLike[str], backend: str, domain: DomainParameters,
+def _env_options(backend_options: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in backend_options.items() if k != "threads"}
+
+
+def load_policy(policy: str | os.PathLike[str], backend: str, domain: DomainParameters,
+                backend_options: Mapping[str, Any], trust_model: bool = False) -> Agent:
+    """The model ``policy`` (a dr-bench or SB3 model), checked against the env: loaded before the
+    diagnosis, so a file that does not fit (or that only unpickling reads) is refused at once."""
+    env = gym.make(HOPPER_ENV_ID, backend=backend, domain=domain, backend_options=_env_options(backend_options))
+    try:
+        return load_agent(policy, env, trust_model=trust_model)
+    finally:
+        env.close()
+
+
+def return_gap(real: Transitions, agent: Agent, backend: str, domain: DomainParameters,
                values: Mapping[str, float], backend_options: Mapping[str, Any], cfg: DiagnosisConfig,
                seed: int = 0) -> ReturnGap:
     """The policy's mean return in the simulator, before and after the effects ``values``, against
     the mean episode return of the data (``cfg.return_episodes`` deterministic episodes each)."""
     episodes_returns = [float(real.rewards[a:b].sum()) for a, b in real.episode_bounds()]
     real_mean = float(np.mean(episodes_returns))
-    options = {k: v for k, v in backend_options.items() if k != "threads"}
-    env = gym.make(HOPPER_ENV_ID, backend=backend, domain=domain, backend_options=options)
-    try:
-        agent = load_agent(policy, env)
-    finally:
-        env.close()
+    options = _env_options(backend_options)
     after_domain = with_values(domain, dict(values))
     if "observation_noise" in values:
         after_domain = after_domain.replace(observation_noise=float(values["observation_noise"]))

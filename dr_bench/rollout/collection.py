@@ -49,13 +49,13 @@ class RandomPolicy:
         return self.previous.copy()
 
 
-def _policy(policy: str | Path, env: gym.Env, rng: np.random.Generator, deterministic: bool
-            ) -> tuple[Policy, Callable[[], None]]:
+def _policy(policy: str | Path, env: gym.Env, rng: np.random.Generator, deterministic: bool,
+            trust_model: bool = False) -> tuple[Policy, Callable[[], None]]:
     """The policy to act with and what resets it at an episode's start."""
     if str(policy) in BUILTIN_POLICIES:
         actor = RandomPolicy(str(policy), rng)
         return actor, actor.reset
-    agent = load_agent(policy, env=env)
+    agent = load_agent(policy, env=env, trust_model=trust_model)
     return (lambda obs: agent.act(obs, deterministic=deterministic)), (lambda: None)
 
 
@@ -71,10 +71,13 @@ def collect(
     backend_options: Mapping[str, Any] | None = None,
     progress: bool = False,
     on_step: Callable[[int, dict[str, Any]], None] | None = None,
+    trust_model: bool = False,
 ) -> Transitions:
     """Run ``episodes`` episodes and return their transitions (with the full state and provenance).
 
     ``on_step(episode, row)`` is called after every step with the row's values (for recordings).
+    ``policy``: a built-in name or a model (dr-bench, SB3 PPO zip, rl-zoo3 folder; ``trust_model`` lets
+    its pickled parts be read).
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -82,7 +85,7 @@ def collect(
     params = apply_effects(resolve_domain(domain), effect_values)
     env = gym.make(HOPPER_ENV_ID, backend=backend, domain=params, backend_options=dict(backend_options or {}),
                    max_episode_steps=max_episode_steps)
-    act, reset_policy = _policy(policy, env, np.random.default_rng(seed), deterministic)
+    act, reset_policy = _policy(policy, env, np.random.default_rng(seed), deterministic, trust_model)
     rows: dict[str, list[np.ndarray]] = {k: [] for k in ROW_KEYS}
     returns = []
     try:

@@ -157,11 +157,11 @@ def test_a_ppo_model_without_its_normalizer_statistics_is_refused(tmp_path, caps
     assert _run(argv, capsys)[0] == 0
     with zipfile.ZipFile(run / "model.zip") as archive:
         files = {n: archive.read(n) for n in archive.namelist()}
-    assert "vecnormalize.pkl" in files  # the zoo preset normalizes observations
+    assert "vecnormalize.npz" in files  # the zoo preset normalizes observations
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w") as archive:
         for name, data in files.items():
-            if name != "vecnormalize.pkl":
+            if name != "vecnormalize.npz":
                 archive.writestr(name, data)
     (tmp_path / "bare.zip").write_bytes(buffer.getvalue())
     code, err = _run(["evaluate", str(tmp_path / "bare.zip"), "--episodes", "1", "--out", str(tmp_path / "e.json")],

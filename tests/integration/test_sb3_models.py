@@ -1,0 +1,248 @@
+"""SB3-native PPO models: the kit's files open with plain ``PPO.load``, plain SB3 zips and rl-zoo3 folders
+are evaluated, collected with and diagnosed with, and nothing is unpickled unless --trust-model."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import pickle
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from torch import nn
+
+from dr_bench.agents import UntrustedModelError, load_agent, make_agent
+from dr_bench.agents.ppo import HYPERPARAMS_FILE
+from dr_bench.agents.sb3_files import zip_bytes
+from dr_bench.cli import main
+from dr_bench.training import RunSpec, train
+
+TINY_PPO = {"n_steps": 64, "batch_size": 32, "n_epochs": 1}
+OBS = np.array([1.25, 0.01, -0.02, -0.03, 0.02, 0.1, -0.2, 0.05, 0.3, -0.1, 0.2])
+
+
+class WritesMarker:
+    """Unpickling this object creates the file ``marker`` (code run from the file)."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def _one_line_error(capsys, code: int, *needles: str) -> str:
+    assert code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dr-bench: error:"), lines
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def sb3_models(tmp_path_factory) -> dict[str, Path]:
+    """A plain SB3 PPO trained 256 steps on Gymnasium's Hopper-v5 (VecNormalize, ReLU policy_kwargs), saved as a
+    plain zip and as an rl-zoo3 folder (``Hopper-v5.zip`` + ``Hopper-v5/vecnormalize.pkl``), and one without
+    statistics."""
+    root = tmp_path_factory.mktemp("sb3")
+    venv = VecNormalize(DummyVecEnv([lambda: gymnasium.make("Hopper-v5")]), gamma=0.99)
+    model = PPO("MlpPolicy", venv, n_steps=128, batch_size=64, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs={"net_arch": {"pi": [32, 32], "vf": [32, 32]}, "activation_fn": nn.ReLU})
+    model.learn(256)
+    model.save(root / "plain.zip")
+    zoo, bare = root / "zoo", root / "bare"
+    (zoo / "Hopper-v5").mkdir(parents=True)
+    bare.mkdir()
+    model.save(zoo / "Hopper-v5.zip")
+    venv.save(str(zoo / "Hopper-v5" / "vecnormalize.pkl"))
+    model.save(bare / "best_model.zip")
+    expected_plain = model.predict(OBS, deterministic=True)[0]
+    expected_zoo = model.predict(venv.normalize_obs(OBS), deterministic=True)[0]
+    np.save(root / "expected.npy", np.stack([expected_plain, expected_zoo]))
+    return {"root": root, "plain": root / "plain.zip", "zoo": zoo, "bare": bare}
+
+
+# ----------------------------------------------------------------------------- the kit's own files
+
+
+def test_the_kits_ppo_files_open_with_plain_sb3_load(tmp_path):
+    spec = RunSpec(algo="ppo", timesteps=128, eval_every=1000, eval_episodes=1, config=TINY_PPO)
+    train(spec, tmp_path / "run", progress=False)
+    for name in ("model.zip", "checkpoint.zip"):
+        path = tmp_path / "run" / name
+        model = PPO.load(path, device="cpu")  # plain SB3, as anyone would open it
+        assert model.num_timesteps == 128
+        agent = load_agent(path)
+        obs = agent.vec_normalize.normalize_obs(OBS)
+        assert np.array_equal(model.predict(obs, deterministic=True)[0], agent.act(OBS))
+        with zipfile.ZipFile(path) as archive:
+            names = set(archive.namelist())
+            stats = np.load(io.BytesIO(archive.read("vecnormalize.npz")), allow_pickle=False)
+            assert np.array_equal(stats["obs_rms_mean"], agent.vec_normalize.obs_rms.mean)
+        assert {"data", "policy.pth", "meta.json", "vecnormalize.npz"} <= names
+        assert not any(n.endswith(".pkl") for n in names)
+
+
+def test_linear_schedules_come_back_without_unpickling(tmp_path):
+    env = gymnasium.make("dr_bench/Hopper-v0")
+    agent = make_agent("ppo", env, {"overrides": {**TINY_PPO, "clip_range": "lin_0.4"}})
+    agent.save(tmp_path / "m.zip")
+    loaded = load_agent(tmp_path / "m.zip", env)
+    assert loaded.model.clip_range(0.5) == agent.model.clip_range(0.5) == 0.2
+    assert loaded.model.lr_schedule(0.5) == agent.model.lr_schedule(0.5)
+
+
+def test_the_kits_older_files_read_their_pickle_only_when_trusted(tmp_path):
+    env = gymnasium.make("dr_bench/Hopper-v0")
+    agent = make_agent("ppo", env, TINY_PPO)
+    agent.save(tmp_path / "new.zip")
+    with zipfile.ZipFile(tmp_path / "new.zip") as archive:
+        files = {n: archive.read(n) for n in archive.namelist()}
+    sb3 = {n: c for n, c in files.items() if n not in ("meta.json", "rng.pt", "vecnormalize.npz")}
+    with zipfile.ZipFile(tmp_path / "old.zip", "w") as archive:  # the layout before SB3-native files
+        for name in ("meta.json", "rng.pt"):
+            archive.writestr(name, files[name])
+        archive.writestr("sb3_model.zip", zip_bytes(sb3))
+        archive.writestr("vecnormalize.pkl", pickle.dumps(agent.vec_normalize))
+    with pytest.raises(UntrustedModelError, match="vecnormalize.pkl"):
+        load_agent(tmp_path / "old.zip", env)
+    assert np.array_equal(load_agent(tmp_path / "old.zip", env, trust_model=True).act(OBS), agent.act(OBS))
+
+
+# ----------------------------------------------------------------------------- plain SB3 and rl-zoo3 models
+
+
+def test_plain_and_zoo_models_act_as_sb3_predicts(sb3_models):
+    expected_plain, expected_zoo = np.load(sb3_models["root"] / "expected.npy")
+    assert np.array_equal(load_agent(sb3_models["plain"]).act(OBS), expected_plain)
+    assert np.array_equal(load_agent(sb3_models["bare"]).act(OBS), expected_plain)
+    with pytest.raises(UntrustedModelError, match="vecnormalize.pkl"):
+        load_agent(sb3_models["zoo"])
+    assert np.array_equal(load_agent(sb3_models["zoo"], trust_model=True).act(OBS), expected_zoo)
+
+
+def test_a_plain_hopper_v5_model_evaluates_on_both_engines(sb3_models, backend, tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", str(sb3_models["plain"]), "--backend", backend, "--episodes", "2",
+                 "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["backend"] == backend and result["episodes"] == 2 and result["algo"] == "ppo"
+
+
+def test_zoo_folders_evaluate_and_pickles_need_trust(sb3_models, tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    code = main(["evaluate", str(sb3_models["zoo"]), "--episodes", "1", "--out", str(out)])
+    _one_line_error(capsys, code, "vecnormalize.pkl", "--trust-model")
+    assert not out.exists()
+    assert main(["evaluate", str(sb3_models["zoo"]), "--episodes", "1", "--out", str(out), "--trust-model"]) == 0
+    assert main(["evaluate", str(sb3_models["bare"]), "--episodes", "1", "--out", str(out)]) == 0
+
+
+def test_a_model_of_other_spaces_is_refused(tmp_path, capsys):
+    PPO("MlpPolicy", "Pendulum-v1", n_steps=64, device="cpu").save(tmp_path / "pendulum.zip")
+    code = main(["evaluate", str(tmp_path / "pendulum.zip"), "--episodes", "1", "--out", str(tmp_path / "e.json")])
+    _one_line_error(capsys, code, "observation shape (3,)", "(11,)")
+    SAC("MlpPolicy", "Pendulum-v1", device="cpu").save(tmp_path / "sac.zip")
+    code = main(["evaluate", str(tmp_path / "sac.zip"), "--episodes", "1", "--out", str(tmp_path / "e.json")])
+    _one_line_error(capsys, code, "is not a PPO model (its policy is SACPolicy")
+    (tmp_path / "folder").mkdir()
+    code = main(["evaluate", str(tmp_path / "folder"), "--episodes", "1", "--out", str(tmp_path / "e.json")])
+    _one_line_error(capsys, code, "not an rl-zoo3 model folder")
+    assert not (tmp_path / "e.json").exists()
+
+
+def _with_entry(source: Path, target: Path, name: str, content: bytes, drop: str = "") -> Path:
+    with zipfile.ZipFile(source) as archive:
+        files = {n: archive.read(n) for n in archive.namelist() if n != drop}
+    files[name] = content
+    with zipfile.ZipFile(target, "w") as archive:
+        for n, c in files.items():
+            archive.writestr(n, c)
+    return target
+
+
+def _hostile_models(sb3_models, tmp_path: Path, marker: Path) -> dict[str, Path]:
+    """Models whose pickled parts would create ``marker`` if unpickled."""
+    payload = base64.b64encode(pickle.dumps(WritesMarker(marker))).decode()
+    with zipfile.ZipFile(sb3_models["plain"]) as archive:
+        data = json.loads(archive.read("data"))
+    swapped = dict(data)  # a known entry: rebuilt from its plain attributes, its pickle never read
+    swapped["observation_space"] = {**data["observation_space"], ":serialized:": payload}
+    extra = {**data, "payload": {":type:": "<class 'WritesMarker'>", ":serialized:": payload}}
+    buffer = io.BytesIO()
+    torch.save(WritesMarker(marker), buffer)
+    zoo = tmp_path / "zoo"
+    (zoo / "Hopper-v5").mkdir(parents=True)
+    (zoo / "Hopper-v5.zip").write_bytes(sb3_models["plain"].read_bytes())
+    (zoo / "Hopper-v5" / "vecnormalize.pkl").write_bytes(pickle.dumps(WritesMarker(marker)))
+    kit = tmp_path / "kit.zip"
+    agent = make_agent("ppo", gymnasium.make("dr_bench/Hopper-v0"), TINY_PPO)
+    agent.save(kit)
+    return {
+        "swapped": _with_entry(sb3_models["plain"], tmp_path / "swapped.zip", "data", json.dumps(swapped).encode()),
+        "extra": _with_entry(sb3_models["plain"], tmp_path / "extra.zip", "data", json.dumps(extra).encode()),
+        "pth": _with_entry(sb3_models["plain"], tmp_path / "pth.zip", "policy.pth", buffer.getvalue()),
+        "zoo": zoo,
+        "kit_pkl": _with_entry(kit, tmp_path / "kit_pkl.zip", "vecnormalize.pkl", pickle.dumps(WritesMarker(marker)),
+                               drop="vecnormalize.npz"),
+    }
+
+
+def test_loading_runs_no_code_from_the_file(sb3_models, tmp_path, capsys):
+    marker = tmp_path / "MARKER"
+    models = _hostile_models(sb3_models, tmp_path, marker)
+    real = tmp_path / "real.npz"
+    assert main(["collect", "--policy", "random", "--episodes", "2", "--out", str(real), "--quiet"]) == 0
+    capsys.readouterr()
+    commands = {
+        "evaluate": lambda m: ["evaluate", m, "--episodes", "1", "--out", str(tmp_path / "e.json")],
+        "collect": lambda m: ["collect", "--policy", m, "--episodes", "1", "--out", str(tmp_path / "c.npz"), "--quiet"],
+        "diagnose": lambda m: ["diagnose", str(real), "--policy", m, "--effects", "torso_mass",
+                               "--out", str(tmp_path / "d.json")],
+    }
+    for command, argv in commands.items():
+        # a pickle in place of a known entry: the entry is rebuilt from its plain attributes, the model loads
+        if command == "evaluate":
+            assert main(argv(str(models["swapped"]))) == 0
+            capsys.readouterr()
+        for name in ("extra", "zoo", "kit_pkl"):
+            _one_line_error(capsys, main(argv(str(models[name]))), "unpickling", "--trust-model")
+        _one_line_error(capsys, main(argv(str(models["pth"]))), "not a usable SB3 PPO model")
+        assert not marker.exists(), f"{command} ran code from a model file"
+    assert not (tmp_path / "c.npz").exists() and not (tmp_path / "d.json").exists()
+    # --trust-model does unpickle (and the object found is refused)
+    _one_line_error(capsys, main(commands["evaluate"](str(models["zoo"])) + ["--trust-model"]), "not a VecNormalize")
+    assert marker.exists()
+
+
+# ----------------------------------------------------------------------------- rl-zoo3's own trainer
+
+
+def test_rl_zoo3_trains_with_the_kits_hyperparameter_file(tmp_path, capsys):
+    result = subprocess.run(
+        [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "dr_bench/Hopper-v0",
+         "--gym-packages", "dr_bench", "--conf-file", HYPERPARAMS_FILE, "-n", "128", "--seed", "0",
+         "-params", "n_steps:64", "batch_size:32", "n_epochs:1", "--eval-freq", "-1", "-f", str(tmp_path)],
+        capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    folder = tmp_path / "ppo" / "dr_bench-Hopper-v0_1"
+    assert (folder / "dr_bench-Hopper-v0.zip").is_file()
+    assert (folder / "dr_bench-Hopper-v0" / "vecnormalize.pkl").is_file()  # the zoo entry normalizes
+    out = tmp_path / "eval.json"
+    _one_line_error(capsys, main(["evaluate", str(folder), "--episodes", "1", "--out", str(out)]), "--trust-model")
+    assert main(["evaluate", str(folder), "--episodes", "1", "--out", str(out), "--trust-model"]) == 0
+    assert json.loads(out.read_text())["episodes"] == 1
+    # without its statistics, a folder whose config.yml normalizes is refused (it would act on raw observations)
+    (folder / "dr_bench-Hopper-v0" / "vecnormalize.pkl").unlink()
+    _one_line_error(capsys, main(["evaluate", str(folder), "--episodes", "1", "--out", str(out)]),
+                    "normalizes observations (its config.yml)")
