@@ -1,7 +1,9 @@
 # dr-bench's PPO hyperparameters, in rl-zoo3's format (hyperparams/ppo.yml): one entry per env id.
 # Use with rl-zoo3:  python -m rl_zoo3.train --algo ppo --env dr_bench/Hopper-v0 --gym-packages dr_bench \
 #                      --conf-file <this file>
-# dr-bench train --algo ppo reads it: --preset zoo is the first entry, --preset many-env the second.
+#                      [-params n_steps:256 ...]  (rl-zoo3 picks the entry named by --env, the zoo preset)
+# dr-bench train --algo ppo reads it: --preset zoo is the first entry, --preset many-env the second;
+# --set KEY=VALUE overrides a key of the entry (--set n_steps=256, as rl-zoo3's -params n_steps:256).
 
 # rl-zoo3's own Hopper-v4 entry (rl_zoo3 2.9.2, hyperparams/ppo.yml), unchanged: the faithful default.
 dr_bench/Hopper-v0:
