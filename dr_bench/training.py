@@ -202,12 +202,14 @@ def default_threads(workers: int = 1) -> int:
 
 
 def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Path | None = None,
-          threads: int | None = None) -> dict[str, Any]:
+          threads: int | None = None, trust_model: bool = False) -> dict[str, Any]:
     """Run (or resume, or just report) the training run ``spec`` in folder ``out``; returns the metrics.
 
     ``rerun``: also record the final agent's evaluation episodes to this ``.rrd`` file. ``threads``: cores
     a many-env run may use (torch and the engine batch; None: all of this machine's); a one-env run
-    always uses one, as it always has, so its results do not change.
+    always uses one, as it always has, so its results do not change. ``trust_model``: read the run's
+    checkpoint even where only unpickling reads it (PPO files of the kit before SB3-native ones hold their
+    VecNormalize statistics pickled; the next checkpoint is written without).
 
     The folder is locked while the run writes it (a second command on it is refused, naming this
     process). A run started here that fails with an error leaves the folder as it found it, so a
@@ -222,8 +224,8 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
     before = set(out.iterdir()) if out.is_dir() else set()
     with locked_folder(out):  # another process writing the folder: refused here, nothing touched
         try:
-            done = _completed_run(spec, out, rerun)
-            return done if done is not None else _train(spec, out, progress, rerun, threads)
+            done = _completed_run(spec, out, rerun, trust_model)
+            return done if done is not None else _train(spec, out, progress, rerun, threads, trust_model)
         except Exception as exc:
             # A fresh run that failed stays only when the cause lies outside it (disk full, a file system
             # gone): then resuming is what the user wants. Bad settings or a diverging run fail again.
@@ -239,13 +241,14 @@ def _remove_new_files(out: Path, before: set[Path]) -> None:
             path.unlink(missing_ok=True)
 
 
-def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, threads: int | None) -> dict[str, Any]:
+def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, threads: int | None,
+           trust_model: bool) -> dict[str, Any]:
     n_envs = agent_class(spec.algo).env_count(spec.config)
     threads = (threads or default_threads()) if n_envs > 1 else 1
     run = _Run(spec, out, progress, threads)  # validates the engine and domains before anything is written
     try:
         atomic_write_json(out / "spec.json", {**spec.as_dict(), PROVENANCE_KEY: provenance()})
-        agent, resumed_from = _resume_or_start(run, threads)
+        agent, resumed_from = _resume_or_start(run, threads, trust_model)
         _learn(agent, spec, run)
         _final_point(run, agent)
         agent.save(out / "model.zip")
@@ -280,7 +283,7 @@ def read_run_file(path: Path) -> Any:
         raise ValueError(f"{path} is corrupt (not valid JSON: {exc}); {RESTART_HINT}") from None
 
 
-def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None) -> dict[str, Any] | None:
+def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None, trust_model: bool) -> dict[str, Any] | None:
     """The metrics of ``out`` when it holds this run complete (recording its final agent's evaluation
     again with ``rerun``); None when the run is still to do. A different run in ``out`` is refused."""
     spec_path = out / "spec.json"
@@ -294,7 +297,7 @@ def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None) -> dict[s
     metrics = read_run_file(out / "metrics.json")
     if rerun is not None:
         evaluate_model(out / "model.zip", spec.backend, spec.eval_domain, spec.final_episodes or spec.eval_episodes,
-                       EVAL_SEED_OFFSET + spec.seed, spec.backend_options, rerun=rerun)
+                       EVAL_SEED_OFFSET + spec.seed, spec.backend_options, rerun=rerun, trust_model=trust_model)
     return metrics
 
 
@@ -326,7 +329,7 @@ def _committed_progress(out: Path) -> dict[str, Any] | None:
     return saved
 
 
-def _resume_or_start(run: _Run, threads: int) -> tuple[Agent, int | None]:
+def _resume_or_start(run: _Run, threads: int, trust_model: bool) -> tuple[Agent, int | None]:
     """The agent of the last checkpoint (and the training episode it resumes from), or a fresh one
     whose untrained policy is the curve's first point (and None)."""
     spec, out, saved = run.spec, run.out, run.saved
@@ -336,7 +339,7 @@ def _resume_or_start(run: _Run, threads: int) -> tuple[Agent, int | None]:
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{out / PROGRESS} is corrupt (a missing or bad entry: {exc}); {RESTART_HINT}") \
                 from None
-        agent = load_agent(out / CHECKPOINT, env=run.env, threads=threads)
+        agent = load_agent(out / CHECKPOINT, env=run.env, threads=threads, trust_model=trust_model)
         return agent, agent.episodes
     agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed, threads=threads)
     run.evaluate_point(agent)

@@ -39,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--rerun", metavar="FILE.rrd",
                    help="record the final agent's evaluation episodes (root 'eval') to a Rerun file")
+    add_trust_model_argument(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a saved model deterministically")
@@ -70,7 +71,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         )
     except ValueError as exc:
         raise CLIError(flagged(str(exc), SPEC_FLAGS)) from None
-    metrics = train(spec, args.out, progress=not args.quiet, rerun=args.rerun, threads=threads)
+    metrics = train(spec, args.out, progress=not args.quiet, rerun=args.rerun, threads=threads,
+                    trust_model=args.trust_model)
     print(f"{spec.algo} on {spec.backend}, seed {spec.seed}: {metrics['episodes']} episodes, "
           f"{metrics['timesteps']} steps, final eval {metrics['final_eval_mean']:.1f} ± {metrics['final_eval_std']:.1f} "
           f"(best {metrics['best_eval_mean']:.1f}); wrote {args.out}")

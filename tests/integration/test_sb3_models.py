@@ -4,6 +4,7 @@ are evaluated, collected with and diagnosed with, and nothing is unpickled unles
 from __future__ import annotations
 
 import base64
+import hashlib
 import io
 import json
 import pickle
@@ -25,6 +26,8 @@ from dr_bench.agents.ppo import HYPERPARAMS_FILE
 from dr_bench.agents.sb3_files import zip_bytes
 from dr_bench.cli import main
 from dr_bench.training import RunSpec, train
+
+from conftest import train_killed_after
 
 TINY_PPO = {"n_steps": 64, "batch_size": 32, "n_epochs": 1}
 OBS = np.array([1.25, 0.01, -0.02, -0.03, 0.02, 0.1, -0.2, 0.05, 0.3, -0.1, 0.2])
@@ -102,21 +105,42 @@ def test_linear_schedules_come_back_without_unpickling(tmp_path):
     assert loaded.model.lr_schedule(0.5) == agent.model.lr_schedule(0.5)
 
 
-def test_the_kits_older_files_read_their_pickle_only_when_trusted(tmp_path):
-    env = gymnasium.make("dr_bench/Hopper-v0")
-    agent = make_agent("ppo", env, TINY_PPO)
-    agent.save(tmp_path / "new.zip")
-    with zipfile.ZipFile(tmp_path / "new.zip") as archive:
+def _as_older_format(path: Path) -> None:
+    """Rewrite a kit PPO file in the layout before SB3-native files: SB3's zip nested, the statistics pickled."""
+    agent = load_agent(path, gymnasium.make("dr_bench/Hopper-v0"))  # with an env: VecNormalize pickles only so
+    with zipfile.ZipFile(path) as archive:
         files = {n: archive.read(n) for n in archive.namelist()}
     sb3 = {n: c for n, c in files.items() if n not in ("meta.json", "rng.pt", "vecnormalize.npz")}
-    with zipfile.ZipFile(tmp_path / "old.zip", "w") as archive:  # the layout before SB3-native files
+    with zipfile.ZipFile(path, "w") as archive:
         for name in ("meta.json", "rng.pt"):
             archive.writestr(name, files[name])
         archive.writestr("sb3_model.zip", zip_bytes(sb3))
         archive.writestr("vecnormalize.pkl", pickle.dumps(agent.vec_normalize))
+
+
+def test_the_kits_older_files_read_their_pickle_only_when_trusted(tmp_path):
+    env = gymnasium.make("dr_bench/Hopper-v0")
+    agent = make_agent("ppo", env, TINY_PPO)
+    agent.save(tmp_path / "old.zip")
+    _as_older_format(tmp_path / "old.zip")
     with pytest.raises(UntrustedModelError, match="vecnormalize.pkl"):
         load_agent(tmp_path / "old.zip", env)
     assert np.array_equal(load_agent(tmp_path / "old.zip", env, trust_model=True).act(OBS), agent.act(OBS))
+
+
+def test_a_run_with_an_older_checkpoint_resumes_with_trust_model(tmp_path, monkeypatch, capsys):
+    spec = RunSpec(algo="ppo", timesteps=192, eval_every=2, eval_episodes=1, config=TINY_PPO)
+    out = tmp_path / "run"
+    train_killed_after(monkeypatch, spec, out, points=2)
+    _as_older_format(out / "checkpoint.zip")
+    progress = json.loads((out / "progress.json").read_text())
+    progress["checkpoint_sha256"] = hashlib.sha256((out / "checkpoint.zip").read_bytes()).hexdigest()
+    (out / "progress.json").write_text(json.dumps(progress))
+    with pytest.raises(UntrustedModelError, match="checkpoint.zip"):
+        train(spec, out, progress=False)
+    assert train(spec, out, progress=False, trust_model=True)["timesteps"] == 192
+    with zipfile.ZipFile(out / "checkpoint.zip") as archive:
+        assert "vecnormalize.npz" in archive.namelist() and "vecnormalize.pkl" not in archive.namelist()
 
 
 # ----------------------------------------------------------------------------- plain SB3 and rl-zoo3 models
