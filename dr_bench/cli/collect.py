@@ -14,6 +14,7 @@ from dr_bench.cli.common import (
     CLIError,
     add_backend_option,
     add_format_option,
+    add_trust_model_argument,
     backend_options_arg,
     domain_arg,
     output_file,
@@ -33,7 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--domain", default="target", help="preset (source, target) or a parameters JSON file")
     add_backend_option(p)
     p.add_argument("--policy", default="random",
-                   help="a saved model file, 'random' (uniform actions) or 'smooth' (AR(1) noise)")
+                   help="a saved model (dr-bench, SB3 PPO zip or rl-zoo3 folder), 'random' (uniform actions) or "
+                        "'smooth' (AR(1) noise)")
+    add_trust_model_argument(p)
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0, help="episode k resets with seed + k")
     p.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
@@ -67,7 +70,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
     apply_effects(resolve_domain(domain), effects)  # unknown preset or parameter: refused before any work
     policy = args.policy
     if policy not in BUILTIN_POLICIES:
-        if not Path(policy).is_file():
+        if not Path(policy).exists():
             raise CLIError(f"--policy {policy!r} is neither a model file nor one of: {', '.join(BUILTIN_POLICIES)}")
     elif args.stochastic:
         raise CLIError(f"--stochastic applies to a model policy; {policy!r} is random already")
@@ -79,7 +82,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
     data = collect(
         backend=args.backend, domain=domain, policy=policy, episodes=args.episodes, seed=args.seed,
         effects=effects, deterministic=not args.stochastic, max_episode_steps=args.max_episode_steps,
-        backend_options=backend_options, progress=not args.quiet, on_step=on_step,
+        backend_options=backend_options, progress=not args.quiet, on_step=on_step, trust_model=args.trust_model,
     )
     data.meta["command"] = _command(args)
     if args.rerun:
@@ -107,7 +110,8 @@ def _collect_gym(args: argparse.Namespace) -> None:
     """``collect --gym-env``: a Gymnasium env as the real system (the kit's own options do not apply)."""
     out = transitions_output(args.out, args.format, "--out")
     ignored = [flag for flag, used in (("--effect", args.effect), ("--backend-option", args.backend_option),
-                                       ("--stochastic", args.stochastic), ("--rerun", args.rerun)) if used]
+                                       ("--stochastic", args.stochastic), ("--rerun", args.rerun),
+                                       ("--trust-model", args.trust_model)) if used]
     if ignored:
         raise CLIError(f"{', '.join(ignored)} do not apply to --gym-env (the env is collected as it is)")
     if args.policy not in BUILTIN_POLICIES:
@@ -134,6 +138,8 @@ def _command(args: argparse.Namespace) -> str:
     parts += [f"--effect {e}" for e in args.effect]
     if args.stochastic:
         parts.append("--stochastic")
+    if args.trust_model:
+        parts.append("--trust-model")
     if args.max_episode_steps != 1000:
         parts.append(f"--max-episode-steps {args.max_episode_steps}")
     if args.rerun:

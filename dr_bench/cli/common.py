@@ -95,6 +95,12 @@ def write_transitions_as(target: str | Path, data: Transitions, data_format: str
     return data, f"Minari dataset {dataset_id} ({folder})"
 
 
+def add_trust_model_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--trust-model", action="store_true",
+                        help="also read a model's pickled parts (e.g. an rl-zoo3 vecnormalize.pkl): unpickling runs "
+                             "code from the file, so only for files from a source you trust")
+
+
 def add_backend_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backend-option", action="append", default=[], metavar="KEY=VALUE",
                         help="engine setting, e.g. solver_iterations=100 or emulate_armature=false (repeatable)")
