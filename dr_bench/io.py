@@ -34,6 +34,11 @@ def _umask() -> int:
     return mask
 
 
+def folder_mode() -> int:
+    """The mode a folder made now gets from the umask (``tempfile.mkdtemp`` makes 0700 ones)."""
+    return 0o777 & ~_umask()
+
+
 def temp_file_beside(path: str | Path) -> Path:
     """An empty temporary file in ``path``'s folder (made if missing), with the mode the umask gives."""
     path = Path(path)

@@ -6,6 +6,7 @@ A run lives in one folder::
     curve.csv        the learning curve: episodes, timesteps, wall_seconds, eval_mean, eval_std
     checkpoint.zip   the agent at the last evaluation, with progress.json beside it
     model.zip        the final agent
+    zoo/             PPO: the final agent as an rl-zoo3 experiment (``python -m rl_zoo3.enjoy ... -f zoo``)
     metrics.json     final figures (written last: its presence means the run is complete)
 
 With ``rerun=FILE.rrd`` the final agent's evaluation (``eval_episodes`` deterministic episodes in the
@@ -38,6 +39,8 @@ from tqdm import tqdm
 
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Agent, Budget, TrainingProgress, agent_class, load_agent, make_agent
+from dr_bench.agents.ppo import PPOAgent
+from dr_bench.agents.zoo_folder import write_zoo_folder
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
 from dr_bench.io import (
@@ -51,6 +54,7 @@ CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std"
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
 RESTART_HINT = "remove the run folder (or that file and checkpoint.zip) to start the run over"
 CHECKPOINT, PREVIOUS_CHECKPOINT, PROGRESS = "checkpoint.zip", "checkpoint.previous.zip", "progress.json"
+ZOO_FOLDER = "zoo"  # a PPO run's final agent as an rl-zoo3 experiment: zoo/ppo/dr_bench-Hopper-v0_1/
 
 
 @dataclass(frozen=True)
@@ -252,6 +256,9 @@ def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, t
         _learn(agent, spec, run)
         _final_point(run, agent)
         agent.save(out / "model.zip")
+        if isinstance(agent, PPOAgent):  # rl-zoo3's tools run it too (``zoo/``; see agents/zoo_folder.py)
+            write_zoo_folder(agent, out / "model.zip", out / ZOO_FOLDER, _zoo_env_kwargs(spec), seed=spec.seed,
+                             replace=True)
         if rerun is not None:
             _record_evaluation(run.evaluator, agent, spec.final_episodes or spec.eval_episodes,
                                EVAL_SEED_OFFSET + spec.seed, rerun,
@@ -344,6 +351,14 @@ def _resume_or_start(run: _Run, threads: int, trust_model: bool) -> tuple[Agent,
     agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed, threads=threads)
     run.evaluate_point(agent)
     return agent, None
+
+
+def _zoo_env_kwargs(spec: RunSpec) -> dict[str, Any]:
+    """What rl-zoo3 makes the env with to run the exported agent: the run's engine and evaluation domain."""
+    kwargs: dict[str, Any] = {"backend": spec.backend, "domain": spec.eval_domain}
+    if spec.backend_options:
+        kwargs["backend_options"] = dict(spec.backend_options)
+    return kwargs
 
 
 def _final_point(run: _Run, agent: Agent) -> None:

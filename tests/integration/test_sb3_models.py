@@ -249,6 +249,29 @@ def test_loading_runs_no_code_from_the_file(sb3_models, tmp_path, capsys):
     assert marker.exists()
 
 
+# ----------------------------------------------------------------------------- rl-zoo3's own tools
+
+
+def test_a_ppo_run_leaves_an_rl_zoo3_experiment_that_rl_zoo3_runs(tmp_path):
+    spec = RunSpec(algo="ppo", timesteps=128, eval_every=1000, eval_episodes=1, config=TINY_PPO, seed=3)
+    train(spec, tmp_path / "run", progress=False)
+    zoo = tmp_path / "run" / "zoo"
+    experiment = zoo / "ppo" / "dr_bench-Hopper-v0_1"
+    assert (experiment / "dr_bench-Hopper-v0.zip").read_bytes() == (tmp_path / "run" / "model.zip").read_bytes()
+    stats = VecNormalize.load(str(experiment / "dr_bench-Hopper-v0" / "vecnormalize.pkl"),
+                              DummyVecEnv([lambda: gymnasium.make("dr_bench/Hopper-v0")]))
+    model = PPO.load(experiment / "dr_bench-Hopper-v0.zip", device="cpu")
+    agent = load_agent(tmp_path / "run" / "model.zip")
+    # what rl-zoo3 loads acts as the kit's agent does
+    assert np.array_equal(model.predict(stats.normalize_obs(OBS), deterministic=True)[0], agent.act(OBS))
+    result = subprocess.run(
+        [sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", "dr_bench/Hopper-v0", "--gym-packages",
+         "dr_bench", "-f", str(zoo), "--exp-id", "1", "-n", "20", "--no-render", "--deterministic"],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "Loading" in result.stdout and str(experiment / "dr_bench-Hopper-v0.zip") in result.stdout
+
+
 # ----------------------------------------------------------------------------- rl-zoo3's own trainer
 
 
