@@ -24,6 +24,42 @@ import numpy as np
 
 ASSET_DIR = Path(__file__).resolve().parent / "assets"
 HOPPER_ASSET = ASSET_DIR / "hopper.xml"
+MAX_RENDER_SIZE = 4096  # pixels a side
+
+
+class RenderError(ValueError):
+    """An engine cannot draw images here (no OpenGL backend, a bad image size); its message is one line."""
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A camera that follows a body along x, as MuJoCo's free camera is set: it looks at (body x,
+    ``lookat_y``, ``lookat_z``) from ``distance`` m, ``azimuth`` degrees about z (90: from -y, the side
+    of the planar robot) and ``elevation`` degrees (negative: from above); ``fovy`` is the vertical
+    field of view in degrees (MuJoCo's default 45)."""
+
+    body: str = "torso"
+    distance: float = 3.0
+    azimuth: float = 90.0
+    elevation: float = -10.0
+    lookat_y: float = 0.0
+    lookat_z: float = 1.0
+    fovy: float = 45.0
+
+    def eye(self, target: np.ndarray) -> np.ndarray:
+        """The camera position for a look-at point: MuJoCo's free-camera convention."""
+        azimuth, elevation = np.radians(self.azimuth), np.radians(self.elevation)
+        forward = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                            np.sin(elevation)])
+        return np.asarray(target, dtype=np.float64) - self.distance * forward
+
+
+def check_render_size(width: int, height: int) -> tuple[int, int]:
+    """Image width and height as ints; RenderError when not 1..MAX_RENDER_SIZE."""
+    for name, value in (("width", width), ("height", height)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= MAX_RENDER_SIZE:
+            raise RenderError(f"image {name} must be an integer in 1..{MAX_RENDER_SIZE}, got {value!r}")
+    return int(width), int(height)
 
 
 @dataclass(frozen=True)
@@ -177,6 +213,11 @@ class PhysicsBackend(RobotLayout):
             self.set_state(qpos[i], qvel[i])
             flags[i] = self.in_contact(body)
         return flags
+
+    @abstractmethod
+    def render(self, width: int = 480, height: int = 480, camera: Camera | None = None) -> np.ndarray:
+        """An image of the robot in its current state: (height, width, 3) uint8 RGB. Drawing changes no
+        physics state. RenderError (one line) when the engine cannot draw here."""
 
     def close(self) -> None:
         """Release engine resources."""

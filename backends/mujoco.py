@@ -14,8 +14,10 @@ from mujoco.batch import Batch
 
 from backends.base import (
     HOPPER_ASSET,
+    Camera,
     PhysicalParameters,
     PhysicsBackend,
+    RenderError,
     RobotBatch,
     _check_batch_size,
     _rollout_inputs,
@@ -23,9 +25,12 @@ from backends.base import (
     _variant_rows,
     batch_controls,
     batch_rows,
+    check_render_size,
 )
 
 _FULL_PHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
+NO_GL_HINT = ("MuJoCo draws with OpenGL: set MUJOCO_GL=egl (headless; libEGL, e.g. apt-get install libegl1 "
+              "libegl-mesa0) or MUJOCO_GL=osmesa (libosmesa6) before Python starts, or render with pybullet")
 
 
 class MujocoBackend(PhysicsBackend):
@@ -61,6 +66,8 @@ class MujocoBackend(PhysicsBackend):
             for name, i in self._body_ids.items()
         }
         self._friction_scale = 1.0
+        self._renderer: mujoco.Renderer | None = None
+        self._render_data: mujoco.MjData | None = None
 
     @classmethod
     def version(cls) -> str:
@@ -247,10 +254,51 @@ class MujocoBackend(PhysicsBackend):
             raise ValueError(f"unknown setting(s) {', '.join(sorted(options))} for a MuJoCo batch; valid: threads")
         return MujocoBatch(n, asset, threads)
 
+    def render(self, width: int = 480, height: int = 480, camera: Camera | None = None) -> np.ndarray:
+        width, height = check_render_size(width, height)
+        camera = camera or Camera()
+        body = self._body_id(camera.body)
+        renderer = self._renderer_for(width, height)
+        if self._render_data is None:
+            self._render_data = mujoco.MjData(self.model)
+        # Draw a copy of the state, its kinematics brought up to date (after mj_step they lag one step),
+        # so drawing never touches self.data and its warm start.
+        view = self._render_data
+        view.qpos[:], view.qvel[:] = self.data.qpos, self.data.qvel
+        mujoco.mj_forward(self.model, view)
+        free = mujoco.MjvCamera()
+        free.type = mujoco.mjtCamera.mjCAMERA_FREE
+        free.lookat[:] = (view.xpos[body][0], camera.lookat_y, camera.lookat_z)
+        free.distance, free.azimuth, free.elevation = camera.distance, camera.azimuth, camera.elevation
+        self.model.vis.global_.fovy = camera.fovy
+        renderer.update_scene(view, camera=free)
+        return np.asarray(renderer.render(), dtype=np.uint8)
+
+    def _renderer_for(self, width: int, height: int) -> mujoco.Renderer:
+        """The offscreen renderer for this size (made once; remade when the size changes)."""
+        if self._renderer is not None and (self._renderer.width, self._renderer.height) == (width, height):
+            return self._renderer
+        self._close_renderer()
+        # The offscreen buffer must hold the image (mujoco.Renderer refuses larger sizes).
+        self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
+        self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
+        try:
+            self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+        except Exception as exc:  # any GL failure (ImportError, mujoco.FatalError, ...) means no drawing here
+            reason = " ".join(f"{type(exc).__name__}: {exc}".split())[:160]
+            raise RenderError(f"MuJoCo cannot render here ({reason}); {NO_GL_HINT}") from None
+        return self._renderer
+
+    def _close_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
     def close(self) -> None:
         for runner in self._runners.values():
             runner.close()
         self._runners = {}
+        self._close_renderer()
 
 
 class MujocoBatch(RobotBatch):

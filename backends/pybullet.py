@@ -34,7 +34,8 @@ import numpy as np
 import pybullet
 
 from backends import mjcf
-from backends.base import HOPPER_ASSET, LoopBatch, PhysicalParameters, PhysicsBackend, RobotBatch, _check_batch_size
+from backends.base import HOPPER_ASSET, Camera, LoopBatch, PhysicalParameters, PhysicsBackend, RobotBatch
+from backends.base import _check_batch_size, check_render_size
 from backends.parallel import ProcessBatch
 
 GRAVITY = -9.81  # m/s^2, MuJoCo's default
@@ -42,6 +43,7 @@ CONTACT_DISTANCE = 0.001  # m; a contact within the asset's geom margin counts a
 NO_VELOCITY_CAP = 1.0e4  # rad/s; replaces Bullet's default cap of 100
 GEAR_CONSTRAINT_MAX_FORCE = 1.0e6  # N m; never the binding limit
 ROTOR_MASS = 1.0e-6  # kg; the rotor only carries rotational inertia
+RENDER_NEAR, RENDER_FAR = 0.02, 100.0  # m, the clip planes of rendered images (MuJoCo's znear is 0.02)
 
 
 @dataclass
@@ -401,6 +403,22 @@ class PyBulletBackend(PhysicsBackend):
             self._robot, self._floor, self._carrier_of(body), -1, physicsClientId=self._client
         )
         return any(point[8] < CONTACT_DISTANCE for point in points)
+
+    def render(self, width: int = 480, height: int = 480, camera: Camera | None = None) -> np.ndarray:
+        width, height = check_render_size(width, height)
+        camera = camera or Camera()
+        cid = self._client
+        link = pybullet.getLinkState(self._robot, self._carrier_of(camera.body), computeForwardKinematics=True,
+                                     physicsClientId=cid)
+        target = np.array([link[4][0], camera.lookat_y, camera.lookat_z])
+        view = pybullet.computeViewMatrix(camera.eye(target).tolist(), target.tolist(), [0.0, 0.0, 1.0],
+                                          physicsClientId=cid)
+        projection = pybullet.computeProjectionMatrixFOV(camera.fovy, width / height, RENDER_NEAR, RENDER_FAR,
+                                                         physicsClientId=cid)
+        # TinyRenderer: Bullet's software renderer, no OpenGL and no display needed (DIRECT mode).
+        _, _, rgba, _, _ = pybullet.getCameraImage(width, height, view, projection,
+                                                   renderer=pybullet.ER_TINY_RENDERER, physicsClientId=cid)
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3].copy()
 
     @classmethod
     def make_batch(cls, n: int, asset: str | Path = HOPPER_ASSET, threads: int | None = None,

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from dataclasses import fields
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from backends.base import HOPPER_ASSET, PhysicsBackend, make_backend
+from backends.base import HOPPER_ASSET, Camera, PhysicsBackend, check_render_size, make_backend
 from dr_bench.domain.effects import apply_effects
 from dr_bench.domain.parameters import DomainParameters, resolve_domain
 
@@ -81,9 +82,13 @@ class HopperEnv(gym.Env):
     Every setting is a constructor keyword; ``backend_options`` go to the engine (for PyBullet, e.g.
     ``{"emulate_armature": False}``); ``effects`` (see :mod:`dr_bench.domain.effects`) are applied on top of
     ``domain``.
+
+    ``render_mode="rgb_array"``: :meth:`render` returns a (height, width, 3) uint8 image of the robot
+    from ``camera`` (a :class:`backends.base.Camera` or a dict of its fields; default: from the side,
+    following the torso); MuJoCo needs an OpenGL backend for it (MUJOCO_GL, see README), PyBullet none.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": round(1.0 / CONTROL_DT)}
 
     def __init__(
         self,
@@ -100,13 +105,23 @@ class HopperEnv(gym.Env):
         healthy_z_range: tuple[float, float] = (0.7, float("inf")),
         healthy_angle_range: tuple[float, float] = (-0.2, 0.2),
         reset_noise_scale: float = 5e-3,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 480,
+        camera: Camera | Mapping[str, Any] | None = None,
     ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unknown render_mode {render_mode!r}; valid: {', '.join(self.metadata['render_modes'])}")
+        self.render_mode = render_mode
+        self.render_size = check_render_size(width, height)
+        self.camera = _camera(camera)
         self.task = HopperTask(frame_skip, forward_reward_weight, ctrl_cost_weight, healthy_reward,
                                terminate_when_unhealthy, healthy_state_range, healthy_z_range, healthy_angle_range,
                                reset_noise_scale)
         self.backend_name = backend
         self.sim: PhysicsBackend = make_backend(backend, HOPPER_ASSET, **dict(backend_options or {}))
         self.dt = self.sim.dt * self.task.frame_skip
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}  # one frame per control step
 
         n_act = len(self.sim.actuated_joints)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
@@ -199,5 +214,24 @@ class HopperEnv(gym.Env):
             obs = obs + self.np_random.normal(0.0, self._domain.observation_noise, size=obs.shape)
         return obs
 
+    def render(self) -> np.ndarray | None:
+        """The robot now, as (height, width, 3) uint8 RGB (render_mode ``rgb_array``)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; make the env with render_mode='rgb_array'")
+            return None
+        return self.sim.render(*self.render_size, camera=self.camera)
+
     def close(self) -> None:
         self.sim.close()
+
+
+def _camera(camera: Camera | Mapping[str, Any] | None) -> Camera:
+    if camera is None or isinstance(camera, Camera):
+        return camera or Camera()
+    if not isinstance(camera, Mapping):
+        raise ValueError(f"camera must be a Camera or a dict of its fields, got {type(camera).__name__}")
+    valid = [f.name for f in fields(Camera)]
+    unknown = sorted(set(camera) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown camera field(s) {', '.join(unknown)}; valid: {', '.join(valid)}")
+    return Camera(**camera)
