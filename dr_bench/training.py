@@ -7,6 +7,8 @@ A run lives in one folder::
     checkpoint.zip   the agent at the last evaluation, with progress.json beside it
     model.zip        the final agent
     metrics.json     final figures (written last: its presence means the run is complete)
+    logs/            SB3's logger output (progress.csv, TensorBoard) and a Monitor CSV of the training
+                     episodes (dr_bench.run_logs); a resumed run appends to them
 
 With ``rerun=FILE.rrd`` the final agent's evaluation (``eval_episodes`` deterministic episodes in the
 evaluation domain, the same seeds as every curve point) is recorded under the root ``eval``, episodes
@@ -27,6 +29,7 @@ import io
 import json
 import os
 import re
+import shutil
 import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
@@ -46,6 +49,7 @@ from dr_bench.io import (
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
 from dr_bench.recording import RecordingObserver, RerunRecorder
 from dr_bench.rollout.evaluation import Evaluator, Policy
+from dr_bench.run_logs import LOGS_FOLDER, RunLogs
 
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
@@ -144,6 +148,7 @@ class _Run:
         self.evaluator = Evaluator(spec.backend, spec.eval_domain, spec.backend_options,
                                    pool_size=min(max(spec.eval_episodes, spec.final_episodes or 0), 10))
         self.rows: list[dict[str, float]] = []
+        self.logs: RunLogs | None = None
         self.wall_offset = 0.0
         self.started = time.perf_counter()
         budget = spec.budget()
@@ -171,11 +176,20 @@ class _Run:
         atomic_write_json(self.out / PROGRESS, saved)
         (self.out / PREVIOUS_CHECKPOINT).unlink(missing_ok=True)
 
+    def open_logs(self, agent: Agent, resumed: bool) -> None:
+        """Start the run's logs (continued from the agent's checkpoint when resumed) and give the agent
+        their SB3 logger."""
+        self.logs = RunLogs(self.out / LOGS_FOLDER, HOPPER_ENV_ID,
+                            resume_at=(agent.episodes, agent.timesteps) if resumed else None)
+        agent.set_logger(self.logs.logger)
+
     def callback(self, agent: Agent):
         budget = self.spec.budget()
 
         def on_episode(progress: TrainingProgress) -> bool:
             self.bar.update((progress.timesteps if budget.timesteps else progress.episodes) - self.bar.n)
+            if self.logs is not None:
+                self.logs.episode(progress, self.wall())  # before the checkpoint, which it belongs to
             if progress.episodes % self.spec.eval_every == 0:
                 self.evaluate_point(agent)
             return True
@@ -184,6 +198,8 @@ class _Run:
 
     def close(self) -> None:
         self.bar.close()
+        if self.logs is not None:
+            self.logs.close()
         self.env.close()
         self.evaluator.close()
 
@@ -237,6 +253,8 @@ def _remove_new_files(out: Path, before: set[Path]) -> None:
     for path in set(out.iterdir()) - before:
         if path.name != LOCK_FILE and (path.is_file() or path.is_symlink()):
             path.unlink(missing_ok=True)
+        elif path.name == LOGS_FOLDER and path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
 
 
 def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, threads: int | None) -> dict[str, Any]:
@@ -246,6 +264,7 @@ def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, t
     try:
         atomic_write_json(out / "spec.json", {**spec.as_dict(), PROVENANCE_KEY: provenance()})
         agent, resumed_from = _resume_or_start(run, threads)
+        run.open_logs(agent, resumed=resumed_from is not None)
         _learn(agent, spec, run)
         _final_point(run, agent)
         agent.save(out / "model.zip")

@@ -109,7 +109,7 @@ class A2CAgent(Agent):
         assert self.env is not None
         while not budget.reached(self.episodes, self.timesteps):
             obs = self._reset_env()
-            episode_return = 0.0
+            episode_return, episode_length = 0.0, 0
             while True:
                 # 1. Act, step, store the transition (terminated, not truncated, stops bootstrapping).
                 action = self._sample(obs)
@@ -117,6 +117,7 @@ class A2CAgent(Agent):
                 self.buffer.add(obs, action, float(reward), next_obs, bool(terminated))
                 self._timesteps += 1
                 episode_return += float(reward)
+                episode_length += 1
 
                 # 2. Update every `batch_size` transitions.
                 if len(self.buffer) >= self.config.batch_size:
@@ -126,7 +127,9 @@ class A2CAgent(Agent):
                 if terminated or truncated or budget.reached(self.episodes, self.timesteps):
                     break  # a timesteps budget ends the episode here, like a truncation
             self._episodes += 1
-            if not self._report(callback, episode_return):
+            if self.log is not None:
+                self.log.episode(self.episodes, self.timesteps, episode_return, episode_length)
+            if not self._report(callback, episode_return, episode_length):
                 break
 
     def _update(self) -> None:
@@ -140,13 +143,19 @@ class A2CAgent(Agent):
         advantage = target - values
         logp = self.actor.log_prob(b["obs"], b["actions"])
         entropy = self.actor.entropy(b["obs"])
-        loss = (
-            -(logp * advantage.detach()) + cfg.critic_coef * (target.detach() - values) ** 2 - cfg.entropy_coef * entropy
-        ).mean()
+        policy_loss = -(logp * advantage.detach())
+        value_loss = (target.detach() - values) ** 2
+        loss = (policy_loss + cfg.critic_coef * value_loss - cfg.entropy_coef * entropy).mean()
         self.optimizer.zero_grad()
         loss.backward()
         self.optimizer.step()
         self.buffer.clear()
+        if self.log is not None:  # SB3's A2C names and signs (entropy_loss = -mean entropy)
+            self.log.record("train/policy_loss", policy_loss.mean().item())
+            self.log.record("train/value_loss", value_loss.mean().item())
+            self.log.record("train/entropy_loss", -entropy.mean().item())
+            self.log.record("train/loss", loss.item())
+            self.log.record("train/std", self.actor.log_std.exp().mean().item())
 
     def value(self, obs: np.ndarray) -> np.ndarray:
         """Critic estimate V(s) for one observation or a batch."""

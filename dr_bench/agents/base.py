@@ -32,6 +32,7 @@ from gymnasium import spaces
 from gymnasium.vector import VectorEnv
 from torch import nn
 
+from dr_bench.agents.episode_log import LogsTraining
 from dr_bench.agents.values import check_value_type
 from dr_bench.io import atomic_write
 
@@ -83,6 +84,7 @@ class TrainingProgress:
     episodes: int  #: episodes finished so far (this one included), over the agent's whole life
     timesteps: int  #: environment steps taken so far, over the agent's whole life
     episode_return: float  #: undiscounted sum of the rewards of the episode just finished
+    episode_length: int  #: environment steps of the episode just finished
 
 
 #: Called after every finished training episode; returning ``False`` stops training.
@@ -180,7 +182,7 @@ def tensor_from_bytes(data: bytes) -> Any:
 # ----------------------------------------------------------------------------- agent
 
 
-class Agent(abc.ABC):
+class Agent(LogsTraining, abc.ABC):
     """Base class of all dr-bench agents.
 
     Subclasses set ``algo`` and ``config_class`` and implement ``_build`` (fresh networks),
@@ -291,11 +293,11 @@ class Agent(abc.ABC):
         action = np.asarray(raw_action, dtype=np.float32).reshape(self.action_space.shape)
         return np.clip(action, self.action_space.low, self.action_space.high).astype(np.float32)
 
-    def _report(self, callback: EpisodeCallback | None, episode_return: float) -> bool:
+    def _report(self, callback: EpisodeCallback | None, episode_return: float, episode_length: int) -> bool:
         """Call the episode callback; False means 'stop training'."""
         if callback is None:
             return True
-        progress = TrainingProgress(self.episodes, self.timesteps, float(episode_return))
+        progress = TrainingProgress(self.episodes, self.timesteps, float(episode_return), int(episode_length))
         return callback(progress) is not False
 
     # -- public API ---------------------------------------------------------------------

@@ -35,6 +35,7 @@ import torch
 import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from gymnasium.vector import VectorEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
@@ -225,8 +226,8 @@ class _EpisodeAdapter(BaseCallback):
         for done, info in zip(self.locals["dones"], self.locals["infos"]):
             if done:
                 self.agent._episodes += 1
-                episode_return = float(info["episode"]["r"]) if "episode" in info else float("nan")
-                if not self.agent._report(self.user_callback, episode_return):
+                episode = info.get("episode", {"r": float("nan"), "l": 0})
+                if not self.agent._report(self.user_callback, float(episode["r"]), int(episode["l"])):
                     stop = True
         if stop or self.budget.reached(self.agent.episodes, self.model.num_timesteps):
             if self.locals["n_steps"] + 1 >= self.locals["n_rollout_steps"]:
@@ -314,6 +315,11 @@ class PPOAgent(Agent):
             self.model._dr_stop = False
             # The next learn() starts fresh episodes, exactly as after load().
             self.model._last_obs = None  # type: ignore[assignment]
+
+    def set_logger(self, logger: Logger | None) -> None:
+        super().set_logger(logger)
+        # SB3's own logger; one with no outputs when None (SB3 would otherwise configure one at learn()).
+        self.model.set_logger(logger if logger is not None else Logger(folder=None, output_formats=[]))
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         if self.vec_normalize is not None:

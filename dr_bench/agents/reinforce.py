@@ -137,8 +137,10 @@ class ReinforceAgent(Agent):
             if len(self._pending) >= cfg.batch_episodes:
                 self._update()
 
-            # 3. Report the episode; the callback may stop training.
-            if not self._report(callback, sum(ep_rewards)):
+            # 3. Log and report the episode; the callback may stop training.
+            if self.log is not None:
+                self.log.episode(self.episodes, self.timesteps, sum(ep_rewards), len(ep_rewards))
+            if not self._report(callback, sum(ep_rewards), len(ep_rewards)):
                 break
 
     def _update(self) -> None:
@@ -154,6 +156,9 @@ class ReinforceAgent(Agent):
         loss.backward()
         self.optimizer.step()
         self._pending.clear()
+        if self.log is not None:
+            self.log.record("train/policy_loss", loss.item())
+            self.log.record("train/std", self.policy.log_std.exp().mean().item())
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
