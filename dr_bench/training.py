@@ -23,6 +23,7 @@ between the two writes resumes from the pair that matches.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -48,7 +49,8 @@ from dr_bench.io import (
 )
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
 from dr_bench.recording import RecordingObserver, RerunRecorder
-from dr_bench.rollout.evaluation import Evaluator, Policy
+from dr_bench.rollout.evaluation import EpisodeObserver, Evaluator, Observers, Policy
+from dr_bench.rollout.video import VideoObserver
 from dr_bench.run_logs import LOGS_FOLDER, RunLogs
 
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
@@ -204,12 +206,17 @@ class _Run:
         self.evaluator.close()
 
 
-def _record_evaluation(evaluator: Evaluator, agent: Agent, episodes: int, seed: int, rerun: str | Path,
-                       meta: Mapping[str, Any]) -> Any:
-    """Evaluate ``agent`` as usual while recording every episode to ``rerun`` (root ``eval``)."""
-    with RerunRecorder(rerun) as recorder:
-        return evaluator.evaluate(_deterministic(agent), episodes, seed=seed,
-                                  observer=RecordingObserver(recorder, root="eval", meta=meta))
+def _record_evaluation(evaluator: Evaluator, agent: Agent, episodes: int, seed: int, rerun: str | Path | None,
+                       meta: Mapping[str, Any], video: VideoObserver | None = None) -> Any:
+    """Evaluate ``agent`` as usual while recording every episode to ``rerun`` (root ``eval``), and the first
+    ones to ``video``."""
+    with contextlib.ExitStack() as stack:
+        observers: list[EpisodeObserver] = []
+        if rerun is not None:
+            observers.append(RecordingObserver(stack.enter_context(RerunRecorder(rerun)), root="eval", meta=meta))
+        if video is not None:
+            observers.append(stack.enter_context(video))
+        return evaluator.evaluate(_deterministic(agent), episodes, seed=seed, observer=Observers(observers))
 
 
 def default_threads(workers: int = 1) -> int:
@@ -400,22 +407,26 @@ def evaluate_model(
     seed: int = 0,
     backend_options: Mapping[str, Any] | None = None,
     rerun: str | Path | None = None,
+    video: str | Path | None = None,
+    video_episodes: int = 1,
 ) -> dict[str, Any]:
     """Load a saved agent and evaluate it deterministically; returns the summary figures.
 
-    ``rerun``: also record every episode to this ``.rrd`` file (root ``eval``, episodes 0..N-1)."""
+    ``rerun``: also record every episode to this ``.rrd`` file (root ``eval``, episodes 0..N-1).
+    ``video``: also write the first ``video_episodes`` episodes to this ``.mp4`` file, one after the other."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if rerun is not None:
         RerunRecorder(rerun)  # checks the path before any work
+    video_observer = VideoObserver(video, video_episodes) if video is not None else None  # checks the path
     evaluator = Evaluator(backend, domain, backend_options, pool_size=min(episodes, 10))
     try:
         agent = load_agent(model, env=evaluator.envs[0])
-        if rerun is None:
+        if rerun is None and video_observer is None:
             result = evaluator.evaluate(_deterministic(agent), episodes, seed=seed)
         else:
             result = _record_evaluation(evaluator, agent, episodes, seed, rerun,
-                                        {"model": str(model), "algo": agent.algo})
+                                        {"model": str(model), "algo": agent.algo}, video_observer)
     finally:
         evaluator.close()
     return {"model": str(model), "algo": agent.algo, "backend": backend,

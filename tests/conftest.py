@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import ctypes.util
+
 import gymnasium as gym
 import pytest
 
@@ -35,6 +37,12 @@ def make_env(backend: str):
     yield factory
     for env in made:
         env.close()
+
+
+def no_gl_for(backend: str) -> bool:
+    """Whether ``backend`` cannot draw here for want of a library: MuJoCo without libEGL or libOSMesa
+    (PyBullet's TinyRenderer needs none). Rendering tests skip only then, and fail otherwise."""
+    return backend == "mujoco" and not (ctypes.util.find_library("EGL") or ctypes.util.find_library("OSMesa"))
 
 
 class RunKilled(BaseException):

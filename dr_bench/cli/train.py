@@ -11,6 +11,7 @@ from dr_bench.cli.common import (
     RESULTS_DIR, CLIError, add_many_env_arguments, domain_arg, flagged, many_env_config, parse_settings, threads_arg,
 )
 from dr_bench.io import atomic_write_json, check_output_file
+from dr_bench.rollout.video import check_video_path
 from dr_bench.cli.perf import cmd_recording
 from dr_bench.training import RunSpec, evaluate_model, train
 
@@ -48,6 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="output JSON (default: beside the model)")
     p.add_argument("--rerun", metavar="FILE.rrd", help="record every episode (root 'eval') to a Rerun file")
+    p.add_argument("--video", metavar="FILE.mp4", help="write a video of the first episode(s) (MuJoCo needs "
+                                                     "an OpenGL backend: MUJOCO_GL=egl or osmesa, see README)")
+    p.add_argument("--video-episodes", type=int, default=1, help="--video: how many episodes, one after the other")
     p.add_argument("--bench-rerun", action="store_true",
                    help="instead of one evaluation, time it with and without --rerun (interleaved, medians) and "
                         "write the ratio and the recording size to --out (default results/recording.json)")
@@ -82,12 +86,17 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     check_output_file(out, "--out" if args.out else "output file (beside the model; choose another with --out)")
     if args.rerun:
         check_output_file(args.rerun, "--rerun")
+    if args.video:
+        check_video_path(args.video, "--video")
+    if args.video_episodes < 1:
+        raise CLIError(f"--video-episodes must be >= 1, got {args.video_episodes}")
     result = evaluate_model(args.model, args.backend, domain_arg(args.domain), args.episodes, args.seed,
-                            rerun=args.rerun)
+                            rerun=args.rerun, video=args.video, video_episodes=args.video_episodes)
     atomic_write_json(out, result)
+    wrote = ", ".join(str(path) for path in (out, args.rerun, args.video) if path)
     print(f"return {result['return_mean']:.1f} ± {result['return_std']:.1f} (min {result['return_min']:.1f}, "
           f"max {result['return_max']:.1f}), length {result['length_mean']:.0f} over {result['episodes']} episodes; "
-          f"wrote {out}" + (f" and {args.rerun}" if args.rerun else ""))
+          f"wrote {wrote}")
 
 
 def _check_episodes(args: argparse.Namespace) -> None:
@@ -96,6 +105,6 @@ def _check_episodes(args: argparse.Namespace) -> None:
 
 
 def _bench_rerun(args: argparse.Namespace) -> None:
-    if args.rerun:
-        raise CLIError("--bench-rerun makes its own recordings; leave out --rerun")
+    if args.rerun or args.video:
+        raise CLIError("--bench-rerun makes its own recordings; leave out --rerun and --video")
     cmd_recording(args, old="dr-bench evaluate MODEL --bench-rerun")

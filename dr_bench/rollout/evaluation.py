@@ -11,7 +11,7 @@ such observer, :class:`dr_bench.recording.RecordingObserver`).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -60,8 +60,28 @@ class EpisodeObserver:
         """The episode ended (right after its last ``on_step``)."""
 
 
+class Observers(EpisodeObserver):
+    """Several observers of one evaluation (a recording and a video), called in order."""
+
+    def __init__(self, observers: Sequence[EpisodeObserver]) -> None:
+        self.observers = list(observers)
+
+    def on_reset(self, *args: Any) -> None:
+        for observer in self.observers:
+            observer.on_reset(*args)
+
+    def on_step(self, *args: Any) -> None:
+        for observer in self.observers:
+            observer.on_step(*args)
+
+    def on_end(self, *args: Any) -> None:
+        for observer in self.observers:
+            observer.on_end(*args)
+
+
 class Evaluator:
-    """A reusable pool of envs on one backend and domain for evaluating policies."""
+    """A reusable pool of envs on one backend and domain for evaluating policies (envs in rgb_array
+    render mode: an observer may draw them; nothing is drawn unless one does)."""
 
     def __init__(
         self,
@@ -71,7 +91,8 @@ class Evaluator:
         pool_size: int = 10,
     ) -> None:
         self.envs = [
-            gym.make(HOPPER_ENV_ID, backend=backend, domain=domain, backend_options=backend_options)
+            gym.make(HOPPER_ENV_ID, backend=backend, domain=domain, backend_options=backend_options,
+                     render_mode="rgb_array")
             for _ in range(pool_size)
         ]
 

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import ctypes.util
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import no_gl_for
 from stable_baselines3.common.env_util import make_vec_env
 
 from backends.base import Camera, RenderError, make_backend
@@ -21,7 +21,7 @@ def render_or_skip(sim, width: int, height: int, camera: Camera | None = None) -
     try:
         return sim.render(width, height, camera=camera)
     except RenderError as exc:
-        if sim.name == "mujoco" and not (ctypes.util.find_library("EGL") or ctypes.util.find_library("OSMesa")):
+        if no_gl_for(sim.name):
             pytest.skip(f"no OpenGL library (libEGL or libOSMesa) for MuJoCo's offscreen renderer: {exc}")
         raise
 
