@@ -7,6 +7,7 @@ and sets ``func``; adding a command means adding its module to ``COMMAND_MODULES
 from __future__ import annotations
 
 import argparse
+import copy
 import importlib
 import signal
 import sys
@@ -30,11 +31,37 @@ COMMAND_MODULES = (
 )
 
 
+def shows_default(action: argparse.Action) -> bool:
+    """Whether ``--help`` states this option's default: options whose default says something (not None,
+    not a flag's False, not an empty list)."""
+    default = action.default
+    return (bool(action.option_strings) and default is not None and default is not False
+            and default != argparse.SUPPRESS and default != [])
+
+
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """ArgumentDefaultsHelpFormatter that also states the default of an option given no help text (argparse
+    formats the help text only, so such an option's default would go unsaid), and leaves out the defaults
+    that say nothing ("(default: None)") or that the help text states itself."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text.lower() or not shows_default(action):
+            return text
+        return f"{text} (default: %(default)s)"
+
+    def _format_action(self, action: argparse.Action) -> str:
+        if action.help is None and shows_default(action):
+            action = copy.copy(action)
+            action.help = "(default: %(default)s)"
+        return super()._format_action(action)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse that reports a usage error as one line and shows every default in ``--help``."""
 
     def __init__(self, *args: object, **kwargs: object) -> None:
-        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
 
     def error(self, message: str) -> None:  # type: ignore[override]

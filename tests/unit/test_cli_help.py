@@ -1,0 +1,65 @@
+"""The command line's own surface: every subcommand's --help runs and states its defaults, --version,
+and ``python -m dr_bench``."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+
+import pytest
+
+from dr_bench import __version__
+from dr_bench.cli import build_parser, main, shows_default
+
+
+def subcommands(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
+    """(path, parser) of every command and nested subcommand (``perf engines``, ...)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield (*path, name), sub
+                yield from subcommands(sub, (*path, name))
+
+
+COMMANDS = dict(subcommands(build_parser()))
+
+
+def test_the_walk_finds_nested_subcommands():
+    assert {("train",), ("evaluate",), ("perf", "engines"), ("perf", "recording")} <= set(COMMANDS)
+
+
+@pytest.mark.parametrize("path", sorted(COMMANDS), ids=" ".join)
+def test_every_subcommand_help_runs_and_states_its_defaults(path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([*path, "--help"])
+    assert exit_info.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())  # help wraps lines anywhere
+    assert text.startswith(f"usage: dr-bench {' '.join(path)}")
+    for action in COMMANDS[path]._actions:
+        if shows_default(action) and "default" not in (action.help or "").lower():
+            assert f"(default: {action.default})" in text, (path, action.option_strings)
+
+
+def test_defaults_that_say_nothing_are_left_out(capsys):
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: 50)" in text and "(default: mujoco)" in text  # --episodes and --backend have no help text
+    assert "(default: None)" not in text and "(default: False)" not in text
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"dr-bench {__version__}"
+
+
+def test_python_m_dr_bench_runs_the_command_line():
+    result = subprocess.run([sys.executable, "-m", "dr_bench", "--version"], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0 and result.stdout.strip() == f"dr-bench {__version__}"
+    result = subprocess.run([sys.executable, "-m", "dr_bench", "no-such-command"], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1
