@@ -135,8 +135,11 @@ def test_a_failed_fresh_run_leaves_nothing_and_the_corrected_command_runs_there(
     finally:
         os.umask(previous)
     assert code == 0, err
-    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in (tmp_path / "run").iterdir()}
-    assert set(modes) == {"spec.json", "curve.csv", "checkpoint.zip", "progress.json", "model.zip", "metrics.json"}
+    run = tmp_path / "run"
+    modes = {str(p.relative_to(run)): stat.S_IMODE(p.stat().st_mode) for p in run.rglob("*") if p.is_file()}
+    assert {name for name in modes if not name.startswith("logs/events.out.tfevents.")} == {
+        "spec.json", "curve.csv", "checkpoint.zip", "progress.json", "model.zip", "metrics.json",
+        "logs/progress.csv", "logs/monitor.csv"}
     assert set(modes.values()) == {0o644}, modes  # the umask's mode, not mkstemp's 0600
 
 
