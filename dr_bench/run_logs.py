@@ -8,7 +8,9 @@
     events.out.tfevents.*      the same scalars for TensorBoard, when tensorboard is installed
 
 A resumed run keeps the rows up to its checkpoint and appends after them; the rows the killed process
-wrote past its checkpoint are dropped, since the resumed run trains that stretch again.
+wrote past its checkpoint are dropped, since the resumed run trains that stretch again. TensorBoard's
+event files are not cut: a resumed run adds its own file, so TensorBoard shows that stretch twice. The
+kit's agents start their rollout/ep_*_mean window (the last 100 episodes) afresh at a resume.
 """
 
 from __future__ import annotations
