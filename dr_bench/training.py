@@ -8,6 +8,8 @@ A run lives in one folder::
     model.zip        the final agent
     zoo/             PPO: the final agent as an rl-zoo3 experiment (``python -m rl_zoo3.enjoy ... -f zoo``)
     metrics.json     final figures (written last: its presence means the run is complete)
+    logs/            SB3's logger output (progress.csv, TensorBoard) and a Monitor CSV of the training
+                     episodes (dr_bench.run_logs); a resumed run appends to them
 
 With ``rerun=FILE.rrd`` the final agent's evaluation (``eval_episodes`` deterministic episodes in the
 evaluation domain, the same seeds as every curve point) is recorded under the root ``eval``, episodes
@@ -22,12 +24,14 @@ between the two writes resumes from the pair that matches.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
 import json
 import os
 import re
+import shutil
 import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
@@ -48,7 +52,9 @@ from dr_bench.io import (
 )
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
 from dr_bench.recording import RecordingObserver, RerunRecorder
-from dr_bench.rollout.evaluation import Evaluator, Policy
+from dr_bench.rollout.evaluation import EpisodeObserver, Evaluator, Observers, Policy
+from dr_bench.rollout.video import VideoObserver
+from dr_bench.run_logs import LOGS_FOLDER, RunLogs
 
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
@@ -148,6 +154,7 @@ class _Run:
         self.evaluator = Evaluator(spec.backend, spec.eval_domain, spec.backend_options,
                                    pool_size=min(max(spec.eval_episodes, spec.final_episodes or 0), 10))
         self.rows: list[dict[str, float]] = []
+        self.logs: RunLogs | None = None
         self.wall_offset = 0.0
         self.started = time.perf_counter()
         budget = spec.budget()
@@ -175,11 +182,20 @@ class _Run:
         atomic_write_json(self.out / PROGRESS, saved)
         (self.out / PREVIOUS_CHECKPOINT).unlink(missing_ok=True)
 
+    def open_logs(self, agent: Agent, resumed: bool) -> None:
+        """Start the run's logs (continued from the agent's checkpoint when resumed) and give the agent
+        their SB3 logger."""
+        self.logs = RunLogs(self.out / LOGS_FOLDER, HOPPER_ENV_ID,
+                            resume_at=(agent.episodes, agent.timesteps) if resumed else None)
+        agent.set_logger(self.logs.logger)
+
     def callback(self, agent: Agent):
         budget = self.spec.budget()
 
         def on_episode(progress: TrainingProgress) -> bool:
             self.bar.update((progress.timesteps if budget.timesteps else progress.episodes) - self.bar.n)
+            if self.logs is not None:
+                self.logs.episode(progress, self.wall())  # before the checkpoint, which it belongs to
             if progress.episodes % self.spec.eval_every == 0:
                 self.evaluate_point(agent)
             return True
@@ -188,16 +204,23 @@ class _Run:
 
     def close(self) -> None:
         self.bar.close()
+        if self.logs is not None:
+            self.logs.close()
         self.env.close()
         self.evaluator.close()
 
 
-def _record_evaluation(evaluator: Evaluator, agent: Agent, episodes: int, seed: int, rerun: str | Path,
-                       meta: Mapping[str, Any]) -> Any:
-    """Evaluate ``agent`` as usual while recording every episode to ``rerun`` (root ``eval``)."""
-    with RerunRecorder(rerun) as recorder:
-        return evaluator.evaluate(_deterministic(agent), episodes, seed=seed,
-                                  observer=RecordingObserver(recorder, root="eval", meta=meta))
+def _record_evaluation(evaluator: Evaluator, agent: Agent, episodes: int, seed: int, rerun: str | Path | None,
+                       meta: Mapping[str, Any], video: VideoObserver | None = None) -> Any:
+    """Evaluate ``agent`` as usual while recording every episode to ``rerun`` (root ``eval``), and the first
+    ones to ``video``."""
+    with contextlib.ExitStack() as stack:
+        observers: list[EpisodeObserver] = []
+        if rerun is not None:
+            observers.append(RecordingObserver(stack.enter_context(RerunRecorder(rerun)), root="eval", meta=meta))
+        if video is not None:
+            observers.append(stack.enter_context(video))
+        return evaluator.evaluate(_deterministic(agent), episodes, seed=seed, observer=Observers(observers))
 
 
 def default_threads(workers: int = 1) -> int:
@@ -243,6 +266,8 @@ def _remove_new_files(out: Path, before: set[Path]) -> None:
     for path in set(out.iterdir()) - before:
         if path.name != LOCK_FILE and (path.is_file() or path.is_symlink()):
             path.unlink(missing_ok=True)
+        elif path.name == LOGS_FOLDER and path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
 
 
 def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, threads: int | None,
@@ -253,6 +278,7 @@ def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, t
     try:
         atomic_write_json(out / "spec.json", {**spec.as_dict(), PROVENANCE_KEY: provenance()})
         agent, resumed_from = _resume_or_start(run, threads, trust_model)
+        run.open_logs(agent, resumed=resumed_from is not None)
         _learn(agent, spec, run)
         _final_point(run, agent)
         agent.save(out / "model.zip")
@@ -400,24 +426,28 @@ def evaluate_model(
     backend_options: Mapping[str, Any] | None = None,
     rerun: str | Path | None = None,
     trust_model: bool = False,
+    video: str | Path | None = None,
+    video_episodes: int = 1,
 ) -> dict[str, Any]:
     """Load a saved agent (a dr-bench model, an SB3 PPO zip or an rl-zoo3 folder) and evaluate it
     deterministically; returns the summary figures.
 
     ``rerun``: also record every episode to this ``.rrd`` file (root ``eval``, episodes 0..N-1).
-    ``trust_model``: the model's pickled parts may be read (see :func:`dr_bench.agents.load_agent`)."""
+    ``trust_model``: the model's pickled parts may be read (see :func:`dr_bench.agents.load_agent`).
+    ``video``: also write the first ``video_episodes`` episodes to this ``.mp4`` file, one after the other."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if rerun is not None:
         RerunRecorder(rerun)  # checks the path before any work
+    video_observer = VideoObserver(video, video_episodes) if video is not None else None  # checks the path
     evaluator = Evaluator(backend, domain, backend_options, pool_size=min(episodes, 10))
     try:
         agent = load_agent(model, env=evaluator.envs[0], trust_model=trust_model)
-        if rerun is None:
+        if rerun is None and video_observer is None:
             result = evaluator.evaluate(_deterministic(agent), episodes, seed=seed)
         else:
             result = _record_evaluation(evaluator, agent, episodes, seed, rerun,
-                                        {"model": str(model), "algo": agent.algo})
+                                        {"model": str(model), "algo": agent.algo}, video_observer)
     finally:
         evaluator.close()
     return {"model": str(model), "algo": agent.algo, "backend": backend,
