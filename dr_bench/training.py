@@ -44,7 +44,7 @@ from tqdm import tqdm
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Agent, Budget, TrainingProgress, agent_class, load_agent, make_agent
 from dr_bench.agents.ppo import PPOAgent
-from dr_bench.agents.zoo_folder import write_zoo_folder
+from dr_bench.agents.zoo_folder import write_zoo_folder, zoo_env_kwargs
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
 from dr_bench.io import (
@@ -283,8 +283,8 @@ def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, t
         _final_point(run, agent)
         agent.save(out / "model.zip")
         if isinstance(agent, PPOAgent):  # rl-zoo3's tools run it too (``zoo/``; see agents/zoo_folder.py)
-            write_zoo_folder(agent, out / "model.zip", out / ZOO_FOLDER, _zoo_env_kwargs(spec), seed=spec.seed,
-                             replace=True)
+            zoo_kwargs = zoo_env_kwargs(spec.backend, spec.eval_domain, spec.backend_options)
+            write_zoo_folder(agent, out / "model.zip", out / ZOO_FOLDER, zoo_kwargs, seed=spec.seed, replace=True)
         if rerun is not None:
             _record_evaluation(run.evaluator, agent, spec.final_episodes or spec.eval_episodes,
                                EVAL_SEED_OFFSET + spec.seed, rerun,
@@ -377,14 +377,6 @@ def _resume_or_start(run: _Run, threads: int, trust_model: bool) -> tuple[Agent,
     agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed, threads=threads)
     run.evaluate_point(agent)
     return agent, None
-
-
-def _zoo_env_kwargs(spec: RunSpec) -> dict[str, Any]:
-    """What rl-zoo3 makes the env with to run the exported agent: the run's engine and evaluation domain."""
-    kwargs: dict[str, Any] = {"backend": spec.backend, "domain": spec.eval_domain}
-    if spec.backend_options:
-        kwargs["backend_options"] = dict(spec.backend_options)
-    return kwargs
 
 
 def _final_point(run: _Run, agent: Agent) -> None:

@@ -40,6 +40,15 @@ def zoo_run_folder(folder: str | Path, env_id: str = HOPPER_ENV_ID) -> Path:
     return Path(folder) / "ppo" / f"{zoo_env_name(env_id)}_{ZOO_EXPERIMENT_ID}"
 
 
+def zoo_env_kwargs(backend: str, domain: str | Mapping[str, float], backend_options: Mapping[str, Any] | None
+                   ) -> dict[str, Any]:
+    """What rl-zoo3 makes the env with to run an exported agent (args.yml's env_kwargs)."""
+    kwargs: dict[str, Any] = {"backend": backend, "domain": domain if isinstance(domain, str) else dict(domain)}
+    if backend_options:
+        kwargs["backend_options"] = dict(backend_options)
+    return kwargs
+
+
 def write_zoo_folder(agent: PPOAgent, model_file: str | Path, folder: str | Path, env_kwargs: Mapping[str, Any],
                      seed: int = 0, env_id: str = HOPPER_ENV_ID, replace: bool = False) -> Path:
     """Write ``agent`` (saved as ``model_file``) as an rl-zoo3 experiment under ``folder``; its run folder.
