@@ -12,6 +12,7 @@ import errno
 import fcntl
 import json
 import os
+import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Iterator
@@ -34,9 +35,27 @@ def _umask() -> int:
     return mask
 
 
-def folder_mode() -> int:
-    """The mode a folder made now gets from the umask (``tempfile.mkdtemp`` makes 0700 ones)."""
-    return 0o777 & ~_umask()
+@contextlib.contextmanager
+def folder_built_beside(target: str | Path, replace: bool = False) -> Iterator[Path]:
+    """A hidden folder beside ``target`` to build it in (the umask's mode, not mkdtemp's 0700), renamed onto
+    ``target`` when the block ends without error; on an error it is removed, with the parent folders it
+    made. An empty folder at ``target`` is replaced; a full one only with ``replace``."""
+    target = Path(target)
+    made = [p for p in (target.parent, *target.parent.parents) if not p.exists()]
+    target.parent.mkdir(parents=True, exist_ok=True)
+    building = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    try:
+        os.chmod(building, 0o777 & ~_umask())
+        yield building
+        if target.is_dir() and (replace or not any(target.iterdir())):
+            shutil.rmtree(target)
+        os.replace(building, target)
+    except BaseException:
+        shutil.rmtree(building, ignore_errors=True)
+        for folder in made:  # innermost first
+            if folder.is_dir() and not any(folder.iterdir()):
+                folder.rmdir()
+        raise
 
 
 def temp_file_beside(path: str | Path) -> Path:

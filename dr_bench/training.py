@@ -262,12 +262,15 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
 
 
 def _remove_new_files(out: Path, before: set[Path]) -> None:
-    """Remove the files this command made in ``out`` (all but the lock, which its release removes)."""
+    """Remove what this command made in ``out`` (all but the lock, which its release removes): files, and
+    folders such as logs/ and zoo/."""
     for path in set(out.iterdir()) - before:
-        if path.name != LOCK_FILE and (path.is_file() or path.is_symlink()):
-            path.unlink(missing_ok=True)
-        elif path.name == LOGS_FOLDER and path.is_dir():
+        if path.name == LOCK_FILE:
+            continue
+        if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
 
 
 def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, threads: int | None,

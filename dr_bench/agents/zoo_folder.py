@@ -15,9 +15,7 @@ when told to trust the file (its own copy is the arrays inside the model file).
 
 from __future__ import annotations
 
-import os
 import shutil
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -26,7 +24,7 @@ import yaml
 
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents.ppo import PPOAgent
-from dr_bench.io import folder_mode
+from dr_bench.io import folder_built_beside
 
 ZOO_EXPERIMENT_ID = 1
 
@@ -58,10 +56,8 @@ def write_zoo_folder(agent: PPOAgent, model_file: str | Path, folder: str | Path
     target = zoo_run_folder(folder, env_id)
     if target.exists() and not replace:
         raise ValueError(f"{target} exists already; choose another folder for the rl-zoo3 experiment")
-    target.parent.mkdir(parents=True, exist_ok=True)
     name = zoo_env_name(env_id)
-    building = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-    try:
+    with folder_built_beside(target, replace=True) as building:
         shutil.copyfile(model_file, building / f"{name}.zip")
         stats = building / name
         stats.mkdir()
@@ -72,11 +68,5 @@ def write_zoo_folder(agent: PPOAgent, model_file: str | Path, folder: str | Path
         (stats / "args.yml").write_text(yaml.safe_dump(args))
         if agent.vec_normalize is not None:
             agent.vec_normalize.save(str(stats / "vecnormalize.pkl"))
-        os.chmod(building, folder_mode())
-        if target.exists():
-            shutil.rmtree(target)
-        os.replace(building, target)
-    finally:
-        shutil.rmtree(building, ignore_errors=True)
     return target
 

@@ -28,8 +28,6 @@ import dataclasses
 import json
 import os
 import re
-import secrets
-import shutil
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -40,7 +38,7 @@ from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
 from dr_bench import HOPPER_ENV_ID
-from dr_bench.io import check_output_folder
+from dr_bench.io import check_output_folder, folder_built_beside
 from dr_bench.rollout.transitions import ACT_DIM, OBS_DIM, STATE_DIM, Transitions, read_transitions, validate
 
 #: the dataset metadata key that holds the Transitions' meta
@@ -225,37 +223,20 @@ def write_minari(target: str | Path, data: Transitions) -> tuple[Path, str]:
 
     final, dataset_id = minari_target(target)
     namespace = dataset_id.rpartition("/")[0] if is_dataset_id(str(target)) else ""
-    made = [p for p in (final.parent, *final.parent.parents) if not p.exists()]
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = final.parent / f".{final.name}.{secrets.token_hex(6)}.tmp"
-    tmp.mkdir()  # with the mode the umask gives (mkdtemp's would be 0700)
     try:
-        storage = MinariStorage.new(tmp / "data", observation_space=_box(OBS_DIM, np.inf),
-                                    action_space=_box(ACT_DIM, 1.0), env_spec=_env_spec(data.meta),
-                                    data_format=DATA_FORMAT)
-        storage.update_metadata(_dataset_metadata(dataset_id, data, minari.__version__))
-        storage.update_episodes(_episode_buffers(data, EpisodeBuffer))
-        storage.update_episode_metadata(storage.apply(minari.EpisodeMetadataCallback()))
-        if namespace:
-            _make_namespace(namespace)
-        if final.is_dir():
-            final.rmdir()  # empty (checked): the rename needs the place free
-        os.replace(tmp, final)
+        with folder_built_beside(final) as tmp:  # an empty folder there (checked) is replaced
+            storage = MinariStorage.new(tmp / "data", observation_space=_box(OBS_DIM, np.inf),
+                                        action_space=_box(ACT_DIM, 1.0), env_spec=_env_spec(data.meta),
+                                        data_format=DATA_FORMAT)
+            storage.update_metadata(_dataset_metadata(dataset_id, data, minari.__version__))
+            storage.update_episodes(_episode_buffers(data, EpisodeBuffer))
+            storage.update_episode_metadata(storage.apply(minari.EpisodeMetadataCallback()))
+            if namespace:
+                _make_namespace(namespace)
     except ImportError as exc:  # h5py, which Minari's HDF5 storage needs
-        _remove(tmp, made)
         raise ValueError(f"{INSTALL_HINT} ({exc})") from None
-    except BaseException:
-        _remove(tmp, made)
-        raise
     return final, dataset_id
 
-
-def _remove(tmp: Path, made: list[Path]) -> None:
-    """A failed write's traces: its hidden folder and the folders it made that are left empty."""
-    shutil.rmtree(tmp, ignore_errors=True)
-    for folder in made:  # innermost first
-        if folder.is_dir() and not any(folder.iterdir()):
-            folder.rmdir()
 
 
 def _box(dim: int, bound: float) -> spaces.Box:
