@@ -397,6 +397,21 @@ class PyBulletBackend(PhysicsBackend):
         for _ in range(n_steps):
             set_motors(robot, joints, torque_control, forces=torques, physicsClientId=cid)
             step(physicsClientId=cid)
+        self._sync_rotors()
+
+    def _sync_rotors(self) -> None:
+        """Put each rotor back at exactly N x its hinge. The gear constraint holds them only up to the
+        solver's tolerance (rotors drifted up to 1.2 rad, 45 rad/s from N x hinge over 300 random steps),
+        so the rotors were hidden state that (qpos, qvel) miss and a replay from recorded states was
+        inexact (one-step error 8.7e-4 against 3.9e-29 without rotors). Synced at each control step, the
+        state is (qpos, qvel) again."""
+        if not self._gears:
+            return
+        cid, robot, n = self._client, self._robot, self.rotor_gear_ratio
+        for hinge_state, rotor in zip(pybullet.getJointStates(robot, self._actuated_index, physicsClientId=cid),
+                                      self._rotor_index):
+            if rotor is not None:
+                pybullet.resetJointState(robot, rotor, n * hinge_state[0], n * hinge_state[1], physicsClientId=cid)
 
     def in_contact(self, body: str) -> bool:
         points = pybullet.getContactPoints(

@@ -24,9 +24,9 @@ Two ways to get the simulated data for a candidate parameter set (``mode``):
     next observation itself would drown it in the state distribution. All candidates of one iteration
     (or one CMA-ES generation) go to one :meth:`dr_bench.rollout.replay.Replayer.predict_many` call
     (on MuJoCo a single ``mujoco.rollout`` call over a list of models). A file without the
-    full state is replayed from :func:`dr_bench.envs.hopper.observation_to_state`. MuJoCo replays its
-    own data bit-exactly; PyBullet does not (a reset drops Bullet's warm-started contact and gear
-    impulses), which leaves a floor under the distance at the true parameters.
+    full state is replayed from :func:`dr_bench.envs.hopper.observation_to_state`. Both engines replay
+    their own data exactly (PyBullet since the backend re-syncs its armature rotors at each control step,
+    so (qpos, qvel) is the whole state).
 
 Two optimisers behind :func:`calibrate` (``method``):
 

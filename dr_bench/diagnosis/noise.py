@@ -21,8 +21,8 @@ and E r_t^2 = s^2 + E (J e)^2 + E m^2 for each signal. Three pieces are estimate
 2. **Noise carried through the start state, E (J e)^2,** by simulation: replaying the rows once more
    from starts perturbed by N(0, s^2) gives it per signal and phase, contact nonlinearity included.
 3. **The simulator's own replay floor:** an engine whose state is more than (qpos, qvel) (PyBullet's
-   gear constraints that emulate armature keep solver impulses) does not reproduce a continuous run
-   when replayed from a recorded state. Stepping the simulator twice without reset and comparing the
+   armature rotors were, until the backend re-synced them each control step) does not reproduce a
+   continuous run when replayed from a recorded state. Stepping the simulator twice without reset and comparing the
    second step with a replay from the first step's result measures it.
 
 The floor of a signal and phase is the sum of the three, in the gap's units (standardized MS).

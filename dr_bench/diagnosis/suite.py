@@ -50,14 +50,13 @@ SCHEDULE = ("single", "withheld", "single", "clean", "single", "pair", "single",
 IN_LIBRARY = ("single", "pair", "multi")
 WITHHELD = ("withheld", "multi_withheld")
 EPISODES, SHORT_EPISODES = 120, 30
-#: the engines cases are made in: engine -> (share of the cases, its settings). PyBullet with 100 solver
-#: iterations: with Bullet's 20 the geared rotors that emulate armature keep solver impulses that a
-#: replay from (qpos, qvel) cannot restore, a replay floor 40x higher
+#: the engines cases are made in: engine -> (share of the cases, its settings). Both at their defaults:
+#: PyBullet replays exactly from (qpos, qvel) since its armature rotors are synced at each control step
+#: (before, the suite ran it at 100 solver iterations to cut a replay floor 40x higher).
 CASE_ENGINES: dict[str, tuple[float, dict[str, Any]]] = {
     "mujoco": (0.7, {}),
-    "pybullet": (0.3, {"solver_iterations": 100}),
+    "pybullet": (0.3, {}),
 }
-
 
 @dataclass
 class CaseSpec:

@@ -87,9 +87,9 @@ def test_replay_on_each_engine(backend, real):
         at_truth, at_source = objective([TARGET, SOURCE])
     finally:
         objective.close()
-    # MuJoCo replays bit-exactly (1e-15); PyBullet does not: resetting a state drops Bullet's warm-started
-    # contact and gear-constraint impulses, so rows in contact replay off by up to ~0.3 rad/s.
-    assert at_truth < (1e-9 if backend == "mujoco" else 0.7 * at_source) < at_source
+    # Both replay exactly (PyBullet since its rotors are synced to N x hinge at each control step; before,
+    # they were hidden state and rows in contact replayed off by up to ~0.3 rad/s).
+    assert at_truth < 1e-9 < at_source
 
 
 def test_replay_from_observations_only(real):
