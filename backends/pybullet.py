@@ -10,7 +10,10 @@ Engine quirks handled here and nowhere else:
 - Armature: Bullet has no such setting. With ``emulate_armature`` each actuated hinge gets a light rotor
   link on its parent, tied to the hinge by a JOINT_GEAR constraint of ratio -1/N and given inertia
   armature/N^2, so the inertia it reflects onto the hinge is the armature (as a geared motor's rotor
-  does). Without it the joints respond about ten times faster than MuJoCo's.
+  does). Without it the joints respond about ten times faster than MuJoCo's. The constraint holds a rotor
+  only to the solver's tolerance (it drifted up to 1.2 rad, 45 rad/s from N x hinge in 300 random steps),
+  which made the rotors hidden state and a replay from (qpos, qvel) inexact (one-step error 8.7e-4, against
+  2e-28 now): each control step ends by putting the rotors back at N x hinge.
 - Bullet's default motors are disabled (VELOCITY_CONTROL, force 0), TORQUE_CONTROL is re-applied before
   every ``stepSimulation`` (it lasts one call), and the multibody's default linear/angular damping
   (0.04) and joint velocity cap (100) are removed.
@@ -76,9 +79,8 @@ class PyBulletBackend(PhysicsBackend):
         rotor_gear_ratio: float = 50.0,
         solver_iterations: int = 20,
     ) -> None:
-        # 20 solver iterations instead of Bullet's 50: the same agreement with MuJoCo over the first
-        # 10 steps (within 0.01 rad on constant and random actions) at 1.6x the speed, measured with
-        # rotor ratios 30, 50 and 100 (see README, "Parity").
+        # 20 solver iterations instead of Bullet's 50: the same agreement with MuJoCo over the first 10 steps
+        # (within 0.01 rad) at 1.6x the speed, measured with rotor ratios 30, 50 and 100 (README, "Parity").
         if rotor_gear_ratio <= 1.0:
             raise ValueError(f"rotor_gear_ratio must be > 1, got {rotor_gear_ratio}")
         self.model = mjcf.load(asset)
@@ -348,22 +350,14 @@ class PyBulletBackend(PhysicsBackend):
         cid, robot = self._client, self._robot
         masses = {body: pybullet.getDynamicsInfo(robot, link, physicsClientId=cid)[0]
                   for body, link in self._carrier.items()}
+        armature = (pybullet.getDynamicsInfo(robot, self._rotor_index[0], physicsClientId=cid)[2][0]
+                    * self.rotor_gear_ratio**2 if self.emulate_armature else 0.0)
+        friction = next(pybullet.getDynamicsInfo(robot, i, physicsClientId=cid)[1] / link.friction
+                        for i, link in enumerate(self._links) if link.collision >= 0)
         # getJointInfo keeps reporting the damping the link was created with, not the one
         # changeDynamics set (the damping itself does act: see the tests), so report what was applied.
-        damping = self._damping
-        if self.emulate_armature:
-            rotor_inertia = pybullet.getDynamicsInfo(robot, self._rotor_index[0], physicsClientId=cid)[2][0]
-            armature = rotor_inertia * self.rotor_gear_ratio**2
-        else:
-            armature = 0.0
-        links_friction = [
-            pybullet.getDynamicsInfo(robot, i, physicsClientId=cid)[1] / link.friction
-            for i, link in enumerate(self._links) if link.collision >= 0
-        ]
-        return PhysicalParameters(
-            body_masses=masses, hinge_damping=float(damping), hinge_armature=float(armature),
-            friction_scale=float(links_friction[0]), gear=self._gear,
-        )
+        return PhysicalParameters(body_masses=masses, hinge_damping=float(self._damping),
+                                  hinge_armature=float(armature), friction_scale=float(friction), gear=self._gear)
 
     def body_inertia(self, body: str) -> np.ndarray:
         info = pybullet.getDynamicsInfo(self._robot, self._carrier_of(body), physicsClientId=self._client)
@@ -376,11 +370,7 @@ class PyBulletBackend(PhysicsBackend):
         velocities = np.asarray(qvel, dtype=float)
         for i, q, v in zip(self._joint_index, positions, velocities):
             pybullet.resetJointState(robot, i, q, v, physicsClientId=cid)
-        n = self.rotor_gear_ratio
-        for hinge, rotor in zip(self._actuated_index, self._rotor_index):
-            if rotor is not None:
-                k = self._joint_index.index(hinge)
-                pybullet.resetJointState(robot, rotor, n * positions[k], n * velocities[k], physicsClientId=cid)
+        self._sync_rotors()
         # Contact points are otherwise those of the last stepSimulation, i.e. of the old pose.
         pybullet.performCollisionDetection(physicsClientId=cid)
 
@@ -400,11 +390,7 @@ class PyBulletBackend(PhysicsBackend):
         self._sync_rotors()
 
     def _sync_rotors(self) -> None:
-        """Put each rotor back at exactly N x its hinge. The gear constraint holds them only up to the
-        solver's tolerance (rotors drifted up to 1.2 rad, 45 rad/s from N x hinge over 300 random steps),
-        so the rotors were hidden state that (qpos, qvel) miss and a replay from recorded states was
-        inexact (one-step error 8.7e-4 against 3.9e-29 without rotors). Synced at each control step, the
-        state is (qpos, qvel) again."""
+        """Put each rotor at exactly N x its hinge (module docstring: then (qpos, qvel) is the state)."""
         if not self._gears:
             return
         cid, robot, n = self._client, self._robot, self.rotor_gear_ratio
@@ -438,10 +424,9 @@ class PyBulletBackend(PhysicsBackend):
     @classmethod
     def make_batch(cls, n: int, asset: str | Path = HOPPER_ASSET, threads: int | None = None,
                    **options: object) -> RobotBatch:
-        """One physics client per robot (measured faster than many robots in one world: 5,000 env steps/s
-        for one robot against 4,100-4,800 per robot with 16 or 64 in one world, collisions between them
-        filtered). PyBullet holds the GIL, so ``threads`` > 1 spreads the robots over that many worker
-        processes (:class:`backends.parallel.ProcessBatch`); one thread is the plain loop."""
+        """One physics client per robot (5,000 env steps/s for one robot against 4,100-4,800 per robot with
+        16 or 64 in one world, collisions filtered). PyBullet holds the GIL, so ``threads`` > 1 spreads the
+        robots over that many processes (:class:`backends.parallel.ProcessBatch`)."""
         _check_batch_size(n, threads)
         if (threads or 1) > 1 and n > 1:
             return ProcessBatch(cls, n, int(threads), asset, **options)

@@ -98,6 +98,11 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
     if report["horizon"]:
         last = report["horizon"][-1]
         lines.append(f"horizon: {last['steps']}-step rollout error {last['before']:.3g} -> {last['after']:.3g}")
+    for m in report.get("multistep") or []:
+        points = ", ".join(f"{p['steps']}: {p['excess']:.3g} ({p['excess'] / p['se'] if p['se'] > 0 else 0.0:.1f} SE)"
+                           for p in m["points"])
+        lines.append(f"multi-step test, {' + '.join(m['effects']) or 'simulator as given'}: "
+                     f"{'passes' if m['passes'] else 'fails'} (excess over the simulated floor by steps: {points})")
     for c in report["candidates"][:4]:
         params = ", ".join(f"{k}={val:.4g}" for p in c["params"].values() for k, val in p.items())
         lines.append(f"  candidate {' + '.join(c['effects']):32s} {params:28s} explains {100 * c['explained']:6.1f}%")

@@ -29,6 +29,13 @@ class DiagnosisConfig:
     horizon_steps: tuple[int, ...] = (1, 2, 4, 8, 16, 32)
     horizon_starts: int = 150
     z: float = 3.0  # standard errors for "within the floor"
+    multistep_steps: tuple[int, ...] = (4, 8, 16)  # horizons of the multi-step test (:mod:`.multistep`)
+    multistep_starts: int = 400  # held-out starts it replays from
+    multistep_candidates: int = 3  # best candidates it tries before the verdict gives up
+    multistep_fit_steps: int = 4  # a tried candidate is refitted on the error after 2 to this many steps
+    multistep_floor_tolerance: float = 0.05  # a cause's multi-step error may exceed its floor by this share
+    multistep_detect_tolerance: float = 0.5  # ... the simulator's must exceed it by more to show a gap
+    multistep_leave: float = 0.25  # share of the simulator's multi-step excess a cause may leave
     floor_tolerance: float = 0.15  # relative uncertainty of the estimated noise floor
     signal_tolerance: float = 0.02  # share of a signal's gap a cause may leave (beyond the floor's uncertainty)
     explained_min: float = 0.9999  # share of the total gap a cause must remove (beyond the floor's uncertainty)

@@ -18,10 +18,15 @@ Method (the report's ``method`` key says the same):
    the held-out fit, refitting the whole set jointly, while the improvement is significant (a paired
    comparison on the held-out rows, where sensor noise cancels) and removes a share of what the set
    leaves; every step is in the report's ``selection``.
-6. Verdict: ``no_gap`` when the nominal gap is within the floor's uncertainty; ``explained`` when a
-   candidate removes the gap overall and on every signal that carries it, down to the floor, with no
-   fitted value at a search bound; ``unexplained`` otherwise (the best candidate is named as a
-   stand-in, with what it leaves).
+6. Multi-step test (:mod:`.multistep`): the best candidates are refitted on the open-loop error after
+   2 to 4 steps (free of the bias sensor noise gives a one-step fit) and replayed from held-out states
+   for 4, 8 and 16 steps; a model passes when no horizon shows an error significantly above a noise
+   floor simulated from that model. An effect's error grows over the horizon, sensor noise does not.
+7. Verdict: ``no_gap`` when no gap is detected; ``explained`` when a candidate passes the multi-step
+   test and, where the one-step gap stands above the floor's uncertainty, removes it overall and on
+   every signal that carries it, down to the floor, with no fitted value at a search bound (where the
+   one-step gap hides in that uncertainty, the multi-step test must show the gap for the simulator as
+   given); ``unexplained`` otherwise (the best candidate is named as a stand-in, with what it leaves).
 """
 
 
@@ -117,7 +122,7 @@ def _simulator(backend: str | PhysicsBackend, options: Mapping[str, Any], thread
 
 def _diagnose(sim: PhysicsBackend, real: Transitions, domain: DomainParameters, names: list[str],
               cfg: DiagnosisConfig, seed: int, options: Mapping[str, Any]) -> tuple[Report, Context, dict[str, float]]:
-    """Steps 1 to 6 of the method, the horizon and the report (without the return gap)."""
+    """Steps 1 to 7 of the method, the horizon and the report (without the return gap)."""
     check_backend(sim, real)
     t0 = time.perf_counter()
     ctx = Context.build(real, sim, domain, names, cfg, seed)

@@ -21,6 +21,7 @@ import numpy as np
 from dr_bench.diagnosis.data import Dataset
 from dr_bench.domain.effects import EFFECTS, Effect
 from dr_bench.domain.parameters import DomainParameters
+from dr_bench.envs.hopper import state_to_observation
 from dr_bench.rollout.replay import Replayer
 
 LOG_EFFECTS = {"torso_mass", "thigh_mass", "leg_mass", "foot_mass", "actuator_gain", "ground_friction"}
@@ -316,6 +317,41 @@ class Fitter:
         return Fit(order, {n: final[n] for n in order}, loss, 0, at_bound)
 
 
+class HorizonFitter(Fitter):
+    """A :class:`Fitter` whose residual is the open-loop error after 2 to ``steps`` control steps from each
+    start (standardized), not the one-step one.
+
+    Why: sensor noise on the recorded start state biases a one-step fit (errors in variables: the
+    noise enters the prediction and the target alike). Over a few steps the effect's own error grows
+    while the start's noise does not, so the bias fades: a 5 % weaker motor under 2 % sensor noise fitted
+    0.942 from one step and 0.9495 from steps 2 to 4 (truth 0.95)."""
+
+    def __init__(self, replayer: Replayer, data: Dataset, base: DomainParameters, rows: np.ndarray, steps: int) -> None:
+        super().__init__(replayer, data, base, rows)
+        self.steps = steps
+        self._index = rows[:, None] + np.arange(steps)
+
+    def residual(self, values: dict[str, float]) -> np.ndarray:
+        self.evals += 1
+        domain = with_values(self.base, values)
+        ctrl = self.replayer.applied_actions(domain.action_delay)[self._index]
+        q, v = self.replayer.rollout(domain, self.data.qpos[self.rows], self.data.qvel[self.rows], ctrl)
+        predicted = state_to_observation(q[:, 1:], v[:, 1:])
+        return ((predicted - self.data.target[self._index[:, 1:]]) / self.data.scale).reshape(-1, self.data.scale.size)
+
+    def polish(self, fit: Fit) -> Fit:
+        """``fit``'s continuous values refitted jointly on this residual (delay and observation noise kept)."""
+        values = {n: v for n, v in fit.values.items() if n != "observation_noise"}
+        continuous = [n for n in values if n != "action_delay"]
+        if not continuous:
+            return fit
+        start = self.evals
+        polished = self._joint_gauss_newton(values, continuous)
+        kept = {**fit.values, **polished.values}
+        return Fit(fit.effects, {n: kept[n] for n in fit.effects}, polished.fit_loss, self.evals - start,
+                   polished.at_bound)
+
+
 def _cluster_sums(x: np.ndarray, groups: np.ndarray) -> np.ndarray:
     """Sums of the rows of ``x`` [n, k] within each group: [groups, k]."""
     _, index = np.unique(groups, return_inverse=True)
@@ -335,7 +371,7 @@ def confidence_intervals(fitter: Fitter, values: dict[str, float], groups: np.nd
 
     They cover the fit's sampling error, not a bias: sensor noise on the recorded start states biases the
     fit itself (errors in variables; at 2 % noise a gain of 0.8 came out 0.792 [0.787, 0.798]), and so
-    does an inexact replay (PyBullet at its default solver iterations)."""
+    would an engine that replays a recorded state inexactly."""
     names = [n for n in values if n not in ("action_delay", "observation_noise")]
     if not names or len(np.unique(groups)) < 2:
         return {}

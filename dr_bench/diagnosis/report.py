@@ -134,6 +134,23 @@ class ReturnGap(_ReportPart):
 
 
 @dataclass
+class MultiStepPoint(_ReportPart):
+    steps: int = _field({"minimum": 1})  # control steps of open-loop replay from a held-out state
+    error: float = _field()  # mean squared standardized error after that many steps
+    floor: float = _field()  # the same, simulated from the model with the estimated sensor noise
+    excess: float = _field()  # error - floor
+    se: float = _field()  # its episode-clustered standard error
+    starts: int = _field()
+
+
+@dataclass
+class MultiStepModel(_ReportPart):
+    effects: list[str] = _field(EFFECT_LIST)  # [] for the simulator as given
+    passes: bool = _field()  # no horizon shows an error significantly above the floor
+    points: list[MultiStepPoint] = _field()
+
+
+@dataclass
 class StandIn(_ReportPart):
     effects: list[str] = _field(EFFECT_LIST)
     params: Params = _field(PARAMS_SCHEMA)
@@ -249,6 +266,7 @@ class Report(_ReportPart):
     method: str = _field()
     seed: int = _field()
     timing: Timing = _field()
+    multistep: list[MultiStepModel] | None = _field(omit_none=True)  # the multi-step test, nominal first
     command: str | None = _field(omit_none=True)
     plots: Plots | None = _field(omit_none=True)
     rerun: str | None = _field(omit_none=True)

@@ -1,13 +1,16 @@
 """The search over the candidate library: every effect (and group) alone, then forward selection of
-an effect set of any size, then the verdict (steps 3 to 6 of the method in :mod:`dr_bench.diagnosis.core`).
+an effect set of any size, then the verdict (steps 3 to 7 of the method in :mod:`dr_bench.diagnosis.core`).
 
 Effects are fitted on a subsample of the fitting rows (:mod:`.fit`) and scored on the held-out rows
 (:mod:`.scoring`). Forward selection starts from the best single candidate and adds, one at a time,
 the effect (or group) that most improves the held-out fit, refitting the whole set jointly; it stops
 when the best addition is not significant: it must remove a share of what the set leaves, by more than
 ``z`` standard errors of a paired comparison on the same held-out rows (where sensor noise cancels),
-with every effect moved from the simulator's value. The noise floor (:mod:`.noise`) is estimated from
-the best single model and again from each set selection accepts.
+with every effect moved from the simulator's value. Backward elimination then drops what later
+additions made redundant, but never a member the set needs to pass the floor or the multi-step test.
+The noise floor (:mod:`.noise`) is estimated from the best single model and again from each set
+selection accepts. The verdict tries the best few candidates, each refitted on the multi-step error,
+against the multi-step test (:mod:`.multistep`).
 """
 
 from __future__ import annotations
@@ -18,12 +21,12 @@ import numpy as np
 
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.fit import Fit, Fitter, confidence_intervals, moved, with_values
+from dr_bench.diagnosis.multistep import OBSERVATION_NOISE, HorizonCheck, MultiStep, horizon_passes
 from dr_bench.diagnosis.noise import estimate_floor, observation_noise
 from dr_bench.diagnosis.scoring import Judge, Scored, rank
 from dr_bench.domain.effects import EFFECT_GROUPS, EFFECTS
 from dr_bench.domain.parameters import DomainParameters
 
-OBSERVATION_NOISE = ("observation_noise",)
 #: Effects whose common scaling leaves the dynamics unchanged: every link mass, the joint damping, the
 #: armature and the motors' gain, all times one factor k, give the same accelerations (gravity's does not
 #: depend on mass, Coulomb friction scales with the normal force and MuJoCo's contacts are mass-normalized,
@@ -90,6 +93,12 @@ class Outcome:
     equivalent: tuple[str, float] | None = None  # the excluded effect (and value) the best candidate amounts to
     #: 95 % intervals of the after-model's continuous parameters (see :func:`.fit.confidence_intervals`)
     intervals: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: the multi-step test of every model it was run on (() is the nominal simulator)
+    multistep: dict[tuple[str, ...], list[MultiStep]] = field(default_factory=dict)
+
+    def multistep_passes(self, key: tuple[str, ...] = ()) -> bool | None:
+        """Whether model ``key`` (() the nominal simulator) passed the multi-step test; None if not run."""
+        return None if key not in self.multistep else horizon_passes(self.multistep, key, self.judge.cfg)
 
     @property
     def nominal(self) -> Scored:
@@ -110,6 +119,7 @@ class Search:
         self.obs_noise, self.obs_noise_how = 0.0, ""
         self.judge: Judge | None = None
         self.sets_fitted = 0
+        self.horizon = HorizonCheck(ctx, lambda: self.judge.floor.sensor)
 
     def run(self) -> Outcome:
         ctx, cfg = self.ctx, self.cfg
@@ -248,6 +258,16 @@ class Search:
                 without.append((name, scored[key]))
             self.judge.score_all(scored)
             costs = [(name, m, *self._cost(m, current, scored, share=False)) for name, m in without]
+            # A set that accounts for the gap down to the floor keeps every member it cannot lose without
+            # failing that test: with few held-out episodes the paired SE alone can call a real share
+            # (7 % of the gap, a foot mass seen mostly in stance) not significant.
+            if self.judge.passes(current, nominal)[0]:
+                costs = [c for c in costs if self.judge.passes(c[1], nominal)[0]]
+                # ... and the multi-step test, which sees what the one-step SE can hide
+                if costs and self.horizon.ok(self.horizon.polish(current, scored, self._rescore)):
+                    costs = [c for c in costs if self.horizon.ok(self.horizon.polish(c[1], scored, self._rescore)) is not False]
+            if not costs:
+                break
             name, model, gain, se, needed = min(costs, key=lambda c: c[2] - c[4])
             if gain > needed:
                 break
@@ -328,21 +348,52 @@ class Search:
                              float(se), float(needed), accepted, reason, [m.effects for m in tried])
 
     # --------------------------------------------------------------------------------- verdict
+    def _rescore(self, fit: Fit, scored: dict[tuple[str, ...], Scored]) -> Scored:
+        """``fit`` scored (observation noise, if in the set, modelled again) in its set's place in ``scored``."""
+        scored[fit.effects] = model = self._score_model(fit)
+        self.judge.score_all(scored)
+        return model
+
+    def _improves(self, nominal: Scored, model: Scored) -> bool:
+        gain, se = self.judge.paired(nominal, model)
+        return gain > self.cfg.z * se
+
     def _verdict(self, scored: dict[tuple[str, ...], Scored], fit_subsample: int,
                  selection: list[SearchStep]) -> Outcome:
-        judge = self.judge
+        cfg, judge = self.cfg, self.judge
+        nominal = scored[()]
         candidates = rank([m for k, m in scored.items() if k])
         status, chosen = "unexplained", None
         if not judge.detected:
-            status = "no_gap"
+            # The one-step test sees no gap. The multi-step test may: an effect refitted on the
+            # multi-step error that predicts the horizon significantly better (paired, so it does not
+            # lean on the estimated floor) shows one (set after the refits, which re-score).
+            tried = self.horizon.screen(scored, self._rescore)
+            if self.horizon.any_gain(tried):
+                chosen = self.horizon.first_cause(tried)
+                judge.detected, judge.detected_by = True, "the multi-step test (the one-step gap is within the floor's uncertainty)"
+            else:
+                status = "no_gap"
         elif judge.regime == "paired":
-            # A gap smaller than the floor's uncertainty: an effect demonstrably improves the held-out
-            # predictions, but what it leaves cannot be compared with the floor, so a cause cannot be
-            # told from a stand-in: the best candidate is reported as the best stand-in.
-            pass
+            # The one-step gap is within the floor's uncertainty, but a candidate improves the held-out
+            # predictions significantly. The multi-step test has the power the one-step floor lacks: a
+            # cause predicts the horizon better than the simulator as given and leaves nothing there
+            # that noise does not.
+            improving = [m for m in candidates if not (m.fit and m.fit.at_bound) and self._improves(nominal, m)]
+            tried = [self.horizon.polish(m, scored, self._rescore) for m in improving[: cfg.multistep_candidates]]
+            chosen = self.horizon.first_cause(tried) or self.horizon.first_cause(self.horizon.screen(scored, self._rescore))
         else:
-            chosen = next((m for m in candidates if judge.passes(m, scored[()])[0]), None)
-            status = "explained" if chosen is not None else status
+            passing = [m for m in candidates if judge.passes(m, nominal)[0]]
+            # a cause also passes the multi-step test (a test that cannot run does not veto)
+            tried = [self.horizon.polish(m, scored, self._rescore) for m in passing[: cfg.multistep_candidates]]
+            chosen = next((m for m in tried if self.horizon.ok(m) is not False), None)
+        candidates = rank([m for k, m in scored.items() if k])
+        if chosen is not None:  # the cause first
+            chosen = scored[chosen.effects]
+            candidates = [chosen] + [m for m in candidates if m is not chosen]
+        status = "explained" if chosen is not None else status
+        if status != "no_gap":
+            self.horizon.ok(None)
         equivalent = scale_equivalent(chosen.fit.values, self.ctx.domain) if chosen is not None else None
         if equivalent is not None and equivalent[0] not in self.ctx.names:
             # a common scaling stands in for an excluded effect: not a cause the data can name
@@ -350,5 +401,7 @@ class Search:
         else:
             equivalent = None
         stand_in = None if (status != "unexplained" or not candidates) else candidates[0]
+        if stand_in is not None:
+            self.horizon.ok(stand_in)
         return Outcome(scored, candidates, status, chosen, stand_in, judge, fit_subsample, self.sets_fitted,
-                       selection, self.obs_noise, self.obs_noise_how, equivalent)
+                       selection, self.obs_noise, self.obs_noise_how, equivalent, multistep=self.horizon.tests)

@@ -15,6 +15,8 @@ from dr_bench.diagnosis.report import (
     DataSummary,
     Gap,
     HorizonPoint,
+    MultiStepModel,
+    MultiStepPoint,
     NoiseFloorReport,
     PairedImprovement,
     Params,
@@ -102,10 +104,14 @@ def _verdict(outcome: Outcome) -> Verdict:
     if status == "no_gap":
         verdict.reason = "the simulator matches the data within the data's noise floor"
     elif status == "unexplained" and outcome.judge.regime == "paired":
+        name = " + ".join(stand_in.effects) if stand_in else "a candidate"
         verdict.reason = (
-            "the gap is smaller than the noise floor's uncertainty: "
-            f"{' + '.join(stand_in.effects) if stand_in else 'a candidate'} improves the held-out predictions "
-            "significantly, but the data cannot tell a cause from a stand-in (more data or less noise would)")
+            "the one-step gap is smaller than the noise floor's uncertainty and " + (
+                f"{name} improves the held-out predictions significantly, but the multi-step test does not "
+                "show the gap growing over the horizon either, so a cause cannot be told from a stand-in "
+                "(more data or less noise would)" if outcome.multistep_passes() is not False else
+                f"the multi-step test shows the gap, but no candidate removes it over the horizon "
+                f"(best stand-in: {name})"))
     elif status == "unexplained" and outcome.equivalent is not None:
         verdict.reason = f"{' + '.join(stand_in.effects)} accounts for the gap, but " + _equivalence(*outcome.equivalent)
     elif status == "unexplained":
@@ -133,7 +139,11 @@ def _stand_in(outcome: Outcome) -> StandIn | None:
     if m is None:
         return None
     reasons = (outcome.judge.passes(m, outcome.nominal)[1] if outcome.judge.regime == "floor" else
-               ["the gap is within the noise floor's uncertainty: cause and stand-in look alike"])
+               ["the one-step gap is within the noise floor's uncertainty"])
+    if outcome.multistep_passes(m.effects) is False:
+        worst = max(outcome.multistep[m.effects], key=lambda p: p.excess / max(p.se, 1e-300))
+        reasons.append(f"leaves an error that grows over the horizon ({worst.steps} steps: "
+                       f"{worst.excess:.3g} above the simulated noise floor, {worst.excess / max(worst.se, 1e-300):.1f} SE)")
     if outcome.equivalent is not None:
         reasons.append(_equivalence(*outcome.equivalent))
     return StandIn(list(m.effects), params(m.fit), float(m.stats.explained), reasons, _intervals(outcome) or None)
@@ -174,6 +184,14 @@ def _selection(outcome: Outcome) -> list[SelectionStep]:
     return out
 
 
+def _multistep(outcome: Outcome) -> list[MultiStepModel] | None:
+    if not outcome.multistep:
+        return None
+    keys = sorted((k for k in outcome.multistep if k in outcome.scored), key=len)  # the nominal simulator () first
+    return [MultiStepModel(list(k), bool(outcome.multistep_passes(k)),
+                           [MultiStepPoint(**p.as_dict()) for p in outcome.multistep[k]]) for k in keys]
+
+
 def build_report(ctx: Context, outcome: Outcome, horizon: list[HorizonPoint], timing: Timing, method: str,
                  backend_options: dict[str, object]) -> Report:
     """The report of a diagnosis (``method``: the text of its method; ``return_gap`` is left None)."""
@@ -189,6 +207,7 @@ def build_report(ctx: Context, outcome: Outcome, horizon: list[HorizonPoint], ti
         carrying_signals=[OBSERVATION_NAMES[k] for k in np.flatnonzero(judge.carrying(outcome.nominal.stats))],
         data=_data(ctx, outcome),
         simulator=Simulator(ctx.sim.name, ctx.domain.as_dict(), FRAME_SKIP, dict(backend_options)),
-        library=list(ctx.names), selection=_selection(outcome), sets_fitted=int(outcome.sets_fitted), method=method, seed=int(ctx.seed),
+        library=list(ctx.names), selection=_selection(outcome), sets_fitted=int(outcome.sets_fitted),
+        multistep=_multistep(outcome), method=method, seed=int(ctx.seed),
         timing=timing,
     )

@@ -66,10 +66,9 @@ def test_recovers_a_known_effect(backend):
     verdict = report["verdict"]
     assert verdict["status"] == "explained" and verdict["effects"] == ["actuator_gain"]
     assert abs(verdict["params"]["actuator_gain"]["gain"] - 0.7) < 0.035
-    # The 95 % interval holds the fit and, on clean MuJoCo data, the truth. PyBullet's replay from (qpos, qvel)
-    # is inexact at its default solver iterations: its fit is about 2 % low (0.686 [0.673, 0.699] measured).
+    # The 95 % interval holds the fit and, on clean data (both engines replay exactly), the truth.
     low, high = verdict["intervals"]["actuator_gain"]
-    assert low < verdict["params"]["actuator_gain"]["gain"] < high and (low < 0.7 < high or backend == "pybullet")
+    assert low < verdict["params"]["actuator_gain"]["gain"] < high and low < 0.7 < high
     assert high - low < 0.05
     assert report["candidates"][0]["effects"] == ["actuator_gain"] and verdict["explained"] > 0.8
     assert report["gap"]["after"] < 0.2 * report["gap"]["before"]
@@ -194,15 +193,66 @@ def test_every_link_heavier_is_the_link_masses_group(backend):
     real = data(backend, [f"{k}={v}" for k, v in masses.items()], episodes=40)
     report = diagnose(real, backend, "target", effects=[*masses, "actuator_gain", "armature"], config=FAST)
     top, verdict = report["candidates"][0], report["verdict"]
-    if backend == "mujoco":  # exact replay: the group first, each mass within 2 %, the verdict names the four
-        assert set(top["effects"]) == set(masses) and top["explained"] > 0.95
-        for name, true in masses.items():
-            assert abs(top["params"][name]["mass"] / true - 1) < 0.02, name
-        assert verdict["status"] == "explained" and set(verdict["effects"]) == set(masses)
-    else:  # PyBullet's inexact replay from (qpos, qvel) hides a 3 % change in the floor's uncertainty on this
-        # small file: the gap is found and put on the masses, but no set of them is significant enough to name
-        assert verdict["status"] != "no_gap" and set(top["effects"]) <= set(masses)
-        assert verdict["status"] == "unexplained" or set(verdict["effects"]) == set(masses)
+    # both engines replay exactly: the group first, each mass within 2 %, the verdict names the four
+    assert set(top["effects"]) == set(masses) and top["explained"] > 0.95
+    for name, true in masses.items():
+        assert abs(top["params"][name]["mass"] / true - 1) < 0.02, name
+    assert verdict["status"] == "explained" and set(verdict["effects"]) == set(masses)
+
+
+# ------------------------------------------------------------------------------- the multi-step test
+def test_the_multistep_floor_is_calibrated_at_the_truth(backend):
+    # data made in the target domain under 2 % sensor noise: replayed in that same domain, the K-step
+    # error is the simulated floor's, within its SE, while a 1 kg lighter torso shows over the horizon
+    from dr_bench.diagnosis.context import Context
+    from dr_bench.diagnosis.multistep import horizon_starts, multistep, passes
+    from dr_bench.domain.parameters import SOURCE, TARGET
+    from dr_bench.rollout.replay import make_simulator
+
+    level = 0.02
+    real = add_sensor_noise(data(backend, episodes=40), level, np.random.default_rng(0))
+    sim = make_simulator(backend)
+    try:
+        ctx = Context.build(real, sim, TARGET, ["torso_mass"], FAST, seed=0)
+        # the noise's true variance in standardized units: level x the state's spread, over the target's
+        spread = np.hstack([np.vstack([real.qpos, real.next_qpos])[:, 1:], np.vstack([real.qvel, real.next_qvel])])
+        sensor = (level * spread.std(axis=0) / ctx.data.scale) ** 2
+        rows = horizon_starts(ctx, 16, 400)
+        at_truth = multistep(ctx, TARGET, sensor, rows, (4, 8, 16))
+        lighter = multistep(ctx, SOURCE, sensor, rows, (4, 8, 16))
+    finally:
+        sim.close()
+    for p in at_truth:
+        assert abs(p.excess) < 3 * p.se + 0.15 * p.floor, p
+    assert passes(at_truth, 3.0, 0.15) and not passes(lighter, 3.0, 0.15)
+
+
+def test_a_cause_under_sensor_noise_is_named_and_a_withheld_one_is_not():
+    # a 5 % weaker motor under 2 % sensor noise hides in the one-step floor's uncertainty; the multi-step
+    # test shows the gap over the horizon, the gain removes it there, armature (its stand-in) does not
+    real = add_sensor_noise(data("mujoco", ["actuator_gain=0.95"], episodes=60), 0.02, np.random.default_rng(0))
+    report = diagnose(real, "mujoco", "target", effects=["actuator_gain", "armature", "torso_mass"], config=FAST)
+    validate_report(report)
+    tests = {tuple(m["effects"]): m for m in report["multistep"]}
+    assert not tests[()]["passes"]
+    assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["actuator_gain"]
+    assert tests[("actuator_gain",)]["passes"]
+    withheld = diagnose(real, "mujoco", "target", effects=["armature", "torso_mass"], config=FAST)
+    validate_report(withheld)
+    assert withheld["verdict"]["status"] == "unexplained"
+    stand_in = {tuple(m["effects"]): m for m in withheld["multistep"]}[tuple(withheld["stand_in"]["effects"])]
+    assert not stand_in["passes"]
+    assert any("grows over the horizon" in r for r in withheld["stand_in"]["reasons"])
+
+
+def test_a_gap_only_the_multistep_test_sees_is_not_called_no_gap():
+    # joint damping x1.3 under 2 % sensor noise: no effect improves the one-step predictions significantly,
+    # but the error over 8 steps stands above the simulated floor
+    real = add_sensor_noise(data("mujoco", ["joint_damping=1.3"], episodes=60), 0.02, np.random.default_rng(0))
+    report = diagnose(real, "mujoco", "target", config=FAST)
+    validate_report(report)
+    assert report["verdict"]["status"] != "no_gap" and "multi-step test" in report["detected_by"]
+    assert report["verdict"]["effects"] in ([], ["joint_damping"])  # named right, or a hedge; never a wrong cause
 
 
 # -------------------------------------------------------------------------------------- schema

@@ -1,0 +1,211 @@
+"""The multi-step test: does a model leave an error that grows over a horizon, beyond what sensor noise
+gives? It has power where the one-step gap hides in the noise floor's uncertainty.
+
+Why it has power: replayed from a recorded state x_t + e_t for K steps with the recorded actions, a
+model f leaves at step K the residual
+
+    r_K = f^K(x_t + e_t) - (x_{t+K} + e_{t+K}) = J_K e_t - e_{t+K} + m_K
+
+where m_K, the model's own error, grows with K (a wrong mass or gain gives a wrong acceleration, hence a
+velocity error about K times and a position error about K^2 times the one-step one), while the noise
+terms stay of the order of the sensor noise (J_K: the K-step map's Jacobian). So the error-to-noise ratio
+is far larger at K = 8 than at K = 1.
+
+The floor is simulated from the model under test, not assumed: the same starts are replayed once more
+from x_t + e_t + e' (e' drawn with the estimated sensor noise) and compared with the first replay plus
+fresh end noise, which gives J_K e' - e'' with the same distribution as the noise part of r_K, contact
+nonlinearity included. The statistic is the mean over starts of |r_K|^2 minus that simulated floor
+(standardized signals, averaged over the 11); its standard error is clustered by episode. A model whose
+excess is not significantly positive shows no error the horizon can find.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dr_bench.diagnosis.config import DiagnosisConfig
+from dr_bench.diagnosis.context import Context
+from dr_bench.diagnosis.fit import Fit, HorizonFitter, with_values
+from dr_bench.diagnosis.scoring import Scored, cluster_se
+from dr_bench.domain.parameters import DomainParameters
+from dr_bench.envs.hopper import state_to_observation
+
+MIN_STARTS = 30  # starts a horizon of the test (or the refit on it) needs
+OBSERVATION_NOISE = ("observation_noise",)
+Models = dict[tuple[str, ...], Scored]
+
+
+@dataclass
+class MultiStep:
+    """One model's K-step error against its simulated noise floor (standardized MS units)."""
+
+    steps: int  # K, the horizon in control steps
+    error: float  # mean over starts of the squared K-step error
+    floor: float  # mean over starts of the simulated floor
+    se: float  # episode-clustered SE of error - floor
+    starts: int
+    errors: np.ndarray = field(default=None, repr=False)  # [starts] squared K-step error of each start
+    groups: np.ndarray = field(default=None, repr=False)  # [starts] episode of each start
+
+    @property
+    def excess(self) -> float:
+        return self.error - self.floor
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {"steps": self.steps, "error": self.error, "floor": self.floor, "excess": self.excess,
+                "se": self.se, "starts": self.starts}
+
+
+def horizon_starts(ctx: Context, steps: int, limit: int, rows: np.ndarray | None = None) -> np.ndarray:
+    """Rows (default: the held-out ones) whose episode lasts at least ``steps`` more rows; a seeded
+    sample of ``limit``."""
+    data = ctx.data
+    rows = ctx.held if rows is None else rows
+    stops = np.array([data.bounds[e][1] for e in data.episode[rows]], dtype=int).reshape(-1)
+    rows = rows[stops - rows >= steps]
+    if len(rows) > limit:
+        rows = np.sort(np.random.default_rng(ctx.seed + 2).choice(rows, limit, replace=False))
+    return rows
+
+
+def multistep(ctx: Context, domain: DomainParameters, sensor: np.ndarray, rows: np.ndarray,
+              steps: tuple[int, ...], obs_noise: float = 0.0) -> list[MultiStep]:
+    """The K-step error (each K in ``steps``, from one rollout of the longest) of the simulator in
+    ``domain`` from ``rows``, and its simulated floor under the sensor-noise variance ``sensor`` ([11],
+    standardized, observation order); ``obs_noise`` (absolute std) is a modelled observation noise."""
+    data, replayer = ctx.data, ctx.replayer
+    horizon = max(steps)
+    applied = replayer.applied_actions(domain.action_delay)
+    ctrl = applied[rows[:, None] + np.arange(horizon)]
+    qpos0, qvel0 = data.qpos[rows], data.qvel[rows]
+    rng = np.random.default_rng(ctx.seed + 3)  # the same draws for every model: a paired comparison
+    sigma = np.sqrt(np.maximum(sensor, 0.0))
+    start_noise = rng.normal(size=(len(rows), len(sigma))) * sigma
+    end_noise = rng.normal(size=(len(rows), len(steps), len(sigma))) * sigma
+    qpos1, qvel1 = qpos0.copy(), qvel0.copy()
+    qpos1[:, 1:] += start_noise[:, :5] * data.scale[:5]
+    qvel1 += start_noise[:, 5:] * data.scale[5:]
+    q, v = replayer.rollout(domain, np.concatenate([qpos0, qpos1]), np.concatenate([qvel0, qvel1]),
+                            np.concatenate([ctrl, ctrl]))
+    at = np.array(steps) - 1
+    obs = state_to_observation(q[:, at], v[:, at])  # [2n, len(steps), 11]
+    replay, perturbed = obs[: len(rows)], obs[len(rows):]
+    target = data.target[rows[:, None] + at]
+    error = (((replay - target) / data.scale) ** 2).mean(axis=2)
+    floor = (((perturbed - replay) / data.scale + end_noise) ** 2).mean(axis=2)
+    if obs_noise:
+        floor = floor + ((obs_noise / data.scale) ** 2).mean()
+    se = cluster_se(error - floor, data.episode[rows])
+    groups = data.episode[rows]
+    return [MultiStep(int(k), float(error[:, i].mean()), float(floor[:, i].mean()), float(se[i]), len(rows),
+                      error[:, i], groups) for i, k in enumerate(steps)]
+
+
+def improves(before: list[MultiStep], after: list[MultiStep], z: float) -> bool:
+    """Whether ``after`` predicts some horizon significantly better than ``before`` (paired over the
+    same starts, so sensor noise cancels and the estimated floor plays no part)."""
+    for b, a in zip(before, after):
+        diff = (b.errors - a.errors)[:, None]
+        if diff.mean() > z * cluster_se(diff, b.groups)[0]:
+            return True
+    return False
+
+
+def passes(points: list[MultiStep], z: float, floor_tolerance: float, reference: list[MultiStep] | None = None,
+           share: float = 0.0, leave: float = 1.0) -> bool:
+    """No horizon shows an error significantly above the simulated floor, beyond the floor's tolerance
+    and ``share`` of the ``reference`` model's excess there (a fit is only as exact as its stopping rule);
+    and at the horizon where the reference's excess is most significant, at most ``leave`` of it is left
+    (so a stand-in that removes a little of a weakly seen gap does not pass for want of power)."""
+    allowed = [share * max(r.excess, 0.0) for r in reference] if reference else [0.0] * len(points)
+    if not all(p.excess <= z * p.se + floor_tolerance * p.floor + a for p, a in zip(points, allowed)):
+        return False
+    if not reference:
+        return True
+    strongest = max(range(len(reference)), key=lambda i: reference[i].excess / max(reference[i].se, 1e-300))
+    return points[strongest].excess <= leave * max(reference[strongest].excess, 0.0) + allowed[strongest]
+
+
+def horizon_passes(tests: dict[tuple[str, ...], list[MultiStep]], key: tuple[str, ...], cfg: DiagnosisConfig) -> bool:
+    """The multi-step test of model ``key`` in ``tests`` (() the simulator as given). Both ways conservative:
+    the simulator as given fails (shows a gap) only beyond ``multistep_detect_tolerance`` of its floor, as
+    the sensor noise behind the floor is itself estimated; a candidate passes only within the tighter
+    ``multistep_floor_tolerance`` and leaving at most ``multistep_leave`` of the simulator's excess."""
+    if not key:
+        return passes(tests[key], cfg.z, cfg.multistep_detect_tolerance)
+    return passes(tests[key], cfg.z, cfg.multistep_floor_tolerance, tests.get(()), 1 - cfg.explained_min,
+                  cfg.multistep_leave)
+
+
+class HorizonCheck:
+    """The multi-step test of a diagnosis' models (each tested once, kept in :attr:`tests`) and the refits
+    of candidates on the multi-step error (:class:`.fit.HorizonFitter`) that come before it."""
+
+    def __init__(self, ctx: Context, sensor: Callable[[], np.ndarray]) -> None:
+        self.ctx, self.cfg, self._sensor = ctx, ctx.cfg, sensor
+        self.tests: dict[tuple[str, ...], list[MultiStep]] = {}
+        self._fitter: HorizonFitter | None = None
+        self._polished: set[tuple[str, ...]] = set()
+
+    def ok(self, model: Scored | None) -> bool | None:
+        """Whether ``model`` (None: the simulator as given) passes; None when the held-out episodes are
+        too short for the test."""
+        cfg, ctx = self.cfg, self.ctx
+        key = model.effects if model is not None else ()
+        if key not in self.tests:
+            steps = tuple(k for k in cfg.multistep_steps if len(horizon_starts(ctx, k, cfg.multistep_starts)) >= MIN_STARTS)
+            if not steps:
+                return None
+            values = {k: v for k, v in model.fit.values.items() if k != "observation_noise"} if model and model.fit else {}
+            domain = with_values(ctx.domain, values) if values else ctx.domain
+            rows = horizon_starts(ctx, max(steps), cfg.multistep_starts)
+            self.tests[key] = multistep(ctx, domain, self._sensor(), rows, steps,
+                                        model.obs_noise if model is not None else 0.0)
+        if key and () not in self.tests:
+            self.ok(None)
+        return horizon_passes(self.tests, key, cfg)
+
+    def fitter(self) -> HorizonFitter | None:
+        """The fitter on the multi-step error, over fitting rows; None when the episodes are too short."""
+        cfg, ctx = self.cfg, self.ctx
+        if self._fitter is None:
+            rows = horizon_starts(ctx, cfg.multistep_fit_steps, cfg.multistep_starts, ctx.fit_rows)
+            if len(rows) >= MIN_STARTS:
+                self._fitter = HorizonFitter(ctx.replayer, ctx.data, ctx.domain, rows, cfg.multistep_fit_steps)
+        return self._fitter
+
+    def polish(self, model: Scored, scored: Models, rescore: Callable[[Fit, Models], Scored]) -> Scored:
+        """``model`` refitted on the multi-step error (free of the bias sensor noise gives a one-step
+        fit) and re-scored in its place in ``scored`` by ``rescore``; once per set."""
+        if model.fit is None or model.effects in self._polished or self.fitter() is None:
+            return model
+        self._polished.add(model.effects)
+        return rescore(self.fitter().polish(model.fit), scored)
+
+    def screen(self, scored: Models, rescore: Callable[[Fit, Models], Scored]) -> list[Scored]:
+        """For a gap the one-step fits cannot place (none improves the one-step predictions significantly,
+        or none that does passes): the single effects screened on the multi-step error (one probe each),
+        the best few refitted on it."""
+        fitter = self.fitter()
+        singles = [m for k, m in scored.items() if len(k) == 1 and k != OBSERVATION_NOISE and m.fit is not None]
+        if fitter is None or not singles:
+            return []
+        gains = fitter.screen_partners(Fit((), {}, float("nan")), [m.fit for m in singles])
+        best = [m for g, m in sorted(zip(gains, singles), key=lambda p: -p[0]) if g > 0][: self.cfg.multistep_candidates]
+        return [self.polish(m, scored, rescore) for m in best]
+
+    def _gains(self, model: Scored) -> bool:
+        return (self.ok(None) is not None and self.ok(model) is not None
+                and improves(self.tests[()], self.tests[model.effects], self.cfg.z))
+
+    def first_cause(self, tried: list[Scored]) -> Scored | None:
+        """The first of ``tried`` that predicts the horizon significantly better than the simulator as
+        given and passes the test."""
+        return next((m for m in tried if self._gains(m) and self.ok(m)), None)
+
+    def any_gain(self, tried: list[Scored]) -> bool:
+        """Whether one of ``tried`` predicts the horizon significantly better than the simulator as given."""
+        return any(self._gains(m) for m in tried)
