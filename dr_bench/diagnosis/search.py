@@ -354,6 +354,24 @@ class Search:
         self.judge.score_all(scored)
         return model
 
+    def _scaling_alike(self, model: Scored, scored: dict[tuple[str, ...], Scored]) -> tuple[str, float] | None:
+        """:func:`scale_equivalent` of ``model``'s values; or, when a weakly seen member scatters beyond its
+        tolerance, the same answer if ``model`` predicts the held-out rows no better (paired) than the common
+        scaling of its members at their median factor (one replay)."""
+        values, base = model.fit.values, self.ctx.domain
+        equivalent = scale_equivalent(values, base)
+        names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
+        missing = [n for n in names if n not in values]
+        if equivalent is not None or len(missing) != 1:
+            return equivalent
+        k = float(np.median(np.log([values[n] / EFFECTS[n].value_in(base) for n in names if n in values])))
+        common = {**values, **{n: EFFECTS[n].value_in(base) * np.exp(k) for n in names if n in values}}
+        scaled = self._score_model(Fit(model.effects, common, float("nan")))
+        gain, se = self.judge.paired(scaled, model)
+        if abs(k) < 0.01 or gain > self.cfg.z * se:
+            return None
+        return missing[0], float(EFFECTS[missing[0]].value_in(base) * np.exp(-k))
+
     def _improves(self, nominal: Scored, model: Scored) -> bool:
         gain, se = self.judge.paired(nominal, model)
         return gain > self.cfg.z * se
@@ -394,7 +412,7 @@ class Search:
         status = "explained" if chosen is not None else status
         if status != "no_gap":
             self.horizon.ok(None)
-        equivalent = scale_equivalent(chosen.fit.values, self.ctx.domain) if chosen is not None else None
+        equivalent = self._scaling_alike(chosen, scored) if chosen is not None else None
         if equivalent is not None and equivalent[0] not in self.ctx.names:
             # a common scaling stands in for an excluded effect: not a cause the data can name
             status, chosen = "unexplained", None
