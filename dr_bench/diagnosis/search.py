@@ -385,10 +385,9 @@ class Search:
         if not judge.detected:
             # The one-step test sees no gap. The multi-step test may: an effect refitted on the
             # multi-step error that predicts the horizon significantly better (paired, so it does not
-            # lean on the estimated floor) shows one (set after the refits, which re-score).
-            tried = self.horizon.screen(scored, self._rescore)
-            if self.horizon.any_gain(tried):
-                chosen = self.horizon.first_cause(tried)
+            # lean on the estimated floor) shows one (set after the refits, which re-score). It names no
+            # cause here: on the suite's small files such a gap let a withheld thigh mass pass as the leg's.
+            if self.horizon.any_gain(self.horizon.screen(scored, self._rescore)):
                 judge.detected, judge.detected_by = True, "the multi-step test (the one-step gap is within the floor's uncertainty)"
             else:
                 status = "no_gap"
