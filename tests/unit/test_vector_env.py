@@ -102,10 +102,12 @@ def test_set_domain_acts_per_env_at_its_next_reset(backend):
     obs, _ = venv.reset(seed=4)
     single_obs, _ = single.reset(seed=5)
     actions = np.tile([0.3, -0.2, 0.5], (3, 1))
-    for _ in range(20):
+    for _ in range(20):  # until the single env ends its episode (the vector env would reset there)
         obs, *_ = venv.step(actions)
-        single_obs, *_ = single.step(actions[1])
-    np.testing.assert_array_equal(obs[1], single_obs)
+        single_obs, _, terminated, truncated, _ = single.step(actions[1])
+        np.testing.assert_array_equal(obs[1], single_obs)
+        if terminated or truncated:
+            break
     venv.close()
     single.close()
 
