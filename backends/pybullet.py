@@ -11,9 +11,8 @@ Engine quirks handled here and nowhere else:
   link on its parent, tied to the hinge by a JOINT_GEAR constraint of ratio -1/N and given inertia
   armature/N^2, so the inertia it reflects onto the hinge is the armature (as a geared motor's rotor
   does). Without it the joints respond about ten times faster than MuJoCo's. The constraint holds a rotor
-  only to the solver's tolerance (it drifted up to 1.2 rad, 45 rad/s from N x hinge in 300 random steps),
-  which made the rotors hidden state and a replay from (qpos, qvel) inexact (one-step error 8.7e-4, against
-  2e-28 now): each control step ends by putting the rotors back at N x hinge.
+  only to the solver's tolerance (drift up to 1.2 rad from N x hinge in 300 random steps): hidden state that
+  made a replay from (qpos, qvel) inexact (8.7e-4, now 2e-28), so each control step re-syncs the rotors.
 - Bullet's default motors are disabled (VELOCITY_CONTROL, force 0), TORQUE_CONTROL is re-applied before
   every ``stepSimulation`` (it lasts one call), and the multibody's default linear/angular damping
   (0.04) and joint velocity cap (100) are removed.
@@ -101,7 +100,6 @@ class PyBulletBackend(PhysicsBackend):
         # A snapshot of a freshly built world: restoring it before placing the robot clears Bullet's
         # cached contact points, so the same state always gives the same next step.
         self._clean_state = pybullet.saveState(physicsClientId=cid)
-        self._set_params_cache()
 
     # ----------------------------------------------------------------------------------- building
     def _build_floor(self) -> int:
@@ -239,6 +237,8 @@ class PyBulletBackend(PhysicsBackend):
         self._ctrl_high = np.array([a.ctrl_range[1] for a in self.model.actuators])
         self._carrier = {link.body: i for i, link in enumerate(links) if link.body}
         self._rotor_index = [index.get(f"{name}:rotor") for name in self._actuated]
+        self._hinge_row = [self._joint_index.index(i) for i in self._actuated_index]
+        self._joints: tuple[np.ndarray, np.ndarray] | None = None  # Bullet's joint read after the last step
         self._nominal = {b.name: (b.mass, b.inertia_diagonal.copy()) for b in self.model.bodies}
 
         every_link = list(range(len(links)))
@@ -285,9 +285,6 @@ class PyBulletBackend(PhysicsBackend):
                 hinge_armature=hinges[0].armature if hinges else 0.0,
             )
         )
-
-    def _set_params_cache(self) -> None:
-        self._torque_scale = np.full(len(self._actuated), self._gear)
 
     # ------------------------------------------------------------------------------- interface
     @classmethod
@@ -344,7 +341,6 @@ class PyBulletBackend(PhysicsBackend):
                                             physicsClientId=cid)
         if params.gear is not None:
             self._gear = float(params.gear)
-        self._set_params_cache()
 
     def get_parameters(self) -> PhysicalParameters:
         cid, robot = self._client, self._robot
@@ -375,13 +371,17 @@ class PyBulletBackend(PhysicsBackend):
         pybullet.performCollisionDetection(physicsClientId=cid)
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
-        states = pybullet.getJointStates(self._robot, self._joint_index, physicsClientId=self._client)
-        qpos = np.array([s[0] for s in states]) + self._joint_ref
-        qvel = np.array([s[1] for s in states])
-        return qpos, qvel
+        angle, qvel = self._read_joints()
+        return angle + self._joint_ref, qvel.copy()
+
+    def _read_joints(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._joints is None:  # one read serves a step's rotor sync and the get_state after it
+            states = pybullet.getJointStates(self._robot, self._joint_index, physicsClientId=self._client)
+            self._joints = np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        return self._joints
 
     def step(self, ctrl: np.ndarray, n_steps: int = 1) -> None:
-        torques = (np.clip(ctrl, self._ctrl_low, self._ctrl_high) * self._torque_scale).tolist()
+        torques = (np.clip(ctrl, self._ctrl_low, self._ctrl_high) * self._gear).tolist()
         cid, robot, joints = self._client, self._robot, self._actuated_index
         torque_control, set_motors, step = pybullet.TORQUE_CONTROL, pybullet.setJointMotorControlArray, pybullet.stepSimulation
         for _ in range(n_steps):
@@ -391,13 +391,13 @@ class PyBulletBackend(PhysicsBackend):
 
     def _sync_rotors(self) -> None:
         """Put each rotor at exactly N x its hinge (module docstring: then (qpos, qvel) is the state)."""
+        self._joints = None  # the joints moved: read them again
         if not self._gears:
             return
-        cid, robot, n = self._client, self._robot, self.rotor_gear_ratio
-        for hinge_state, rotor in zip(pybullet.getJointStates(robot, self._actuated_index, physicsClientId=cid),
-                                      self._rotor_index):
+        (angle, qvel), cid, robot, n = self._read_joints(), self._client, self._robot, self.rotor_gear_ratio
+        for row, rotor in zip(self._hinge_row, self._rotor_index):
             if rotor is not None:
-                pybullet.resetJointState(robot, rotor, n * hinge_state[0], n * hinge_state[1], physicsClientId=cid)
+                pybullet.resetJointState(robot, rotor, n * angle[row], n * qvel[row], physicsClientId=cid)
 
     def in_contact(self, body: str) -> bool:
         points = pybullet.getContactPoints(
