@@ -49,6 +49,14 @@ class Dataset:
         rows earlier in the same episode, zeros before the episode's first ``steps`` rows."""
         return delayed_actions(self.actions, self.t, steps)
 
+    def perturbed_states(self, rows: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The recorded (qpos, qvel) of ``rows`` moved by ``delta`` [len(rows), 11], standardized and in
+        observation order (qpos without x, then qvel): a start state under sensor noise."""
+        qpos, qvel = self.qpos[rows].copy(), self.qvel[rows].copy()
+        qpos[:, 1:] += delta[:, :5] * self.scale[:5]
+        qvel += delta[:, 5:] * self.scale[5:]
+        return qpos, qvel
+
     def next_rows(self) -> np.ndarray:
         """For each row, the following row of its episode, or -1 at an episode's last row."""
         nxt = np.arange(1, len(self) + 1)

@@ -85,9 +85,7 @@ def multistep(ctx: Context, domain: DomainParameters, sensor: np.ndarray, rows: 
     sigma = np.sqrt(np.maximum(sensor, 0.0))
     start_noise = rng.normal(size=(len(rows), len(sigma))) * sigma
     end_noise = rng.normal(size=(len(rows), len(steps), len(sigma))) * sigma
-    qpos1, qvel1 = qpos0.copy(), qvel0.copy()
-    qpos1[:, 1:] += start_noise[:, :5] * data.scale[:5]
-    qvel1 += start_noise[:, 5:] * data.scale[5:]
+    qpos1, qvel1 = data.perturbed_states(rows, start_noise)
     q, v = replayer.rollout(domain, np.concatenate([qpos0, qpos1]), np.concatenate([qvel0, qvel1]),
                             np.concatenate([ctrl, ctrl]))
     at = np.array(steps) - 1
@@ -112,6 +110,16 @@ def improves(before: list[MultiStep], after: list[MultiStep], z: float) -> bool:
         if diff.mean() > z * cluster_se(diff, b.groups)[0]:
             return True
     return False
+
+
+def paired_gain(before: list[MultiStep], after: list[MultiStep]) -> tuple[float, float]:
+    """How much better ``after`` predicts than ``before`` (paired over the same starts) at the horizon
+    where the gain is most significant, and its SE."""
+    gains = []
+    for b, a in zip(before, after):
+        diff = (b.errors - a.errors)[:, None]
+        gains.append((float(diff.mean()), float(cluster_se(diff, b.groups)[0])))
+    return max(gains, key=lambda g: g[0] / max(g[1], 1e-300))
 
 
 def passes(points: list[MultiStep], z: float, floor_tolerance: float, reference: list[MultiStep] | None = None,
@@ -140,6 +148,18 @@ def horizon_passes(tests: dict[tuple[str, ...], list[MultiStep]], key: tuple[str
         return passes(tests[key], cfg.z, cfg.multistep_detect_tolerance)
     return passes(tests[key], cfg.z, cfg.multistep_floor_tolerance, tests.get(()), cfg.signal_tolerance,
                   cfg.multistep_leave)
+
+
+@dataclass
+class GrowStep:
+    """A kept addition of :meth:`HorizonCheck.grow`: the set after it, what was added, the paired
+    multi-step gain over the set before (and its SE), and every addition fitted at that step."""
+
+    model: Scored
+    added: tuple[str, ...]
+    gain: float
+    se: float
+    tried: list[tuple[str, ...]]
 
 
 class HorizonCheck:
@@ -198,6 +218,33 @@ class HorizonCheck:
         gains = fitter.screen_partners(Fit((), {}, float("nan")), [m.fit for m in singles])
         best = [m for g, m in sorted(zip(gains, singles), key=lambda p: -p[0]) if g > 0][: self.cfg.multistep_candidates]
         return [self.polish(m, scored, rescore) for m in best]
+
+    def grow(self, model: Scored, singles: Models, score: Callable[[Fit], Scored]) -> tuple[Scored, list[GrowStep]]:
+        """Forward selection on the multi-step error, from a candidate that fails the test because part of
+        the gap hides in the one-step noise (a thigh mass beside a torso mass under 5 % sensor noise): the
+        ``singles`` a linearized step on the K-step error screens best are added one at a time, refitted
+        jointly on that error and scored by ``score``; an addition is kept when it predicts the horizon
+        significantly better (paired), at most ``multistep_grow`` of them, until the set passes. Returns
+        the last set kept and the steps."""
+        cfg, fitter, current, steps = self.cfg, self.fitter(), model, []
+        while (fitter is not None and current.fit is not None and len(steps) < cfg.multistep_grow
+               and self.ok(current) is False):
+            others = [m for k, m in singles.items() if k[0] not in current.effects and m.fit is not None]
+            gains = fitter.screen_partners(current.fit, [m.fit for m in others])
+            ranked = [m.effects for g, m in sorted(zip(gains, others), key=lambda p: -p[0]) if g > 0]
+            tried = []
+            for added in ranked[: cfg.multistep_candidates]:
+                grown = score(fitter.fit_set(current.fit, added))
+                self.tests.pop(grown.effects, None)  # a test of the set as fitted before is not this fit's
+                if self.ok(grown) is not None:
+                    tried.append((*paired_gain(self.tests[current.effects], self.tests[grown.effects]), grown))
+            best = max(tried, key=lambda t: t[0] / max(t[1], 1e-300), default=None)
+            if best is None or best[0] <= cfg.z * best[1]:
+                break
+            steps.append(GrowStep(best[2], tuple(n for n in best[2].effects if n not in current.effects), best[0],
+                                  best[1], [t[2].effects for t in tried]))
+            current = best[2]
+        return current, steps
 
     def _gains(self, model: Scored) -> bool:
         return (self.ok(None) is not None and self.ok(model) is not None

@@ -15,6 +15,7 @@ against the multi-step test (:mod:`.multistep`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,20 +37,52 @@ SCALE_INVARIANT = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_d
 SCALE_TOLERANCE = 0.15  # spread of the log factors that counts as one (weakly seen ones scatter under noise)
 
 
-def scale_equivalent(values: dict[str, float], base: DomainParameters) -> tuple[str, float] | None:
+def scale_equivalent(values: dict[str, float], base: DomainParameters, centre: str = "mean",
+                     tolerance: float = SCALE_TOLERANCE) -> tuple[str, float] | None:
     """The one effect X a set of fitted ``values`` amounts to, and X's value, when the set scales every other
-    effect of :data:`SCALE_INVARIANT` (those not zero in ``base``) by one factor k: X at its value in ``base``
-    over k. None when it does not."""
+    effect of :data:`SCALE_INVARIANT` (those not zero in ``base``) by one factor k (the ``centre``, "mean"
+    or "median", of the log factors, each within ``tolerance`` of it): X at its value in ``base`` over k.
+    None when it does not."""
     names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
     missing = [n for n in names if n not in values]
     if len(missing) != 1:
         return None
     logs = np.log([values[n] / EFFECTS[n].value_in(base) for n in names if n in values])
-    k = float(np.mean(logs))
-    if abs(k) < 0.01 or np.max(np.abs(logs - k)) > SCALE_TOLERANCE:
+    k = float(np.mean(logs) if centre == "mean" else np.median(logs))
+    if abs(k) < 0.01 or np.max(np.abs(logs - k)) > tolerance:
         return None
     (other,) = missing
     return other, float(EFFECTS[other].value_in(base) * np.exp(-k))
+
+
+#: A common factor at least this far from 1 makes a set's shared scaling a possible stand-in (smaller
+#: ones, every link 2.5-4.4 % heavier as in Gymnasium's Hopper-v5, are read as what they are).
+STAND_IN_SCALING = 1.5
+
+
+def scaled_stand_in(values: dict[str, float], base: DomainParameters) -> dict[str, float] | None:
+    """The simplest other reading of ``values`` up to a common scaling, when it needs effects ``values``
+    do not have: members of :data:`SCALE_INVARIANT` that share one factor k (at least two, within
+    :data:`SCALE_TOLERANCE`, k at least :data:`STAND_IN_SCALING` from 1) divided by k leave the others
+    at their factor over k and every effect outside the set at its value in ``base`` over k; that reading
+    is returned (the effects it moves and their values) when it moves no more effects than ``values`` do
+    (a withheld armature fitted as torso, thigh and foot masses and the gain, all about x2)."""
+    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
+    logs = {n: float(np.log(values[n] / EFFECTS[n].value_in(base))) for n in names if n in values}
+    best = None
+    for centre in logs.values():
+        shared = [n for n, f in logs.items() if abs(f - centre) <= SCALE_TOLERANCE]
+        k = float(np.mean([logs[n] for n in shared]))
+        if len(shared) >= 2 and abs(k) >= np.log(STAND_IN_SCALING) and (best is None or len(shared) > len(best[1])):
+            best = (k, shared)
+    if best is None:
+        return None
+    k, shared = best
+    reading = {n: EFFECTS[n].value_in(base) * np.exp(logs.get(n, 0.0) - k) for n in names if n not in shared}
+    moved_now = sum(abs(f) > 0.01 for f in logs.values())
+    if len(reading) > moved_now or all(n in values for n in reading):
+        return None
+    return {n: float(v) for n, v in reading.items()}
 
 
 def effect_key(names: tuple[str, ...] | list[str]) -> tuple[str, ...]:
@@ -90,7 +123,8 @@ class Outcome:
     selection: list[SearchStep]
     obs_noise: float  # the observation_noise effect's std (absolute)
     obs_noise_how: str  # how it was estimated
-    equivalent: tuple[str, float] | None = None  # the excluded effect (and value) the best candidate amounts to
+    #: the reading of the best candidate, up to a common scaling, that needs excluded effects (and their values)
+    equivalent: dict[str, float] | None = None
     #: 95 % intervals of the after-model's continuous parameters (see :func:`.fit.confidence_intervals`)
     intervals: dict[str, tuple[float, float]] = field(default_factory=dict)
     #: the multi-step test of every model it was run on (() is the nominal simulator)
@@ -321,9 +355,20 @@ class Search:
                 if base is None:
                     physical_model = scored[effect_key(added)]
                 else:
-                    physical_model = self._score_model(set_fitter.fit_set(base.fit, added))
+                    fit = set_fitter.fit_set(base.fit, added)
                     self.sets_fitted += 1
-                scored[key] = self._with_noise(physical_model, nominal) if has_noise else physical_model
+                    # A group's members the data leave at the simulator's value: the others are the
+                    # addition (a thigh and a foot mass, not all four link masses), refitted until all move.
+                    still = [n for n in added if not moved(n, fit.values[n], self.ctx.domain)]
+                    while fit is not None and still and len(still) < len(added):
+                        added = tuple(n for n in added if n not in still)
+                        key = effect_key(current.effects + added)
+                        fit = set_fitter.fit_set(base.fit, added) if key not in scored else None
+                        self.sets_fitted += fit is not None
+                        still = [n for n in added if fit is not None and not moved(n, fit.values[n], self.ctx.domain)]
+                    physical_model = self._score_model(fit) if fit is not None else None
+                if physical_model is not None:
+                    scored[key] = self._with_noise(physical_model, nominal) if has_noise else physical_model
             tried.append(scored[key])
         if not has_noise and self.obs_noise > 0 and self.ctx.data.has_state and "observation_noise" in self.ctx.names:
             key = effect_key(current.effects + OBSERVATION_NOISE)
@@ -360,17 +405,39 @@ class Search:
         scaling of its members at their median factor (one replay)."""
         values, base = model.fit.values, self.ctx.domain
         equivalent = scale_equivalent(values, base)
-        names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
-        missing = [n for n in names if n not in values]
-        if equivalent is not None or len(missing) != 1:
+        loose = scale_equivalent(values, base, centre="median", tolerance=np.inf) if equivalent is None else None
+        if loose is None:
             return equivalent
-        k = float(np.median(np.log([values[n] / EFFECTS[n].value_in(base) for n in names if n in values])))
-        common = {**values, **{n: EFFECTS[n].value_in(base) * np.exp(k) for n in names if n in values}}
+        k = float(np.log(EFFECTS[loose[0]].value_in(base) / loose[1]))
+        common = {**values, **{n: EFFECTS[n].value_in(base) * np.exp(k) for n in SCALE_INVARIANT
+                                  if n in values and EFFECTS[n].value_in(base) > 0}}
         scaled = self._score_model(Fit(model.effects, common, float("nan")))
         gain, se = self.judge.paired(scaled, model)
-        if abs(k) < 0.01 or gain > self.cfg.z * se:
-            return None
-        return missing[0], float(EFFECTS[missing[0]].value_in(base) * np.exp(-k))
+        return None if gain > self.cfg.z * se else loose
+
+    def _grow(self, model: Scored, scored: dict[tuple[str, ...], Scored], selection: list[SearchStep],
+              is_cause: Callable[[Scored], bool]) -> Scored | None:
+        """``model``, which fails the multi-step test, grown by selection on the multi-step error
+        (:meth:`.multistep.HorizonCheck.grow`); the grown set when ``is_cause`` accepts it. Its steps
+        join ``selection``."""
+        nominal, noise = scored[()], "observation_noise" in model.effects
+
+        def score(fit: Fit) -> Scored:
+            grown = self._rescore(fit, scored)
+            if noise:
+                grown = scored[effect_key([*fit.effects, *OBSERVATION_NOISE])] = self._with_noise(grown, nominal)
+                self.judge.score_all(scored)
+            return grown
+
+        singles = {k: m for k, m in scored.items() if len(k) == 1 and k != OBSERVATION_NOISE}
+        grown, steps = self.horizon.grow(model, singles, score)
+        self.sets_fitted += sum(len(step.tried) for step in steps)
+        for step in steps:
+            values = dict(step.model.fit.values) if step.model.fit else {}
+            selection.append(SearchStep(step.model.effects, step.added, values, float(step.model.stats.explained),
+                                        step.gain, step.se, self.cfg.z * step.se, True,
+                                        "significant on the multi-step error", step.tried))
+        return grown if steps and is_cause(grown) else None
 
     def _improves(self, nominal: Scored, model: Scored) -> bool:
         gain, se = self.judge.paired(nominal, model)
@@ -399,11 +466,16 @@ class Search:
             improving = [m for m in candidates if not (m.fit and m.fit.at_bound) and self._improves(nominal, m)]
             tried = [self.horizon.polish(m, scored, self._rescore) for m in improving[: cfg.multistep_candidates]]
             chosen = self.horizon.first_cause(tried) or self.horizon.first_cause(self.horizon.screen(scored, self._rescore))
+            if chosen is None and tried:
+                chosen = self._grow(tried[0], scored, selection, lambda m: self.horizon.first_cause([m]) is not None)
         else:
             passing = [m for m in candidates if judge.passes(m, nominal)[0]]
             # a cause also passes the multi-step test (a test that cannot run does not veto)
             tried = [self.horizon.polish(m, scored, self._rescore) for m in passing[: cfg.multistep_candidates]]
             chosen = next((m for m in tried if self.horizon.ok(m) is not False), None)
+            if chosen is None and tried:
+                chosen = self._grow(tried[0], scored, selection,
+                                    lambda m: bool(self.horizon.ok(m)) and judge.passes(m, nominal)[0])
         candidates = rank([m for k, m in scored.items() if k])
         if chosen is not None:  # the cause first
             chosen = scored[chosen.effects]
@@ -411,8 +483,11 @@ class Search:
         status = "explained" if chosen is not None else status
         if status != "no_gap":
             self.horizon.ok(None)
-        equivalent = self._scaling_alike(chosen, scored) if chosen is not None else None
-        if equivalent is not None and equivalent[0] not in self.ctx.names:
+        equivalent = None
+        if chosen is not None:
+            alike = self._scaling_alike(chosen, scored)
+            equivalent = {alike[0]: alike[1]} if alike else scaled_stand_in(chosen.fit.values, self.ctx.domain)
+        if equivalent is not None and not set(equivalent) <= set(self.ctx.names):
             # a common scaling stands in for an excluded effect: not a cause the data can name
             status, chosen = "unexplained", None
         else:

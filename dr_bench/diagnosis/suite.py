@@ -224,7 +224,8 @@ def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
     result = {"spec": asdict(spec), "transitions": len(real), "score": score_case(spec, report),
               "data_seconds": t_data, "diagnosis_seconds": t_diag,
               "report": {k: report[k] for k in ("verdict", "candidates", "gap", "timing", "noise_floor",
-                                                "carrying_signals", "stand_in", "detected_by")}}
+                                                "carrying_signals", "stand_in", "detected_by", "selection")}}
+    result["report"]["multistep"] = report.get("multistep")
     result["report"]["candidates"] = report["candidates"][:5]
     atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
     return result

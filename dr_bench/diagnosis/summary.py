@@ -84,11 +84,15 @@ def _candidate(outcome: Outcome, m: Scored) -> Candidate:
     )
 
 
-def _equivalence(name: str, value: float) -> str:
-    effect = EFFECTS[name]
-    return (f"it scales the link masses, joint damping, armature and motor gain, all but {name}, by one factor, "
-            f"which is the same dynamics as {name} alone at {effect.key}={value:.4g} (excluded from the library): "
-            "the data cannot tell the two apart")
+def _equivalence(reading: dict[str, float]) -> str:
+    values = ", ".join(f"{name} at {EFFECTS[name].key}={value:.4g}" for name, value in reading.items())
+    if len(reading) == 1:
+        (name,) = reading
+        return (f"it scales the link masses, joint damping, armature and motor gain, all but {name}, by one "
+                f"factor, which is the same dynamics as {values.replace(' at ', ' alone at ', 1)} (excluded from "
+                "the library): the data cannot tell the two apart")
+    return ("it scales several of the link masses, joint damping, armature and motor gain by one factor, which "
+            f"is the same dynamics as {values} (some excluded from the library): the data cannot tell them apart")
 
 
 def _intervals(outcome: Outcome) -> dict[str, list[float]]:
@@ -113,7 +117,7 @@ def _verdict(outcome: Outcome) -> Verdict:
                 f"the multi-step test shows the gap, but no candidate removes it over the horizon "
                 f"(best stand-in: {name})"))
     elif status == "unexplained" and outcome.equivalent is not None:
-        verdict.reason = f"{' + '.join(stand_in.effects)} accounts for the gap, but " + _equivalence(*outcome.equivalent)
+        verdict.reason = f"{' + '.join(stand_in.effects)} accounts for the gap, but " + _equivalence(outcome.equivalent)
     elif status == "unexplained":
         verdict.reason = ("no candidate accounts for the gap down to the noise floor"
                           + (f"; best stand-in: {' + '.join(stand_in.effects)}" if stand_in else ""))
@@ -145,7 +149,7 @@ def _stand_in(outcome: Outcome) -> StandIn | None:
         reasons.append(f"leaves an error that grows over the horizon ({worst.steps} steps: "
                        f"{worst.excess:.3g} above the simulated noise floor, {worst.excess / max(worst.se, 1e-300):.1f} SE)")
     if outcome.equivalent is not None:
-        reasons.append(_equivalence(*outcome.equivalent))
+        reasons.append(_equivalence(outcome.equivalent))
     return StandIn(list(m.effects), params(m.fit), float(m.stats.explained), reasons, _intervals(outcome) or None)
 
 

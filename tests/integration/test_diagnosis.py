@@ -187,6 +187,26 @@ def test_scale_equivalent_of_a_common_scaling():
     assert scale_equivalent(masses_only, TARGET) is None  # two of the scale-invariant effects unscaled
 
 
+def test_a_shared_scaling_of_part_of_a_set_is_read_as_a_stand_in():
+    from dr_bench.diagnosis.search import scaled_stand_in
+    from dr_bench.domain.parameters import TARGET
+
+    # three masses x2.1 and the gain x1.6 (what a withheld armature of 0.5 with a gain of 0.78 was fitted as):
+    # divided by 2.1, the same dynamics moves the gain, the leg mass, the damping and the armature
+    k = 2.1
+    fitted = {n: k * getattr(TARGET, n) for n in ("torso_mass", "thigh_mass", "foot_mass")}
+    reading = scaled_stand_in({**fitted, "actuator_gain": 1.6, "ground_friction": 3.9}, TARGET)
+    assert set(reading) == {"leg_mass", "joint_damping", "armature", "actuator_gain"}
+    assert reading["armature"] == pytest.approx(TARGET.joint_armature / k)
+    assert reading["actuator_gain"] == pytest.approx(1.6 / k)
+    # every link 2.5-4.4 % heavier (Gymnasium's Hopper-v5) is read as the masses: the factor is small
+    small = {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}
+    assert scaled_stand_in(small, TARGET) is None
+    # two masses doubled: the other reading (five effects over 2) moves more effects than the set
+    assert scaled_stand_in({n: 2 * getattr(TARGET, n) for n in ("thigh_mass", "foot_mass")}, TARGET) is None
+    assert scaled_stand_in({"torso_mass": 2 * TARGET.torso_mass}, TARGET) is None  # one member: no shared factor
+
+
 def test_every_link_heavier_is_the_link_masses_group(backend):
     # the masses MuJoCo >= 2.1.1 compiles for Gymnasium's Hopper-v5 (2.5-4.4 % above the kit's target)
     masses = {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}
@@ -198,6 +218,19 @@ def test_every_link_heavier_is_the_link_masses_group(backend):
     for name, true in masses.items():
         assert abs(top["params"][name]["mass"] / true - 1) < 0.02, name
     assert verdict["status"] == "explained" and set(verdict["effects"]) == set(masses)
+
+
+def test_a_group_s_unmoved_members_leave_the_addition():
+    # two of the four link masses and the gain: the link_masses group, added to the gain, leaves the torso
+    # and leg masses at the simulator's values; its moved members are the addition, so the verdict names
+    # the three effects (the whole group failed "not moved" and the set was never found)
+    real = data("mujoco", ["thigh_mass=3.03", "foot_mass=4.14", "actuator_gain=1.38"], episodes=40)
+    masses = ["torso_mass", "thigh_mass", "leg_mass", "foot_mass"]
+    report = diagnose(real, "mujoco", "target", effects=[*masses, "actuator_gain", "armature"], config=FAST)
+    verdict = report["verdict"]
+    assert verdict["status"] == "explained", verdict["reason"]
+    assert set(verdict["effects"]) == {"thigh_mass", "foot_mass", "actuator_gain"}
+    assert abs(verdict["params"]["foot_mass"]["mass"] / 4.14 - 1) < 0.03
 
 
 # ------------------------------------------------------------------------------- the multi-step test
