@@ -17,7 +17,14 @@ and E r_t^2 = s^2 + E (J e)^2 + E m^2 for each signal. Three pieces are estimate
    not predict e_{t+1} (it is independent of row t's inputs). Then s^2 = max(0, -cov(r'_t, r'_{t+1})) / J_ss,
    with J_ss, the mean diagonal of the one-step Jacobian, measured by the perturbed replay of step 2
    (it is well below 1 for velocities in stance, where the contact damps them within a step).
-   A remaining smooth model error biases s low (a stricter floor), never high.
+   A remaining smooth model error biases s low (a stricter floor), never high. So does the noise itself
+   where the dynamics are nonlinear in the start state (contacts): it shifts the mean prediction by
+   b(x) = E f(x + e) - f(x), which on joint velocities at 5 % noise is as large as the noise and alike
+   from row to row, so E b_t b_{t+1} enters the lag covariance (it took s^2 to 0.35-0.45 of the truth on
+   vrooty, vthigh and vleg in a torso-and-thigh case). A replay from starts perturbed by the estimated
+   noise has the same mean shift, at the noisy state, and no noise shared between rows: the lag
+   covariance of its change estimates that term, which is removed (two rounds, each re-estimating s;
+   this took the three to 0.5-0.75 of the truth, the rest being b's smoothing at noisy states).
 2. **Noise carried through the start state, E (J e)^2,** by simulation: replaying the rows once more
    from starts perturbed by N(0, s^2) gives it per signal and phase, contact nonlinearity included.
 3. **The simulator's own replay floor:** an engine whose state is more than (qpos, qvel) (PyBullet's
@@ -45,6 +52,7 @@ from dr_bench.rollout.replay import Replayer
 ROWS_PER_FEATURE = 20
 REPLAY_FLOOR_ROWS = 600
 JDIAG_RANGE = (0.2, 1.5)  # plausible mean one-step Jacobian diagonal (a noisy estimate is clipped to it)
+SHIFT_ROUNDS, SHIFT_DRAWS = 2, 2  # re-estimates of the mean shift's lag covariance, perturbed replays each
 
 
 def local_features(data: Dataset, rows: np.ndarray, stance: np.ndarray) -> np.ndarray:
@@ -62,9 +70,11 @@ def local_features(data: Dataset, rows: np.ndarray, stance: np.ndarray) -> np.nd
     return np.ones((len(rows), 1))
 
 
-def lag_noise(resid: np.ndarray, rows: np.ndarray, data: Dataset, stance: np.ndarray) -> np.ndarray:
-    """Per-signal sensor-noise variance (standardized units) from the residuals ``resid`` of ``rows``
-    (whole episodes), by the lag-1 covariance of the residual left after the local model."""
+def lag_noise(resid: np.ndarray, rows: np.ndarray, data: Dataset, stance: np.ndarray,
+              shifts: list[np.ndarray] | None = None) -> np.ndarray:
+    """Per-signal sensor-noise variance times J_ss (standardized units) from the residuals ``resid`` of
+    ``rows`` (whole episodes), by the lag-1 covariance of the residual left after the local model;
+    ``shifts``: prediction changes under perturbed starts (step 1 of the module's docstring)."""
     features = local_features(data, rows, stance)
     coef, *_ = np.linalg.lstsq(features, resid, rcond=None)
     left = resid - features @ coef
@@ -74,30 +84,28 @@ def lag_noise(resid: np.ndarray, rows: np.ndarray, data: Dataset, stance: np.nda
     if len(pairs) < 10:
         return np.zeros(resid.shape[1])
     lag1 = (left[pairs[:, 0]] * left[pairs[:, 1]]).mean(axis=0)
+    for shift in shifts or []:
+        lag1 = lag1 - (shift[pairs[:, 0]] * shift[pairs[:, 1]]).mean(axis=0) / len(shifts)
     return np.maximum(0.0, -lag1)
 
 
 def propagated_noise(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: np.ndarray,
                      sigma2: np.ndarray, base_prediction: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """E (J e)^2 per row and signal [len(rows), 11], standardized: the prediction's change when the
-    start state moves by noise of the estimated size (one draw per row); and the mean diagonal of the
-    one-step Jacobian J_ss [11] (from the same draws; 1 where a signal has no noise)."""
+    """The prediction's change per row and signal [len(rows), 11], standardized, when the start state
+    moves by noise of the estimated size (one draw per row; its square is E (J e)^2); and the mean
+    diagonal of the one-step Jacobian J_ss [11] (from the same draws; 1 where a signal has no noise)."""
     n_signals = len(sigma2)
     if not np.any(sigma2 > 0):
         return np.zeros((len(rows), n_signals)), np.ones(n_signals)
     rng = np.random.default_rng(seed)
     xi = rng.normal(size=(len(rows), n_signals))
     delta = xi * np.sqrt(sigma2)  # standardized, observation order: qpos[1:], qvel
-    qpos = data.qpos[rows].copy()
-    qvel = data.qvel[rows].copy()
-    qpos[:, 1:] += delta[:, :5] * data.scale[:5]
-    qvel += delta[:, 5:] * data.scale[5:]
-    perturbed = replayer.predict(domain, rows, qpos, qvel)
+    perturbed = replayer.predict(domain, rows, *data.perturbed_states(rows, delta))
     change = (perturbed - base_prediction) / data.scale
     jdiag = np.ones(n_signals)
     noisy = sigma2 > 0
     jdiag[noisy] = (change[:, noisy] * delta[:, noisy]).mean(axis=0) / (delta[:, noisy] ** 2).mean(axis=0)
-    return change**2, jdiag
+    return change, jdiag
 
 
 def replay_floor(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: np.ndarray, seed: int = 0
@@ -151,7 +159,13 @@ def estimate_floor(ctx: Context, effects: tuple[str, ...], domain: DomainParamet
     _, jdiag = propagated_noise(replayer, data, domain, held, lag, pred, seed)
     jdiag = np.clip(jdiag, JDIAG_RANGE[0], JDIAG_RANGE[1])
     sigma2 = lag / jdiag
-    v, _ = propagated_noise(replayer, data, domain, held, sigma2, pred, seed + 1)
+    for round_ in range(SHIFT_ROUNDS):  # the mean shift's share of the lag covariance (module docstring)
+        draws = [propagated_noise(replayer, data, domain, held, sigma2, pred, seed + 10 * (round_ + 1) + k)
+                 for k in range(SHIFT_DRAWS)]
+        jdiag = np.clip(np.mean([j for _, j in draws], axis=0), JDIAG_RANGE[0], JDIAG_RANGE[1])
+        sigma2 = lag_noise(resid, held, data, ctx.held_stance, [c for c, _ in draws]) / jdiag
+    change, _ = propagated_noise(replayer, data, domain, held, sigma2, pred, seed + 1)
+    v = change**2
     rows, rf = replay_floor(replayer, data, domain, held, seed)
     rf_stance = np.array([ctx.stance[r] for r in rows], dtype=bool) if len(rows) else np.zeros(0, bool)
     floor = np.tile(sigma2, (len(held), 1))

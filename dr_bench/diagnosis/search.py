@@ -6,11 +6,14 @@ Effects are fitted on a subsample of the fitting rows (:mod:`.fit`) and scored o
 the effect (or group) that most improves the held-out fit, refitting the whole set jointly; it stops
 when the best addition is not significant: it must remove a share of what the set leaves, by more than
 ``z`` standard errors of a paired comparison on the same held-out rows (where sensor noise cancels),
-with every effect moved from the simulator's value. Backward elimination then drops what later
-additions made redundant, but never a member the set needs to pass the floor or the multi-step test.
-The noise floor (:mod:`.noise`) is estimated from the best single model and again from each set
-selection accepts. The verdict tries the best few candidates, each refitted on the multi-step error,
-against the multi-step test (:mod:`.multistep`).
+with every effect moved from the simulator's value (a group's members the data leave where they were
+drop out of its addition). Backward elimination then drops what later additions made redundant, but
+never a member the set needs to pass the floor or the multi-step test. The noise floor (:mod:`.noise`)
+is estimated from the best single model and again from each set selection accepts. The verdict tries
+the best few candidates, each refitted on the multi-step error, against the multi-step test
+(:mod:`.multistep`); when the best fails it, selection goes on on the multi-step error
+(:meth:`.multistep.HorizonCheck.grow`). A cause whose fitted values amount, up to a common scaling, to
+an effect excluded from the library is a stand-in (:func:`scale_equivalent`, :func:`scaled_stand_in`).
 """
 
 from __future__ import annotations

@@ -37,6 +37,7 @@ from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 from dr_bench.envs.hopper import state_to_observation
 from dr_bench.io import atomic_write_json, atomic_write_text, locked_folder
+from dr_bench.provenance import provenance
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.transitions import Transitions
 
@@ -226,6 +227,7 @@ def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
               "report": {k: report[k] for k in ("verdict", "candidates", "gap", "timing", "noise_floor",
                                                 "carrying_signals", "stand_in", "detected_by", "selection")}}
     result["report"]["multistep"] = report.get("multistep")
+    result["provenance"] = provenance()  # a resumed suite may span commits: the summary counts them
     result["report"]["candidates"] = report["candidates"][:5]
     atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
     return result
@@ -349,8 +351,19 @@ def summarize(results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
     }
     by_kind = {kind: _group([r for r in rows if r["kind"] == kind]) for kind in dict.fromkeys(SCHEDULE)
                if any(r["kind"] == kind for r in rows)}
-    return {"cases": len(rows), "seed": seed, "overall": _group(rows), "by_kind": by_kind, "by_effect": by_effect,
-            "by_noise": by_noise, "by_condition": {k: v for k, v in by_condition.items() if v["cases"]}}
+    return {"cases": len(rows), "seed": seed, "commits": _commits(results), "overall": _group(rows),
+            "by_kind": by_kind, "by_effect": by_effect, "by_noise": by_noise,
+            "by_condition": {k: v for k, v in by_condition.items() if v["cases"]}}
+
+
+def _commits(results: list[dict[str, Any]]) -> dict[str, int]:
+    """How many cases each commit diagnosed ("+" after one with local changes; "unknown" without a record)."""
+    counts: dict[str, int] = {}
+    for result in results:
+        git = result.get("provenance", {}).get("git", {})
+        name = f"{git['commit'][:7]}{'+' if git.get('dirty') else ''}" if git.get("commit") else "unknown"
+        counts[name] = counts.get(name, 0) + 1
+    return counts
 
 
 def _fmt(value: Any) -> str:
@@ -367,7 +380,9 @@ COLUMNS = ("cases", "in_library", "top1", "verdict_correct", "param_error_median
 
 
 def summary_markdown(summary: dict[str, Any], command: str) -> str:
+    commits = ", ".join(f"{name} ({n})" for name, n in summary.get("commits", {}).items())
     lines = [f"# Diagnosis suite: {summary['cases']} cases, seed {summary['seed']}", "", f"`{command}`", "",
+             f"Cases diagnosed at commit: {commits}.", "",
              "Rates are fractions of the cases in the row; in-library = single, pair and multi cases (the right "
              "answer is their effect set), withheld = the true effect (or, in multi_withheld, one of the "
              "effects) excluded (right answer: unexplained), "

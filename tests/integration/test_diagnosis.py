@@ -16,7 +16,7 @@ from dr_bench.cli import main
 from dr_bench.rollout.collection import collect
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, prepare, split_episodes, validate_report
 from dr_bench.io import LOCK_FILE
-from dr_bench.diagnosis.suite import add_sensor_noise, make_case, observation_only, score_case
+from dr_bench.diagnosis.suite import add_sensor_noise, case_data, make_case, observation_only, score_case
 from dr_bench.rollout.transitions import Transitions, validate, write_transitions
 
 # Small and quick: a few hundred fitting rows, short horizons (the defaults are for real data sizes).
@@ -278,6 +278,21 @@ def test_a_cause_under_sensor_noise_is_named_and_a_withheld_one_is_not():
     assert any("grows over the horizon" in r for r in withheld["stand_in"]["reasons"])
 
 
+def test_selection_on_the_multistep_error_finds_what_one_step_noise_hides():
+    # suite case 10: a torso (4.60 kg) and a thigh mass (3.06 kg) under 5 % sensor noise. Adding the thigh
+    # to the torso is not significant on the one-step error, but the torso alone fails the multi-step
+    # test; selection on the multi-step error adds the thigh, and the pair passes
+    spec = make_case(10, 0)
+    assert set(spec.effects) == {"torso_mass", "thigh_mass"} and spec.noise == 0.05
+    report = diagnose(case_data(spec), "mujoco", "target", effects=["torso_mass", "thigh_mass", "actuator_gain",
+                      "armature"], config=FAST, seed=spec.seed)
+    validate_report(report)
+    grown = [s for s in report["selection"] if s["reason"] == "significant on the multi-step error"]
+    assert grown and grown[0]["added"] == ["thigh_mass"] and grown[0]["z"] > 3
+    assert report["verdict"]["status"] == "explained"
+    assert set(report["verdict"]["effects"]) == {"torso_mass", "thigh_mass"}
+
+
 def test_a_gap_only_the_multistep_test_sees_is_not_called_no_gap():
     # joint damping x1.3 under 2 % sensor noise: no effect improves the one-step predictions significantly,
     # but the error over 8 steps stands above the simulated floor
@@ -397,6 +412,8 @@ def test_suite_resumes_and_writes_tables(tmp_path, monkeypatch):
         report = {"verdict": {"status": "no_gap", "effects": [], "params": {}, "explained": 0.0}, "candidates": []}
         result = {"spec": suite.asdict(spec), "transitions": 100, "score": suite.score_case(spec, report),
                   "data_seconds": 0.0, "diagnosis_seconds": 0.1, "report": report}
+        if spec.index < 2:  # cases diagnosed at another commit (a resumed suite may span several)
+            result["provenance"] = {"git": {"commit": "abcdef1234", "dirty": False}}
         suite.atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
         return result
 
@@ -407,6 +424,7 @@ def test_suite_resumes_and_writes_tables(tmp_path, monkeypatch):
     for name in ("suite.md", "suite_cases.csv", "suite_summary.csv"):
         assert (tmp_path / "s" / name).is_file() and (tmp_path / "r" / name).is_file()
     assert "| all |" in (tmp_path / "s" / "suite.md").read_text()
+    assert "Cases diagnosed at commit: abcdef1 (2), unknown (2)." in (tmp_path / "s" / "suite.md").read_text()
     assert not (tmp_path / "s" / LOCK_FILE).exists()
 
 
