@@ -170,7 +170,7 @@ def test_a_uniformly_heavier_robot_is_not_named_for_a_withheld_gain():
 
 
 def test_scale_equivalent_of_a_common_scaling():
-    from dr_bench.diagnosis.search import scale_equivalent
+    from dr_bench.diagnosis.scaling import scale_equivalent
     from dr_bench.domain.parameters import TARGET
 
     scaled = {n: 1.25 * getattr(TARGET, n) for n in ("torso_mass", "thigh_mass", "leg_mass", "foot_mass")}
@@ -188,7 +188,7 @@ def test_scale_equivalent_of_a_common_scaling():
 
 
 def test_a_shared_scaling_of_part_of_a_set_is_read_as_a_stand_in():
-    from dr_bench.diagnosis.search import scaled_stand_in
+    from dr_bench.diagnosis.scaling import scaled_stand_in
     from dr_bench.domain.parameters import TARGET
 
     # three masses x2.1 and the gain x1.6 (what a withheld armature of 0.5 with a gain of 0.78 was fitted as):

@@ -1,0 +1,66 @@
+"""Common scalings of the effects that leave the dynamics unchanged, and what a fitted set amounts to
+under one: a set of effects the data cannot tell from another set, which may need an effect the library
+excludes (then the set is a stand-in, not a cause)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dr_bench.domain.effects import EFFECTS
+from dr_bench.domain.parameters import DomainParameters
+
+#: Effects whose common scaling leaves the dynamics unchanged: every link mass, the joint damping, the
+#: armature and the motors' gain, all times one factor k, give the same accelerations (gravity's does not
+#: depend on mass, Coulomb friction scales with the normal force and MuJoCo's contacts are mass-normalized,
+#: solref). So a set that scales all of them but one, X, by k is X scaled by 1/k, and no data tell the two
+#: apart.
+SCALE_INVARIANT = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "armature", "actuator_gain")
+SCALE_TOLERANCE = 0.15  # spread of the log factors that counts as one (weakly seen ones scatter under noise)
+
+
+def scale_equivalent(values: dict[str, float], base: DomainParameters, centre: str = "mean",
+                     tolerance: float = SCALE_TOLERANCE) -> tuple[str, float] | None:
+    """The one effect X a set of fitted ``values`` amounts to, and X's value, when the set scales every other
+    effect of :data:`SCALE_INVARIANT` (those not zero in ``base``) by one factor k (the ``centre``, "mean"
+    or "median", of the log factors, each within ``tolerance`` of it): X at its value in ``base`` over k.
+    None when it does not."""
+    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
+    missing = [n for n in names if n not in values]
+    if len(missing) != 1:
+        return None
+    logs = np.log([values[n] / EFFECTS[n].value_in(base) for n in names if n in values])
+    k = float(np.mean(logs) if centre == "mean" else np.median(logs))
+    if abs(k) < 0.01 or np.max(np.abs(logs - k)) > tolerance:
+        return None
+    (other,) = missing
+    return other, float(EFFECTS[other].value_in(base) * np.exp(-k))
+
+
+#: A common factor at least this far from 1 makes a set's shared scaling a possible stand-in (smaller
+#: ones, every link 2.5-4.4 % heavier as in Gymnasium's Hopper-v5, are read as what they are).
+STAND_IN_SCALING = 1.5
+
+
+def scaled_stand_in(values: dict[str, float], base: DomainParameters) -> dict[str, float] | None:
+    """The simplest other reading of ``values`` up to a common scaling, when it needs effects ``values``
+    do not have: members of :data:`SCALE_INVARIANT` that share one factor k (at least two, within
+    :data:`SCALE_TOLERANCE`, k at least :data:`STAND_IN_SCALING` from 1) divided by k leave the others
+    at their factor over k and every effect outside the set at its value in ``base`` over k; that reading
+    is returned (the effects it moves and their values) when it moves no more effects than ``values`` do
+    (a withheld armature fitted as torso, thigh and foot masses and the gain, all about x2)."""
+    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
+    logs = {n: float(np.log(values[n] / EFFECTS[n].value_in(base))) for n in names if n in values}
+    best = None
+    for centre in logs.values():
+        shared = [n for n, f in logs.items() if abs(f - centre) <= SCALE_TOLERANCE]
+        k = float(np.mean([logs[n] for n in shared]))
+        if len(shared) >= 2 and abs(k) >= np.log(STAND_IN_SCALING) and (best is None or len(shared) > len(best[1])):
+            best = (k, shared)
+    if best is None:
+        return None
+    k, shared = best
+    reading = {n: EFFECTS[n].value_in(base) * np.exp(logs.get(n, 0.0) - k) for n in names if n not in shared}
+    moved_now = sum(abs(f) > 0.01 for f in logs.values())
+    if len(reading) > moved_now or all(n in values for n in reading):
+        return None
+    return {n: float(v) for n, v in reading.items()}
