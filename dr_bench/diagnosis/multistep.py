@@ -102,16 +102,6 @@ def multistep(ctx: Context, domain: DomainParameters, sensor: np.ndarray, rows: 
                       error[:, i], groups) for i, k in enumerate(steps)]
 
 
-def improves(before: list[MultiStep], after: list[MultiStep], z: float) -> bool:
-    """Whether ``after`` predicts some horizon significantly better than ``before`` (paired over the
-    same starts, so sensor noise cancels and the estimated floor plays no part)."""
-    for b, a in zip(before, after):
-        diff = (b.errors - a.errors)[:, None]
-        if diff.mean() > z * cluster_se(diff, b.groups)[0]:
-            return True
-    return False
-
-
 def paired_gain(before: list[MultiStep], after: list[MultiStep]) -> tuple[float, float]:
     """How much better ``after`` predicts than ``before`` (paired over the same starts) at the horizon
     where the gain is most significant, and its SE."""
@@ -120,6 +110,13 @@ def paired_gain(before: list[MultiStep], after: list[MultiStep]) -> tuple[float,
         diff = (b.errors - a.errors)[:, None]
         gains.append((float(diff.mean()), float(cluster_se(diff, b.groups)[0])))
     return max(gains, key=lambda g: g[0] / max(g[1], 1e-300))
+
+
+def improves(before: list[MultiStep], after: list[MultiStep], z: float) -> bool:
+    """Whether ``after`` predicts some horizon significantly better than ``before`` (paired over the
+    same starts, so sensor noise cancels and the estimated floor plays no part)."""
+    gain, se = paired_gain(before, after)
+    return gain > z * se
 
 
 def passes(points: list[MultiStep], z: float, floor_tolerance: float, reference: list[MultiStep] | None = None,
