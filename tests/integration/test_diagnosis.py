@@ -278,6 +278,18 @@ def test_a_cause_under_sensor_noise_is_named_and_a_withheld_one_is_not():
     assert any("grows over the horizon" in r for r in withheld["stand_in"]["reasons"])
 
 
+def test_a_cause_under_sensor_noise_is_named_on_pybullet_and_a_withheld_one_is_not():
+    # the same weaker motor on PyBullet, whose smooth-policy episodes are short: 200 episodes give about
+    # 3,500 rows (60 gave 958, on which the withheld gain's stand-in, armature, was named)
+    real = add_sensor_noise(data("pybullet", ["actuator_gain=0.95"], episodes=200), 0.02, np.random.default_rng(0))
+    report = diagnose(real, "pybullet", "target", effects=["actuator_gain", "armature", "torso_mass"], config=FAST)
+    validate_report(report)
+    assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["actuator_gain"]
+    assert abs(report["verdict"]["params"]["actuator_gain"]["gain"] / 0.95 - 1) < 0.03
+    withheld = diagnose(real, "pybullet", "target", effects=["armature", "torso_mass"], config=FAST)
+    assert withheld["verdict"]["status"] == "unexplained"
+
+
 def test_selection_on_the_multistep_error_finds_what_one_step_noise_hides():
     # suite case 10: a torso (4.60 kg) and a thigh mass (3.06 kg) under 5 % sensor noise. Adding the thigh
     # to the torso is not significant on the one-step error, but the torso alone fails the multi-step
