@@ -133,9 +133,10 @@ class _StatusFile:
         self.runs: dict[str, Any] = {}
         if self.path.is_file():
             self.runs = json.loads(self.path.read_text()).get("runs", {})
-        for k in keys:
-            self.runs.setdefault(k.name, {"status": "pending"})
-            if k.name in complete:
+        for k in keys:  # the folders say what is done: a run whose folder went missing is pending again
+            if k.name not in complete:
+                self.runs[k.name] = {"status": "pending"}
+            elif self.runs.get(k.name, {}).get("status") != "ok":
                 self.runs[k.name] = {"status": "ok"}
 
     def save(self) -> None:

@@ -9,19 +9,23 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
 from scipy import stats
 
 from dr_bench.cli import main
-from dr_bench.experiments.benchmark import run_benchmark
+from dr_bench.experiments.benchmark import _StatusFile, run_benchmark
 from dr_bench.experiments.executors import LocalExecutor, ray_available
 from dr_bench.experiments.grid import Grid, RunKey, calibration_of, calibration_path, read_domain_file, run_folder
 from dr_bench.experiments.tables import CURVE_COLUMNS, write_reports
+from dr_bench.experiments.tasks import SMALL_FILES
 from dr_bench.experiments.tune import TuneSpec, run_tune
 from dr_bench.perf.pool import bench_pool
 
+REPO = Path(__file__).resolve().parents[2]
 TINY = dict(algos=("reinforce",), backends=("mujoco",), seeds=(0,), episodes=2, eval_every=2, eval_episodes=2)
 
 
@@ -85,6 +89,37 @@ def test_grid_writes_curves_table_plot_and_reruns_only_what_is_missing(local_gri
     assert spec["train_domain"] == {"preset": "source", "torso_mass": 3.3} and spec["eval_domain"] == "target"
     cached = json.loads((out / "calibration" / "mujoco.json").read_text())
     assert cached["domain"] == {"preset": "source", "torso_mass": 3.3}
+
+
+def test_a_runs_record_is_enough_and_a_missing_run_is_pending_again(local_grid, tmp_path):
+    """A clean clone holds each finished run's record (the small files, committed) but no model or checkpoint:
+    those runs count as done, and a run whose folder is gone is pending until it has run again."""
+    root, grid, _, _ = local_grid
+    out = tmp_path / "out"
+    shutil.copytree(root / "out", out)
+    for folder in (out / "runs").iterdir():
+        for path in folder.iterdir():
+            if path.name not in SMALL_FILES:
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+    shutil.rmtree(out / "runs" / "lower_mujoco_reinforce_s0")
+    status = _StatusFile(out, grid, {}, grid.runs(), ["droid_mujoco_reinforce_s0"])
+    assert status.runs["lower_mujoco_reinforce_s0"] == {"status": "pending"}
+    assert "final_eval_mean" in status.runs["droid_mujoco_reinforce_s0"]  # an ok run keeps its figure
+    again = run_benchmark(grid, out, workers=1, progress=False)
+    assert again.ran == ["lower_mujoco_reinforce_s0"] and again.skipped == ["droid_mujoco_reinforce_s0"]
+    runs = json.loads((out / "benchmark.json").read_text())["runs"]
+    assert {name: r["status"] for name, r in runs.items()} == {k.name: "ok" for k in grid.runs()}
+    assert {r["config"] for r in again.summary} == {"lower", "droid"}
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="git is not installed")
+def test_git_keeps_a_runs_record_and_ignores_its_model():
+    """results/ commits each finished run's small files (a grid spans sessions that share only git)."""
+    folder = "results/benchmark_1m/runs/lower_mujoco_ppo_s0"
+    paths = [f"{folder}/{name}" for name in SMALL_FILES] + [f"{folder}/model.zip", f"{folder}/checkpoint.zip",
+                                                             f"{folder}/progress.json", f"{folder}/zoo/x.yml"]
+    done = subprocess.run(["git", "check-ignore", "--no-index", *paths], cwd=REPO, capture_output=True, text=True)
+    assert set(done.stdout.split()) == set(paths[len(SMALL_FILES):])
 
 
 @pytest.mark.skipif(not ray_available(), reason="ray is not installed (pip install 'dr-bench[ray]')")
