@@ -34,12 +34,18 @@ def _versions() -> dict[str, str | None]:
 
 @functools.cache
 def _git() -> dict[str, Any]:
-    """The commit of the checkout the kit runs from (None outside a git checkout) and whether it differs."""
-    root = Path(__file__).resolve().parent.parent
+    """The commit of the checkout the kit runs from (None outside a git checkout) and whether its code differs."""
+    return git_state(Path(__file__).resolve().parent.parent)
+
+
+def git_state(root: Path) -> dict[str, Any]:
+    """``{"commit", "dirty"}`` of the git checkout at ``root``; dirty: a tracked file outside results/ differs."""
     try:
         commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                                 timeout=10, check=True).stdout.strip()
-        status = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+        # results/ is left out: a long run rewrites its own tracked tables there, which is not a change of the code
+        status = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--",
+                                 ".", ":(exclude)results"],
                                 capture_output=True, text=True, timeout=10, check=True).stdout
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None}
