@@ -79,6 +79,22 @@ def improvement_probability(x: Sequence[float], y: Sequence[float], reps: int = 
     return {"p": float(point["x,y"]), "p_ci_low": float(low), "p_ci_high": float(high)}
 
 
+def iqm_ratio(x: Sequence[float], y: Sequence[float], reps: int = REPS, seed: int = BOOTSTRAP_SEED) -> dict[str, float]:
+    """IQM(X) / IQM(Y) (X's share of Y, e.g. of the upper bound) with its 95 % stratified-bootstrap interval:
+    the runs of X and of Y are resampled independently. NaN where Y's IQM is not above zero (no share)."""
+    scores_x, scores_y = _scores(x), _scores(y)
+    if metrics.aggregate_iqm(scores_y) <= 0.0:
+        return {"ratio": float("nan"), "ratio_ci_low": float("nan"), "ratio_ci_high": float("nan")}
+
+    def ratio(a: np.ndarray, b: np.ndarray) -> float:
+        below = metrics.aggregate_iqm(b)
+        return metrics.aggregate_iqm(a) / below if below > 0.0 else np.nan
+
+    point, interval = _estimates({"x/y": (scores_x, scores_y)}, ratio, reps, seed)
+    low, high = np.asarray(interval["x/y"]).reshape(-1)
+    return {"ratio": float(point["x/y"]), "ratio_ci_low": float(low), "ratio_ci_high": float(high)}
+
+
 def performance_profiles(groups: Mapping[str, Sequence[float]], taus: np.ndarray, reps: int = 2_000,
                          seed: int = BOOTSTRAP_SEED) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Fraction of each group's runs scoring above each tau, and its 95 % bootstrap band [2, len(taus)]."""

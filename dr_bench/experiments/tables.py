@@ -39,13 +39,13 @@ from matplotlib.figure import Figure
 from scipy import stats
 
 from dr_bench.experiments.grid import ALL_CONFIGS, Grid, RunKey, is_complete, run_folder
-from dr_bench.experiments.statistics import improvement_probability, iqm, plot_intervals, plot_profiles
+from dr_bench.experiments.statistics import improvement_probability, iqm, iqm_ratio, plot_intervals, plot_profiles
 from dr_bench.io import atomic_write, atomic_write_text
 from dr_bench.training import read_curve
 
 CURVE_COLUMNS = ("config", "backend", "algo", "seed", "episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 SUMMARY_COLUMNS = ("algo", "backend", "config", "n", "target_mean", "target_std", "target_ci_low", "target_ci_high",
-                   "iqm", "iqm_ci_low", "iqm_ci_high",
+                   "iqm", "iqm_ci_low", "iqm_ci_high", "of_upper", "of_upper_ci_low", "of_upper_ci_high",
                    "cross_backend", "cross_mean", "cross_std", "cross_ci_low", "cross_ci_high", "timesteps_mean",
                    "episodes_mean", "seeds", "target_per_seed")
 IMPROVEMENT_COLUMNS = ("algo", "backend", "config", "over", "p", "p_ci_low", "p_ci_high", "n", "n_over")
@@ -265,6 +265,13 @@ def summary_rows(out: Path) -> list[dict[str, Any]]:
             row.update({"cross_backend": other, "cross_mean": cross["mean"], "cross_std": cross["std"],
                         "cross_ci_low": cross["ci_low"], "cross_ci_high": cross["ci_high"]})
         rows.append(row)
+    uppers = {(r["algo"], r["backend"]): r["target_per_seed"] for r in rows if r["config"] == "upper"}
+    for row in rows:  # the share of the upper bound each configuration reaches (issue: DROID >= 95 % of it)
+        upper = uppers.get((row["algo"], row["backend"]))
+        if upper is not None and row["config"] != "upper":
+            share = iqm_ratio(row["target_per_seed"], upper)
+            row.update(of_upper=share["ratio"], of_upper_ci_low=share["ratio_ci_low"],
+                       of_upper_ci_high=share["ratio_ci_high"])
     return rows
 
 
@@ -300,6 +307,16 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]], grid: Grid,
             f"{', '.join(fmt(v) for v in r['target_per_seed'])} | {r.get('cross_backend', '')} | "
             f"{fmt(r.get('cross_mean'))} ± {fmt(r.get('cross_std'))} | "
             f"[{fmt(r.get('cross_ci_low'))}, {fmt(r.get('cross_ci_high'))}] |")
+    shares = [r for r in rows if "of_upper" in r]
+    if shares:
+        lines += ["", "Share of the upper bound: IQM(X) / IQM(upper) of the same engine and algorithm, with its 95 % "
+                  "stratified-bootstrap interval (the runs of X and of upper resampled independently).", "",
+                  "| algo | engine | X | IQM(X) / IQM(upper) | 95 % CI | runs X, upper |", "|---|---|---|---|---|---|"]
+        n_upper = {(r["algo"], r["backend"]): r["n"] for r in rows if r["config"] == "upper"}
+        for r in shares:
+            lines.append(f"| {r['algo']} | {r['backend']} | {r['config']} | {r['of_upper']:.2f} | "
+                         f"[{r['of_upper_ci_low']:.2f}, {r['of_upper_ci_high']:.2f}] | "
+                         f"{r['n']}, {n_upper[(r['algo'], r['backend'])]} |")
     if improvements:
         lines += ["", "Probability of improvement P(X > Y): the chance that a run of X ends with a higher target return "
                   "than a run of Y (0.5: no difference), with its 95 % bootstrap interval (rliable).", "",

@@ -177,7 +177,28 @@ def test_summary_is_mean_and_t_interval_over_seeds(tmp_path):
     assert float(row["target_ci_low"]) == pytest.approx(mean - half, abs=1e-3)
     assert float(row["target_ci_high"]) == pytest.approx(mean + half, abs=1e-3)
     assert row["cross_backend"] == "mujoco" and float(row["cross_mean"]) == pytest.approx(50.0)
+    assert row["of_upper"] == ""  # no upper bound in this folder
     assert (tmp_path / "curves_a2c.png").is_file()
+
+
+def test_summary_gives_each_configurations_share_of_the_upper_bound(tmp_path):
+    grid = Grid(configs=("lower", "upper"), backends=("mujoco",), algos=("a2c",), seeds=(0, 1, 2), episodes=10)
+    finals = {"lower": [1000.0, 1200.0, 800.0], "upper": [2000.0, 2200.0, 1800.0]}
+    for key in grid.runs():
+        folder = run_folder(tmp_path, key)
+        folder.mkdir(parents=True)
+        final = finals[key.config][key.seed]
+        (folder / "spec.json").write_text(json.dumps(grid.run_spec(key).as_dict()))
+        (folder / "metrics.json").write_text(json.dumps({"final_eval_mean": final, "timesteps": 500, "episodes": 10}))
+        (folder / "curve.csv").write_text(f"episodes,timesteps,wall_seconds,eval_mean,eval_std\n10,500,1.0,{final},2\n")
+        (folder / "cross.json").write_text(json.dumps({"pybullet": {"return_mean": 10.0}}))
+    write_reports(tmp_path, grid)
+    with open(tmp_path / "summary.csv") as handle:
+        rows = {r["config"]: r for r in csv.DictReader(handle)}
+    assert float(rows["lower"]["of_upper"]) == pytest.approx(0.5)
+    assert float(rows["lower"]["of_upper_ci_low"]) <= 0.5 <= float(rows["lower"]["of_upper_ci_high"])
+    assert rows["upper"]["of_upper"] == ""
+    assert "| a2c | mujoco | lower | 0.50 |" in (tmp_path / "summary.md").read_text()
 
 
 def test_tune_grid_and_optuna_report_the_best_setting(tmp_path):

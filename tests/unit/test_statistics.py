@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dr_bench.experiments.statistics import improvement_probability, iqm, performance_profiles
+from dr_bench.experiments.statistics import improvement_probability, iqm, iqm_ratio, performance_profiles
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
@@ -33,6 +33,20 @@ def test_probability_of_improvement():
     same = improvement_probability([1, 2, 3], [1, 2, 3], reps=300)
     assert same["p"] == 0.5 and same["p_ci_low"] < 0.5 < same["p_ci_high"]
     assert improvement_probability([1, 2], [3, 4], reps=300)["p"] == 0.0
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.floats(100, 4000), min_size=3, max_size=8), st.lists(st.floats(100, 4000), min_size=3, max_size=8))
+def test_share_of_the_upper_bound_is_the_ratio_of_iqms_with_a_bracketing_interval(x, y):
+    share = iqm_ratio(x, y, reps=300)
+    assert share["ratio"] == pytest.approx(iqm(x, reps=10)["iqm"] / iqm(y, reps=10)["iqm"])
+    assert share["ratio_ci_low"] - 1e-9 <= share["ratio"] <= share["ratio_ci_high"] + 1e-9
+    assert share["ratio_ci_low"] >= min(x) / max(y) - 1e-9 and share["ratio_ci_high"] <= max(x) / min(y) + 1e-9
+    assert iqm_ratio(x, y, reps=300) == share  # seeded
+
+
+def test_no_share_of_a_bound_that_scores_nothing():
+    assert all(math.isnan(v) for v in iqm_ratio([1.0, 2.0], [0.0, 0.0], reps=100).values())
 
 
 def test_performance_profile_counts_runs_above_each_threshold():
