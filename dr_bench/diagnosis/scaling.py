@@ -37,8 +37,10 @@ def scale_equivalent(values: dict[str, float], base: DomainParameters, centre: s
 
 
 #: A common factor at least this far from 1 makes a set's shared scaling a possible stand-in (smaller
-#: ones, every link 2.5-4.4 % heavier as in Gymnasium's Hopper-v5, are read as what they are).
-STAND_IN_SCALING = 1.5
+#: ones, every link 2.5-4.4 % heavier as in Gymnasium's Hopper-v5, are read as what they are). The reading
+#: only acts when it needs an effect the library excludes. 1.5 let a withheld gain of 1.20 or 1.29 pass as
+#: torso, thigh and foot mass with the armature, all x0.79 or x0.77 (suite cases 121 and 57).
+STAND_IN_SCALING = 1.15
 
 
 def scaled_stand_in(values: dict[str, float], base: DomainParameters) -> dict[str, float] | None:

@@ -199,6 +199,9 @@ def test_a_shared_scaling_of_part_of_a_set_is_read_as_a_stand_in():
     assert set(reading) == {"leg_mass", "joint_damping", "armature", "actuator_gain"}
     assert reading["armature"] == pytest.approx(TARGET.joint_armature / k)
     assert reading["actuator_gain"] == pytest.approx(1.6 / k)
+    # a withheld gain of 1.20 fitted as three masses and the armature, all about x0.79 (suite case 121)
+    case_121 = {"torso_mass": 2.9168, "thigh_mass": 3.0625, "foot_mass": 3.9975, "armature": 0.8280}
+    assert scaled_stand_in(case_121, TARGET)["actuator_gain"] == pytest.approx(1.24, abs=0.01)
     # every link 2.5-4.4 % heavier (Gymnasium's Hopper-v5) is read as the masses: the factor is small
     small = {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}
     assert scaled_stand_in(small, TARGET) is None
