@@ -13,7 +13,7 @@ from dr_bench.cli.common import (
 from dr_bench.diagnosis import candidate_names
 from dr_bench.diagnosis.cases import real_world_cases
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
-from dr_bench.diagnosis.suite import run_suite
+from dr_bench.diagnosis.suite import check_kinds, run_suite
 from dr_bench.cli.perf import cmd_diagnosis
 from dr_bench.io import atomic_write_json, check_output_folder
 from dr_bench.rollout.datasets import load_transitions
@@ -44,6 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="folder for the cases and tables (re-running resumes)")
     p.add_argument("--results-dir", default=str(DIAGNOSIS_RESULTS),
                    help="also write the tables here (default results/diagnosis; '' for none)")
+    p.add_argument("--kinds", help="only the cases of these kinds, comma-separated (single, withheld, clean, pair, "
+                                  "multi, multi_withheld), numbered as in the whole suite")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_suite)
 
@@ -156,8 +158,13 @@ def _command(args: argparse.Namespace) -> str:
 def cmd_suite(args: argparse.Namespace) -> None:
     if args.cases < 1:
         raise CLIError(f"--cases must be >= 1, got {args.cases}")
+    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()] if args.kinds else None
+    try:
+        check_kinds(kinds)
+    except ValueError as exc:
+        raise CLIError(f"--kinds: {exc}") from None
     out = check_output_folder(args.out, "--out")
-    summary = run_suite(args.cases, args.seed, out, args.results_dir or None, progress=not args.quiet)
+    summary = run_suite(args.cases, args.seed, out, args.results_dir or None, progress=not args.quiet, kinds=kinds)
     o = summary["overall"]
     print(f"{summary['cases']} cases (seed {args.seed}): top-1 {o['top1']:.2f}, verdict correct {o['verdict_correct']:.2f}, "
           f"median parameter error {o['param_error_median']:.3f}, median shrinkage {o['shrinkage_median']:.2f}, "

@@ -24,7 +24,7 @@ import io
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -233,22 +233,33 @@ def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
     return result
 
 
+def check_kinds(kinds: Sequence[str] | None) -> None:
+    """ValueError naming the valid kinds if ``kinds`` has another."""
+    unknown = sorted(set(kinds or ()) - set(SCHEDULE))
+    if unknown:
+        raise ValueError(f"unknown case kind(s) {', '.join(unknown)}; valid: {', '.join(dict.fromkeys(SCHEDULE))}")
+
+
 def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Path | None = None,
-              progress: bool = True, on_case: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """Run (or resume) ``cases`` cases of suite ``seed``; write the tables; return the summary."""
+              progress: bool = True, on_case: Callable[[dict[str, Any]], None] | None = None,
+              kinds: Sequence[str] | None = None) -> dict[str, Any]:
+    """Run (or resume) ``cases`` cases of suite ``seed``; write the tables; return the summary.
+    ``kinds``: only the cases of these kinds among the first ``cases`` (the same cases as in the whole
+    suite: after a change that only one path of the verdict takes, rerun the cases that take it)."""
     if cases < 1:
         raise ValueError(f"cases must be >= 1, got {cases}")
+    check_kinds(kinds)
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"suite output {out_dir} exists and is not a folder")
     with locked_folder(out_dir):  # a second suite on this folder is refused, naming this one
-        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case)
+        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds)
 
 
 def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | None, progress: bool,
-               on_case: Callable[[dict[str, Any]], None] | None) -> dict[str, Any]:
+               on_case: Callable[[dict[str, Any]], None] | None, kinds: Sequence[str] | None) -> dict[str, Any]:
     results = []
-    specs = [make_case(i, seed) for i in range(cases)]
+    specs = [spec for spec in (make_case(i, seed) for i in range(cases)) if not kinds or spec.kind in kinds]
     todo = []
     for spec in specs:
         path = out_dir / "cases" / f"{spec.name}.json"
@@ -270,7 +281,8 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
             on_case(result)
     results.sort(key=lambda r: r["spec"]["index"])
     summary = summarize(results, seed)
-    command = f"dr-bench diagnose-suite --cases {cases} --seed {seed} --out {out_dir}"
+    command = (f"dr-bench diagnose-suite --cases {cases} --seed {seed}" + (f" --kinds {','.join(kinds)}" if kinds else "")
+               + f" --out {out_dir}")
     write_tables(results, summary, out_dir, command)
     if results_dir is not None and Path(results_dir).resolve() != out_dir.resolve():
         write_tables(results, summary, Path(results_dir), command)

@@ -441,6 +441,13 @@ def test_suite_resumes_and_writes_tables(tmp_path, monkeypatch):
     assert "| all |" in (tmp_path / "s" / "suite.md").read_text()
     assert "Cases diagnosed at commit: abcdef1 (2), unknown (2)." in (tmp_path / "s" / "suite.md").read_text()
     assert not (tmp_path / "s" / LOCK_FILE).exists()
+    calls.clear()
+    suite.run_suite(20, 0, tmp_path / "w", results_dir=None, progress=False, kinds=["withheld", "multi_withheld"])
+    assert calls == [i for i in range(20) if suite.SCHEDULE[i] in ("withheld", "multi_withheld")]  # whole-suite numbers
+    assert "--kinds withheld,multi_withheld" in (tmp_path / "w" / "suite.md").read_text()
+    with pytest.raises(ValueError, match="unknown case kind.*valid: single"):
+        suite.run_suite(20, 0, tmp_path / "x", progress=False, kinds=["withheld", "pairs"])
+    assert not (tmp_path / "x").exists()
 
 
 def test_a_second_suite_on_a_folder_in_use_is_refused(tmp_path, monkeypatch):
