@@ -49,8 +49,8 @@ SUMMARY_COLUMNS = ("algo", "backend", "config", "n", "target_mean", "target_std"
                    "cross_backend", "cross_mean", "cross_std", "cross_ci_low", "cross_ci_high", "timesteps_mean",
                    "episodes_mean", "seeds", "target_per_seed")
 IMPROVEMENT_COLUMNS = ("algo", "backend", "config", "over", "p", "p_ci_low", "p_ci_high", "n", "n_over")
-#: configurations every other one is compared with
-IMPROVEMENT_BASELINES = ("lower", "udr")
+#: configurations every other one is compared with (upper: does X stay at or below the upper bound?)
+IMPROVEMENT_BASELINES = ("lower", "udr", "upper")
 
 
 # ------------------------------------------------------------------------------------ cells and tables
@@ -276,7 +276,8 @@ def summary_rows(out: Path) -> list[dict[str, Any]]:
 
 
 def improvement_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """P(a run of each configuration beats a run of ``lower``, and of ``udr``), per algorithm and engine."""
+    """P(a run of each configuration beats a run of ``lower``, of ``udr`` and of ``upper``), per algorithm and
+    engine."""
     found = {(r["algo"], r["backend"], r["config"]): r for r in rows}
     out = []
     for (algo, backend, config), row in found.items():

@@ -199,6 +199,9 @@ def test_summary_gives_each_configurations_share_of_the_upper_bound(tmp_path):
     assert float(rows["lower"]["of_upper_ci_low"]) <= 0.5 <= float(rows["lower"]["of_upper_ci_high"])
     assert rows["upper"]["of_upper"] == ""
     assert "| a2c | mujoco | lower | 0.50 |" in (tmp_path / "summary.md").read_text()
+    with open(tmp_path / "improvement.csv") as handle:
+        pairs = {(r["config"], r["over"]): float(r["p"]) for r in csv.DictReader(handle)}
+    assert pairs == {("upper", "lower"): 1.0, ("lower", "upper"): 0.0}  # every upper run beats every lower run
 
 
 def test_tune_grid_and_optuna_report_the_best_setting(tmp_path):
