@@ -368,8 +368,11 @@ class Search:
         (:meth:`.multistep.HorizonCheck.grow`); the grown set when ``is_cause`` accepts it. Its steps
         join ``selection``."""
         nominal, noise = scored[()], "observation_noise" in model.effects
+        fitted = 0  # every set the selection fits, kept or not (the report's sets_fitted)
 
         def score(fit: Fit) -> Scored:
+            nonlocal fitted
+            fitted += 1
             grown = self._rescore(fit, scored)
             if noise:
                 grown = scored[effect_key([*fit.effects, *OBSERVATION_NOISE])] = self._with_noise(grown, nominal)
@@ -378,7 +381,7 @@ class Search:
 
         singles = {k: m for k, m in scored.items() if len(k) == 1 and k != OBSERVATION_NOISE}
         grown, steps = self.horizon.grow(model, singles, score)
-        self.sets_fitted += sum(len(step.tried) for step in steps)
+        self.sets_fitted += fitted
         for step in steps:
             values = dict(step.model.fit.values) if step.model.fit else {}
             selection.append(SearchStep(step.model.effects, step.added, values, float(step.model.stats.explained),

@@ -304,6 +304,8 @@ def test_selection_on_the_multistep_error_finds_what_one_step_noise_hides():
     validate_report(report)
     grown = [s for s in report["selection"] if s["reason"] == "significant on the multi-step error"]
     assert grown and grown[0]["added"] == ["thigh_mass"] and grown[0]["z"] > 3
+    # every set of two or more the selection fitted counts, the tries it did not keep too
+    assert report["sets_fitted"] >= sum(len(s["tried"]) for s in grown)
     assert report["verdict"]["status"] == "explained"
     assert set(report["verdict"]["effects"]) == {"torso_mass", "thigh_mass"}
 
