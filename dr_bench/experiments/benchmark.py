@@ -131,8 +131,10 @@ class _StatusFile:
     def __init__(self, out: Path, grid: Grid, settings: dict[str, Any], keys: list[RunKey], complete: list[str]) -> None:
         self.path, self.grid, self.settings = out / BENCHMARK_FILE, grid, settings
         self.runs: dict[str, Any] = {}
+        self.before: dict[str, Any] = {}  # the grid the folder held so far (its lists join this one's)
         if self.path.is_file():
-            self.runs = json.loads(self.path.read_text()).get("runs", {})
+            existing = json.loads(self.path.read_text())
+            self.runs, self.before = existing.get("runs", {}), existing.get("grid", {})
         for k in keys:  # the folders say what is done: a run whose folder went missing is pending again
             if k.name not in complete:
                 self.runs[k.name] = {"status": "pending"}
@@ -140,8 +142,17 @@ class _StatusFile:
                 self.runs[k.name] = {"status": "ok"}
 
     def save(self) -> None:
-        atomic_write_json(self.path, {"grid": self.grid.describe(), "settings": self.settings, "runs": self.runs,
+        atomic_write_json(self.path, {"grid": self.describe(), "settings": self.settings, "runs": self.runs,
                                       PROVENANCE_KEY: provenance()})
+
+    def describe(self) -> dict[str, Any]:
+        """This grid, its lists (configs, engines, algorithms, seeds) joined to those of the grids that ran
+        in the folder before: what the folder holds, not only what this call ran."""
+        grid = self.grid.describe()
+        for key in ("configs", "backends", "algos", "seeds"):
+            earlier = list(self.before.get(key, []))
+            grid[key] = earlier + [x for x in grid[key] if x not in earlier]
+        return grid
 
 
 class _Driver:

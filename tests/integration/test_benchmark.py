@@ -349,3 +349,10 @@ def test_a_folder_gains_the_settings_of_configurations_that_join_it(tmp_path):
     with pytest.raises(ValueError, match="timesteps"):
         check_folder(tmp_path, "benchmark", Grid(configs=("lower",), backends=("mujoco",), timesteps=2000).settings(),
                      "benchmark.json", merge=True)
+    # benchmark.json's grid says what the folder holds: each call's lists join those before
+    _StatusFile(tmp_path, bounds, bounds.settings(), bounds.runs(), []).save()
+    later = Grid(configs=("udr", "lower"), backends=("pybullet",), seeds=(0, 3), timesteps=1000, phi=0.25)
+    _StatusFile(tmp_path, later, merged, later.runs(), []).save()
+    grid = json.loads((tmp_path / "benchmark.json").read_text())["grid"]
+    assert (grid["configs"], grid["backends"], grid["seeds"]) == (["lower", "upper", "udr"], ["mujoco", "pybullet"],
+                                                                  [0, 1, 2, 3])
