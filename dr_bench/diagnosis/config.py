@@ -26,6 +26,8 @@ class DiagnosisConfig:
     set_reduction: float = 0.3  # an addition is kept when it removes this share of what the set leaves
     detect_min: float = 0.01  # a fitted effect that improves held-out predictions by this share of the floor
     #                            (and significantly) shows a gap even when the floor's uncertainty hides it
+    tail_cut: float = 20.0  # paired comparisons leave out rows where the baseline errs beyond this many
+    #                         times its median (PyBullet's inexact contact replay; inf keeps every row)
     horizon_steps: tuple[int, ...] = (1, 2, 4, 8, 16, 32)
     horizon_starts: int = 150
     z: float = 3.0  # standard errors for "within the floor"

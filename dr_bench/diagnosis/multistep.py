@@ -29,7 +29,7 @@ import numpy as np
 from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.fit import Fit, HorizonFitter, with_values
-from dr_bench.diagnosis.scoring import Scored, cluster_se
+from dr_bench.diagnosis.scoring import Scored, cluster_se, ordinary_rows
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import state_to_observation
 
@@ -102,20 +102,22 @@ def multistep(ctx: Context, domain: DomainParameters, sensor: np.ndarray, rows: 
                       error[:, i], groups) for i, k in enumerate(steps)]
 
 
-def paired_gain(before: list[MultiStep], after: list[MultiStep]) -> tuple[float, float]:
+def paired_gain(before: list[MultiStep], after: list[MultiStep], tail_cut: float = np.inf) -> tuple[float, float]:
     """How much better ``after`` predicts than ``before`` (paired over the same starts) at the horizon
-    where the gain is most significant, and its SE."""
+    where the gain is most significant, and its SE; starts where ``before`` errs beyond ``tail_cut``
+    times its median are left out (:func:`.scoring.ordinary_rows`)."""
     gains = []
     for b, a in zip(before, after):
-        diff = (b.errors - a.errors)[:, None]
-        gains.append((float(diff.mean()), float(cluster_se(diff, b.groups)[0])))
+        keep = ordinary_rows(b.errors, tail_cut)
+        diff = (b.errors - a.errors)[keep, None]
+        gains.append((float(diff.mean()), float(cluster_se(diff, b.groups[keep])[0])))
     return max(gains, key=lambda g: g[0] / max(g[1], 1e-300))
 
 
-def improves(before: list[MultiStep], after: list[MultiStep], z: float) -> bool:
+def improves(before: list[MultiStep], after: list[MultiStep], z: float, tail_cut: float = np.inf) -> bool:
     """Whether ``after`` predicts some horizon significantly better than ``before`` (paired over the
     same starts, so sensor noise cancels and the estimated floor plays no part)."""
-    gain, se = paired_gain(before, after)
+    gain, se = paired_gain(before, after, tail_cut)
     return gain > z * se
 
 
@@ -234,7 +236,8 @@ class HorizonCheck:
                 grown = score(fitter.fit_set(current.fit, added))
                 self.tests.pop(grown.effects, None)  # a test of the set as fitted before is not this fit's
                 if self.ok(grown) is not None:
-                    tried.append((*paired_gain(self.tests[current.effects], self.tests[grown.effects]), grown))
+                    tried.append((*paired_gain(self.tests[current.effects], self.tests[grown.effects], cfg.tail_cut),
+                                  grown))
             best = max(tried, key=lambda t: t[0] / max(t[1], 1e-300), default=None)
             if best is None or best[0] <= cfg.z * best[1]:
                 break
@@ -245,7 +248,7 @@ class HorizonCheck:
 
     def _gains(self, model: Scored) -> bool:
         return (self.ok(None) is not None and self.ok(model) is not None
-                and improves(self.tests[()], self.tests[model.effects], self.cfg.z))
+                and improves(self.tests[()], self.tests[model.effects], self.cfg.z, self.cfg.tail_cut))
 
     def first_cause(self, tried: list[Scored]) -> Scored | None:
         """The first of ``tried`` that predicts the horizon significantly better than the simulator as
