@@ -106,8 +106,8 @@ def run_benchmark(
                     driver.run(ex, todo)
             finally:
                 bar.close()
-        report.files = write_reports(out, grid)
         report.summary = summary_rows(out)
+        report.files = write_reports(out, grid, report.summary)
         report.wall_seconds = time.perf_counter() - started
         return report
 

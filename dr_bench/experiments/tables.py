@@ -341,14 +341,15 @@ def _interval_plots(out: Path, rows: Sequence[Mapping[str, Any]], algo: str) -> 
             f"profiles_{algo}": plot_profiles(groups, out / f"profiles_{algo}.png", title)}
 
 
-def write_reports(out: Path, grid: Grid) -> dict[str, Path]:
-    """curves.csv, summary.csv, summary.md, improvement.csv and the plots, from every complete run in the folder."""
+def write_reports(out: Path, grid: Grid, rows: list[dict[str, Any]] | None = None) -> dict[str, Path]:
+    """curves.csv, summary.csv, summary.md, improvement.csv and the plots, from every complete run in the folder
+    (``rows``: its :func:`summary_rows`, when the caller has them; each costs a bootstrap)."""
     records = benchmark_records(out)
     points = ({"config": key.config, "backend": key.backend, "algo": key.algo, "seed": key.seed,
                **{k: int(v) if k in ("episodes", "timesteps") else v for k, v in point.items()}}
               for key, record, _ in records for point in record.curve)
     files = {"curves": atomic_write_text(out / "curves.csv", csv_text(CURVE_COLUMNS, points))}
-    rows = summary_rows(out)
+    rows = summary_rows(out) if rows is None else rows
     improvements = improvement_rows(rows)
     cells = ({k: csv_cell(row.get(k, "")) for k in SUMMARY_COLUMNS} for row in rows)
     files["summary_csv"] = atomic_write_text(out / "summary.csv", csv_text(SUMMARY_COLUMNS, cells))
