@@ -72,14 +72,18 @@ PRESETS = {"zoo": "dr_bench/Hopper-v0", "many-env": "dr_bench/Hopper-v0-many-env
 class PPOConfig:
     """Settings of :class:`PPOAgent`: the preset (an entry of the kit's ppo.yml) and what to change in it."""
 
-    learning_rate: float | None = None  #: constant learning rate; None keeps the entry's value or schedule
+    #: a constant learning rate, or rl-zoo3's linear schedule ``"lin_<initial>"`` (to 0 at the end of the
+    #: budget); None keeps the entry's value or schedule
+    learning_rate: float | str | None = None
     preset: str = "zoo"  #: "zoo" (rl-zoo3's Hopper entry, one env) or "many-env" (see PRESETS)
     n_envs: int | None = None  #: envs stepped per policy call; None: the preset's
     zoo_env_id: str | None = None  #: an entry of the installed rl_zoo3's ppo.yml instead (e.g. "Hopper-v4")
     overrides: dict[str, Any] = field(default_factory=dict)  #: other zoo keys, yml syntax (e.g. {"n_steps": 256})
 
     def __post_init__(self) -> None:
-        if self.learning_rate is not None and not self.learning_rate > 0:
+        if isinstance(self.learning_rate, str):
+            process_zoo_hyperparams({"learning_rate": self.learning_rate})  # a schedule the zoo knows, > 0
+        elif self.learning_rate is not None and not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
         if self.preset not in PRESETS:
             raise ValueError(f"unknown PPO preset {self.preset!r}; valid: {', '.join(PRESETS)}")
@@ -103,7 +107,8 @@ class PPOConfig:
         hp = zoo_hyperparams(self.zoo_env_id) if self.zoo_env_id else kit_hyperparams(PRESETS[self.preset])
         hp.update(self.overrides)
         if self.learning_rate is not None:
-            hp["learning_rate"] = float(self.learning_rate)
+            hp["learning_rate"] = (self.learning_rate if isinstance(self.learning_rate, str)
+                                   else float(self.learning_rate))
         if self.n_envs is not None:
             hp["n_envs"] = self.n_envs
         return hp
@@ -155,10 +160,14 @@ def process_zoo_hyperparams(hyperparams: Mapping[str, Any]) -> ZooSetup:
     for key in _SCHEDULE_KEYS:  # ExperimentManager._preprocess_schedules
         value = hp.get(key)
         if isinstance(value, str):
-            schedule, initial = value.split("_")
-            if schedule != "lin":
+            schedule, _, initial = value.partition("_")
+            try:
+                initial_value = float(initial)
+            except ValueError:
+                initial_value = None
+            if schedule != "lin" or initial_value is None:
                 raise ValueError(f"unsupported schedule {value!r} for {key}; the zoo knows 'lin_<value>'")
-            hp[key] = ZooLinearSchedule(float(initial))
+            hp[key] = ZooLinearSchedule(initial_value)
         elif isinstance(value, (int, float)) and not isinstance(value, bool):
             hp[key] = float(value)
     normalize_kwargs: dict[str, Any] | None = None

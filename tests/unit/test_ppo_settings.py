@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from dr_bench.agents.ppo import PPOAgent
+from dr_bench.agents.ppo import PPOAgent, ZooLinearSchedule, process_zoo_hyperparams
 
 
 @pytest.mark.parametrize("key, value, wanted", [
@@ -26,3 +26,18 @@ def test_one_step_per_rollout_is_refused():
 def test_the_presets_pass_the_checks():
     for preset in ("zoo", "many-env"):
         assert PPOAgent.env_count({"preset": preset}) >= 1
+
+
+def test_a_learning_rate_schedule_is_the_zoos_linear_one():
+    config = PPOAgent._coerce_config({"learning_rate": "lin_5e-4", "preset": "many-env"})
+    setup = process_zoo_hyperparams(config.entry())
+    schedule = setup.ppo_kwargs["learning_rate"]
+    assert isinstance(schedule, ZooLinearSchedule)
+    assert schedule(1.0) == pytest.approx(5e-4) and schedule(0.5) == pytest.approx(2.5e-4)  # SB3's progress_remaining
+
+
+@pytest.mark.parametrize("value, wanted", [("lin_-1", "positive"), ("exp_3", "unsupported schedule"),
+                                           ("lin_x", "unsupported schedule"), (True, "wrong type")])
+def test_a_bad_learning_rate_schedule_is_refused(value, wanted):
+    with pytest.raises(ValueError, match=wanted):
+        PPOAgent._coerce_config({"learning_rate": value})
