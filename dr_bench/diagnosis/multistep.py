@@ -29,7 +29,7 @@ import numpy as np
 from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.fit import Fit, HorizonFitter, with_values
-from dr_bench.diagnosis.scoring import Scored, cluster_se, ordinary_rows
+from dr_bench.diagnosis.scoring import Scored, cluster_se, paired_rows
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import state_to_observation
 
@@ -104,11 +104,11 @@ def multistep(ctx: Context, domain: DomainParameters, sensor: np.ndarray, rows: 
 
 def paired_gain(before: list[MultiStep], after: list[MultiStep], tail_cut: float = np.inf) -> tuple[float, float]:
     """How much better ``after`` predicts than ``before`` (paired over the same starts) at the horizon
-    where the gain is most significant, and its SE; starts where ``before`` errs beyond ``tail_cut``
-    times its median are left out (:func:`.scoring.ordinary_rows`)."""
+    where the gain is most significant, and its SE; without the starts where ``before`` errs beyond
+    ``tail_cut`` times its median when that is more significant (:func:`.scoring.paired_rows`)."""
     gains = []
     for b, a in zip(before, after):
-        keep = ordinary_rows(b.errors, tail_cut)
+        keep = paired_rows(b.errors, a.errors, b.groups, tail_cut)
         diff = (b.errors - a.errors)[keep, None]
         gains.append((float(diff.mean()), float(cluster_se(diff, b.groups[keep])[0])))
     return max(gains, key=lambda g: g[0] / max(g[1], 1e-300))

@@ -4,11 +4,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dr_bench.diagnosis.multistep import MultiStep, improves, paired_gain
-from dr_bench.diagnosis.scoring import ordinary_rows
+from dr_bench.diagnosis.scoring import ordinary_rows, paired_rows
 
 
 @settings(max_examples=60, deadline=None)
@@ -58,3 +59,18 @@ def test_leaving_out_rows_does_not_invent_an_improvement():
         after = rng.standard_t(2, n) ** 2
         found += improves(_points(before, groups), _points(after, groups), 3.0, 20.0)
     assert found <= 4  # a 3-SE test: about 0.1 % false positives, 2 % allowed here
+
+
+def test_rows_where_the_effect_itself_errs_most_are_kept():
+    # the simulator as given errs most where the effect acts (a heavier leg in its fastest swings): those
+    # rows are the evidence, and the comparison keeps them
+    rng = np.random.default_rng(2)
+    n = 600
+    groups = np.repeat(np.arange(30), n // 30)
+    noise = rng.chisquare(11, n) / 11
+    effect = np.where(rng.random(n) < 0.03, 40.0, 0.0)  # 3 % of the rows, far beyond 20x the median
+    before, after = noise + effect + rng.normal(0, 0.05, n), noise + rng.normal(0, 0.05, n)
+    assert not ordinary_rows(before, 20.0).all()
+    assert paired_rows(before, after, groups, 20.0).all()
+    gain, se = paired_gain(_points(before, groups), _points(after, groups), 20.0)
+    assert gain == pytest.approx(effect.mean(), rel=0.05) and gain > 3 * se
