@@ -373,10 +373,11 @@ class Search:
         def score(fit: Fit) -> Scored:
             nonlocal fitted
             fitted += 1
-            grown = self._rescore(fit, scored)
-            if noise:
-                grown = scored[effect_key([*fit.effects, *OBSERVATION_NOISE])] = self._with_noise(grown, nominal)
-                self.judge.score_all(scored)
+            if not noise:
+                return self._rescore(fit, scored)
+            physical = scored[fit.effects] = self._score_model(fit)  # scored once, with its noisy twin
+            grown = scored[effect_key([*fit.effects, *OBSERVATION_NOISE])] = self._with_noise(physical, nominal)
+            self.judge.score_all(scored)
             return grown
 
         singles = {k: m for k, m in scored.items() if len(k) == 1 and k != OBSERVATION_NOISE}
