@@ -19,76 +19,18 @@ an effect excluded from the library is a stand-in (:mod:`.scaling`).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.fit import Fit, Fitter, confidence_intervals, moved, with_values
-from dr_bench.diagnosis.multistep import OBSERVATION_NOISE, HorizonCheck, MultiStep, horizon_passes
+from dr_bench.diagnosis.multistep import OBSERVATION_NOISE, HorizonCheck
 from dr_bench.diagnosis.noise import estimate_floor, observation_noise
+from dr_bench.diagnosis.outcome import Outcome, SearchStep, effect_key
 from dr_bench.diagnosis.scaling import SCALE_INVARIANT, scale_equivalent, scaled_stand_in
 from dr_bench.diagnosis.scoring import Judge, Scored, rank
 from dr_bench.domain.effects import EFFECT_GROUPS, EFFECTS
 from dr_bench.domain.parameters import DomainParameters
-
-def effect_key(names: tuple[str, ...] | list[str]) -> tuple[str, ...]:
-    """A set of effects as the search keys it: unique names in the library's order."""
-    return tuple(sorted(set(names), key=list(EFFECTS).index))
-
-
-@dataclass
-class SearchStep:
-    """One step of the search's selection (forward or backward), as the search keeps it; the report's
-    :class:`~dr_bench.diagnosis.report.SelectionStep` is its published form (lists, z, params)."""
-
-    effects: tuple[str, ...]  # the set after the step
-    added: tuple[str, ...]  # what the step adds (forward) ...
-    values: dict[str, float]
-    explained: float  # held-out share of the nominal gap the set removes
-    gain: float  # paired held-out improvement over the set before (sum over signals)
-    se: float  # its episode-clustered standard error
-    needed: float  # the improvement a kept step must exceed
-    accepted: bool
-    reason: str
-    tried: list[tuple[str, ...]] = field(default_factory=list)  # every addition fitted at this step
-    removed: tuple[str, ...] = ()  # ... or removes (backward elimination; gain: what keeping it gains)
-
-
-@dataclass
-class Outcome:
-    """What the search found: every model kept, the ranked candidates and the verdict."""
-
-    scored: dict[tuple[str, ...], Scored]  # () is the nominal simulator
-    candidates: list[Scored]  # best first
-    status: str  # "explained", "unexplained" or "no_gap"
-    chosen: Scored | None  # the cause, when explained
-    stand_in: Scored | None  # the best candidate, when unexplained
-    judge: Judge
-    fit_subsample: int  # fitting rows the single effects were fitted on
-    sets_fitted: int  # effect sets of two or more fitted by forward selection
-    selection: list[SearchStep]
-    obs_noise: float  # the observation_noise effect's std (absolute)
-    obs_noise_how: str  # how it was estimated
-    #: the reading of the best candidate, up to a common scaling, that needs excluded effects (and their values)
-    equivalent: dict[str, float] | None = None
-    #: 95 % intervals of the after-model's continuous parameters (see :func:`.fit.confidence_intervals`)
-    intervals: dict[str, tuple[float, float]] = field(default_factory=dict)
-    #: the multi-step test of every model it was run on (() is the nominal simulator)
-    multistep: dict[tuple[str, ...], list[MultiStep]] = field(default_factory=dict)
-
-    def multistep_passes(self, key: tuple[str, ...] = ()) -> bool | None:
-        """Whether model ``key`` (() the nominal simulator) passed the multi-step test; None if not run."""
-        return None if key not in self.multistep else horizon_passes(self.multistep, key, self.judge.cfg)
-
-    @property
-    def nominal(self) -> Scored:
-        return self.scored[()]
-
-    @property
-    def after_model(self) -> Scored | None:
-        """The model the gap is shown after: the cause, else the best stand-in."""
-        return self.chosen or self.stand_in
 
 
 class Search:
@@ -100,6 +42,7 @@ class Search:
         self.obs_noise, self.obs_noise_how = 0.0, ""
         self.judge: Judge | None = None
         self.sets_fitted = 0
+        self.selected: tuple[str, ...] | None = None  # the set forward selection ends with
         self.horizon = HorizonCheck(ctx, lambda: self.judge.floor.sensor)
 
     def run(self) -> Outcome:
@@ -210,6 +153,7 @@ class Search:
                 self._floor(best)
             self.judge.score_all(scored)
         current, removed = self._eliminate(scored, current, set_fitter, steps)
+        self.selected = current.effects
         kept = {k for k in kept | {current.effects} if not set(k) & removed}
         for key in [k for k in scored if len(k) >= 2 and k not in kept
                     and (k not in self._group_keys(physical) or set(k) & removed)]:
@@ -390,6 +334,13 @@ class Search:
                                         "significant on the multi-step error", step.tried))
         return grown if steps and is_cause(grown) else None
 
+    def _selected_first(self, models: list[Scored]) -> list[Scored]:
+        """``models`` with forward selection's set first. Each of its additions was significant, paired,
+        which the ranking cannot show once two nested sets both reach the floor (explained is then 100 %
+        for both and the smaller ranks first: suite case 190 named a delay and the noise without the
+        damping selection had added at 9 SE)."""
+        return sorted(models, key=lambda m: m.effects != self.selected)
+
     def _improves(self, nominal: Scored, model: Scored) -> bool:
         gain, se = self.judge.paired(nominal, model)
         return gain > self.cfg.z * se
@@ -414,13 +365,14 @@ class Search:
             # predictions significantly. The multi-step test has the power the one-step floor lacks: a
             # cause predicts the horizon better than the simulator as given and leaves nothing there
             # that noise does not.
-            improving = [m for m in candidates if not (m.fit and m.fit.at_bound) and self._improves(nominal, m)]
+            improving = self._selected_first(
+                [m for m in candidates if not (m.fit and m.fit.at_bound) and self._improves(nominal, m)])
             tried = [self.horizon.polish(m, scored, self._rescore) for m in improving[: cfg.multistep_candidates]]
             chosen = self.horizon.first_cause(tried) or self.horizon.first_cause(self.horizon.screen(scored, self._rescore))
             if chosen is None and tried:
                 chosen = self._grow(tried[0], scored, selection, lambda m: self.horizon.first_cause([m]) is not None)
         else:
-            passing = [m for m in candidates if judge.passes(m, nominal)[0]]
+            passing = self._selected_first([m for m in candidates if judge.passes(m, nominal)[0]])
             # a cause also passes the multi-step test (a test that cannot run does not veto)
             tried = [self.horizon.polish(m, scored, self._rescore) for m in passing[: cfg.multistep_candidates]]
             chosen = next((m for m in tried if self.horizon.ok(m) is not False), None)

@@ -30,7 +30,7 @@ from dr_bench.diagnosis.report import (
     WhereCell,
 )
 from dr_bench.diagnosis.scoring import Scored
-from dr_bench.diagnosis.search import Outcome
+from dr_bench.diagnosis.outcome import Outcome
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.envs.hopper import OBSERVATION_NAMES
 from dr_bench.envs.hopper import FRAME_SKIP

@@ -310,6 +310,20 @@ def test_selection_on_the_multistep_error_finds_what_one_step_noise_hides():
     assert set(report["verdict"]["effects"]) == {"torso_mass", "thigh_mass"}
 
 
+def test_the_verdict_names_the_set_selection_kept_not_a_subset_that_also_reaches_the_floor():
+    # suite case 25: armature x1.84 and foot mass 3.75 kg under 5 % sensor noise, a short file. Adding the
+    # foot mass is significant (paired), but both sets reach the floor, so both explain 100 % and the
+    # ranking alone would name the armature by itself
+    spec = make_case(25, 0)
+    assert set(spec.effects) == {"armature", "foot_mass"} and spec.noise == 0.05 and spec.short
+    report = diagnose(case_data(spec), "mujoco", "target", seed=spec.seed)
+    validate_report(report)
+    added = [s for s in report["selection"] if s["accepted"] and s["added"] == ["foot_mass"]]
+    assert added and added[0]["z"] > 3
+    assert report["verdict"]["status"] == "explained"
+    assert set(report["verdict"]["effects"]) == {"armature", "foot_mass"}
+
+
 def test_a_gap_only_the_multistep_test_sees_is_not_called_no_gap():
     # joint damping x1.3 under 2 % sensor noise: no effect improves the one-step predictions significantly,
     # but the error over 8 steps stands above the simulated floor
