@@ -129,13 +129,13 @@ class Judge:
                           for name, m in zip(PHASES, masks)},
         )
 
-    def paired(self, a: Scored, b: Scored) -> tuple[float, float]:
+    def paired(self, a: Scored, b: Scored, every_row: bool = False) -> tuple[float, float]:
         """How much lower b's held-out squared residual is than a's (same rows, so sensor noise
         cancels), with its episode-clustered standard error; modelled observation noise included. The rows
         are :func:`paired_rows`: without those where a errs beyond ``tail_cut`` times its median, when
-        that is more significant."""
+        that is more significant (``every_row``: all of them)."""
         before, after = self._per_row(a), self._per_row(b)
-        keep = paired_rows(before, after, self.groups, self.cfg.tail_cut)
+        keep = paired_rows(before, after, self.groups, np.inf if every_row else self.cfg.tail_cut)
         diff = (before - after)[keep, None]
         return float(diff.mean()), float(cluster_se(diff, self.groups[keep])[0])
 
@@ -180,12 +180,18 @@ class Judge:
         cfg, nominal = self.cfg, scored[()]
         best_gain, best = 0.0, None
         self.detection = {"gain": 0.0, "se": 0.0, "effects": []}
+        def significant(gain: float, se: float) -> bool:
+            return gain > max(cfg.z * se, cfg.detect_min * self.floor.total)
+
         for key, m in scored.items():
             if key and m.obs_noise == 0.0 and not (m.fit and m.fit.at_bound):
                 gain, se = self.paired(nominal, m)
                 if gain > self.detection["gain"]:
                     self.detection = {"gain": gain, "se": se, "effects": list(key)}
-                if gain > max(cfg.z * se, cfg.detect_min * self.floor.total) and gain > best_gain:
+                # Significant on every row too: this improvement alone then shows the gap and lets
+                # the multi-step test name a cause, and a gap seen only without the extreme rows let
+                # a stand-in through (suite case 27: a withheld thigh mass read as the leg's, PyBullet)
+                if significant(gain, se) and significant(*self.paired(nominal, m, every_row=True)) and gain > best_gain:
                     best_gain, best = gain, m
         return best, best_gain
 

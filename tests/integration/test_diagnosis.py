@@ -324,6 +324,18 @@ def test_the_verdict_names_the_set_selection_kept_not_a_subset_that_also_reaches
     assert set(report["verdict"]["effects"]) == {"armature", "foot_mass"}
 
 
+def test_a_withheld_mass_seen_only_without_the_extreme_rows_is_not_named_as_another():
+    # suite case 27 (PyBullet, 1 % sensor noise): the thigh 32 % heavier, withheld. The leg mass improves the
+    # held-out predictions significantly only once the rows PyBullet replays worst are left out; that alone
+    # must not show the gap and let the leg stand in for the thigh
+    spec = make_case(27, 0)
+    assert spec.kind == "withheld" and spec.backend == "pybullet" and spec.exclude == ["thigh_mass"]
+    report = diagnose(case_data(spec), "pybullet", "target", exclude=spec.exclude, seed=spec.seed)
+    validate_report(report)
+    assert report["verdict"]["status"] != "explained"
+    assert not (report["detected_by"] or "").startswith("held-out improvement")
+
+
 def test_a_gap_only_the_multistep_test_sees_is_not_called_no_gap():
     # joint damping x1.3 under 2 % sensor noise: no effect improves the one-step predictions significantly,
     # but the error over 8 steps stands above the simulated floor
