@@ -24,7 +24,7 @@ class DiagnosisConfig:
     set_top: int = 3  # while the set fails, forward selection also tries the best this many single effects
     partners: int = 2  # ... and the additions a linearized step screens best
     set_reduction: float = 0.1  # an addition is kept when it removes this share of what the set leaves (0.3
-    #                               rejected significant additions at 4-8 SE: suite cases 110, 178, 185)
+    #                               refused additions at 3.5-8 SE: suite cases 110, 178, 185)
     detect_min: float = 0.01  # a fitted effect that improves held-out predictions by this share of the floor
     #                            (and significantly) shows a gap even when the floor's uncertainty hides it
     tail_cut: float = 20.0  # paired comparisons leave out rows where the baseline errs beyond this many

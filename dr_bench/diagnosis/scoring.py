@@ -180,6 +180,7 @@ class Judge:
         cfg, nominal = self.cfg, scored[()]
         best_gain, best = 0.0, None
         self.detection = {"gain": 0.0, "se": 0.0, "effects": []}
+
         def significant(gain: float, se: float) -> bool:
             return gain > max(cfg.z * se, cfg.detect_min * self.floor.total)
 
