@@ -192,7 +192,7 @@ class Judge:
                 # Significant on every row too: this improvement alone then shows the gap and lets
                 # the multi-step test name a cause, and a gap seen only without the extreme rows let
                 # a stand-in through (suite case 27: a withheld thigh mass read as the leg's, PyBullet)
-                if significant(gain, se) and significant(*self.paired(nominal, m, every_row=True)) and gain > best_gain:
+                if gain > best_gain and significant(gain, se) and significant(*self.paired(nominal, m, every_row=True)):
                     best_gain, best = gain, m
         return best, best_gain
 
