@@ -324,6 +324,18 @@ def test_the_verdict_names_the_set_selection_kept_not_a_subset_that_also_reaches
     assert set(report["verdict"]["effects"]) == {"armature", "foot_mass"}
 
 
+def test_the_verdict_names_the_set_selection_kept_on_pybullet():
+    # suite case 135 (PyBullet, 0.5 % sensor noise): a foot mass of 7.42 kg and a 2-step action delay. The pair
+    # is selected, and both it and the delay alone reach the floor
+    spec = make_case(135, 0)
+    assert spec.backend == "pybullet" and set(spec.effects) == {"foot_mass", "action_delay"}
+    report = diagnose(case_data(spec), "pybullet", "target", seed=spec.seed)
+    validate_report(report)
+    assert any(s["accepted"] and s["added"] == ["foot_mass"] for s in report["selection"])
+    assert report["verdict"]["status"] == "explained"
+    assert set(report["verdict"]["effects"]) == {"foot_mass", "action_delay"}
+
+
 def test_a_withheld_mass_seen_only_without_the_extreme_rows_is_not_named_as_another():
     # suite case 27 (PyBullet, 1 % sensor noise): the thigh 32 % heavier, withheld. The leg mass improves the
     # held-out predictions significantly only once the rows PyBullet replays worst are left out; that alone
