@@ -408,8 +408,16 @@ def _metrics(run: _Run, agent: Agent, resumed_from: int | None, n_envs: int, thr
         "resumed_from_episode": resumed_from,
         "n_envs": n_envs,
         "threads": threads,
+        "hyperparameters": _resolved_hyperparameters(agent),
         PROVENANCE_KEY: provenance(),
     }
+
+
+def _resolved_hyperparameters(agent: Agent) -> dict[str, Any]:
+    """What the run trained with: PPO's preset entry with its overrides applied (the spec names only the
+    preset), the other agents' settings as they are."""
+    settings = agent.config.entry() if isinstance(agent, PPOAgent) else asdict(agent.config)
+    return json.loads(json.dumps(settings))
 
 
 def evaluate_model(

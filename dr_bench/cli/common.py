@@ -10,7 +10,7 @@ import yaml
 
 from backends.base import backend_settings
 from dr_bench.agents import AGENTS, agent_class
-from dr_bench.agents.ppo import PRESETS
+from dr_bench.agents.ppo import MANY_ENV_DEFAULT, PRESETS
 from dr_bench.domain.parameters import load_domain_file
 from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.rollout.datasets import minari_target, write_minari
@@ -140,10 +140,11 @@ def report_ratios_and_write(result: dict, default_out: Path, out: str | None) ->
 def add_many_env_arguments(parser: argparse.ArgumentParser) -> None:
     """--n-envs, --preset and --threads, as train, benchmark, tune and quickstart take them."""
     parser.add_argument("--n-envs", type=int, metavar="N",
-                        help="envs stepped per policy call (PPO only); N > 1 selects the many-env preset "
-                             "unless --preset names another (default: the preset's, 1 for zoo)")
-    parser.add_argument("--preset", help="PPO hyperparameter preset: zoo (rl-zoo3's Hopper entry, the default) "
-                                         "or many-env (see dr_bench/agents/hyperparams/ppo.yml)")
+                        help=f"envs stepped per policy call (PPO only); N > 1 selects the {MANY_ENV_DEFAULT} "
+                             "preset unless --preset names another (default: the preset's, 1 for zoo)")
+    parser.add_argument("--preset", help="PPO hyperparameter preset: zoo (rl-zoo3's Hopper entry, the default), "
+                                         "many-env (32 envs, constant learning rate) or many-env-lin (its linear "
+                                         "decay); see dr_bench/agents/hyperparams/ppo.yml")
     parser.add_argument("--threads", type=int, metavar="T",
                         help="cores one many-env run may use (torch and the engine batch); "
                              "default: the machine's cores shared among the runs side by side")
@@ -167,7 +168,7 @@ def many_env_config(algo: str, config: dict[str, object], n_envs: int | None, pr
         if preset is not None:
             config["preset"] = preset
         elif n_envs is not None and n_envs > 1:
-            config.setdefault("preset", "many-env")
+            config.setdefault("preset", MANY_ENV_DEFAULT)
         if n_envs is not None:
             config["n_envs"] = n_envs
     return config

@@ -12,7 +12,15 @@ import pytest
 
 import dr_bench  # noqa: F401  (registers the env)
 from dr_bench.agents import Budget, load_agent, make_agent
-from dr_bench.agents.ppo import PPOAgent, kit_hyperparams, process_zoo_hyperparams, zoo_hyperparams
+from dr_bench.agents.ppo import (
+    MANY_ENV_DEFAULT,
+    PRESETS,
+    PPOAgent,
+    kit_hyperparams,
+    process_zoo_hyperparams,
+    zoo_hyperparams,
+)
+from dr_bench.cli.common import many_env_config
 from dr_bench.domain.randomization import DomainSampler, udr
 from dr_bench.training import RunSpec, train
 
@@ -74,6 +82,8 @@ def test_many_env_run_records_what_it_used_and_resumes(tmp_path):
                    final_episodes=3, config=TINY, randomizer=udr(0.5).describe())
     metrics = train(spec, tmp_path / "run", progress=False, threads=2)
     assert metrics["n_envs"] == 4 and metrics["threads"] == 2 and metrics["timesteps"] == 256
+    assert metrics["hyperparameters"]["learning_rate"] == 5e-4  # the preset's value, resolved
+    assert metrics["hyperparameters"]["n_steps"] == 16 and metrics["hyperparameters"]["n_envs"] == 4
     assert metrics["provenance"]["packages"]["mujoco"]
     stored = json.loads((tmp_path / "run" / "spec.json").read_text())
     assert "provenance" in stored
@@ -105,6 +115,17 @@ def test_domain_sampler_state_round_trip():
     assert [again().foot_mass for _ in range(3)] == after
 
 
+def test_many_envs_without_a_preset_get_the_linear_learning_rate_decay():
+    config = many_env_config("ppo", {}, 4, None)
+    assert config == {"preset": MANY_ENV_DEFAULT, "n_envs": 4}
+    entry = PPOAgent._coerce_config(config).entry()
+    assert entry["learning_rate"] == "lin_5e-4" and entry["n_envs"] == 4
+    # the default is the constant-rate entry otherwise unchanged
+    assert {k: v for k, v in entry.items() if k not in ("learning_rate", "n_envs")} == \
+        {k: v for k, v in kit_hyperparams(PRESETS["many-env"]).items() if k not in ("learning_rate", "n_envs")}
+    assert many_env_config("ppo", {}, 4, "many-env")["preset"] == "many-env"
+
+
 def _cli(*args: str, cwd) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "dr_bench.cli", *args], capture_output=True, text=True, cwd=cwd)
 
@@ -113,7 +134,7 @@ def _cli(*args: str, cwd) -> subprocess.CompletedProcess:
     (["--algo", "reinforce", "--n-envs", "4"], "--n-envs 4 needs an algorithm that trains in many envs at once: ppo"),
     (["--algo", "ppo", "--n-envs", "0"], "--n-envs must be >= 1"),
     (["--algo", "ppo", "--threads", "0"], "--threads must be >= 1"),
-    (["--algo", "ppo", "--preset", "fast"], "unknown --preset 'fast'; valid: zoo, many-env"),
+    (["--algo", "ppo", "--preset", "fast"], "unknown --preset 'fast'; valid: zoo, many-env, many-env-lin"),
     (["--algo", "a2c", "--preset", "many-env"], "--preset is for ppo"),
 ])
 def test_bad_many_env_arguments_get_one_line_and_exit_2(tmp_path, args, message):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from dr_bench.agents.ppo import PPOAgent, ZooLinearSchedule, process_zoo_hyperparams
+from dr_bench.agents.ppo import PRESETS, PPOAgent, ZooLinearSchedule, process_zoo_hyperparams
 
 
 @pytest.mark.parametrize("key, value, wanted", [
@@ -24,7 +24,7 @@ def test_one_step_per_rollout_is_refused():
 
 
 def test_the_presets_pass_the_checks():
-    for preset in ("zoo", "many-env"):
+    for preset in PRESETS:
         assert PPOAgent.env_count({"preset": preset}) >= 1
 
 

@@ -2,7 +2,8 @@
 # Use with rl-zoo3:  python -m rl_zoo3.train --algo ppo --env dr_bench/Hopper-v0 --gym-packages dr_bench \
 #                      --conf-file <this file>
 #                      [-params n_steps:256 ...]  (rl-zoo3 picks the entry named by --env, the zoo preset)
-# dr-bench train --algo ppo reads it: --preset zoo is the first entry, --preset many-env the second;
+# dr-bench train --algo ppo reads it: --preset zoo is the first entry, --preset many-env the second,
+# --preset many-env-lin the third (what --n-envs N > 1 selects);
 # --set KEY=VALUE overrides a key of the entry (--set n_steps=256, as rl-zoo3's -params n_steps:256).
 
 # rl-zoo3's own Hopper-v4 entry (rl_zoo3 2.9.2, hyperparams/ppo.yml), unchanged: the faithful default.
@@ -33,7 +34,7 @@ dr_bench/Hopper-v0:
 # learns Hopper-v5 with in 16 envs), and a fused Adam (the same algorithm, one kernel: 15 % less update time).
 # The learning rate is what dr-bench tune chose over the seed report's PPO grid (1M steps x 3 seeds, MuJoCo).
 # Measured: results/README.md, "Many-env PPO".
-dr_bench/Hopper-v0-many-env:
+dr_bench/Hopper-v0-many-env: &many_env
   normalize: true
   n_envs: 32
   policy: 'MlpPolicy'
@@ -51,3 +52,13 @@ dr_bench/Hopper-v0-many-env:
                     net_arch=dict(pi=[256, 256], vf=[256, 256]),
                     optimizer_kwargs=dict(fused=True)
                   )"
+
+# The many-env entry with rl-zoo3's linear decay of the learning rate, from 5e-4 to 0 at the end of the budget
+# (a timestep budget: with an episode budget the schedule stays at 5e-4). On the targets, 3 seeds, median at 500k
+# steps and 1M: MuJoCo 2,499 and 3,320 (constant rate 1,910 and 2,172), PyBullet 3,521 and 3,600 (2,563 and
+# 2,990); the constant rate reaches the same peaks and falls back from them. Measured: results/README.md,
+# "PPO's learning-rate schedule". The
+# constant-rate entry stays under its own name: the 1M-step benchmark and tunes were trained with it.
+dr_bench/Hopper-v0-many-env-lin:
+  <<: *many_env
+  learning_rate: lin_5e-4
