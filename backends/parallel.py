@@ -1,14 +1,18 @@
 """A robot batch split over worker processes, for engines whose Python calls hold the GIL (PyBullet).
 
-Each worker process holds a :class:`backends.base.LoopBatch` of a contiguous share of the rows, so every
-robot is computed exactly as the reference loop computes it. States and controls travel through one
-shared-memory block; commands and errors through a pipe per worker. A worker exits when its pipe
+The calling process computes the first contiguous share of the rows itself and each of ``cores - 1``
+worker processes one of the others, each share a :class:`backends.base.LoopBatch`, so every robot is
+computed exactly as the reference loop computes it. The caller would otherwise sleep while the workers
+step: on 2 cores, one worker and the caller measured 1.11x the robot steps/s of two workers (6 interleaved
+rounds, 64 robots). States and controls travel through one shared-memory block; commands and errors
+through a pipe per worker. A worker exits when its pipe
 closes, and on Linux also when the process that made it dies (``PR_SET_PDEATHSIG``), so no worker
 outlives its batch.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import mmap
 import os
@@ -17,7 +21,7 @@ import socket
 import subprocess
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -120,28 +124,30 @@ def _worker_main(argv: Sequence[str]) -> None:
 
 
 class ProcessBatch(RobotBatch):
-    """``n`` robots of ``backend_class`` on ``workers`` processes, each looping over its share."""
+    """``n`` robots of ``backend_class`` on ``cores`` processes: this one and ``cores - 1`` workers, each
+    looping over its share."""
 
-    def __init__(self, backend_class: type[PhysicsBackend], n: int, workers: int,
+    def __init__(self, backend_class: type[PhysicsBackend], n: int, cores: int,
                  asset: str | Path = HOPPER_ASSET, **options: Any) -> None:
         self._conns: list[Connection] = []
         self._processes: list[subprocess.Popen] = []
         self._memory: mmap.mmap | None = None
-        probe = backend_class(asset, **options)  # bad settings fail here, in the caller's process
-        self._dt, self._joints, self._actuated = probe.dt, probe.joint_names, probe.actuated_joints
-        self.nq, self.nu = len(self._joints), len(self._actuated)
-        initial = probe.get_state()
-        probe.close()
         self._n = int(n)
-        self.workers = max(1, min(int(workers), self._n))
+        cores = max(1, min(int(cores), self._n))
+        bounds = np.linspace(0, self._n, cores + 1).round().astype(int)
+        self._local_rows = slice(0, int(bounds[1]))
+        # bad settings fail here, in the caller's process
+        self._local = LoopBatch([backend_class(asset, **options) for _ in range(int(bounds[1]))])
+        self._dt, self._joints, self._actuated = self._local.dt, self._local.joint_names, self._local.actuated_joints
+        self.nq, self.nu = len(self._joints), len(self._actuated)
+        self.workers = cores - 1
         size = 8 * self._n * (2 * self.nq + self.nu)
         memory_fd = _shared_file(size)
         try:
             self._memory = mmap.mmap(memory_fd, size)
             self._qpos, self._qvel, self._ctrl = _views(self._memory, self._n, self.nq, self.nu)
-            self._qpos[:], self._qvel[:] = initial
-            bounds = np.linspace(0, self._n, self.workers + 1).round().astype(int)
-            self._shares = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+            self._qpos[:], self._qvel[:] = self._local.sims[0].get_state()
+            self._shares = [(int(a), int(b)) for a, b in zip(bounds[1:-1], bounds[2:])]
             for start, stop in self._shares:
                 # A fresh interpreter per worker (not fork: the caller may run torch or MuJoCo threads;
                 # not multiprocessing's spawn: it re-runs an unguarded __main__ script).
@@ -190,6 +196,15 @@ class ProcessBatch(RobotBatch):
         if errors:
             raise RuntimeError(f"batch worker failed: {errors[0]}")
 
+    @contextlib.contextmanager
+    def _gathering(self, workers: Sequence[int]) -> Iterator[None]:
+        """The caller's share of a command, between sending it to ``workers`` and collecting their replies
+        (collected even when the caller's share fails, so the next command reads its own replies)."""
+        try:
+            yield
+        finally:
+            self._gather(workers)
+
     def _owners(self, rows: np.ndarray) -> dict[int, np.ndarray]:
         """Worker -> the local indices of the given rows it holds."""
         owners = {}
@@ -199,11 +214,16 @@ class ProcessBatch(RobotBatch):
                 owners[k] = mine - start
         return owners
 
+    def _read_local(self) -> None:
+        self._qpos[self._local_rows], self._qvel[self._local_rows] = self._local.get_state()
+
     def set_parameters(self, params: PhysicalParameters, rows=None) -> None:
-        owners = self._owners(batch_rows(rows, self._n))
+        rows = batch_rows(rows, self._n)
+        owners = self._owners(rows)
         for k, local in owners.items():
             self._conns[k].send(("set_parameters", params, local.tolist()))
-        self._gather(list(owners))
+        with self._gathering(list(owners)):
+            self._local.set_parameters(params, rows[rows < self._local.n])
 
     def set_state(self, rows, qpos: np.ndarray, qvel: np.ndarray) -> None:
         rows = batch_rows(rows, self._n)
@@ -212,7 +232,11 @@ class ProcessBatch(RobotBatch):
         owners = self._owners(rows)
         for k, local in owners.items():
             self._conns[k].send(("set_state", local.tolist()))
-        self._gather(list(owners))
+        mine = rows < self._local.n
+        with self._gathering(list(owners)):
+            if mine.any():
+                self._local.set_state(rows[mine], qpos[mine], qvel[mine])
+                self._read_local()
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
         return self._qpos.copy(), self._qvel.copy()
@@ -222,7 +246,9 @@ class ProcessBatch(RobotBatch):
         self._ctrl[:] = ctrl
         for conn in self._conns:
             conn.send(("step", int(n_steps)))
-        self._gather(range(self.workers))
+        with self._gathering(range(self.workers)):
+            self._local.step(ctrl[self._local_rows], n_steps)  # while the workers step theirs
+            self._read_local()
 
     def close(self) -> None:
         for conn in self._conns:
@@ -238,6 +264,9 @@ class ProcessBatch(RobotBatch):
                 process.wait()
             conn.close()
         self._conns, self._processes = [], []
+        if getattr(self, "_local", None) is not None:
+            self._local.close()
+            self._local = None
         if self._memory is not None:
             del self._qpos, self._qvel, self._ctrl
             self._memory.close()

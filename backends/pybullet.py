@@ -426,7 +426,7 @@ class PyBulletBackend(PhysicsBackend):
                    **options: object) -> RobotBatch:
         """One physics client per robot (5,000 env steps/s for one robot against 4,100-4,800 per robot with
         16 or 64 in one world, collisions filtered). PyBullet holds the GIL, so ``threads`` > 1 spreads the
-        robots over that many processes (:class:`backends.parallel.ProcessBatch`)."""
+        robots over this process and ``threads - 1`` workers (:class:`backends.parallel.ProcessBatch`)."""
         _check_batch_size(n, threads)
         if (threads or 1) > 1 and n > 1:
             return ProcessBatch(cls, n, int(threads), asset, **options)

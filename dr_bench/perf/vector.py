@@ -168,7 +168,7 @@ def run_vector_benchmark(ns: tuple[int, ...] = (16, 64), env_steps: int = 20_000
         ("kit_mujoco_n64 / gymnasium_sync_hopper_v5_n64", 3.0), ("kit_mujoco_n64 / physics_limit", 0.8),
         ("kit_pybullet_n64 / kit_mujoco_n64", 0.5), ("kit_ppo_many_env_mujoco / kit_ppo_zoo_mujoco", 5.0)) if label in ratios}
     return {
-        "command": (f"dr-bench agents --bench-vector --n-envs {','.join(map(str, ns))} --env-steps {env_steps} "
+        "command": (f"dr-bench perf vector --n-envs {','.join(map(str, ns))} --env-steps {env_steps} "
                     f"--ppo-timesteps {ppo_timesteps} --zoo-timesteps {zoo_timesteps} --repeats {rounds} --threads {threads}"),
         "method": (f"{rounds} interleaved rounds, medians of wall-clock rates; env candidates take {env_steps} env "
                    "steps of uniform random actions (autoreset); PPO candidates train fresh agents (seed "

@@ -33,7 +33,7 @@ def _run(batch, ctrls: np.ndarray, replace_at: int) -> list[tuple[np.ndarray, np
     return states
 
 
-@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("threads", [1, 2, 3])
 def test_batched_step_is_the_loop_bit_for_bit(backend, threads):
     n, steps = 5, 120
     ctrls = np.random.default_rng(0).uniform(-1.2, 1.2, (steps, n, 3))  # beyond the range: clipped alike
@@ -95,9 +95,9 @@ def test_an_unknown_engine_setting_is_refused_by_the_batch(backend):
 def test_process_batch_workers_end_with_the_batch():
     import os
 
-    batch = make_batch("pybullet", 4, threads=2)
+    batch = make_batch("pybullet", 4, threads=3)
     pids = [p.pid for p in batch._processes]
-    assert len(pids) == 2
+    assert len(pids) == 2  # this process computes a share too
     batch.close()
     for pid in pids:
         with pytest.raises(ProcessLookupError):
