@@ -401,23 +401,14 @@ def _metrics(run: _Run, agent: Agent, resumed_from: int | None, n_envs: int, thr
         "episodes": agent.episodes,
         "timesteps": agent.timesteps,
         "wall_seconds": run.wall(),
-        "final_eval_mean": final["eval_mean"],
-        "final_eval_std": final["eval_std"],
-        "best_eval_mean": max(r["eval_mean"] for r in run.rows),
-        "eval_points": len(run.rows),
-        "resumed_from_episode": resumed_from,
-        "n_envs": n_envs,
-        "threads": threads,
-        "hyperparameters": _resolved_hyperparameters(agent),
+        "final_eval_mean": final["eval_mean"], "final_eval_std": final["eval_std"],
+        "best_eval_mean": max(r["eval_mean"] for r in run.rows), "eval_points": len(run.rows),
+        "resumed_from_episode": resumed_from, "n_envs": n_envs, "threads": threads,
+        # what it trained with: PPO's preset entry with the overrides applied (the spec names only the preset)
+        "hyperparameters": json.loads(json.dumps(agent.config.entry() if isinstance(agent, PPOAgent)
+                                                 else asdict(agent.config))),
         PROVENANCE_KEY: provenance(),
     }
-
-
-def _resolved_hyperparameters(agent: Agent) -> dict[str, Any]:
-    """What the run trained with: PPO's preset entry with its overrides applied (the spec names only the
-    preset), the other agents' settings as they are."""
-    settings = agent.config.entry() if isinstance(agent, PPOAgent) else asdict(agent.config)
-    return json.loads(json.dumps(settings))
 
 
 def evaluate_model(
