@@ -62,10 +62,8 @@ class MultiStep:
 def horizon_starts(ctx: Context, steps: int, limit: int, rows: np.ndarray | None = None) -> np.ndarray:
     """Rows (default: the held-out ones) whose episode lasts at least ``steps`` more rows; a seeded
     sample of ``limit``."""
-    data = ctx.data
     rows = ctx.held if rows is None else rows
-    stops = np.array([data.bounds[e][1] for e in data.episode[rows]], dtype=int).reshape(-1)
-    rows = rows[stops - rows >= steps]
+    rows = rows[remaining_rows(ctx, rows) >= steps]
     if len(rows) > limit:
         rows = np.sort(np.random.default_rng(ctx.seed + 2).choice(rows, limit, replace=False))
     return rows
@@ -75,11 +73,15 @@ def multistep(ctx: Context, domain: DomainParameters, sensor: np.ndarray, rows: 
               steps: tuple[int, ...], obs_noise: float = 0.0) -> list[MultiStep]:
     """The K-step error (each K in ``steps``, from one rollout of the longest) of the simulator in
     ``domain`` from ``rows``, and its simulated floor under the sensor-noise variance ``sensor`` ([11],
-    standardized, observation order); ``obs_noise`` (absolute std) is a modelled observation noise."""
+    standardized, observation order); ``obs_noise`` (absolute std) is a modelled observation noise.
+    Horizon K is scored on the starts whose episode lasts K more rows: a start is rolled out past its
+    episode's end (with the next rows' actions), but a step depends only on the actions before it, so
+    what is read is exact."""
     data, replayer = ctx.data, ctx.replayer
     horizon = max(steps)
     applied = replayer.applied_actions(domain.action_delay)
-    ctrl = applied[rows[:, None] + np.arange(horizon)]
+    last = len(applied) - 1
+    ctrl = applied[np.minimum(rows[:, None] + np.arange(horizon), last)]
     qpos0, qvel0 = data.qpos[rows], data.qvel[rows]
     rng = np.random.default_rng(ctx.seed + 3)  # the same draws for every model: a paired comparison
     sigma = np.sqrt(np.maximum(sensor, 0.0))
@@ -91,15 +93,27 @@ def multistep(ctx: Context, domain: DomainParameters, sensor: np.ndarray, rows: 
     at = np.array(steps) - 1
     obs = state_to_observation(q[:, at], v[:, at])  # [2n, len(steps), 11]
     replay, perturbed = obs[: len(rows)], obs[len(rows):]
-    target = data.target[rows[:, None] + at]
+    target = data.target[np.minimum(rows[:, None] + at, len(data.target) - 1)]
     error = (((replay - target) / data.scale) ** 2).mean(axis=2)
     floor = (((perturbed - replay) / data.scale + end_noise) ** 2).mean(axis=2)
     if obs_noise:
         floor = floor + ((obs_noise / data.scale) ** 2).mean()
-    se = cluster_se(error - floor, data.episode[rows])
+    lasting = remaining_rows(ctx, rows)
     groups = data.episode[rows]
-    return [MultiStep(int(k), float(error[:, i].mean()), float(floor[:, i].mean()), float(se[i]), len(rows),
-                      error[:, i], groups) for i, k in enumerate(steps)]
+    points = []
+    for i, k in enumerate(steps):
+        keep = lasting >= k
+        se = float(cluster_se((error[keep, i] - floor[keep, i])[:, None], groups[keep])[0])
+        points.append(MultiStep(int(k), float(error[keep, i].mean()), float(floor[keep, i].mean()), se,
+                                int(keep.sum()), error[keep, i], groups[keep]))
+    return points
+
+
+def remaining_rows(ctx: Context, rows: np.ndarray) -> np.ndarray:
+    """How many more rows each of ``rows`` has in its episode."""
+    data = ctx.data
+    stops = np.array([data.bounds[e][1] for e in data.episode[rows]], dtype=int).reshape(-1)
+    return stops - rows
 
 
 def paired_gain(before: list[MultiStep], after: list[MultiStep], tail_cut: float = np.inf) -> tuple[float, float]:
@@ -177,12 +191,14 @@ class HorizonCheck:
         cfg, ctx = self.cfg, self.ctx
         key = model.effects if model is not None else ()
         if key not in self.tests:
-            steps = tuple(k for k in cfg.multistep_steps if len(horizon_starts(ctx, k, cfg.multistep_starts)) >= MIN_STARTS)
+            # the starts that last the shortest horizon; each horizon is scored on those that last it
+            rows = horizon_starts(ctx, min(cfg.multistep_steps), cfg.multistep_starts)
+            lasting = remaining_rows(ctx, rows)
+            steps = tuple(k for k in cfg.multistep_steps if (lasting >= k).sum() >= MIN_STARTS)
             if not steps:
                 return None
             values = {k: v for k, v in model.fit.values.items() if k != "observation_noise"} if model and model.fit else {}
             domain = with_values(ctx.domain, values) if values else ctx.domain
-            rows = horizon_starts(ctx, max(steps), cfg.multistep_starts)
             self.tests[key] = multistep(ctx, domain, self._sensor(), rows, steps,
                                         model.obs_noise if model is not None else 0.0)
         if key and () not in self.tests:

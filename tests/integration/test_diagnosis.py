@@ -263,6 +263,31 @@ def test_the_multistep_floor_is_calibrated_at_the_truth(backend):
     assert passes(at_truth, 3.0, 0.15) and not passes(lighter, 3.0, 0.15)
 
 
+def test_each_horizon_is_scored_on_the_starts_that_last_it(backend):
+    # a start is rolled out past its episode's end, and its error read only at horizons it lasts: the
+    # 4-step errors are those of a 4-step rollout, and the short horizon keeps more starts than the long one
+    from dr_bench.diagnosis.context import Context
+    from dr_bench.diagnosis.multistep import horizon_starts, multistep, remaining_rows
+    from dr_bench.domain.parameters import SOURCE
+    from dr_bench.rollout.replay import make_simulator
+
+    real = data(backend, episodes=30)
+    sim = make_simulator(backend)
+    try:
+        ctx = Context.build(real, sim, SOURCE, ["torso_mass"], FAST, seed=0)
+        rows = horizon_starts(ctx, 4, 400)
+        sensor = np.full(11, 1e-4)
+        long, short = multistep(ctx, SOURCE, sensor, rows, (4, 16)), multistep(ctx, SOURCE, sensor, rows, (4,))
+    finally:
+        sim.close()
+    if backend == "mujoco":
+        np.testing.assert_allclose(long[0].errors, short[0].errors, rtol=1e-12, atol=0)
+    else:  # a PyBullet replay depends a little on what its client simulated before (9 of 116 rows moved by < 1 %)
+        relative = np.abs(long[0].errors / short[0].errors - 1)
+        assert np.median(relative) < 1e-12 and relative.max() < 0.02
+    assert long[0].starts == len(rows) > long[1].starts == (remaining_rows(ctx, rows) >= 16).sum() > 0
+
+
 def test_a_cause_under_sensor_noise_is_named_and_a_withheld_one_is_not():
     # a 5 % weaker motor under 2 % sensor noise hides in the one-step floor's uncertainty; the multi-step
     # test shows the gap over the horizon, the gain removes it there, armature (its stand-in) does not
