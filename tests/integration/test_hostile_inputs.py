@@ -186,8 +186,11 @@ def test_comparing_by_a_root_that_is_not_there_names_it(tmp_path, capsys):
 def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[2]),
                                                         os.environ.get("PYTHONPATH", "")])}
+    # Ctrl-C's default action in the driver even when this test runs in the background: a shell's background
+    # job ignores SIGINT, the ignoring is inherited, and Python then installs no KeyboardInterrupt handler
     return subprocess.Popen([sys.executable, "-m", "dr_bench.cli", *argv], cwd=cwd, env=env, text=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _holder(lock: Path, process: subprocess.Popen, seconds: float = 90.0) -> int:
