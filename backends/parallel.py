@@ -135,7 +135,6 @@ class ProcessBatch(RobotBatch):
         self._n = int(n)
         cores = max(1, min(int(cores), self._n))
         bounds = np.linspace(0, self._n, cores + 1).round().astype(int)
-        self._local_rows = slice(0, int(bounds[1]))
         # bad settings fail here, in the caller's process
         self._local = LoopBatch([backend_class(asset, **options) for _ in range(int(bounds[1]))])
         self._dt, self._joints, self._actuated = self._local.dt, self._local.joint_names, self._local.actuated_joints
@@ -215,7 +214,8 @@ class ProcessBatch(RobotBatch):
         return owners
 
     def _read_local(self) -> None:
-        self._qpos[self._local_rows], self._qvel[self._local_rows] = self._local.get_state()
+        mine = self._local.n
+        self._qpos[:mine], self._qvel[:mine] = self._local.get_state()
 
     def set_parameters(self, params: PhysicalParameters, rows=None) -> None:
         rows = batch_rows(rows, self._n)
@@ -247,7 +247,7 @@ class ProcessBatch(RobotBatch):
         for conn in self._conns:
             conn.send(("step", int(n_steps)))
         with self._gathering(range(self.workers)):
-            self._local.step(ctrl[self._local_rows], n_steps)  # while the workers step theirs
+            self._local.step(ctrl[: self._local.n], n_steps)  # while the workers step theirs
             self._read_local()
 
     def close(self) -> None:

@@ -184,6 +184,11 @@ class HorizonCheck:
         self.tests: dict[tuple[str, ...], list[MultiStep]] = {}
         self._fitter: HorizonFitter | None = None
         self._polished: set[tuple[str, ...]] = set()
+        # the starts that last the shortest horizon (each horizon is scored on those that last it) and the
+        # horizons with enough of them: the same for every model, so the comparisons are paired
+        self._rows = horizon_starts(ctx, min(self.cfg.multistep_steps), self.cfg.multistep_starts)
+        lasting = remaining_rows(ctx, self._rows)
+        self._steps = tuple(k for k in self.cfg.multistep_steps if (lasting >= k).sum() >= MIN_STARTS)
 
     def ok(self, model: Scored | None) -> bool | None:
         """Whether ``model`` (None: the simulator as given) passes; None when the held-out episodes are
@@ -191,15 +196,11 @@ class HorizonCheck:
         cfg, ctx = self.cfg, self.ctx
         key = model.effects if model is not None else ()
         if key not in self.tests:
-            # the starts that last the shortest horizon; each horizon is scored on those that last it
-            rows = horizon_starts(ctx, min(cfg.multistep_steps), cfg.multistep_starts)
-            lasting = remaining_rows(ctx, rows)
-            steps = tuple(k for k in cfg.multistep_steps if (lasting >= k).sum() >= MIN_STARTS)
-            if not steps:
+            if not self._steps:
                 return None
             values = {k: v for k, v in model.fit.values.items() if k != "observation_noise"} if model and model.fit else {}
             domain = with_values(ctx.domain, values) if values else ctx.domain
-            self.tests[key] = multistep(ctx, domain, self._sensor(), rows, steps,
+            self.tests[key] = multistep(ctx, domain, self._sensor(), self._rows, self._steps,
                                         model.obs_noise if model is not None else 0.0)
         if key and () not in self.tests:
             self.ok(None)
