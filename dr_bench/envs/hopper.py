@@ -56,11 +56,12 @@ class HopperTask:
         """Hopper-v5's rule on a batch of states [N, 6]: qpos[2:] and qvel within the state range, torso
         high and upright (bool [N])."""
         low, high = self.healthy_state_range
-        state_ok = (np.all((low < qpos[:, 2:]) & (qpos[:, 2:] < high), axis=1)
-                    & np.all((low < qvel) & (qvel < high), axis=1))
-        z_ok = (self.healthy_z_range[0] < qpos[:, 1]) & (qpos[:, 1] < self.healthy_z_range[1])
-        angle_ok = (self.healthy_angle_range[0] < qpos[:, 2]) & (qpos[:, 2] < self.healthy_angle_range[1])
-        return state_ok & z_ok & angle_ok
+        state = np.concatenate((qpos[:, 2:], qvel), axis=1)
+        healthy = ((low < state) & (state < high)).all(axis=1)  # methods, not np.all: this runs every step
+        z, angle = qpos[:, 1], qpos[:, 2]
+        healthy &= (self.healthy_z_range[0] < z) & (z < self.healthy_z_range[1])
+        healthy &= (self.healthy_angle_range[0] < angle) & (angle < self.healthy_angle_range[1])
+        return healthy
 
 
 def state_to_observation(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:

@@ -139,6 +139,7 @@ class HopperVectorEnv(VectorEnv):
         self._qvel = np.zeros((n, nq))
         self.sim.set_state(np.arange(n), self._qpos, self._qvel)
         self._delays = np.zeros(n, dtype=np.int64)
+        self._observation_noise = np.full(n, float(first.observation_noise))
         self._history = np.zeros((n, 1, nu))  # row i, lag k: the command of k steps ago (k = 0: now)
         self._elapsed = np.zeros(n, dtype=np.int64)
         self._needs_reset = np.zeros(n, dtype=bool)  # next_step / disabled: ended, not yet reset
@@ -197,28 +198,38 @@ class HopperVectorEnv(VectorEnv):
             raise ValueError(f"actions shape {actions.shape} does not match the action space {self.action_space.shape}")
         n = self.num_envs
         waiting = self._needs_reset.copy()
-        if waiting.any() and self.autoreset_mode == AutoresetMode.DISABLED:
+        restarting = bool(waiting.any())
+        if restarting and self.autoreset_mode == AutoresetMode.DISABLED:
             raise ValueError(f"sub-env(s) {np.flatnonzero(waiting).tolist()} ended; reset them with "
                              "reset(options={'reset_mask': mask}) before stepping (autoreset_mode disabled)")
         applied = self._delayed(actions)
-        applied[waiting] = 0.0  # these rows restart below; their step is never seen
+        if restarting:  # these rows restart below; their step is never seen (a new array: not the caller's)
+            applied = np.where(waiting[:, None], 0.0, applied)
         x_before = self._qpos[:, 0].copy()
         self.sim.step(applied, self.task.frame_skip)
         live = ~waiting
-        qpos, qvel = self.sim.get_state()
-        self._qpos[live], self._qvel[live] = qpos[live], qvel[live]
+        qpos, qvel = self.sim.get_state()  # fresh copies
+        if restarting:
+            self._qpos[live], self._qvel[live] = qpos[live], qvel[live]
+        else:
+            self._qpos, self._qvel = qpos, qvel
         x_velocity = (self._qpos[:, 0] - x_before) / self.dt
         healthy = self.task.healthy(self._qpos, self._qvel)
         forward = self.task.forward_reward_weight * x_velocity
         survive = self.task.healthy_reward * healthy
         ctrl_cost = self.task.ctrl_cost_weight * (actions * actions).sum(axis=1)
-        rewards = forward + survive - ctrl_cost
         terminated = ~healthy if self.task.terminate_when_unhealthy else np.zeros(n, dtype=bool)
         self._elapsed += 1
         truncated = (np.zeros(n, dtype=bool) if self.max_episode_steps is None
                      else self._elapsed >= self.max_episode_steps)
-        rewards[waiting], terminated[waiting], truncated[waiting] = 0.0, False, False
-        self._obs[live] = self._observations(np.flatnonzero(live))
+        if restarting:
+            forward[waiting], survive[waiting], ctrl_cost[waiting] = 0.0, 0.0, 0.0
+            terminated[waiting], truncated[waiting] = False, False
+        rewards = forward + survive - ctrl_cost
+        if restarting:
+            self._obs[live] = self._observations(np.flatnonzero(live))
+        else:
+            self._obs = self._observations(None)
         step_info = {
             "x_position": self._qpos[:, 0].copy(),
             "z_distance_from_origin": self._qpos[:, 1] - INIT_QPOS[1],
@@ -283,6 +294,7 @@ class HopperVectorEnv(VectorEnv):
         state_qpos, state_qvel = self.sim.get_state()
         self._qpos[rows], self._qvel[rows] = state_qpos[rows], state_qvel[rows]
         self._delays[rows] = [self._domains[i].action_delay for i in rows]
+        self._observation_noise[rows] = [self._domains[i].observation_noise for i in rows]
         if self._delays.max() + 1 > self._history.shape[1]:
             grown = np.zeros((self.num_envs, int(self._delays.max()) + 1, self._history.shape[2]))
             grown[:, : self._history.shape[1]] = self._history
@@ -305,13 +317,16 @@ class HopperVectorEnv(VectorEnv):
         self._history[:, 0] = actions
         return self._history[np.arange(self.num_envs), self._delays]
 
-    def _observations(self, rows: np.ndarray) -> np.ndarray:
-        """Observations of these sub-envs, with each one's observation noise drawn from its generator."""
-        obs = np.concatenate((self._qpos[rows, 1:], np.clip(self._qvel[rows], -VELOCITY_CLIP, VELOCITY_CLIP)), axis=1)
-        for k, i in enumerate(rows):
-            std = self._domains[i].observation_noise
-            if std:
-                obs[k] = obs[k] + self._rng(int(i)).normal(0.0, std, size=obs.shape[1])
+    def _observations(self, rows: np.ndarray | None) -> np.ndarray:
+        """Observations of these sub-envs (None: all), with each one's observation noise drawn from its
+        generator."""
+        qpos, qvel = (self._qpos, self._qvel) if rows is None else (self._qpos[rows], self._qvel[rows])
+        # np.minimum/np.maximum: np.clip's dispatch costs more than the clipping at this size
+        obs = np.concatenate((qpos[:, 1:], np.minimum(np.maximum(qvel, -VELOCITY_CLIP), VELOCITY_CLIP)), axis=1)
+        stds = self._observation_noise if rows is None else self._observation_noise[rows]
+        for k in np.flatnonzero(stds):
+            i = k if rows is None else rows[k]
+            obs[k] = obs[k] + self._rng(int(i)).normal(0.0, stds[k], size=obs.shape[1])
         return obs
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:

@@ -70,6 +70,21 @@ def test_sub_env_i_is_the_single_env_seeded_s_plus_i(backend, n):
 
 def test_next_step_autoreset_is_the_single_env_too(backend):
     assert _compare(backend, 3, 120, "next_step") > 0
+    assert _compare(backend, 3, 120, "next_step", effects=["action_delay=1", "observation_noise=0.02"]) > 0
+
+
+def test_a_restarting_step_leaves_the_callers_actions_as_they_were(backend):
+    venv = make_vec(backend, 4)  # next_step: rows that ended get zero controls on the step that restarts them
+    venv.reset(seed=0)
+    actions = np.ones((4, 3))  # float64: np.asarray inside step does not copy it
+    restarted = False
+    for _ in range(200):
+        waiting = venv._needs_reset.copy()
+        venv.step(actions)
+        restarted |= bool(waiting.any())
+        np.testing.assert_array_equal(actions, np.ones((4, 3)))
+    venv.close()
+    assert restarted
 
 
 def test_delay_noise_effects_and_truncation_match_the_single_env(backend):
