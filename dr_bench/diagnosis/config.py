@@ -39,6 +39,9 @@ class DiagnosisConfig:
     multistep_floor_tolerance: float = 0.05  # a cause's multi-step error may exceed its floor by this share
     multistep_detect_tolerance: float = 0.5  # ... the simulator's must exceed it by more to show a gap
     multistep_leave: float = 0.25  # share of the simulator's multi-step excess a cause may leave
+    multistep_name_z: float = 6.0  # a cause only the multi-step test sees is named when it gains there by this
+    #                                 many SE, paired (suite at 609fc1e: true causes 4.6-8.8, a withheld
+    #                                 gain's stand-in on PyBullet 4.8; at the config's z it was named)
     multistep_grow: int = 2  # effects a candidate that fails it may gain by selection on the multi-step error
     floor_tolerance: float = 0.15  # relative uncertainty of the estimated noise floor
     signal_tolerance: float = 0.02  # share of a signal's gap a cause may leave (beyond the floor's uncertainty)

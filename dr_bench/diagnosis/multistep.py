@@ -263,14 +263,15 @@ class HorizonCheck:
             current = best[2]
         return current, steps
 
-    def _gains(self, model: Scored) -> bool:
+    def _gains(self, model: Scored, z: float | None = None) -> bool:
         return (self.ok(None) is not None and self.ok(model) is not None
-                and improves(self.tests[()], self.tests[model.effects], self.cfg.z, self.cfg.tail_cut))
+                and improves(self.tests[()], self.tests[model.effects], self.cfg.z if z is None else z,
+                             self.cfg.tail_cut))
 
-    def first_cause(self, tried: list[Scored]) -> Scored | None:
-        """The first of ``tried`` that predicts the horizon significantly better than the simulator as
-        given and passes the test."""
-        return next((m for m in tried if self._gains(m) and self.ok(m)), None)
+    def first_cause(self, tried: list[Scored], z: float | None = None) -> Scored | None:
+        """The first of ``tried`` that predicts the horizon better than the simulator as given by ``z``
+        SE (paired; None: the config's ``z``) and passes the test."""
+        return next((m for m in tried if self._gains(m, z) and self.ok(m)), None)
 
     def any_gain(self, tried: list[Scored]) -> bool:
         """Whether one of ``tried`` predicts the horizon significantly better than the simulator as given."""

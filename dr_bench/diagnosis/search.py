@@ -354,10 +354,13 @@ class Search:
         if not judge.detected:
             # The one-step test sees no gap. The multi-step test may: an effect refitted on the
             # multi-step error that predicts the horizon significantly better (paired, so it does not
-            # lean on the estimated floor) shows one (set after the refits, which re-score). It names no
-            # cause here: on the suite's small files such a gap let a withheld thigh mass pass as the leg's.
-            if self.horizon.any_gain(self.horizon.screen(scored, self._rescore)):
+            # lean on the estimated floor) shows one (set after the refits, which re-score). A cause is
+            # named only on strong evidence (``multistep_name_z``): with the one-step test blind, a
+            # withheld effect's stand-in passes the horizon as well as a cause does.
+            screened = self.horizon.screen(scored, self._rescore)
+            if self.horizon.any_gain(screened):
                 judge.detected, judge.detected_by = True, "the multi-step test (the one-step gap is within the floor's uncertainty)"
+                chosen = self.horizon.first_cause(screened, cfg.multistep_name_z)
             else:
                 status = "no_gap"
         elif judge.regime == "paired":

@@ -373,14 +373,32 @@ def test_a_withheld_mass_seen_only_without_the_extreme_rows_is_not_named_as_anot
     assert not (report["detected_by"] or "").startswith("held-out improvement")
 
 
+def test_a_cause_only_the_multistep_test_sees_is_named_on_strong_evidence_and_a_withheld_one_is_not():
+    # suite case 131 (PyBullet, 2 % sensor noise): the hinges' damping at 0.28 (nominal 1.0) hides in the
+    # one-step floor; refitted on the multi-step error it predicts the horizon better by 8.8 SE and passes
+    # the test there. Withheld, nothing takes its place
+    spec = make_case(131, 0)
+    assert spec.backend == "pybullet" and set(spec.effects) == {"joint_damping"} and spec.noise == 0.02
+    real = case_data(spec)
+    report = diagnose(real, "pybullet", "target", seed=spec.seed)
+    validate_report(report)
+    assert "multi-step test" in report["detected_by"]
+    assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["joint_damping"]
+    withheld = diagnose(real, "pybullet", "target", exclude=["joint_damping"], seed=spec.seed)
+    assert withheld["verdict"]["status"] != "explained"
+
+
 def test_a_gap_only_the_multistep_test_sees_is_not_called_no_gap():
     # joint damping x1.3 under 2 % sensor noise: no effect improves the one-step predictions significantly,
-    # but the error over 8 steps stands above the simulated floor
+    # but the error over 8 steps stands above the simulated floor; the damping gains there by 3.4 SE, too
+    # little to name it (multistep_name_z)
     real = add_sensor_noise(data("mujoco", ["joint_damping=1.3"], episodes=60), 0.02, np.random.default_rng(0))
     report = diagnose(real, "mujoco", "target", config=FAST)
     validate_report(report)
     assert report["verdict"]["status"] != "no_gap" and "multi-step test" in report["detected_by"]
     assert report["verdict"]["effects"] in ([], ["joint_damping"])  # named right, or a hedge; never a wrong cause
+    withheld = diagnose(real, "mujoco", "target", exclude=["joint_damping"], config=FAST)
+    assert withheld["verdict"]["status"] != "explained"
 
 
 # -------------------------------------------------------------------------------------- schema
