@@ -42,6 +42,9 @@ class DiagnosisConfig:
     multistep_name_z: float = 6.0  # a cause only the multi-step test sees is named when it gains there by this
     #                                 many SE, paired (suite at 609fc1e: true causes 4.6-8.8, a withheld
     #                                 gain's stand-in on PyBullet 4.8; at the config's z it was named)
+    multistep_extend_share: float = 3e-4  # an addition to a set that passes must remove this share of the
+    #                                     simulator's multi-step excess (suite at da2b734: true additions
+    #                                     4e-4 to 8e-2 but one at 1e-5, spurious ones 1e-15 to 1.1e-4)
     multistep_grow: int = 2  # effects a candidate that fails it may gain by selection on the multi-step error
     floor_tolerance: float = 0.15  # relative uncertainty of the estimated noise floor
     signal_tolerance: float = 0.02  # share of a signal's gap a cause may leave (beyond the floor's uncertainty)

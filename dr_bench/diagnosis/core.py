@@ -22,11 +22,14 @@ Method (the report's ``method`` key says the same):
    2 to 4 steps (free of the bias sensor noise gives a one-step fit) and replayed from held-out states
    for 4, 8 and 16 steps; a model passes when no horizon shows an error significantly above a noise
    floor simulated from that model. An effect's error grows over the horizon, sensor noise does not.
+   A candidate that passes may still grow there: an effect whose addition predicts the horizon
+   significantly better (paired) and removes a material share of the simulator's excess joins the set.
 7. Verdict: ``no_gap`` when no gap is detected; ``explained`` when a candidate passes the multi-step
    test and, where the one-step gap stands above the floor's uncertainty, removes it overall and on
    every signal that carries it, down to the floor, with no fitted value at a search bound (where the
    one-step gap hides in that uncertainty, the multi-step test must show the gap for the simulator as
-   given); ``unexplained`` otherwise (the best candidate is named as a stand-in, with what it leaves).
+   given; where only the multi-step test sees a gap, the cause must gain there by ``multistep_name_z``
+   SE); ``unexplained`` otherwise (the best candidate is named as a stand-in, with what it leaves).
 """
 
 

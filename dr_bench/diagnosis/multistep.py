@@ -235,16 +235,22 @@ class HorizonCheck:
         best = [m for g, m in sorted(zip(gains, singles), key=lambda p: -p[0]) if g > 0][: self.cfg.multistep_candidates]
         return [self.polish(m, scored, rescore) for m in best]
 
-    def grow(self, model: Scored, singles: Models, score: Callable[[Fit], Scored]) -> tuple[Scored, list[GrowStep]]:
+    def grow(self, model: Scored, singles: Models, score: Callable[[Fit], Scored],
+             past_pass: bool = False) -> tuple[Scored, list[GrowStep]]:
         """Forward selection on the multi-step error, from a candidate that fails the test because part of
         the gap hides in the one-step noise (a thigh mass beside a torso mass under 5 % sensor noise): the
         ``singles`` a linearized step on the K-step error screens best are added one at a time, refitted
         jointly on that error and scored by ``score``; an addition is kept when it predicts the horizon
-        significantly better (paired), at most ``multistep_grow`` of them, until the set passes. Returns
-        the last set kept and the steps."""
+        significantly better (paired), at most ``multistep_grow`` of them, until the set passes. With
+        ``past_pass``, a set that passes grows too (what it leaves may be within the test's tolerance and
+        still be an effect), but an addition must also remove ``multistep_extend_share`` of the simulator's
+        excess: at zero noise a 1e-15 gain is significant. Returns the last set kept and the steps."""
         cfg, fitter, current, steps = self.cfg, self.fitter(), model, []
+        needed = 0.0
+        if past_pass and self.ok(current) is not None:
+            needed = cfg.multistep_extend_share * max(p.excess for p in self.tests[()])
         while (fitter is not None and current.fit is not None and len(steps) < cfg.multistep_grow
-               and self.ok(current) is False):
+               and (past_pass or self.ok(current) is False)):
             others = [m for k, m in singles.items() if k[0] not in current.effects and m.fit is not None]
             gains = fitter.screen_partners(current.fit, [m.fit for m in others])
             ranked = [m.effects for g, m in sorted(zip(gains, others), key=lambda p: -p[0]) if g > 0]
@@ -256,7 +262,7 @@ class HorizonCheck:
                     tried.append((*paired_gain(self.tests[current.effects], self.tests[grown.effects], cfg.tail_cut),
                                   grown))
             best = max(tried, key=lambda t: t[0] / max(t[1], 1e-300), default=None)
-            if best is None or best[0] <= cfg.z * best[1]:
+            if best is None or best[0] <= max(cfg.z * best[1], needed):
                 break
             steps.append(GrowStep(best[2], tuple(n for n in best[2].effects if n not in current.effects), best[0],
                                   best[1], [t[2].effects for t in tried]))

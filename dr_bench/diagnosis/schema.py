@@ -110,8 +110,11 @@ def validate_report(report: Any) -> None:
         if not _finite(cand["explained"]):
             raise ValueError(f"candidates[{i}] must have a numeric 'explained'")
         _check_params(cand["params"], f"candidates[{i}]", cand["effects"])
-    _check_sorted([c["explained"] for c in report["candidates"]], "candidates")
     verdict = report["verdict"]
+    ranked = report["candidates"]
+    if verdict["status"] == STATUSES[0] and ranked and sorted(ranked[0]["effects"]) == sorted(verdict["effects"]):
+        ranked = ranked[1:]  # the cause leads; a set grown on the multi-step error may explain a hair less
+    _check_sorted([c["explained"] for c in ranked], "candidates")
     _check_params(verdict["params"], "verdict", verdict["effects"])
     if not _finite(verdict["explained"]):
         raise ValueError("verdict.explained must be a number")

@@ -307,10 +307,10 @@ class Search:
         return None if gain > self.cfg.z * se else loose
 
     def _grow(self, model: Scored, scored: dict[tuple[str, ...], Scored], selection: list[SearchStep],
-              is_cause: Callable[[Scored], bool]) -> Scored | None:
-        """``model``, which fails the multi-step test, grown by selection on the multi-step error
-        (:meth:`.multistep.HorizonCheck.grow`); the grown set when ``is_cause`` accepts it. Its steps
-        join ``selection``."""
+              is_cause: Callable[[Scored], bool], past_pass: bool = False) -> Scored | None:
+        """``model``, which fails the multi-step test (or passes it, with ``past_pass``), grown by selection
+        on the multi-step error (:meth:`.multistep.HorizonCheck.grow`); the grown set when ``is_cause``
+        accepts it. Its steps join ``selection``."""
         nominal, noise = scored[()], "observation_noise" in model.effects
         fitted = 0  # every set the selection fits, kept or not (the report's sets_fitted)
 
@@ -325,8 +325,18 @@ class Search:
             return grown
 
         singles = {k: m for k, m in scored.items() if len(k) == 1 and k != OBSERVATION_NOISE}
-        grown, steps = self.horizon.grow(model, singles, score)
+        before = dict(scored)
+        grown, steps = self.horizon.grow(model, singles, score, past_pass)
         self.sets_fitted += fitted
+        if past_pass:  # the sets tried and not kept leave the candidates as they were
+            kept = {step.model.effects for step in steps}
+            kept |= {tuple(n for n in key if n not in OBSERVATION_NOISE) for key in kept}  # a noisy twin's set
+            for key in [k for k in scored if k not in kept and scored[k] is not before.get(k)]:
+                if key in before:
+                    scored[key] = before[key]
+                else:
+                    del scored[key]
+            self.judge.score_all(scored)
         for step in steps:
             values = dict(step.model.fit.values) if step.model.fit else {}
             selection.append(SearchStep(step.model.effects, step.added, values, float(step.model.stats.explained),
@@ -378,10 +388,15 @@ class Search:
             passing = self._selected_first([m for m in candidates if judge.passes(m, nominal)[0]])
             # a cause also passes the multi-step test (a test that cannot run does not veto)
             tried = [self.horizon.polish(m, scored, self._rescore) for m in passing[: cfg.multistep_candidates]]
+
+            def is_cause(m: Scored) -> bool:
+                return bool(self.horizon.ok(m)) and judge.passes(m, nominal)[0]
+
             chosen = next((m for m in tried if self.horizon.ok(m) is not False), None)
             if chosen is None and tried:
-                chosen = self._grow(tried[0], scored, selection,
-                                    lambda m: bool(self.horizon.ok(m)) and judge.passes(m, nominal)[0])
+                chosen = self._grow(tried[0], scored, selection, is_cause)
+            if chosen is not None:  # a set that reaches the floor may still lack an effect the horizon shows
+                chosen = self._grow(chosen, scored, selection, is_cause, past_pass=True) or chosen
         candidates = rank([m for k, m in scored.items() if k])
         if chosen is not None:  # the cause first
             chosen = scored[chosen.effects]

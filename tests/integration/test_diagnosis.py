@@ -388,6 +388,29 @@ def test_a_cause_only_the_multistep_test_sees_is_named_on_strong_evidence_and_a_
     assert withheld["verdict"]["status"] != "explained"
 
 
+def test_a_set_that_reaches_the_floor_still_gains_an_effect_the_horizon_shows():
+    # suite case 165 (MuJoCo, 2 % noise, a short file): a stronger motor and a lighter leg. The gain alone
+    # passes both tests (the leg's share hides in their tolerances); on the multi-step error, adding the
+    # leg gains 7.4 SE
+    spec = make_case(165, 0)
+    assert set(spec.effects) == {"actuator_gain", "leg_mass"} and spec.noise == 0.02
+    report = diagnose(case_data(spec), "mujoco", "target", seed=spec.seed)
+    validate_report(report)
+    assert report["verdict"]["status"] == "explained"
+    assert set(report["verdict"]["effects"]) == {"actuator_gain", "leg_mass"}
+    assert any(s["accepted"] and s["added"] == ["leg_mass"] for s in report["selection"])
+
+
+def test_a_numerically_tiny_gain_does_not_grow_a_set_that_passes():
+    # suite case 40 (MuJoCo, no noise, observations only): the thigh alone is exact (to 1e-6); on the
+    # multi-step error a friction then "gains" 13 SE, but 1e-15 of the simulator's excess: not an effect
+    spec = make_case(40, 0)
+    assert set(spec.effects) == {"thigh_mass"} and spec.noise == 0.0
+    report = diagnose(case_data(spec), spec.backend, "target", seed=spec.seed)
+    validate_report(report)
+    assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["thigh_mass"]
+
+
 def test_a_gap_only_the_multistep_test_sees_is_not_called_no_gap():
     # joint damping x1.3 under 2 % sensor noise: no effect improves the one-step predictions significantly,
     # but the error over 8 steps stands above the simulated floor; the damping gains there by 3.4 SE, too
@@ -415,6 +438,19 @@ def test_report_schema_rejects_broken_reports():
     bad = copy.deepcopy(report)
     bad["verdict"]["status"] = "unexplained"
     with pytest.raises(ValueError, match="empty effects"):
+        validate_report(bad)
+    # the cause leads the candidates even when a set grown on the multi-step error explains a hair less;
+    # the rest stay best first
+    assert report["verdict"]["status"] == "explained"
+    cause = report["candidates"][0]
+    best, worse = copy.deepcopy(cause), copy.deepcopy(cause)
+    worse["explained"] = cause["explained"] - 0.5
+    led = copy.deepcopy(report)
+    led["candidates"] = [{**cause, "explained": cause["explained"] - 1e-9}, best, worse]
+    validate_report(led)
+    bad = copy.deepcopy(report)
+    bad["candidates"] = [cause, worse, best]
+    with pytest.raises(ValueError, match="sorted"):
         validate_report(bad)
     bad = copy.deepcopy(report)
     bad["candidates"][0]["params"] = {"actuator_gain": {"mass": 1.0}}
