@@ -337,12 +337,13 @@ class Search:
                 else:
                     del scored[key]
             self.judge.score_all(scored)
+        cause = bool(steps) and is_cause(grown)
+        reason = "significant on the multi-step error" + ("" if cause else ", but the grown set fails the verdict's tests")
         for step in steps:
             values = dict(step.model.fit.values) if step.model.fit else {}
             selection.append(SearchStep(step.model.effects, step.added, values, float(step.model.stats.explained),
-                                        step.gain, step.se, self.cfg.z * step.se, True,
-                                        "significant on the multi-step error", step.tried))
-        return grown if steps and is_cause(grown) else None
+                                        step.gain, step.se, self.cfg.z * step.se, cause, reason, step.tried))
+        return grown if cause else None
 
     def _selected_first(self, models: list[Scored]) -> list[Scored]:
         """``models`` with forward selection's set first. Each of its additions was significant, paired,
