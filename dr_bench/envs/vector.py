@@ -37,7 +37,7 @@ from gymnasium.vector.utils import batch_space
 from backends.base import HOPPER_ASSET, RobotBatch, make_batch
 from dr_bench.domain.effects import apply_effects
 from dr_bench.domain.parameters import DomainParameters, resolve_domain
-from dr_bench.envs.hopper import FRAME_SKIP, INIT_QPOS, VELOCITY_CLIP, HopperTask
+from dr_bench.envs.hopper import FRAME_SKIP, INIT_QPOS, HopperTask, state_to_observation
 
 DomainArg = str | Mapping[str, float] | DomainParameters
 _MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
@@ -225,11 +225,10 @@ class HopperVectorEnv(VectorEnv):
         if restarting:
             forward[waiting], survive[waiting], ctrl_cost[waiting] = 0.0, 0.0, 0.0
             terminated[waiting], truncated[waiting] = False, False
-        rewards = forward + survive - ctrl_cost
-        if restarting:
             self._obs[live] = self._observations(np.flatnonzero(live))
         else:
             self._obs = self._observations(None)
+        rewards = forward + survive - ctrl_cost
         step_info = {
             "x_position": self._qpos[:, 0].copy(),
             "z_distance_from_origin": self._qpos[:, 1] - INIT_QPOS[1],
@@ -321,8 +320,7 @@ class HopperVectorEnv(VectorEnv):
         """Observations of these sub-envs (None: all), with each one's observation noise drawn from its
         generator."""
         qpos, qvel = (self._qpos, self._qvel) if rows is None else (self._qpos[rows], self._qvel[rows])
-        # np.minimum/np.maximum: np.clip's dispatch costs more than the clipping at this size
-        obs = np.concatenate((qpos[:, 1:], np.minimum(np.maximum(qvel, -VELOCITY_CLIP), VELOCITY_CLIP)), axis=1)
+        obs = state_to_observation(qpos, qvel)
         stds = self._observation_noise if rows is None else self._observation_noise[rows]
         for k in np.flatnonzero(stds):
             i = k if rows is None else rows[k]
