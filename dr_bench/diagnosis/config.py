@@ -36,7 +36,12 @@ class DiagnosisConfig:
     multistep_starts: int = 400  # held-out starts it replays from
     multistep_candidates: int = 3  # best candidates it tries before the verdict gives up
     multistep_fit_steps: int = 4  # a tried candidate is refitted on the error after 2 to this many steps
-    multistep_floor_tolerance: float = 0.05  # a cause's multi-step error may exceed its floor by this share
+    multistep_floor_tolerance: float = 0.35  # a cause's multi-step error may exceed its floor by this share
+    #                                          (suite at 2668464: true causes needed up to 0.30, at 1-5 % noise)
+    multistep_fit_share: float = 1e-4  # ... and leave this share of the simulator's excess at each horizon (a
+    #                                    fitted value is never exact: at zero noise, where the floor is nil,
+    #                                    true causes needed up to 7e-6; two stand-ins the earlier 0.02 let
+    #                                    through needed 3e-4 and 1e-3)
     multistep_detect_tolerance: float = 0.5  # ... the simulator's must exceed it by more to show a gap
     multistep_leave: float = 0.25  # share of the simulator's multi-step excess a cause may leave
     multistep_name_z: float = 6.0  # a cause only the multi-step test sees is named when it gains there by this

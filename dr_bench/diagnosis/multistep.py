@@ -154,12 +154,12 @@ def horizon_passes(tests: dict[tuple[str, ...], list[MultiStep]], key: tuple[str
     """The multi-step test of model ``key`` in ``tests`` (() the simulator as given). Both ways conservative:
     the simulator as given fails (shows a gap) only beyond ``multistep_detect_tolerance`` of its floor, as
     the sensor noise behind the floor is itself estimated; a candidate passes only within the tighter
-    ``multistep_floor_tolerance``, beyond which it may leave ``signal_tolerance`` of the simulator's excess
-    at each horizon (as of a signal's one-step gap: a fitted value is never exact, and 16 steps magnify its
-    error), and at most ``multistep_leave`` of it at the simulator's most significant horizon."""
+    ``multistep_floor_tolerance``, beyond which it may leave ``multistep_fit_share`` of the simulator's excess
+    at each horizon (a fitted value is never exact, and 16 steps magnify its error), and at most
+    ``multistep_leave`` of it at the simulator's most significant horizon."""
     if not key:
         return passes(tests[key], cfg.z, cfg.multistep_detect_tolerance)
-    return passes(tests[key], cfg.z, cfg.multistep_floor_tolerance, tests.get(()), cfg.signal_tolerance,
+    return passes(tests[key], cfg.z, cfg.multistep_floor_tolerance, tests.get(()), cfg.multistep_fit_share,
                   cfg.multistep_leave)
 
 

@@ -411,6 +411,28 @@ def test_a_numerically_tiny_gain_does_not_grow_a_set_that_passes():
     assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["thigh_mass"]
 
 
+def test_a_stand_in_that_leaves_a_sliver_of_a_large_gap_over_the_horizon_is_not_a_cause():
+    # suite case 79 (MuJoCo, 1 % noise, a short file): damping x2.6 withheld beside a thigh, a foot and a
+    # friction. Torso, foot and friction pass the one-step test but leave 4.6 floors at 4 steps (7 SE);
+    # that is 3e-4 of the simulator's excess, which a tolerance of 2 % of it let through
+    spec = make_case(79, 0)
+    assert spec.kind == "multi_withheld" and spec.exclude == ["joint_damping"] and spec.noise == 0.01
+    report = diagnose(case_data(spec), spec.backend, "target", exclude=spec.exclude, seed=spec.seed)
+    validate_report(report)
+    assert report["verdict"]["status"] == "unexplained"
+
+
+def test_a_cause_whose_horizon_error_is_within_the_floor_s_own_error_is_named():
+    # suite case 182 (MuJoCo, 2 % noise, a short file): the thigh mass, fitted, leaves 0.39 of the
+    # simulated floor above it at 4 steps (4.4 SE; the sensor-noise estimate behind the floor is itself
+    # that far off), which a tolerance of 0.05 of the floor called unexplained
+    spec = make_case(182, 0)
+    assert set(spec.effects) == {"thigh_mass"} and spec.noise == 0.02 and not spec.exclude
+    report = diagnose(case_data(spec), spec.backend, "target", seed=spec.seed)
+    validate_report(report)
+    assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["thigh_mass"]
+
+
 def test_a_gap_only_the_multistep_test_sees_is_not_called_no_gap():
     # joint damping x1.3 under 2 % sensor noise: no effect improves the one-step predictions significantly,
     # but the error over 8 steps stands above the simulated floor; the damping gains there by 3.4 SE, too
