@@ -139,15 +139,19 @@ def passes(points: list[MultiStep], z: float, floor_tolerance: float, reference:
            share: float = 0.0, leave: float = 1.0) -> bool:
     """No horizon shows an error significantly above the simulated floor, beyond the floor's tolerance
     and ``share`` of the ``reference`` model's excess there (a fit is only as exact as its stopping rule);
-    and at the horizon where the reference's excess is most significant, at most ``leave`` of it is left
-    (so a stand-in that removes a little of a weakly seen gap does not pass for want of power)."""
+    and at some horizon where the reference's excess is significant (the most significant one when none
+    is), at most ``leave`` of it is left: a stand-in that removes a little of a weakly seen gap does not pass
+    for want of power, while a cause may leave more at one horizon where the floor's own error is of that
+    size (suite case 196: a foot mass removed 97 % at 16 steps, 65 % at 8)."""
     allowed = [share * max(r.excess, 0.0) for r in reference] if reference else [0.0] * len(points)
     if not all(p.excess <= z * p.se + floor_tolerance * p.floor + a for p, a in zip(points, allowed)):
         return False
     if not reference:
         return True
-    strongest = max(range(len(reference)), key=lambda i: reference[i].excess / max(reference[i].se, 1e-300))
-    return points[strongest].excess <= leave * max(reference[strongest].excess, 0.0) + allowed[strongest]
+    seen = [i for i, r in enumerate(reference) if r.excess > z * r.se]
+    if not seen:
+        seen = [max(range(len(reference)), key=lambda i: reference[i].excess / max(reference[i].se, 1e-300))]
+    return any(points[i].excess <= leave * max(reference[i].excess, 0.0) + allowed[i] for i in seen)
 
 
 def horizon_passes(tests: dict[tuple[str, ...], list[MultiStep]], key: tuple[str, ...], cfg: DiagnosisConfig) -> bool:
@@ -156,7 +160,7 @@ def horizon_passes(tests: dict[tuple[str, ...], list[MultiStep]], key: tuple[str
     the sensor noise behind the floor is itself estimated; a candidate passes only within the tighter
     ``multistep_floor_tolerance``, beyond which it may leave ``multistep_fit_share`` of the simulator's excess
     at each horizon (a fitted value is never exact, and 16 steps magnify its error), and at most
-    ``multistep_leave`` of it at the simulator's most significant horizon."""
+    ``multistep_leave`` of it at some horizon where the simulator's excess is significant."""
     if not key:
         return passes(tests[key], cfg.z, cfg.multistep_detect_tolerance)
     return passes(tests[key], cfg.z, cfg.multistep_floor_tolerance, tests.get(()), cfg.multistep_fit_share,

@@ -433,6 +433,20 @@ def test_a_cause_whose_horizon_error_is_within_the_floor_s_own_error_is_named():
     assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["thigh_mass"]
 
 
+def test_a_cause_need_not_remove_most_of_the_gap_at_every_horizon_that_shows_it():
+    # suite case 196 (PyBullet, 2 % noise, observations only, a short file): the foot mass, fitted, removes
+    # 97 % of the simulator's excess at 16 steps (6.4 SE) but 65 % at 8 (6.8 SE, where the floor's own
+    # error is of that size). Withheld, nothing takes its place
+    spec = make_case(196, 0)
+    assert spec.backend == "pybullet" and set(spec.effects) == {"foot_mass"} and spec.noise == 0.02
+    real = case_data(spec)
+    report = diagnose(real, "pybullet", "target", seed=spec.seed)
+    validate_report(report)
+    assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["foot_mass"]
+    withheld = diagnose(real, "pybullet", "target", exclude=["foot_mass"], seed=spec.seed)
+    assert withheld["verdict"]["status"] != "explained"
+
+
 def test_a_gap_only_the_multistep_test_sees_is_not_called_no_gap():
     # joint damping x1.3 under 2 % sensor noise: no effect improves the one-step predictions significantly,
     # but the error over 8 steps stands above the simulated floor; the damping gains there by 3.4 SE, too
