@@ -16,7 +16,7 @@ from dr_bench.cli import main
 from dr_bench.rollout.collection import collect
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, prepare, split_episodes, validate_report
 from dr_bench.io import LOCK_FILE
-from dr_bench.diagnosis.suite import add_sensor_noise, case_data, make_case, observation_only, score_case
+from dr_bench.diagnosis.suite import CaseSpec, add_sensor_noise, case_data, make_case, observation_only, score_case
 from dr_bench.rollout.transitions import Transitions, validate, write_transitions
 
 # Small and quick: a few hundred fitting rows, short horizons (the defaults are for real data sizes).
@@ -373,19 +373,26 @@ def test_a_withheld_mass_seen_only_without_the_extreme_rows_is_not_named_as_anot
     assert not (report["detected_by"] or "").startswith("held-out improvement")
 
 
+def named_and_not_when_withheld(spec: CaseSpec) -> dict:
+    """Diagnose suite case ``spec``: its effects are named; with them withheld, no verdict is
+    ``explained``. Returns the first report."""
+    real = case_data(spec)
+    report = diagnose(real, spec.backend, "target", seed=spec.seed)
+    validate_report(report)
+    assert report["verdict"]["status"] == "explained" and sorted(report["verdict"]["effects"]) == sorted(spec.effects)
+    withheld = diagnose(real, spec.backend, "target", exclude=list(spec.effects), seed=spec.seed)
+    assert withheld["verdict"]["status"] != "explained"
+    return report
+
+
 def test_a_cause_only_the_multistep_test_sees_is_named_on_strong_evidence_and_a_withheld_one_is_not():
     # suite case 131 (PyBullet, 2 % sensor noise): the hinges' damping at 0.28 (nominal 1.0) hides in the
     # one-step floor; refitted on the multi-step error it predicts the horizon better by 8.8 SE and passes
     # the test there. Withheld, nothing takes its place
     spec = make_case(131, 0)
     assert spec.backend == "pybullet" and set(spec.effects) == {"joint_damping"} and spec.noise == 0.02
-    real = case_data(spec)
-    report = diagnose(real, "pybullet", "target", seed=spec.seed)
-    validate_report(report)
+    report = named_and_not_when_withheld(spec)
     assert "multi-step test" in report["detected_by"]
-    assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["joint_damping"]
-    withheld = diagnose(real, "pybullet", "target", exclude=["joint_damping"], seed=spec.seed)
-    assert withheld["verdict"]["status"] != "explained"
 
 
 def test_a_set_that_reaches_the_floor_still_gains_an_effect_the_horizon_shows():
@@ -439,12 +446,7 @@ def test_a_cause_need_not_remove_most_of_the_gap_at_every_horizon_that_shows_it(
     # error is of that size). Withheld, nothing takes its place
     spec = make_case(196, 0)
     assert spec.backend == "pybullet" and set(spec.effects) == {"foot_mass"} and spec.noise == 0.02
-    real = case_data(spec)
-    report = diagnose(real, "pybullet", "target", seed=spec.seed)
-    validate_report(report)
-    assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["foot_mass"]
-    withheld = diagnose(real, "pybullet", "target", exclude=["foot_mass"], seed=spec.seed)
-    assert withheld["verdict"]["status"] != "explained"
+    named_and_not_when_withheld(spec)
 
 
 def test_a_gap_only_the_multistep_test_sees_is_not_called_no_gap():

@@ -1,14 +1,16 @@
-"""The multi-step test's pass rule (:func:`dr_bench.diagnosis.multistep.passes`) on made-up horizons: what a
-candidate may leave over its simulated floor, and of the simulator's excess."""
+"""The multi-step test's pass rule (:func:`dr_bench.diagnosis.multistep.horizon_passes` with the default
+settings) on made-up horizons: what a candidate may leave over its simulated floor, and of the simulator's
+excess."""
 
 from __future__ import annotations
 
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dr_bench.diagnosis.multistep import MultiStep, passes
+from dr_bench.diagnosis import DiagnosisConfig
+from dr_bench.diagnosis.multistep import MultiStep, horizon_passes
 
-Z, FLOOR_TOLERANCE, SHARE, LEAVE = 3.0, 0.35, 1e-4, 0.25
+CONFIG = DiagnosisConfig()  # z 3, floor tolerance 0.35, fit share 1e-4, leave 0.25
 
 
 def horizon(excesses: list[float], floor: float = 1.0, se: float = 0.01) -> list[MultiStep]:
@@ -16,7 +18,7 @@ def horizon(excesses: list[float], floor: float = 1.0, se: float = 0.01) -> list
 
 
 def candidate_passes(candidate: list[MultiStep], simulator: list[MultiStep]) -> bool:
-    return passes(candidate, Z, FLOOR_TOLERANCE, simulator, SHARE, LEAVE)
+    return horizon_passes({(): simulator, ("candidate",): candidate}, ("candidate",), CONFIG)
 
 
 def test_an_excess_within_the_floor_s_tolerance_passes_and_beyond_it_fails():
