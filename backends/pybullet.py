@@ -89,9 +89,8 @@ class PyBulletBackend(PhysicsBackend):
         cid = self._client
         pybullet.setGravity(0.0, 0.0, GRAVITY, physicsClientId=cid)
         pybullet.setTimeStep(self.model.timestep, physicsClientId=cid)
-        pybullet.setPhysicsEngineParameter(
-            numSolverIterations=solver_iterations, deterministicOverlappingPairs=1, physicsClientId=cid
-        )
+        pybullet.setPhysicsEngineParameter(numSolverIterations=solver_iterations, deterministicOverlappingPairs=1,
+                                           physicsClientId=cid)
         self._floor_friction = max((g.friction for g in self.model.world_geoms), default=1.0)
         self._floor = self._build_floor()
         self._links = self._link_list()
@@ -242,13 +241,10 @@ class PyBulletBackend(PhysicsBackend):
         self._nominal = {b.name: (b.mass, b.inertia_diagonal.copy()) for b in self.model.bodies}
 
         every_link = list(range(len(links)))
-        pybullet.setJointMotorControlArray(
-            robot, every_link, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(links), physicsClientId=cid
-        )
-        pybullet.changeDynamics(
-            robot, -1, linearDamping=0.0, angularDamping=0.0, maxJointVelocity=NO_VELOCITY_CAP,
-            physicsClientId=cid,
-        )
+        pybullet.setJointMotorControlArray(robot, every_link, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(links),
+                                           physicsClientId=cid)
+        pybullet.changeDynamics(robot, -1, linearDamping=0.0, angularDamping=0.0, maxJointVelocity=NO_VELOCITY_CAP,
+                                physicsClientId=cid)
         for i, link in enumerate(links):
             pybullet.changeDynamics(robot, i, jointDamping=0.0, lateralFriction=link.friction,
                                     physicsClientId=cid)
@@ -381,13 +377,18 @@ class PyBulletBackend(PhysicsBackend):
         return self._joints
 
     def step(self, ctrl: np.ndarray, n_steps: int = 1) -> None:
-        torques = (np.clip(ctrl, self._ctrl_low, self._ctrl_high) * self._gear).tolist()
+        self.step_engine((np.clip(ctrl, self._ctrl_low, self._ctrl_high) * self._gear).tolist(), n_steps)
+        self._sync_rotors()
+
+    def step_engine(self, torques: list[float], n_steps: int = 1) -> None:
+        """Bullet's part of :meth:`step`: ``n_steps`` steps with these joint torques (N m), set before each
+        one. Alone (a raw physics rate times it) it is no step of the model: the rotors drift."""
         cid, robot, joints = self._client, self._robot, self._actuated_index
         torque_control, set_motors, step = pybullet.TORQUE_CONTROL, pybullet.setJointMotorControlArray, pybullet.stepSimulation
         for _ in range(n_steps):
             set_motors(robot, joints, torque_control, forces=torques, physicsClientId=cid)
             step(physicsClientId=cid)
-        self._sync_rotors()
+        self._joints = None
 
     def _sync_rotors(self) -> None:
         """Put each rotor at exactly N x its hinge (module docstring: then (qpos, qvel) is the state)."""
@@ -400,9 +401,8 @@ class PyBulletBackend(PhysicsBackend):
                 pybullet.resetJointState(robot, rotor, n * angle[row], n * qvel[row], physicsClientId=cid)
 
     def in_contact(self, body: str) -> bool:
-        points = pybullet.getContactPoints(
-            self._robot, self._floor, self._carrier_of(body), -1, physicsClientId=self._client
-        )
+        points = pybullet.getContactPoints(self._robot, self._floor, self._carrier_of(body), -1,
+                                           physicsClientId=self._client)
         return any(point[8] < CONTACT_DISTANCE for point in points)
 
     def render(self, width: int = 480, height: int = 480, camera: Camera | None = None) -> np.ndarray:

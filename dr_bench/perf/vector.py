@@ -6,7 +6,11 @@ autoreset on), for:
 - the kit's :class:`~dr_bench.envs.vector.HopperVectorEnv` on MuJoCo and PyBullet (``threads`` cores);
 - Gymnasium's ``SyncVectorEnv`` and ``AsyncVectorEnv`` of ``Hopper-v5``, and SB3's ``SubprocVecEnv``;
 - the two-core physics limit: the raw ``mj_step`` rate of one core (4 steps per call, random
-  controls, reset when fallen) times the cores, divided by the frame skip.
+  controls, reset when fallen) times the cores, divided by the frame skip;
+- what the engines reach with no env around them, the ceilings of any env on them: a bare
+  ``mujoco.batch.Batch`` of N Hoppers on ``threads`` threads (controls in, ``step``, fallen rows reset),
+  and the raw ``stepSimulation`` rate of one core on the kit's PyBullet Hopper (its motors set each
+  physics step), times the cores, divided by the frame skip.
 
 PPO training steps per second (``learn`` only, fresh agents) for the kit's many-env preset, today's
 zoo preset (one env), and plain SB3 PPO on ``Hopper-v5`` with the many-env preset's hyperparameters
@@ -25,9 +29,10 @@ import mujoco
 import numpy as np
 import torch
 from stable_baselines3 import PPO
+from mujoco.batch import Batch
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
-from backends.base import HOPPER_ASSET
+from backends import HOPPER_ASSET, backend_class
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Budget, make_agent
 from dr_bench.agents.ppo import PRESETS, kit_hyperparams, process_zoo_hyperparams
@@ -77,14 +82,58 @@ def _raw_mj_step_rate(physics_steps: int, seed: int) -> float:
     return len(controls) * FRAME_SKIP / (time.perf_counter() - start)
 
 
+def _bare_mujoco_batch_rate(n: int, steps: int, threads: int, seed: int) -> float:
+    """Env steps/s of a bare ``mujoco.batch.Batch`` of ``n`` Hoppers: random controls, ``FRAME_SKIP``
+    steps per call, rows reset when fallen. No observation, reward or bookkeeping."""
+    model = mujoco.MjModel.from_xml_path(str(HOPPER_ASSET))
+    batch = Batch(model, n, nthread=min(threads, n))
+    qpos, ctrl = batch.bind("qpos"), batch.bind("ctrl")
+    fresh = mujoco.MjData(model)
+    reset_row = np.empty(batch.state.shape[1])
+    mujoco.mj_getState(model, fresh, reset_row, mujoco.mjtState.mjSTATE_INTEGRATION)
+    qpos[:, 1] = 1.25
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps, n, 3))
+    start = time.perf_counter()
+    for controls in actions:
+        ctrl[:] = controls
+        batch.step(nstep=FRAME_SKIP)
+        fallen = qpos[:, 1] < 0.7
+        if fallen.any():
+            batch.state[fallen] = reset_row
+            qpos[fallen, 1] = 1.25
+    return steps * n / (time.perf_counter() - start)
+
+
+def _raw_pybullet_step_rate(physics_steps: int, seed: int) -> float:
+    """Physics steps/s of bare Bullet steps on one core, the kit's PyBullet Hopper: motor torques set
+    before each step (:meth:`~backends.pybullet.PyBulletBackend.step_engine`), random controls, the height
+    read after each control step and the start restored when fallen."""
+    robot = backend_class("pybullet")(HOPPER_ASSET)
+    qpos, qvel = robot.get_state()
+    qpos[1] = 1.25
+    robot.set_state(qpos, qvel)
+    gear = robot.get_parameters().gear
+    torques = (np.random.default_rng(seed).uniform(-1, 1, (physics_steps // FRAME_SKIP, 3)) * gear).tolist()
+    start = time.perf_counter()
+    for torque in torques:
+        robot.step_engine(torque, FRAME_SKIP)
+        if robot.get_state()[0][1] < 0.7:
+            robot.set_state(qpos, qvel)
+    elapsed = time.perf_counter() - start
+    robot.close()
+    return len(torques) * FRAME_SKIP / elapsed
+
+
 def env_candidates(ns: tuple[int, ...], steps: int, threads: int, seed: int,
                    with_processes: bool = True) -> dict[str, Callable[[], float]]:
     """name -> a measurement returning env steps/s (``steps`` env steps per measurement)."""
     candidates: dict[str, Callable[[], float]] = {
         "mj_step_one_core": lambda: _raw_mj_step_rate(steps * FRAME_SKIP, seed),
+        "pybullet_step_one_core": lambda: _raw_pybullet_step_rate(steps * FRAME_SKIP, seed),
     }
     for n in ns:
         batches = max(1, steps // n)
+        candidates[f"mujoco_batch_bare_n{n}"] = lambda n=n, k=batches: _bare_mujoco_batch_rate(n, k, threads, seed)
         for backend in ("mujoco", "pybullet"):
             candidates[f"kit_{backend}_n{n}"] = (
                 lambda b=backend, n=n, k=batches: _vector_rate(
@@ -151,8 +200,15 @@ def run_vector_benchmark(ns: tuple[int, ...] = (16, 64), env_steps: int = 20_000
     env_median = medians(env_rates)
     cores = os.cpu_count() or 1
     env_median["physics_limit"] = env_median["mj_step_one_core"] * cores / FRAME_SKIP
-    pairs: dict[str, tuple[str, str]] = {}
+    env_median["pybullet_physics_limit"] = env_median["pybullet_step_one_core"] * cores / FRAME_SKIP
+    # The engines' own ceilings: how far below the limit mujoco.batch itself runs on these cores, how
+    # much of that the env keeps, and the PyBullet / MuJoCo ratio left with no Python work at all.
+    pairs: dict[str, tuple[str, str]] = {
+        "pybullet_physics_limit / physics_limit": ("pybullet_physics_limit", "physics_limit"),
+    }
     for n in ns:
+        pairs[f"mujoco_batch_bare_n{n} / physics_limit"] = (f"mujoco_batch_bare_n{n}", "physics_limit")
+        pairs[f"kit_mujoco_n{n} / mujoco_batch_bare_n{n}"] = (f"kit_mujoco_n{n}", f"mujoco_batch_bare_n{n}")
         pairs[f"kit_mujoco_n{n} / gymnasium_sync_hopper_v5_n{n}"] = (f"kit_mujoco_n{n}", f"gymnasium_sync_hopper_v5_n{n}")
         pairs[f"kit_mujoco_n{n} / physics_limit"] = (f"kit_mujoco_n{n}", "physics_limit")
         pairs[f"kit_pybullet_n{n} / kit_mujoco_n{n}"] = (f"kit_pybullet_n{n}", f"kit_mujoco_n{n}")
@@ -174,7 +230,8 @@ def run_vector_benchmark(ns: tuple[int, ...] = (16, 64), env_steps: int = 20_000
                    "steps of uniform random actions (autoreset); PPO candidates train fresh agents (seed "
                    f"{seed}) for {ppo_timesteps} steps ({zoo_timesteps} for the one-env zoo preset); the kit's "
                    f"vector env and the many-env PPO use {threads} threads; physics_limit = mj_step_one_core x "
-                   f"{cores} cores / frame skip {FRAME_SKIP}."),
+                   f"{cores} cores / frame skip {FRAME_SKIP}; pybullet_physics_limit the same of bare stepSimulation on the "
+                   "kit's PyBullet Hopper; mujoco_batch_bare_nN a bare mujoco.batch.Batch of N Hoppers, no env."),
         "machine": machine(),
         "threads": threads,
         "env_steps_per_s": env_median,
