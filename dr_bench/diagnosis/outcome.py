@@ -54,6 +54,8 @@ class Outcome:
     intervals: dict[str, tuple[float, float]] = field(default_factory=dict)
     #: the multi-step test of every model it was run on (() is the nominal simulator)
     multistep: dict[tuple[str, ...], list[MultiStep]] = field(default_factory=dict)
+    #: the larger set the cause was read from, the same dynamics up to a common scaling (None: none)
+    larger_reading: tuple[str, ...] | None = None
 
     def multistep_passes(self, key: tuple[str, ...] = ()) -> bool | None:
         """Whether model ``key`` (() the nominal simulator) passed the multi-step test; None if not run."""

@@ -105,7 +105,7 @@ class Verdict(_ReportPart):
     effects: list[str] = _field(EFFECT_LIST)
     params: Params = _field(PARAMS_SCHEMA)
     explained: float = _field()
-    reason: str | None = _field(omit_none=True)  # why unexplained or no gap
+    reason: str | None = _field(omit_none=True)  # why unexplained or no gap; when explained, a note on the set
     intervals: Intervals | None = _field(INTERVALS_SCHEMA, omit_none=True)  # of params, when explained
 
 

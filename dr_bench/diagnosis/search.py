@@ -405,7 +405,7 @@ class Search:
         status = "explained" if chosen is not None else status
         if status != "no_gap":
             self.horizon.ok(None)
-        equivalent = None
+        equivalent, larger = None, None
         if chosen is not None:
             alike = self._scaling_alike(chosen, scored)
             equivalent = {alike[0]: alike[1]} if alike else scaled_stand_in(chosen.fit.values, self.ctx.domain)
@@ -413,9 +413,38 @@ class Search:
             # a common scaling stands in for an excluded effect: not a cause the data can name
             status, chosen = "unexplained", None
         else:
+            simpler = self._simpler_reading(chosen, equivalent, scored) if equivalent is not None else None
+            if simpler is not None:
+                larger, chosen = chosen.effects, simpler
+                candidates = [chosen] + [m for m in candidates if m.effects != chosen.effects]
             equivalent = None
         stand_in = None if (status != "unexplained" or not candidates) else candidates[0]
         if stand_in is not None:
             self.horizon.ok(stand_in)
         return Outcome(scored, candidates, status, chosen, stand_in, judge, fit_subsample, self.sets_fitted,
-                       selection, self.obs_noise, self.obs_noise_how, equivalent, multistep=self.horizon.tests)
+                       selection, self.obs_noise, self.obs_noise_how, equivalent, multistep=self.horizon.tests,
+                       larger_reading=larger)
+
+    def _simpler_reading(self, model: Scored, reading: dict[str, float],
+                         scored: dict[tuple[str, ...], Scored]) -> Scored | None:
+        """``model``'s reading up to a common scaling (:mod:`.scaling`), in fewer effects of the library,
+        refitted on the multi-step error; returned (in ``scored``) when it passes the tests ``model`` passed
+        and predicts the held-out rows no worse (paired): the smaller of two readings the data cannot tell
+        apart (suite cases 105 and 138 named five effects for a torso mass and the armature)."""
+        values = {**{n: v for n, v in model.fit.values.items() if n not in SCALE_INVARIANT}, **reading}
+        key = effect_key(list(values))
+        if len(key) >= len(model.effects):
+            return None
+        fitted_before = key in scored
+        simpler = scored[key] if fitted_before else self._rescore(Fit(key, {n: values[n] for n in key}, float("nan")), scored)
+        simpler = self.horizon.polish(simpler, scored, self._rescore)
+        nominal, judge = scored[()], self.judge
+        worse, se = judge.paired(simpler, model)
+        if (worse > self.cfg.z * se or (judge.passes(model, nominal)[0] and not judge.passes(simpler, nominal)[0])
+                or (self.horizon.ok(model) and not self.horizon.ok(simpler))):
+            if not fitted_before:
+                del scored[key]
+                self.horizon.tests.pop(key, None)
+                judge.score_all(scored)
+            return None
+        return simpler

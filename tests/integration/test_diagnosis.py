@@ -440,6 +440,21 @@ def test_a_cause_whose_horizon_error_is_within_the_floor_s_own_error_is_named():
     assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["thigh_mass"]
 
 
+def test_of_two_readings_up_to_a_common_scaling_the_smaller_is_named():
+    # suite case 138 (MuJoCo, no noise): torso and thigh masses, damping and armature. Selection ends with
+    # every mass and the gain, which is the same dynamics scaled by one factor (scaling.SCALE_INVARIANT);
+    # the four-effect reading passes the same tests and is named, at the true values
+    spec = make_case(138, 0)
+    assert set(spec.effects) == {"torso_mass", "thigh_mass", "joint_damping", "armature"} and spec.noise == 0.0
+    report = diagnose(case_data(spec), spec.backend, "target", seed=spec.seed)
+    validate_report(report)
+    verdict = report["verdict"]
+    assert verdict["status"] == "explained" and set(verdict["effects"]) == set(spec.effects)
+    assert "actuator_gain" in verdict["reason"] and "common scaling" in verdict["reason"]
+    for name, true in spec.effects.items():
+        assert next(iter(verdict["params"][name].values())) == pytest.approx(next(iter(true.values())), rel=0.05)
+
+
 def test_a_cause_need_not_remove_most_of_the_gap_at_every_horizon_that_shows_it():
     # suite case 196 (PyBullet, 2 % noise, observations only, a short file): the foot mass, fitted, removes
     # 97 % of the simulator's excess at 16 steps (6.4 SE) but 65 % at 8 (6.8 SE, where the floor's own
