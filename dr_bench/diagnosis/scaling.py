@@ -66,3 +66,42 @@ def scaled_stand_in(values: dict[str, float], base: DomainParameters) -> dict[st
     if len(reading) > moved_now or all(n in values for n in reading):
         return None
     return {n: float(v) for n, v in reading.items()}
+
+
+def partial_readings(values: dict[str, float], base: DomainParameters, library: tuple[str, ...] | list[str]
+                     ) -> list[dict[str, float]]:
+    """Smaller readings of ``values`` that hold when the members of :data:`SCALE_INVARIANT` the set leaves
+    at ``base`` moved with a cluster of its members (at least two sharing one factor k within
+    :data:`SCALE_TOLERANCE`, k at least :data:`STAND_IN_SCALING` from 1) and the data could not see it:
+    the cluster and those members drop out, the set's other members keep their factor over k, and at most
+    one left member of the library, the carrier, stays where it was (so moves by 1/k). Not the same
+    dynamics as ``values``: each is a hypothesis for the data to test (a torso mass, the armature and the
+    gain fitted as torso, thigh and foot masses and the armature, the leg and damping unseen at 2 % noise:
+    suite case 90)."""
+    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
+    logs = {n: float(np.log(values[n] / EFFECTS[n].value_in(base))) for n in names if n in values}
+    carriers = [None, *(n for n in names if n not in values and n in library)]
+    readings: list[dict[str, float]] = []
+    for centre in logs.values():
+        cluster = [n for n, f in logs.items() if abs(f - centre) <= SCALE_TOLERANCE]
+        k = float(np.mean([logs[n] for n in cluster]))
+        if len(cluster) < 2 or abs(k) < np.log(STAND_IN_SCALING):
+            continue
+        rest = {n: EFFECTS[n].value_in(base) * np.exp(f - k) for n, f in logs.items() if n not in cluster}
+        for carrier in carriers:
+            reading = {**rest, **({carrier: EFFECTS[carrier].value_in(base) * np.exp(-k)} if carrier else {})}
+            if reading and len(reading) < len(logs) and reading not in readings:
+                readings.append({n: float(v) for n, v in reading.items()})
+    return readings
+
+
+def smaller_readings(values: dict[str, float], exact: dict[str, float] | None, base: DomainParameters,
+                     library: tuple[str, ...] | list[str]) -> list[dict[str, float]]:
+    """The readings of ``values`` in fewer effects, to be tried in this order: ``exact`` (the same dynamics,
+    from :func:`scale_equivalent` or :func:`scaled_stand_in`), then :func:`partial_readings`, smallest
+    first; each with the effects outside :data:`SCALE_INVARIANT` kept, one per set of effects."""
+    kept = {n: v for n, v in values.items() if n not in SCALE_INVARIANT}
+    readings: dict[frozenset[str], dict[str, float]] = {}
+    for reading in [exact] * bool(exact) + sorted(partial_readings(values, base, library), key=len):
+        readings.setdefault(frozenset([*kept, *reading]), {**kept, **reading})
+    return [r for r in readings.values() if len(r) < len(values)]

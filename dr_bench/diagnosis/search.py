@@ -27,7 +27,7 @@ from dr_bench.diagnosis.fit import Fit, Fitter, confidence_intervals, moved, wit
 from dr_bench.diagnosis.multistep import OBSERVATION_NOISE, HorizonCheck
 from dr_bench.diagnosis.noise import estimate_floor, observation_noise
 from dr_bench.diagnosis.outcome import Outcome, SearchStep, effect_key
-from dr_bench.diagnosis.scaling import SCALE_INVARIANT, scale_equivalent, scaled_stand_in
+from dr_bench.diagnosis.scaling import SCALE_INVARIANT, scale_equivalent, scaled_stand_in, smaller_readings
 from dr_bench.diagnosis.scoring import Judge, Scored, rank
 from dr_bench.domain.effects import EFFECT_GROUPS, EFFECTS
 from dr_bench.domain.parameters import DomainParameters
@@ -399,25 +399,20 @@ class Search:
             if chosen is not None:  # a set that reaches the floor may still lack an effect the horizon shows
                 chosen = self._grow(chosen, scored, selection, is_cause, past_pass=True) or chosen
         candidates = rank([m for k, m in scored.items() if k])
-        if chosen is not None:  # the cause first
-            chosen = scored[chosen.effects]
-            candidates = [chosen] + [m for m in candidates if m is not chosen]
         status = "explained" if chosen is not None else status
         if status != "no_gap":
             self.horizon.ok(None)
         equivalent, larger = None, None
         if chosen is not None:
+            chosen = scored[chosen.effects]
             alike = self._scaling_alike(chosen, scored)
             equivalent = {alike[0]: alike[1]} if alike else scaled_stand_in(chosen.fit.values, self.ctx.domain)
-        if equivalent is not None and not set(equivalent) <= set(self.ctx.names):
-            # a common scaling stands in for an excluded effect: not a cause the data can name
-            status, chosen = "unexplained", None
-        else:
-            simpler = self._simpler_reading(chosen, equivalent, scored) if equivalent is not None else None
-            if simpler is not None:
-                larger, chosen = chosen.effects, simpler
-                candidates = [chosen] + [m for m in candidates if m.effects != chosen.effects]
-            equivalent = None
+            excluded = equivalent is not None and not set(equivalent) <= set(self.ctx.names)
+            simpler = None if excluded else self._simpler_reading(chosen, equivalent, scored)
+            larger, first = (chosen.effects, simpler) if simpler is not None else (None, chosen)
+            candidates = [first] + [m for m in candidates if m.effects != first.effects]  # the cause first
+            # a common scaling that stands in for an excluded effect: not a cause the data can name
+            status, chosen, equivalent = ("unexplained", None, equivalent) if excluded else (status, first, None)
         stand_in = None if (status != "unexplained" or not candidates) else candidates[0]
         if stand_in is not None:
             self.horizon.ok(stand_in)
@@ -425,26 +420,29 @@ class Search:
                        selection, self.obs_noise, self.obs_noise_how, equivalent, multistep=self.horizon.tests,
                        larger_reading=larger)
 
-    def _simpler_reading(self, model: Scored, reading: dict[str, float],
+    def _simpler_reading(self, model: Scored, exact: dict[str, float] | None,
                          scored: dict[tuple[str, ...], Scored]) -> Scored | None:
-        """``model``'s reading up to a common scaling (:mod:`.scaling`), in fewer effects of the library,
-        refitted on the multi-step error; returned (in ``scored``) when it passes the tests ``model`` passed
-        and predicts the held-out rows no worse (paired): the smaller of two readings the data cannot tell
-        apart (suite cases 105 and 138 named five effects for a torso mass and the armature)."""
-        values = {**{n: v for n, v in model.fit.values.items() if n not in SCALE_INVARIANT}, **reading}
-        key = effect_key(list(values))
-        if len(key) >= len(model.effects):
-            return None
-        fitted_before = key in scored
-        simpler = scored[key] if fitted_before else self._rescore(Fit(key, {n: values[n] for n in key}, float("nan")), scored)
-        simpler = self.horizon.polish(simpler, scored, self._rescore)
-        nominal, judge = scored[()], self.judge
-        worse, se = judge.paired(simpler, model)
-        if (worse > self.cfg.z * se or (judge.passes(model, nominal)[0] and not judge.passes(simpler, nominal)[0])
-                or (self.horizon.ok(model) and not self.horizon.ok(simpler))):
-            if not fitted_before:
-                del scored[key]
-                self.horizon.tests.pop(key, None)
-                judge.score_all(scored)
-            return None
-        return simpler
+        """The smallest of :func:`.scaling.smaller_readings` (of one size, the best held out first; at most
+        ``multistep_candidates`` refitted on the multi-step error) that passes the tests ``model`` passed and
+        predicts no worse (paired), in ``scored``. Suite cases 105 and 138 named five effects for two and four."""
+        nominal, judge, base, chosen, cap = scored[()], self.judge, self.ctx.domain, None, self.cfg.multistep_candidates
+        detection = judge.detected, judge.detected_by  # settled before the verdict: re-scoring must not reset it
+        readings = {effect_key(list(v)): v for v in smaller_readings(model.fit.values, exact, base, self.ctx.names)}
+        new = [key for key in readings if key not in scored]
+        for key in new:
+            self._rescore(Fit(key, {n: readings[key][n] for n in key}, float("nan")), scored)
+        order = sorted(readings, key=lambda k: (len(k), scored[k].stats.total))
+        exact_key = effect_key([*(n for n in model.fit.values if n not in SCALE_INVARIANT), *exact]) if exact else None
+        for key in order[:cap] + [k for k in order[cap:] if k == exact_key]:  # the same dynamics: always tried
+            simpler = self.horizon.polish(scored[key], scored, self._rescore)
+            worse, se = judge.paired(simpler, model)
+            if not (worse > self.cfg.z * se or (judge.passes(model, nominal)[0] and not judge.passes(simpler, nominal)[0])
+                    or (self.horizon.ok(model) and not self.horizon.ok(simpler))):
+                chosen = simpler
+                break
+        for key in [k for k in new if chosen is None or k != chosen.effects]:
+            del scored[key]
+            self.horizon.tests.pop(key, None)
+        judge.score_all(scored)
+        judge.detected, judge.detected_by = detection
+        return chosen

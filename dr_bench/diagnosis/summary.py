@@ -106,9 +106,9 @@ def _verdict(outcome: Outcome) -> Verdict:
     if chosen is not None:
         verdict.intervals = _intervals(outcome) or None
     if chosen is not None and outcome.larger_reading:
-        verdict.reason = (f"the smaller of two readings the data cannot tell apart: {' + '.join(outcome.larger_reading)} "
-                          "at their fitted values is the same dynamics up to a common scaling of the masses, damping, "
-                          "armature and gain")
+        verdict.reason = (f"the smaller of two readings the data cannot tell apart: {' + '.join(outcome.larger_reading)}, "
+                          "fitted, predicts the data no better, and a common scaling of the masses, damping, armature "
+                          "and gain relates the two")
     if status == "no_gap":
         verdict.reason = "the simulator matches the data within the data's noise floor"
     elif status == "unexplained" and outcome.judge.regime == "paired":

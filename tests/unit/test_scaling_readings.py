@@ -1,0 +1,48 @@
+"""Readings of a fitted set up to the common scaling of the masses, damping, armature and gain."""
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dr_bench.diagnosis.scaling import SCALE_INVARIANT, partial_readings, smaller_readings
+from dr_bench.domain.effects import EFFECTS
+from dr_bench.domain.parameters import TARGET
+
+LIBRARY = tuple(EFFECTS)
+
+
+def nominal(name: str) -> float:
+    return EFFECTS[name].value_in(TARGET)
+
+
+def test_a_set_whose_unseen_members_moved_with_a_cluster_has_the_smaller_set_among_its_readings():
+    # a torso mass, the armature and the gain x1.18 (suite case 90) is every other mass, the damping and the
+    # armature x1/1.18; fitted with the leg and the damping unseen, it is torso, thigh, foot and armature
+    k = math.log(1.18)
+    truth = {"torso_mass": nominal("torso_mass") * 0.82, "armature": 0.42, "actuator_gain": nominal("actuator_gain") * 1.18}
+    fitted = {"torso_mass": truth["torso_mass"] * math.exp(-k), "thigh_mass": nominal("thigh_mass") * math.exp(-k),
+              "foot_mass": nominal("foot_mass") * math.exp(-k), "armature": truth["armature"] * math.exp(-k)}
+    readings = partial_readings(fitted, TARGET, LIBRARY)
+    match = next(r for r in readings if set(r) == set(truth))
+    for name, value in truth.items():
+        assert math.isclose(match[name], value, rel_tol=1e-9)
+
+
+def test_a_set_with_no_shared_factor_has_no_smaller_reading():
+    fitted = {"torso_mass": nominal("torso_mass") * 1.3, "thigh_mass": nominal("thigh_mass") * 0.8}
+    assert partial_readings(fitted, TARGET, LIBRARY) == []
+    assert smaller_readings(fitted, None, TARGET, LIBRARY) == []
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.dictionaries(st.sampled_from(SCALE_INVARIANT), st.floats(-0.7, 0.7), min_size=1, max_size=6),
+       st.sets(st.sampled_from(SCALE_INVARIANT)))
+def test_every_reading_is_smaller_and_in_the_library(logs, excluded):
+    values = {n: nominal(n) * math.exp(f) for n, f in logs.items() if nominal(n) > 0}
+    values["observation_noise"] = 0.01
+    library = [n for n in LIBRARY if n not in excluded or n in values]
+    for reading in smaller_readings(values, None, TARGET, library):
+        assert len(reading) < len(values) and set(reading) <= set(library)
+        assert reading["observation_noise"] == 0.01  # effects outside the scaling are kept as fitted
+        assert all(v > 0 and math.isfinite(v) for v in reading.values())
