@@ -54,7 +54,7 @@ class Outcome:
     intervals: dict[str, tuple[float, float]] = field(default_factory=dict)
     #: the multi-step test of every model it was run on (() is the nominal simulator)
     multistep: dict[tuple[str, ...], list[MultiStep]] = field(default_factory=dict)
-    #: the larger set the cause was read from, the same dynamics up to a common scaling (None: none)
+    #: the larger set the cause is a smaller reading of, up to a common scaling (:mod:`.scaling`; None: none)
     larger_reading: tuple[str, ...] | None = None
 
     def multistep_passes(self, key: tuple[str, ...] = ()) -> bool | None:

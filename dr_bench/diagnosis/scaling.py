@@ -43,6 +43,24 @@ def scale_equivalent(values: dict[str, float], base: DomainParameters, centre: s
 STAND_IN_SCALING = 1.15
 
 
+def _log_factors(values: dict[str, float], base: DomainParameters) -> tuple[list[str], dict[str, float]]:
+    """The members of :data:`SCALE_INVARIANT` not zero in ``base``, and the log factor of each in ``values``."""
+    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
+    return names, {n: float(np.log(values[n] / EFFECTS[n].value_in(base))) for n in names if n in values}
+
+
+def _shared_factors(logs: dict[str, float]) -> list[tuple[float, list[str]]]:
+    """(k, members) for each member's cluster: the members within :data:`SCALE_TOLERANCE` of its log factor,
+    at least two, whose mean log factor k is at least :data:`STAND_IN_SCALING` from 1 (in log)."""
+    clusters = []
+    for centre in logs.values():
+        shared = [n for n, f in logs.items() if abs(f - centre) <= SCALE_TOLERANCE]
+        k = float(np.mean([logs[n] for n in shared]))
+        if len(shared) >= 2 and abs(k) >= np.log(STAND_IN_SCALING):
+            clusters.append((k, shared))
+    return clusters
+
+
 def scaled_stand_in(values: dict[str, float], base: DomainParameters) -> dict[str, float] | None:
     """The simplest other reading of ``values`` up to a common scaling, when it needs effects ``values``
     do not have: members of :data:`SCALE_INVARIANT` that share one factor k (at least two, within
@@ -50,14 +68,8 @@ def scaled_stand_in(values: dict[str, float], base: DomainParameters) -> dict[st
     at their factor over k and every effect outside the set at its value in ``base`` over k; that reading
     is returned (the effects it moves and their values) when it moves no more effects than ``values`` do
     (a withheld armature fitted as torso, thigh and foot masses and the gain, all about x2)."""
-    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
-    logs = {n: float(np.log(values[n] / EFFECTS[n].value_in(base))) for n in names if n in values}
-    best = None
-    for centre in logs.values():
-        shared = [n for n, f in logs.items() if abs(f - centre) <= SCALE_TOLERANCE]
-        k = float(np.mean([logs[n] for n in shared]))
-        if len(shared) >= 2 and abs(k) >= np.log(STAND_IN_SCALING) and (best is None or len(shared) > len(best[1])):
-            best = (k, shared)
+    names, logs = _log_factors(values, base)
+    best = max(_shared_factors(logs), key=lambda c: len(c[1]), default=None)  # the first of the largest
     if best is None:
         return None
     k, shared = best
@@ -78,15 +90,10 @@ def partial_readings(values: dict[str, float], base: DomainParameters, library: 
     dynamics as ``values``: each is a hypothesis for the data to test (a torso mass, the armature and the
     gain fitted as torso, thigh and foot masses and the armature, the leg and damping unseen at 2 % noise:
     suite case 90)."""
-    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
-    logs = {n: float(np.log(values[n] / EFFECTS[n].value_in(base))) for n in names if n in values}
+    names, logs = _log_factors(values, base)
     carriers = [None, *(n for n in names if n not in values and n in library)]
     readings: list[dict[str, float]] = []
-    for centre in logs.values():
-        cluster = [n for n, f in logs.items() if abs(f - centre) <= SCALE_TOLERANCE]
-        k = float(np.mean([logs[n] for n in cluster]))
-        if len(cluster) < 2 or abs(k) < np.log(STAND_IN_SCALING):
-            continue
+    for k, cluster in _shared_factors(logs):
         rest = {n: EFFECTS[n].value_in(base) * np.exp(f - k) for n, f in logs.items() if n not in cluster}
         for carrier in carriers:
             reading = {**rest, **({carrier: EFFECTS[carrier].value_in(base) * np.exp(-k)} if carrier else {})}
@@ -97,9 +104,10 @@ def partial_readings(values: dict[str, float], base: DomainParameters, library: 
 
 def smaller_readings(values: dict[str, float], exact: dict[str, float] | None, base: DomainParameters,
                      library: tuple[str, ...] | list[str]) -> list[dict[str, float]]:
-    """The readings of ``values`` in fewer effects, to be tried in this order: ``exact`` (the same dynamics,
-    from :func:`scale_equivalent` or :func:`scaled_stand_in`), then :func:`partial_readings`, smallest
-    first; each with the effects outside :data:`SCALE_INVARIANT` kept, one per set of effects."""
+    """The readings of ``values`` in fewer effects: ``exact`` (the same dynamics, from :func:`scale_equivalent`
+    or :func:`scaled_stand_in`) and :func:`partial_readings`, each with the effects outside
+    :data:`SCALE_INVARIANT` kept; one per set of effects (``exact`` where it gives one); ``exact`` first, then the
+    partial ones smallest first."""
     kept = {n: v for n, v in values.items() if n not in SCALE_INVARIANT}
     readings: dict[frozenset[str], dict[str, float]] = {}
     for reading in [exact] * bool(exact) + sorted(partial_readings(values, base, library), key=len):

@@ -430,7 +430,8 @@ class Search:
         readings = {effect_key(list(v)): v for v in smaller_readings(model.fit.values, exact, base, self.ctx.names)}
         new = [key for key in readings if key not in scored]
         for key in new:
-            self._rescore(Fit(key, {n: readings[key][n] for n in key}, float("nan")), scored)
+            scored[key] = self._score_model(Fit(key, {n: readings[key][n] for n in key}, float("nan")))
+        judge.score_all(scored)  # once for all of them (each _rescore would score every model again)
         order = sorted(readings, key=lambda k: (len(k), scored[k].stats.total))
         exact_key = effect_key([*(n for n in model.fit.values if n not in SCALE_INVARIANT), *exact]) if exact else None
         for key in order[:cap] + [k for k in order[cap:] if k == exact_key]:  # the same dynamics: always tried
