@@ -307,8 +307,10 @@ class LoopBatch(RobotBatch):
         for k, i in enumerate(rows):
             self.sims[i].set_state(qpos[k], qvel[k])
 
-    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
-        states = [sim.get_state() for sim in self.sims]
+    def get_state(self, rows: Sequence[int] | np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Every robot's (qpos, qvel), or only these rows' (in their order)."""
+        sims = self.sims if rows is None else [self.sims[i] for i in batch_rows(rows, self.n)]
+        states = [sim.get_state() for sim in sims]
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def step(self, ctrl: np.ndarray, n_steps: int = 1) -> None:

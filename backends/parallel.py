@@ -100,7 +100,7 @@ def _serve(conn: Connection, memory_fd: int) -> None:
                 elif command == "set_state":
                     local = np.asarray(args[0], dtype=np.int64)
                     batch.set_state(local, qpos[start + local], qvel[start + local])
-                    qpos[mine], qvel[mine] = batch.get_state()
+                    qpos[start + local], qvel[start + local] = batch.get_state(local)  # only these moved
                 elif command == "set_parameters":
                     batch.set_parameters(args[0], args[1])
                 else:
@@ -213,9 +213,11 @@ class ProcessBatch(RobotBatch):
                 owners[k] = mine - start
         return owners
 
-    def _read_local(self) -> None:
-        mine = self._local.n
-        self._qpos[:mine], self._qvel[:mine] = self._local.get_state()
+    def _read_local(self, rows: np.ndarray | None = None) -> None:
+        """Copy the caller's robots' states (or only these rows') into the shared block."""
+        if rows is None:
+            rows = np.arange(self._local.n)
+        self._qpos[rows], self._qvel[rows] = self._local.get_state(rows)
 
     def set_parameters(self, params: PhysicalParameters, rows=None) -> None:
         rows = batch_rows(rows, self._n)
@@ -236,7 +238,7 @@ class ProcessBatch(RobotBatch):
         with self._gathering(list(owners)):
             if mine.any():
                 self._local.set_state(rows[mine], qpos[mine], qvel[mine])
-                self._read_local()
+                self._read_local(rows[mine])
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
         return self._qpos.copy(), self._qvel.copy()

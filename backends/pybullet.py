@@ -232,12 +232,12 @@ class PyBulletBackend(PhysicsBackend):
         self._joint_ref = np.array([j.ref for j in self.model.joints])
         self._actuated = tuple(a.joint for a in self.model.actuators)
         self._actuated_index = [index[name] for name in self._actuated]
-        self._ctrl_low = np.array([a.ctrl_range[0] for a in self.model.actuators])
-        self._ctrl_high = np.array([a.ctrl_range[1] for a in self.model.actuators])
+        self._ctrl_range = [tuple(map(float, a.ctrl_range)) for a in self.model.actuators]
         self._carrier = {link.body: i for i, link in enumerate(links) if link.body}
         self._rotor_index = [index.get(f"{name}:rotor") for name in self._actuated]
-        self._hinge_row = [self._joint_index.index(i) for i in self._actuated_index]
-        self._joints: tuple[np.ndarray, np.ndarray] | None = None  # Bullet's joint read after the last step
+        geared = [(self._joint_index.index(i), r) for i, r in zip(self._actuated_index, self._rotor_index) if r is not None]
+        self._rotor_rows, self._rotors = [row for row, _ in geared], [rotor for _, rotor in geared]  # hinge row, rotor
+        self._joints: tuple[list[float], list[float]] | None = None  # Bullet's joint read after the last step
         self._nominal = {b.name: (b.mass, b.inertia_diagonal.copy()) for b in self.model.bodies}
 
         every_link = list(range(len(links)))
@@ -254,7 +254,6 @@ class PyBulletBackend(PhysicsBackend):
                     robot, index[joint.name], jointLowerLimit=joint.range[0] - joint.ref,
                     jointUpperLimit=joint.range[1] - joint.ref, physicsClientId=cid,
                 )
-        self._gears = []
         for hinge, rotor in zip(self._actuated_index, self._rotor_index):
             if rotor is None:
                 continue
@@ -266,7 +265,6 @@ class PyBulletBackend(PhysicsBackend):
                 constraint, gearRatio=-1.0 / self.rotor_gear_ratio, maxForce=GEAR_CONSTRAINT_MAX_FORCE,
                 physicsClientId=cid,
             )
-            self._gears.append(constraint)
         actuator = self.model.actuators[0] if self.model.actuators else None
         self._gear = actuator.gear if actuator else 1.0
         self._damping = 0.0
@@ -356,28 +354,31 @@ class PyBulletBackend(PhysicsBackend):
         return np.array(info[2])
 
     def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        cid, robot = self._client, self._robot
+        cid = self._client
         pybullet.restoreState(self._clean_state, physicsClientId=cid)
-        positions = np.asarray(qpos, dtype=float) - self._joint_ref
-        velocities = np.asarray(qvel, dtype=float)
-        for i, q, v in zip(self._joint_index, positions, velocities):
-            pybullet.resetJointState(robot, i, q, v, physicsClientId=cid)
+        positions = (np.asarray(qpos, dtype=float) - self._joint_ref).tolist()
+        velocities = np.asarray(qvel, dtype=float).tolist()
+        pybullet.resetJointStatesMultiDof(self._robot, self._joint_index, [[q] for q in positions],
+                                          [[v] for v in velocities], physicsClientId=cid)
         self._sync_rotors()
         # Contact points are otherwise those of the last stepSimulation, i.e. of the old pose.
         pybullet.performCollisionDetection(physicsClientId=cid)
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
         angle, qvel = self._read_joints()
-        return angle + self._joint_ref, qvel.copy()
+        return np.array(angle) + self._joint_ref, np.array(qvel)
 
-    def _read_joints(self) -> tuple[np.ndarray, np.ndarray]:
+    def _read_joints(self) -> tuple[list[float], list[float]]:
         if self._joints is None:  # one read serves a step's rotor sync and the get_state after it
             states = pybullet.getJointStates(self._robot, self._joint_index, physicsClientId=self._client)
-            self._joints = np.array([s[0] for s in states]), np.array([s[1] for s in states])
+            self._joints = [s[0] for s in states], [s[1] for s in states]
         return self._joints
 
     def step(self, ctrl: np.ndarray, n_steps: int = 1) -> None:
-        self.step_engine((np.clip(ctrl, self._ctrl_low, self._ctrl_high) * self._gear).tolist(), n_steps)
+        # Clipped in Python floats: the same IEEE results as np.clip, at half the cost on 3 values.
+        torques = [min(max(c, low), high) * self._gear
+                   for c, (low, high) in zip(np.asarray(ctrl, dtype=float).tolist(), self._ctrl_range)]
+        self.step_engine(torques, n_steps)
         self._sync_rotors()
 
     def step_engine(self, torques: list[float], n_steps: int = 1) -> None:
@@ -393,12 +394,11 @@ class PyBulletBackend(PhysicsBackend):
     def _sync_rotors(self) -> None:
         """Put each rotor at exactly N x its hinge (module docstring: then (qpos, qvel) is the state)."""
         self._joints = None  # the joints moved: read them again
-        if not self._gears:
+        if not self._rotors:
             return
-        (angle, qvel), cid, robot, n = self._read_joints(), self._client, self._robot, self.rotor_gear_ratio
-        for row, rotor in zip(self._hinge_row, self._rotor_index):
-            if rotor is not None:
-                pybullet.resetJointState(robot, rotor, n * angle[row], n * qvel[row], physicsClientId=cid)
+        (angle, qvel), n = self._read_joints(), self.rotor_gear_ratio
+        pybullet.resetJointStatesMultiDof(self._robot, self._rotors, [[n * angle[row]] for row in self._rotor_rows],
+                                          [[n * qvel[row]] for row in self._rotor_rows], physicsClientId=self._client)
 
     def in_contact(self, body: str) -> bool:
         points = pybullet.getContactPoints(self._robot, self._floor, self._carrier_of(body), -1,
