@@ -215,9 +215,11 @@ class ProcessBatch(RobotBatch):
 
     def _read_local(self, rows: np.ndarray | None = None) -> None:
         """Copy the caller's robots' states (or only these rows') into the shared block."""
-        if rows is None:
-            rows = np.arange(self._local.n)
-        self._qpos[rows], self._qvel[rows] = self._local.get_state(rows)
+        if rows is None:  # every step: a slice, with no row lookup
+            mine = self._local.n
+            self._qpos[:mine], self._qvel[:mine] = self._local.get_state()
+        else:
+            self._qpos[rows], self._qvel[rows] = self._local.get_state(rows)
 
     def set_parameters(self, params: PhysicalParameters, rows=None) -> None:
         rows = batch_rows(rows, self._n)

@@ -65,6 +65,17 @@ def test_batch_row_is_a_lone_backend(backend):
     lone.close()
 
 
+def test_the_loop_reads_some_rows_as_it_reads_them_all(backend):
+    """LoopBatch.get_state(rows): those rows of get_state(), in the order asked (a reset reads back only these)."""
+    with LoopBatch([make_backend(backend) for _ in range(3)]) as batch:
+        _run(batch, np.random.default_rng(2).uniform(-1, 1, (5, 3, 3)), replace_at=10**6)
+        q_all, v_all = batch.get_state()
+        q, v = batch.get_state([2, 0])
+    np.testing.assert_array_equal(q, q_all[[2, 0]])
+    np.testing.assert_array_equal(v, v_all[[2, 0]])
+    assert not np.array_equal(q[0], q[1])
+
+
 @pytest.mark.parametrize("bad", [0, -3, 2.5, True])
 def test_a_batch_needs_a_positive_integer_size(backend, bad):
     with pytest.raises(ValueError, match="at least one robot"):
