@@ -7,13 +7,15 @@ Gauss-Newton steps on the residual vector, kept inside the bracket, refine it (a
 that converges in a few replays because the residual is nearly linear in the parameter near the
 optimum). ``action_delay`` is an integer: delays 1, 2, ... until the loss has risen twice in a row.
 Sets (forward selection, :mod:`.search`): an added effect is fitted (grid and Gauss-Newton) with the
-set's effects held at their fits, then all take joint Gauss-Newton steps with a finite-difference
-Jacobian and step halving.
+set's effects held at their fits, then all take joint Gauss-Newton steps with step halving, from a
+finite-difference Jacobian that Broyden updates carry from step to step (a fresh one only where an
+updated one finds no better point).
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +34,7 @@ SET_GN_STEPS = 4  # joint steps on a set of effects
 FD_STEP = 0.02  # finite-difference step of a Jacobian column, in the search coordinate
 INTERVAL_Z = 1.959964  # two-sided 95 % normal quantile
 STEP_TOL = 5e-4  # stop when a step changes the (log) parameter by less than this
+MEMO_SIZE = 64  # residuals a fitter keeps (64 x 720 rows x 11 signals: 4 MB)
 BOUND_MARGIN = 0.01  # a fitted value within this fraction of the bounds' span of a bound is "at" it
 
 
@@ -117,20 +120,29 @@ def residual(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: 
 class Fitter:
     """Fits effects on the fitting rows of a dataset, in one simulator around a base domain."""
 
-    def __init__(self, replayer: Replayer, data: Dataset, base: DomainParameters, rows: np.ndarray,
-                 base_residual: np.ndarray | None = None) -> None:
+    def __init__(self, replayer: Replayer, data: Dataset, base: DomainParameters, rows: np.ndarray) -> None:
         self.replayer, self.data, self.base, self.rows = replayer, data, base, rows
-        self._base_residual = base_residual
-        self.evals = 0
+        self.evals = 0  # replays run (a residual met again is not replayed)
+        self._memo: OrderedDict[tuple, np.ndarray] = OrderedDict()
 
     def residual(self, values: dict[str, float]) -> np.ndarray:
-        if not values and self._base_residual is not None:
-            return self._base_residual
+        """The residual of the rows with the effects at ``values`` (read-only: the last
+        ``MEMO_SIZE`` are kept, since fits of nested sets meet the same values again)."""
+        key = tuple(sorted((n, float(v)) for n, v in values.items() if n != "observation_noise"))
+        if key in self._memo:
+            self._memo.move_to_end(key)
+            return self._memo[key]
         self.evals += 1
-        r = residual(self.replayer, self.data, with_values(self.base, values), self.rows)
-        if not values:
-            self._base_residual = r
+        r = self._replay(values)
+        r.setflags(write=False)
+        self._memo[key] = r
+        if len(self._memo) > MEMO_SIZE:  # the oldest goes, but never the simulator as given
+            oldest = next(k for k in self._memo if k)
+            del self._memo[oldest]
         return r
+
+    def _replay(self, values: dict[str, float]) -> np.ndarray:
+        return residual(self.replayer, self.data, with_values(self.base, values), self.rows)
 
     @staticmethod
     def loss(r: np.ndarray) -> float:
@@ -247,7 +259,7 @@ class Fitter:
 
         Each added effect is first fitted alone (grid and Gauss-Newton) with the others held, so a value
         pushed to a bound by another effect does not trap the joint fit; then Gauss-Newton steps on every
-        continuous effect of the set at once, with a finite-difference Jacobian and step halving. An
+        continuous effect of the set at once, with step halving and a Broyden-updated Jacobian. An
         integer delay stays where the 1-D fits put it."""
         start = self.evals
         values = dict(base.values) if base is not None else {}
@@ -279,6 +291,15 @@ class Fitter:
         fit.evals = self.evals - start_evals
         return fit
 
+    def _fd_jacobian(self, values_of, u: np.ndarray, r: np.ndarray, highs: np.ndarray) -> np.ndarray:
+        """Forward-difference Jacobian of the residual in the search coordinates at ``u`` (one replay per column)."""
+        jac = np.empty((r.size, len(u)))
+        for i in range(len(u)):
+            x = u.copy()
+            x[i] = x[i] + FD_STEP if x[i] + FD_STEP <= highs[i] else x[i] - FD_STEP
+            jac[:, i] = ((self.residual(values_of(x)) - r) / (x[i] - u[i])).ravel()
+        return jac
+
     def _joint_gauss_newton(self, values: dict[str, float], names: list[str]) -> Fit:
         """Gauss-Newton steps on ``names`` together (the others held), in the search coordinates."""
         coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(self.base)) for n in names]
@@ -290,24 +311,30 @@ class Fitter:
 
         r = self.residual(values_of(u))
         loss = self.loss(r)
-        h = FD_STEP
+        jac, fresh = None, False
         for _ in range(SET_GN_STEPS):
-            jac = np.empty((r.size, len(names)))
-            for i in range(len(names)):
-                x = u.copy()
-                x[i] = x[i] + h if x[i] + h <= highs[i] else x[i] - h
-                jac[:, i] = ((self.residual(values_of(x)) - r) / (x[i] - u[i])).ravel()
-            jtj = jac.T @ jac + 1e-9 * np.eye(len(names))
-            step = -np.linalg.solve(jtj, jac.T @ r.ravel())
+            if jac is None:
+                jac, fresh = self._fd_jacobian(values_of, u, r, highs), True
+            step = -np.linalg.solve(jac.T @ jac + 1e-9 * np.eye(len(names)), jac.T @ r.ravel())
             improved = False
             for _halving in range(3):
                 x = np.clip(u + step, lows, highs)
                 r_new = self.residual(values_of(x))
                 if self.loss(r_new) < loss:
-                    u, r, loss, improved = x, r_new, self.loss(r_new), True
+                    improved = True
                     break
                 step = step / 2
-            if not improved or np.max(np.abs(step)) < STEP_TOL:
+            if not improved:
+                if fresh:
+                    break
+                jac = None  # the updated Jacobian led nowhere: the next step takes a fresh one
+                continue
+            # Broyden's rank-one update (Broyden 1965, "A class of methods for solving nonlinear
+            # simultaneous equations"): the next step reuses the Jacobian, k replays fewer
+            s_u, y = x - u, (r_new - r).ravel()
+            jac = jac + np.outer(y - jac @ s_u, s_u) / max(float(s_u @ s_u), 1e-300)
+            u, r, loss, fresh = x, r_new, self.loss(r_new), False
+            if np.max(np.abs(step)) < STEP_TOL:
                 break
         final = values_of(u)
         order = tuple(sorted(final, key=list(EFFECTS).index))
@@ -331,8 +358,7 @@ class HorizonFitter(Fitter):
         self.steps = steps
         self._index = rows[:, None] + np.arange(steps)
 
-    def residual(self, values: dict[str, float]) -> np.ndarray:
-        self.evals += 1
+    def _replay(self, values: dict[str, float]) -> np.ndarray:
         domain = with_values(self.base, values)
         ctrl = self.replayer.applied_actions(domain.action_delay)[self._index]
         q, v = self.replayer.rollout(domain, self.data.qpos[self.rows], self.data.qvel[self.rows], ctrl)
