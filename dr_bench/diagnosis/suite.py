@@ -33,6 +33,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dr_bench.diagnosis.core import diagnose
+from dr_bench.diagnosis.visibility import floor_shares
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 from dr_bench.envs.hopper import state_to_observation
@@ -51,6 +52,9 @@ SCHEDULE = ("single", "withheld", "single", "clean", "single", "pair", "single",
 IN_LIBRARY = ("single", "pair", "multi")
 WITHHELD = ("withheld", "multi_withheld")
 EPISODES, SHORT_EPISODES = 120, 30
+#: a true effect that moves the one-step predictions by less than this share of the noise floor is weak
+#: (:mod:`.visibility`); the tables count such cases apart
+WEAK = 0.1
 #: the engines cases are made in: engine -> (share of the cases, its settings). Both at their defaults:
 #: PyBullet replays exactly from (qpos, qvel) since its armature rotors are synced at each control step
 #: (before, the suite ran it at 100 solver iterations to cut a replay floor 40x higher).
@@ -222,7 +226,10 @@ def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
     report = diagnose(real, spec.backend, "target", exclude=spec.exclude or None,
                       backend_options=spec.backend_options, seed=spec.seed)
     t_diag = time.perf_counter() - t1
-    result = {"spec": asdict(spec), "transitions": len(real), "score": score_case(spec, report),
+    score = score_case(spec, report)
+    score["visibility"] = floor_shares(real, spec.backend, spec.backend_options, TARGET,
+                                       {n: _true_value(spec, n) for n in spec.effects}, report["noise_floor"]["total"])
+    result = {"spec": asdict(spec), "transitions": len(real), "score": score,
               "data_seconds": t_data, "diagnosis_seconds": t_diag,
               "report": {k: report[k] for k in ("verdict", "candidates", "gap", "timing", "noise_floor",
                                                 "carrying_signals", "stand_in", "detected_by", "selection")}}
@@ -304,6 +311,7 @@ def case_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "correct": score["correct"], "false_verdict": score.get("false_verdict", ""),
             "missed": score.get("missed", False), "param_error": score.get("param_error", ""),
             "shrinkage": score.get("shrinkage", ""), "seconds": r["diagnosis_seconds"],
+            "weakest_visibility": min((v for v in score.get("visibility", {}).values() if v is not None), default=""),
         })
     return rows
 
@@ -359,6 +367,8 @@ def summarize(results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
         "observation-only": _group([r for r in rows if r["obs_only"]]),
         "short file": _group([r for r in rows if r["short"]]),
         "near the limit": _group([r for r in rows if r["near_limit"]]),
+        "weakest effect < 0.1 floor": _group([r for r in rows if r["weakest_visibility"] != ""
+                                               and r["weakest_visibility"] < WEAK]),
         **{engine: _group([r for r in rows if r["backend"] == engine]) for engine in CASE_ENGINES},
     }
     by_kind = {kind: _group([r for r in rows if r["kind"] == kind]) for kind in dict.fromkeys(SCHEDULE)
