@@ -1,10 +1,10 @@
 """How much of a case's data each of its true effects moves: the measure of a case's difficulty that the
 suite's tables need beside the effect's size.
 
-The same effect size is not equally visible on both engines. At a ground friction of 0.4, replaying
-clean PyBullet data at friction 1.0 changes the one-step prediction by a mean squared standardized 2.3e-5,
-on 103 of 590 rows; on MuJoCo by 3.8e-2, on 368 of 762 rows. Bullet's friction acts only while the foot
-slides, MuJoCo's soft contact on every contact row. At 0.5-5 % sensor noise the suite's PyBullet friction
+The same effect size is not equally visible on both engines. At a ground friction of 0.4, on 40 clean
+target episodes (seed 1, the "smooth" policy), :func:`one_step_visibility` is 2.3e-5 on PyBullet and
+3.8e-2 on MuJoCo. Bullet's friction acts only while the foot slides, MuJoCo's soft contact on every
+contact row. At 0.5-5 % sensor noise the suite's PyBullet friction
 cases (42, 93, 126, 159 at 4378ff5) moved the data by 0.06-0.8 % of their noise floor, its MuJoCo ones
 (11, 100, 156) by 1.4-22 times theirs (:func:`floor_shares`).
 """
@@ -18,13 +18,10 @@ import numpy as np
 
 from backends.base import PhysicsBackend
 from dr_bench.diagnosis.data import prepare
-from dr_bench.domain.effects import apply_effects
+from dr_bench.diagnosis.fit import with_values
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.rollout.replay import Replayer, make_simulator
 from dr_bench.rollout.transitions import Transitions
-
-#: effects a replay does not show (the noise is on the recording, not in the dynamics)
-NOT_REPLAYED = ("observation_noise",)
 
 
 def one_step_visibility(real: Transitions, sim: PhysicsBackend, base: DomainParameters,
@@ -33,12 +30,12 @@ def one_step_visibility(real: Transitions, sim: PhysicsBackend, base: DomainPara
     data's usable rows of the squared change in the one-step prediction, each signal divided by its spread
     in the data, when that effect alone goes back to ``base``'s value and the others keep theirs."""
     data = prepare(real)
-    replayed = {n: v for n, v in effects.items() if n not in NOT_REPLAYED}
+    replayed = {n: v for n, v in effects.items() if n != "observation_noise"}  # on the recording, not replayed
     replayer = Replayer.from_transitions(sim, real)
     rows = np.flatnonzero(data.valid)
 
     def predict(values: dict[str, float]) -> np.ndarray:
-        return replayer.predict(apply_effects(base, [f"{n}={v}" for n, v in values.items()]), rows)
+        return replayer.predict(with_values(base, values), rows)
 
     truth = predict(replayed)
     return {name: float(((((truth - predict({n: v for n, v in replayed.items() if n != name})) / data.scale) ** 2)
