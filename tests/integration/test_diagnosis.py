@@ -16,7 +16,7 @@ from dr_bench.cli import main
 from dr_bench.rollout.collection import collect
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, prepare, split_episodes, validate_report
 from dr_bench.io import LOCK_FILE
-from dr_bench.diagnosis.suite import CaseSpec, add_sensor_noise, case_data, make_case, observation_only, score_case
+from dr_bench.diagnosis.suite import CaseSpec, add_sensor_noise, case_data, make_case, observation_only, runner, score_case
 from dr_bench.rollout.transitions import Transitions, validate, write_transitions
 
 # Small and quick: a few hundred fitting rows, short horizons (the defaults are for real data sizes).
@@ -590,23 +590,23 @@ def test_suite_cases_are_deterministic_and_scored():
 
 
 def test_suite_resumes_and_writes_tables(tmp_path, monkeypatch):
-    import dr_bench.diagnosis.suite as suite
 
     calls = []
 
     def fake(spec, out_dir):
         calls.append(spec.index)
         report = {"verdict": {"status": "no_gap", "effects": [], "params": {}, "explained": 0.0}, "candidates": []}
-        result = {"spec": suite.asdict(spec), "transitions": 100, "score": suite.score_case(spec, report),
+        score = {**runner.score_case(spec, report), "visibility": {}}
+        result = {"spec": runner.asdict(spec), "transitions": 100, "score": score,
                   "data_seconds": 0.0, "diagnosis_seconds": 0.1, "report": report}
         if spec.index < 2:  # cases diagnosed at another commit (a resumed suite may span several)
             result["provenance"] = {"git": {"commit": "abcdef1234", "dirty": False}}
-        suite.atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
+        runner.atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
         return result
 
-    monkeypatch.setattr(suite, "run_case", fake)
-    suite.run_suite(3, 0, tmp_path / "s", results_dir=tmp_path / "r", progress=False)
-    suite.run_suite(4, 0, tmp_path / "s", results_dir=tmp_path / "r", progress=False)
+    monkeypatch.setattr(runner, "run_case", fake)
+    runner.run_suite(3, 0, tmp_path / "s", results_dir=tmp_path / "r", progress=False)
+    runner.run_suite(4, 0, tmp_path / "s", results_dir=tmp_path / "r", progress=False)
     assert calls == [0, 1, 2, 3]
     for name in ("suite.md", "suite_cases.csv", "suite_summary.csv"):
         assert (tmp_path / "s" / name).is_file() and (tmp_path / "r" / name).is_file()
@@ -614,28 +614,27 @@ def test_suite_resumes_and_writes_tables(tmp_path, monkeypatch):
     assert "Cases diagnosed at commit: abcdef1 (2), unknown (2)." in (tmp_path / "s" / "suite.md").read_text()
     assert not (tmp_path / "s" / LOCK_FILE).exists()
     calls.clear()
-    suite.run_suite(20, 0, tmp_path / "w", results_dir=None, progress=False, kinds=["withheld", "multi_withheld"])
-    assert calls == [i for i in range(20) if suite.SCHEDULE[i] in ("withheld", "multi_withheld")]  # whole-suite numbers
+    runner.run_suite(20, 0, tmp_path / "w", results_dir=None, progress=False, kinds=["withheld", "multi_withheld"])
+    assert calls == [i for i in range(20) if runner.SCHEDULE[i] in ("withheld", "multi_withheld")]  # whole-suite numbers
     assert "--kinds withheld,multi_withheld" in (tmp_path / "w" / "suite.md").read_text()
     with pytest.raises(ValueError, match="unknown case kind.*valid: single"):
-        suite.run_suite(20, 0, tmp_path / "x", progress=False, kinds=["withheld", "pairs"])
+        runner.run_suite(20, 0, tmp_path / "x", progress=False, kinds=["withheld", "pairs"])
     assert not (tmp_path / "x").exists()
 
 
 def test_a_second_suite_on_a_folder_in_use_is_refused(tmp_path, monkeypatch):
-    import dr_bench.diagnosis.suite as suite
 
     seen = []
 
     def second_suite_meanwhile(spec, out_dir):
         with pytest.raises(ValueError, match="is in use by"):
-            suite.run_suite(1, 0, out_dir, progress=False)
+            runner.run_suite(1, 0, out_dir, progress=False)
         seen.append(spec.index)
         raise KeyboardInterrupt  # stop the first suite here
 
-    monkeypatch.setattr(suite, "run_case", second_suite_meanwhile)
+    monkeypatch.setattr(runner, "run_case", second_suite_meanwhile)
     with pytest.raises(KeyboardInterrupt):
-        suite.run_suite(1, 0, tmp_path / "s", progress=False)
+        runner.run_suite(1, 0, tmp_path / "s", progress=False)
     assert seen == [0] and not (tmp_path / "s").exists()  # the lock went with the first suite; nothing left
 
 

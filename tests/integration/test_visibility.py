@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import json
+from dataclasses import asdict
+
 import pytest
 
 from dr_bench.diagnosis import suite
+from dr_bench.diagnosis.suite import runner
+from dr_bench.io import atomic_write_json
 from dr_bench.diagnosis.visibility import floor_shares, one_step_visibility
 from dr_bench.domain.parameters import TARGET
 from dr_bench.rollout.collection import collect
@@ -35,7 +40,44 @@ def test_the_tables_count_weak_cases_apart():
         spec = suite.make_case(index, 0)
         report = {"verdict": {"status": "no_gap", "effects": [], "params": {}, "explained": 0.0}, "candidates": []}
         score = {**suite.score_case(spec, report), "visibility": {"x": weakest}}
-        results.append({"spec": suite.asdict(spec), "transitions": 100, "score": score, "diagnosis_seconds": 0.1})
+        results.append({"spec": asdict(spec), "transitions": 100, "score": score, "diagnosis_seconds": 0.1})
     rows = suite.case_rows(results)
     assert [r["weakest_visibility"] for r in rows] == [0.01, 5.0, ""]
     assert suite.summarize(results, 0)["by_condition"]["weakest effect < 0.1 floor"]["cases"] == 1
+
+
+def test_a_resumed_suite_adds_visibility_to_older_case_files(backend, tmp_path, monkeypatch):
+    """A case file from before visibility was recorded gets it on resume, without a new diagnosis."""
+    singles = [spec for spec in (suite.make_case(i, 0) for i in range(10)) if spec.kind == "single"]
+    spec = next(s for s in singles if s.backend == backend and "observation_noise" not in s.effects)
+    (name, params), = spec.effects.items()
+    real = collect(backend, "target", "smooth", episodes=4, seed=1, effects=[f"{name}={next(iter(params.values()))}"])
+    report = {"verdict": {"status": "no_gap", "effects": [], "params": {}, "explained": 0.0}, "candidates": [],
+              "noise_floor": {"total": 1e-3}}
+    folder = tmp_path / "suite"
+    for earlier in singles[:singles.index(spec) + 1]:  # the others are finished, visibility and all
+        score = suite.score_case(earlier, report) | ({} if earlier is spec else {"visibility": {}})
+        atomic_write_json(folder / "cases" / f"{earlier.name}.json",
+                          {"spec": asdict(earlier), "transitions": len(real), "score": score,
+                           "diagnosis_seconds": 0.1, "report": report})
+    monkeypatch.setattr(runner, "run_case", lambda *args: pytest.fail("a finished case was diagnosed again"))
+    monkeypatch.setattr(runner, "case_data", lambda s: real)  # the case's own data, made smaller
+    runner.run_suite(spec.index + 1, 0, folder, progress=False, kinds=["single"])
+    saved = json.loads((folder / "cases" / f"{spec.name}.json").read_text())
+    sim = make_simulator(backend)
+    try:
+        moved = one_step_visibility(real, sim, TARGET, {name: next(iter(params.values()))})[name]
+    finally:
+        sim.close()
+    assert moved > 0 and saved["score"]["visibility"] == {name: pytest.approx(moved / 1e-3, rel=1e-9)}
+    assert "git" in saved["visibility_provenance"]
+    assert "weakest_visibility" in (folder / "suite_cases.csv").read_text()
+
+    monkeypatch.setattr(runner, "case_data", lambda s: pytest.fail("visibility computed twice"))
+    runner.run_suite(spec.index + 1, 0, folder, progress=False, kinds=["single"])  # nothing left to do
+
+    del saved["score"]["visibility"]
+    atomic_write_json(folder / "cases" / f"{spec.name}.json", {**saved, "transitions": len(real) + 1})
+    monkeypatch.setattr(runner, "case_data", lambda s: real)
+    with pytest.raises(ValueError, match=f"{spec.name}: its data now have {len(real)} transitions"):
+        runner.run_suite(spec.index + 1, 0, folder, progress=False, kinds=["single"])

@@ -1,0 +1,193 @@
+"""The suite's cases: what each case is (:class:`CaseSpec`, drawn by :func:`make_case`), its "real" data
+(:func:`case_data`) and what a report got right about it (:func:`score_case`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dr_bench.domain.effects import EFFECTS
+from dr_bench.domain.parameters import TARGET
+from dr_bench.envs.hopper import state_to_observation
+from dr_bench.rollout.collection import collect
+from dr_bench.rollout.transitions import Transitions
+
+#: sensor noise levels: std of the noise on every recorded state signal, as a fraction of its spread
+NOISE_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.05)
+#: case kinds in a repeating schedule (35 % single, 10 % pair, 15 % multi, 15 % withheld, 10 %
+#: multi_withheld, 15 % clean); its first ten are the schedule suites had before the multi kinds
+SCHEDULE = ("single", "withheld", "single", "clean", "single", "pair", "single", "withheld", "single", "clean",
+            "multi", "single", "multi_withheld", "pair", "clean", "multi", "single", "withheld", "multi",
+            "multi_withheld")
+IN_LIBRARY = ("single", "pair", "multi")
+WITHHELD = ("withheld", "multi_withheld")
+EPISODES, SHORT_EPISODES = 120, 30
+#: a true effect that moves the one-step predictions by less than this share of the noise floor is weak
+#: (:mod:`dr_bench.diagnosis.visibility`); the tables count such cases apart
+WEAK = 0.1
+#: the engines cases are made in: engine -> (share of the cases, its settings). Both at their defaults:
+#: PyBullet replays exactly from (qpos, qvel) since its armature rotors are synced at each control step
+#: (before, the suite ran it at 100 solver iterations to cut a replay floor 40x higher).
+CASE_ENGINES: dict[str, tuple[float, dict[str, Any]]] = {
+    "mujoco": (0.7, {}),
+    "pybullet": (0.3, {}),
+}
+
+
+@dataclass
+class CaseSpec:
+    index: int
+    seed: int
+    kind: str
+    backend: str
+    effects: dict[str, dict[str, float]]
+    exclude: list[str]
+    noise: float
+    obs_only: bool
+    short: bool
+    near_limit: bool
+    backend_options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return f"case_{self.index:04d}"
+
+
+def effect_value(name: str, rng: np.random.Generator, near_limit: bool = False) -> float:
+    """A random size for an effect, relative to the target domain (near_limit: a small change)."""
+    effect = EFFECTS[name]
+    if name == "action_delay":
+        return 1.0 if near_limit else float(rng.integers(1, 4))
+    if name == "observation_noise":
+        return float(rng.uniform(0.002, 0.005) if near_limit else rng.uniform(0.01, 0.05))
+    nominal = effect.value_in(TARGET)
+    up = bool(rng.integers(0, 2))
+    if near_limit:
+        factor = {"ground_friction": rng.uniform(1.25, 1.5), "joint_damping": rng.uniform(1.15, 1.3)}.get(
+            name, rng.uniform(1.03, 1.08))
+    else:
+        factor = {"ground_friction": rng.uniform(2.0, 4.0), "joint_damping": rng.uniform(2.0, 4.0),
+                  "actuator_gain": rng.uniform(1.15, 1.4), "armature": rng.uniform(1.4, 2.5)}.get(
+            name, rng.uniform(1.2, 1.6))
+    value = nominal * factor if up else nominal / factor
+    low, high = effect.bounds
+    return float(min(max(value, low), high))
+
+
+def make_case(index: int, seed: int) -> CaseSpec:
+    """The ``index``-th case of suite ``seed`` (independent of how many cases the suite has)."""
+    rng = np.random.default_rng([seed, index])
+    kind = SCHEDULE[index % len(SCHEDULE)]
+    names = list(EFFECTS)
+    # effects go round-robin through a seeded order of the library, by kind
+    order = [str(n) for n in np.random.default_rng([seed, 7919]).permutation(names)]
+    rank = sum(1 for i in range(index) if SCHEDULE[i % len(SCHEDULE)] == kind)
+    backend = str(rng.choice(list(CASE_ENGINES), p=[share for share, _ in CASE_ENGINES.values()]))
+    noise = float(rng.choice(NOISE_LEVELS))
+    obs_only = bool(rng.random() < 0.25)
+    short = bool(rng.random() < 0.15)
+    near = kind == "single" and bool(rng.random() < 0.2)
+    effects: dict[str, dict[str, float]] = {}
+    exclude: list[str] = []
+    if kind in ("single", "withheld"):
+        chosen = [order[rank % len(order)]]
+    elif kind == "pair":
+        first = order[rank % len(order)]
+        chosen = [first, str(rng.choice([n for n in names if n != first]))]
+    elif kind in ("multi", "multi_withheld"):
+        first = order[rank % len(order)]
+        others = [n for n in names if n != first]
+        chosen = [first] + [str(n) for n in rng.choice(others, int(rng.integers(1, 4)), replace=False)]
+    else:
+        chosen = []
+    for name in chosen:
+        value = effect_value(name, rng, near)
+        effects[name] = {EFFECTS[name].key: int(value) if EFFECTS[name].integer else value}
+    if "observation_noise" in effects:
+        obs_only = False  # observation noise in an observation-only file is indistinguishable from sensor noise
+    if kind == "withheld":
+        exclude = list(chosen)
+    elif kind == "multi_withheld":
+        exclude = [chosen[int(rng.integers(0, len(chosen)))]]
+    options = dict(CASE_ENGINES[backend][1])
+    return CaseSpec(index, int(rng.integers(0, 2**31 - 1)), kind, backend, effects, exclude, noise, obs_only,
+                    short, near, options)
+
+
+def add_sensor_noise(real: Transitions, level: float, rng: np.random.Generator) -> Transitions:
+    """Gaussian noise of ``level`` times each state signal's spread on every recorded state, one draw
+    per state (row t's next state is row t+1's state, as a sensor would give it); the observations are
+    recomputed from the noisy states (keeping any observation noise the env added)."""
+    if level <= 0:
+        return real
+    qpos, qvel = real.qpos.copy(), real.qvel.copy()
+    next_qpos, next_qvel = real.next_qpos.copy(), real.next_qvel.copy()
+    std_q = np.vstack([real.qpos, real.next_qpos]).std(axis=0) * level
+    std_v = np.vstack([real.qvel, real.next_qvel]).std(axis=0) * level
+    env_obs_noise = real.observations - state_to_observation(real.qpos, real.qvel)
+    env_next_noise = real.next_observations - state_to_observation(real.next_qpos, real.next_qvel)
+    for a, b in real.episode_bounds():
+        eq = rng.normal(size=(b - a + 1, qpos.shape[1])) * std_q
+        ev = rng.normal(size=(b - a + 1, qvel.shape[1])) * std_v
+        qpos[a:b] += eq[:-1]
+        next_qpos[a:b] += eq[1:]
+        qvel[a:b] += ev[:-1]
+        next_qvel[a:b] += ev[1:]
+    obs = state_to_observation(qpos, qvel) + env_obs_noise
+    next_obs = state_to_observation(next_qpos, next_qvel) + env_next_noise
+    return Transitions(obs, real.actions, next_obs, real.rewards, real.terminals, real.timeouts, qpos, qvel,
+                       next_qpos, next_qvel, {**real.meta, "sensor_noise": level})
+
+
+def observation_only(real: Transitions) -> Transitions:
+    return Transitions(real.observations, real.actions, real.next_observations, real.rewards, real.terminals,
+                       real.timeouts, meta=dict(real.meta))
+
+
+def case_data(spec: CaseSpec) -> Transitions:
+    """The case's "real" data: collected in the target domain with its effects, noise and cuts."""
+    real = collect(spec.backend, "target", "smooth", episodes=SHORT_EPISODES if spec.short else EPISODES,
+                   seed=spec.seed % 100_000, effects=spec.effects or None, backend_options=spec.backend_options)
+    real = add_sensor_noise(real, spec.noise, np.random.default_rng(spec.seed + 1))
+    return observation_only(real) if spec.obs_only else real
+
+
+def true_value(spec: CaseSpec, name: str) -> float:
+    """The size the case gave effect ``name``."""
+    return float(next(iter(spec.effects[name].values())))
+
+
+def score_case(spec: CaseSpec, report: dict[str, Any]) -> dict[str, Any]:
+    """What a case's report got right."""
+    verdict = report["verdict"]
+    cands = report["candidates"]
+    truth = set(spec.effects)
+    out: dict[str, Any] = {"status": verdict["status"], "verdict_effects": "+".join(verdict["effects"]),
+                           "top": "+".join(cands[0]["effects"]) if cands else "",
+                           "top_explained": cands[0]["explained"] if cands else float("nan")}
+    if spec.kind in IN_LIBRARY:
+        out["top1"] = bool(cands) and set(cands[0]["effects"]) == truth
+        out["correct"] = verdict["status"] == "explained" and set(verdict["effects"]) == truth
+        match = next((c for c in cands if set(c["effects"]) == truth), None)
+        if match is not None:
+            errors = []
+            for name in truth:
+                true = true_value(spec, name)
+                fitted = float(next(iter(match["params"][name].values())))
+                errors.append(abs(fitted - true) / abs(true) if true else abs(fitted))
+            out["param_error"] = float(max(errors))
+            out["shrinkage"] = float(match["explained"])
+        else:
+            out["param_error"], out["shrinkage"] = float("nan"), float("nan")
+    elif spec.kind in WITHHELD:
+        out["correct"] = verdict["status"] == "unexplained"
+        out["false_verdict"] = verdict["status"] == "explained"  # named a wrong effect
+    else:
+        out["correct"] = verdict["status"] == "no_gap"
+        out["false_verdict"] = not out["correct"]
+    out["missed"] = spec.kind != "clean" and verdict["status"] == "no_gap"
+    return out
+
+

@@ -1,0 +1,125 @@
+"""Running a suite: each case made, diagnosed and scored once (a JSON file under ``DIR/cases``), resumed
+where it stopped, and the tables written from every finished case."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from dr_bench.diagnosis.core import diagnose
+from dr_bench.diagnosis.suite.cases import SCHEDULE, CaseSpec, case_data, make_case, score_case, true_value
+from dr_bench.diagnosis.suite.tables import summarize, write_tables
+from dr_bench.diagnosis.visibility import floor_shares
+from dr_bench.domain.parameters import TARGET
+from dr_bench.io import atomic_write_json, locked_folder
+from dr_bench.provenance import provenance
+from dr_bench.rollout.transitions import Transitions
+
+
+def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
+    """Make, diagnose and score one case; written to ``out_dir/cases/<name>.json``."""
+    t0 = time.perf_counter()
+    real = case_data(spec)
+    t_data = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    report = diagnose(real, spec.backend, "target", exclude=spec.exclude or None,
+                      backend_options=spec.backend_options, seed=spec.seed)
+    t_diag = time.perf_counter() - t1
+    score = score_case(spec, report)
+    score["visibility"] = case_visibility(spec, real, report["noise_floor"]["total"])
+    result = {"spec": asdict(spec), "transitions": len(real), "score": score,
+              "data_seconds": t_data, "diagnosis_seconds": t_diag,
+              "report": {k: report[k] for k in ("verdict", "candidates", "gap", "timing", "noise_floor",
+                                                "carrying_signals", "stand_in", "detected_by", "selection")}}
+    result["report"]["multistep"] = report.get("multistep")
+    result["provenance"] = provenance()  # a resumed suite may span commits: the summary counts them
+    result["report"]["candidates"] = report["candidates"][:5]
+    atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
+    return result
+
+
+def case_visibility(spec: CaseSpec, real: Transitions, floor: float) -> dict[str, float | None]:
+    """How much each of the case's true effects moves its data, as a share of the diagnosis' noise floor."""
+    return floor_shares(real, spec.backend, spec.backend_options, TARGET,
+                        {n: true_value(spec, n) for n in spec.effects}, floor)
+
+
+def add_visibility(spec: CaseSpec, result: dict[str, Any], out_dir: Path) -> dict[str, Any]:
+    """A case file from before the suite recorded visibility, given it without a new diagnosis: the
+    case's data are made again (they are seeded) and the report's noise floor is used. The commit that
+    added it is recorded beside the diagnosis' own."""
+    real = case_data(spec)
+    if len(real) != result["transitions"]:
+        raise ValueError(f"{spec.name}: its data now have {len(real)} transitions, the case file "
+                         f"{result['transitions']}; rerun the case (delete its file)")
+    result["score"]["visibility"] = case_visibility(spec, real, result["report"]["noise_floor"]["total"])
+    result["visibility_provenance"] = provenance()
+    atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
+    return result
+
+
+def check_kinds(kinds: Sequence[str] | None) -> None:
+    """ValueError naming the valid kinds if ``kinds`` has another."""
+    unknown = sorted(set(kinds or ()) - set(SCHEDULE))
+    if unknown:
+        raise ValueError(f"unknown case kind(s) {', '.join(unknown)}; valid: {', '.join(dict.fromkeys(SCHEDULE))}")
+
+
+def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Path | None = None,
+              progress: bool = True, on_case: Callable[[dict[str, Any]], None] | None = None,
+              kinds: Sequence[str] | None = None) -> dict[str, Any]:
+    """Run (or resume) ``cases`` cases of suite ``seed``; write the tables; return the summary.
+    ``kinds``: only the cases of these kinds among the first ``cases`` (the same cases as in the whole
+    suite: after a change that only one path of the verdict takes, rerun the cases that take it)."""
+    if cases < 1:
+        raise ValueError(f"cases must be >= 1, got {cases}")
+    check_kinds(kinds)
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"suite output {out_dir} exists and is not a folder")
+    with locked_folder(out_dir):  # a second suite on this folder is refused, naming this one
+        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds)
+
+
+def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | None, progress: bool,
+               on_case: Callable[[dict[str, Any]], None] | None, kinds: Sequence[str] | None) -> dict[str, Any]:
+    results = []
+    specs = [spec for spec in (make_case(i, seed) for i in range(cases)) if not kinds or spec.kind in kinds]
+    todo: list[tuple[CaseSpec, dict[str, Any] | None]] = []  # (case, its finished file if it only lacks visibility)
+    for spec in specs:
+        path = out_dir / "cases" / f"{spec.name}.json"
+        if path.is_file():
+            try:
+                done = json.loads(path.read_text())
+                if done.get("spec") == asdict(spec):
+                    if "visibility" in done["score"]:
+                        results.append(done)
+                    else:
+                        todo.append((spec, done))
+                    continue
+            except json.JSONDecodeError:
+                pass
+        todo.append((spec, None))
+    bar = tqdm(todo, disable=not progress, desc=f"diagnose-suite ({len(results)} done)", unit="case")
+    for spec, done in bar:
+        bar.set_postfix_str(f"{spec.name} {spec.kind} {spec.backend}" + (" visibility" if done else ""))
+        result = run_case(spec, out_dir) if done is None else add_visibility(spec, done, out_dir)
+        results.append(result)
+        if on_case:
+            on_case(result)
+    results.sort(key=lambda r: r["spec"]["index"])
+    summary = summarize(results, seed)
+    command = (f"dr-bench diagnose-suite --cases {cases} --seed {seed}" + (f" --kinds {','.join(kinds)}" if kinds else "")
+               + f" --out {out_dir}")
+    write_tables(results, summary, out_dir, command)
+    if results_dir is not None and Path(results_dir).resolve() != out_dir.resolve():
+        write_tables(results, summary, Path(results_dir), command)
+    return summary
+
+

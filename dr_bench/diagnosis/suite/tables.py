@@ -1,0 +1,165 @@
+"""The suite's tables: one row per case (``suite_cases.csv``) and rates by kind, effect, noise level and
+condition (``suite.md``, ``suite_summary.csv``, ``suite_summary.json``)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dr_bench.diagnosis.suite.cases import CASE_ENGINES, IN_LIBRARY, NOISE_LEVELS, SCHEDULE, WEAK, WITHHELD
+from dr_bench.domain.effects import EFFECTS
+from dr_bench.io import atomic_write_json, atomic_write_text
+
+
+def case_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    rows = []
+    for r in results:
+        spec, score = r["spec"], r["score"]
+        rows.append({
+            "case": spec["index"], "kind": spec["kind"], "backend": spec["backend"],
+            "effects": "+".join(f"{n}={next(iter(p.values())):.4g}" for n, p in spec["effects"].items()),
+            "exclude": "+".join(spec["exclude"]), "noise": spec["noise"], "obs_only": spec["obs_only"],
+            "short": spec["short"], "near_limit": spec["near_limit"], "transitions": r["transitions"],
+            "status": score["status"], "verdict": score["verdict_effects"], "top": score["top"],
+            "top_explained": score["top_explained"], "top1": score.get("top1", ""),
+            "correct": score["correct"], "false_verdict": score.get("false_verdict", ""),
+            "missed": score.get("missed", False), "param_error": score.get("param_error", ""),
+            "shrinkage": score.get("shrinkage", ""), "seconds": r["diagnosis_seconds"],
+            "weakest_visibility": min((v for v in score.get("visibility", {}).values() if v is not None), default=""),
+        })
+    return rows
+
+
+def _rate(values: list[bool]) -> float:
+    return float(np.mean(values)) if values else float("nan")
+
+
+def _median(values: list[float]) -> float:
+    values = [v for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
+    return float(np.median(values)) if values else float("nan")
+
+
+def _group(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    lib = [r for r in rows if r["kind"] in IN_LIBRARY]
+    withheld = [r for r in rows if r["kind"] in WITHHELD]
+    clean = [r for r in rows if r["kind"] == "clean"]
+    return {
+        "cases": len(rows),
+        "in_library": len(lib),
+        "top1": _rate([bool(r["top1"]) for r in lib]),
+        "verdict_correct": _rate([bool(r["correct"]) for r in lib]),
+        "param_error_median": _median([r["param_error"] for r in lib]),
+        "param_error_under_10pct": _rate([isinstance(r["param_error"], float) and r["param_error"] < 0.1
+                                          for r in lib]),
+        "shrinkage_median": _median([r["shrinkage"] for r in lib]),
+        "missed_in_library": _rate([bool(r["missed"]) for r in lib]),
+        "withheld": len(withheld),
+        "withheld_false_rate": _rate([bool(r["false_verdict"]) for r in withheld]),
+        "withheld_missed": _rate([bool(r["missed"]) for r in withheld]),
+        "clean": len(clean),
+        "clean_false_rate": _rate([not r["correct"] for r in clean]),
+        "seconds_mean": float(np.mean([r["seconds"] for r in rows])) if rows else float("nan"),
+    }
+
+
+def _effect_names(row: dict[str, Any]) -> set[str]:
+    parts = [p for p in row["effects"].split("+") if p] + [p for p in row["exclude"].split("+") if p]
+    return {p.split("=")[0] for p in parts}
+
+
+def summarize(results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
+    rows = case_rows(results)
+    by_effect = {}
+    for name in EFFECTS:
+        subset = [r for r in rows if name in _effect_names(r)]
+        if subset:
+            by_effect[name] = _group(subset)
+    by_noise = {f"{level:g}": _group([r for r in rows if r["noise"] == level]) for level in NOISE_LEVELS
+                if any(r["noise"] == level for r in rows)}
+    by_condition = {
+        "full state": _group([r for r in rows if not r["obs_only"] and not r["short"]]),
+        "observation-only": _group([r for r in rows if r["obs_only"]]),
+        "short file": _group([r for r in rows if r["short"]]),
+        "near the limit": _group([r for r in rows if r["near_limit"]]),
+        "weakest effect < 0.1 floor": _group([r for r in rows if r["weakest_visibility"] != ""
+                                               and r["weakest_visibility"] < WEAK]),
+        **{engine: _group([r for r in rows if r["backend"] == engine]) for engine in CASE_ENGINES},
+    }
+    by_kind = {kind: _group([r for r in rows if r["kind"] == kind]) for kind in dict.fromkeys(SCHEDULE)
+               if any(r["kind"] == kind for r in rows)}
+    return {"cases": len(rows), "seed": seed, "commits": _commits(results), "overall": _group(rows),
+            "by_kind": by_kind, "by_effect": by_effect, "by_noise": by_noise,
+            "by_condition": {k: v for k, v in by_condition.items() if v["cases"]}}
+
+
+def _commits(results: list[dict[str, Any]]) -> dict[str, int]:
+    """How many cases each commit diagnosed ("+" after one with local changes; "unknown" without a record)."""
+    counts: dict[str, int] = {}
+    for result in results:
+        git = result.get("provenance", {}).get("git", {})
+        name = f"{git['commit'][:7]}{'+' if git.get('dirty') else ''}" if git.get("commit") else "unknown"
+        counts[name] = counts.get(name, 0) + 1
+    return counts
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "–"
+        return f"{value:.2f}"
+    return str(value)
+
+
+COLUMNS = ("cases", "in_library", "top1", "verdict_correct", "param_error_median", "param_error_under_10pct",
+           "shrinkage_median", "missed_in_library", "withheld", "withheld_false_rate", "withheld_missed", "clean",
+           "clean_false_rate", "seconds_mean")
+
+
+def summary_markdown(summary: dict[str, Any], command: str) -> str:
+    commits = ", ".join(f"{name} ({n})" for name, n in summary.get("commits", {}).items())
+    lines = [f"# Diagnosis suite: {summary['cases']} cases, seed {summary['seed']}", "", f"`{command}`", "",
+             f"Cases diagnosed at commit: {commits}.", "",
+             "Rates are fractions of the cases in the row; in-library = single, pair and multi cases (the right "
+             "answer is their effect set), withheld = the true effect (or, in multi_withheld, one of the "
+             "effects) excluded (right answer: unexplained), "
+             "clean = no effect (right answer: no_gap). top1: the best-ranked candidate is the true effect "
+             "set; verdict_correct: status explained with the true effects; param error: |fitted - true| / "
+             "true, median over in-library cases; shrinkage: held-out explained fraction of the true "
+             "candidate, median; missed: verdict no_gap although there is an effect; withheld false rate: an effect was named "
+             "(explained) although the true one was withheld.", ""]
+    header = "| group | " + " | ".join(COLUMNS) + " |"
+    rule = "|" + "---|" * (len(COLUMNS) + 1)
+    for title, groups in (("Overall", {"all": summary["overall"]}), ("By kind", summary.get("by_kind", {})),
+                          ("By effect", summary["by_effect"]),
+                          ("By sensor noise level (fraction of each signal's spread)", summary["by_noise"]),
+                          ("By condition", summary["by_condition"])):
+        lines += [f"## {title}", "", header, rule]
+        for name, g in groups.items():
+            lines.append(f"| {name} | " + " | ".join(_fmt(g[c]) for c in COLUMNS) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir: Path, command: str) -> None:
+    rows = case_rows(results)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]) if rows else ["case"])
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(out_dir / "suite_cases.csv", buffer.getvalue())
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow(["table", "group", *COLUMNS])
+    for title, groups in (("overall", {"all": summary["overall"]}), ("kind", summary.get("by_kind", {})),
+                          ("effect", summary["by_effect"]),
+                          ("noise", summary["by_noise"]), ("condition", summary["by_condition"])):
+        for name, g in groups.items():
+            writer.writerow([title, name, *[g[c] for c in COLUMNS]])
+    atomic_write_text(out_dir / "suite_summary.csv", buffer.getvalue())
+    atomic_write_text(out_dir / "suite.md", summary_markdown(summary, command) + "\n")
+    atomic_write_json(out_dir / "suite_summary.json", {**summary, "command": command})
