@@ -1,10 +1,5 @@
-"""PyBullet backend: builds the multibody from the shared MJCF asset by hand.
-
-Why by hand: ``loadMJCF`` mis-builds the Hopper and drops armature, damping, gear, timestep and
-contact settings (bullet3 issues 1916, 1485). Here the asset is read by :mod:`backends.mjcf` and the
-robot is made with ``createMultiBody``: a fixed, massless base at the world origin, then one link per
-joint (a body with several joints gets massless links for all but its last joint), so MuJoCo's planar
-root ``rootx, rootz, rooty`` becomes prismatic x, prismatic z, revolute y.
+"""PyBullet backend: the multibody is built from the shared MJCF asset by hand
+(:mod:`backends.pybullet_multibody`: ``loadMJCF`` mis-builds the Hopper, bullet3 issues 1916, 1485).
 
 Engine quirks handled here and nowhere else:
 - Armature: Bullet has no such setting. With ``emulate_armature`` each actuated hinge gets a light rotor
@@ -28,7 +23,6 @@ Engine quirks handled here and nowhere else:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
@@ -39,31 +33,13 @@ from backends import mjcf
 from backends.base import HOPPER_ASSET, Camera, LoopBatch, PhysicalParameters, PhysicsBackend, RobotBatch
 from backends.base import _check_batch_size, check_render_size
 from backends.parallel import ProcessBatch
+from backends.pybullet_multibody import ROTOR_MASS, build_floor, build_robot, link_list
 
 GRAVITY = -9.81  # m/s^2, MuJoCo's default
 CONTACT_DISTANCE = 0.001  # m; a contact within the asset's geom margin counts as touching, as in MuJoCo
 NO_VELOCITY_CAP = 1.0e4  # rad/s; replaces Bullet's default cap of 100
 GEAR_CONSTRAINT_MAX_FORCE = 1.0e6  # N m; never the binding limit
-ROTOR_MASS = 1.0e-6  # kg; the rotor only carries rotational inertia
 RENDER_NEAR, RENDER_FAR = 0.02, 100.0  # m, the clip planes of rendered images (MuJoCo's znear is 0.02)
-
-
-@dataclass
-class _Link:
-    """One Bullet link as handed to createMultiBody."""
-
-    name: str  # joint name, or "<joint>:rotor"
-    parent: int  # Bullet link index of the parent; -1 for the base
-    joint_type: int
-    axis: np.ndarray
-    position: np.ndarray  # link frame in the parent's link frame
-    mass: float = 0.0
-    inertial_position: np.ndarray = None  # type: ignore[assignment]
-    inertial_orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
-    inertia_diagonal: np.ndarray = None  # type: ignore[assignment]
-    collision: int = -1
-    body: str | None = None  # the MJCF body this link carries
-    friction: float = 1.0
 
 
 class PyBulletBackend(PhysicsBackend):
@@ -92,139 +68,15 @@ class PyBulletBackend(PhysicsBackend):
         pybullet.setPhysicsEngineParameter(numSolverIterations=solver_iterations, deterministicOverlappingPairs=1,
                                            physicsClientId=cid)
         self._floor_friction = max((g.friction for g in self.model.world_geoms), default=1.0)
-        self._floor = self._build_floor()
-        self._links = self._link_list()
-        self._robot = self._build_robot()
+        self._floor = build_floor(cid)
+        self._links = link_list(self.model, cid, self._floor_friction, emulate_armature)
+        self._robot = build_robot(self._links, cid)
         self._setup_dynamics()
         # A snapshot of a freshly built world: restoring it before placing the robot clears Bullet's
         # cached contact points, so the same state always gives the same next step.
         self._clean_state = pybullet.saveState(physicsClientId=cid)
 
     # ----------------------------------------------------------------------------------- building
-    def _build_floor(self) -> int:
-        cid = self._client
-        shape = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=cid)
-        floor = pybullet.createMultiBody(0.0, shape, physicsClientId=cid)
-        pybullet.changeDynamics(floor, -1, lateralFriction=1.0, physicsClientId=cid)
-        return floor
-
-    def _link_list(self) -> list[_Link]:
-        """Links in Bullet's own depth-first order, so that createMultiBody keeps our indices."""
-        model, cid = self.model, self._client
-        world_pos = {}  # body name -> world position of its origin at the reference pose
-        frame_pos = {}  # body name -> world position of its Bullet link frame (its last joint's anchor)
-        carrier = {}  # body name -> Bullet index of the link that carries it
-        links: list[_Link] = []
-        rotors_of: dict[int, list[_Link]] = {}  # parent link -> rotor links to place after its subtree
-
-        def add_body(body: mjcf.Body) -> None:
-            parent_world = world_pos[body.parent] if body.parent else np.zeros(3)
-            world_pos[body.name] = parent_world + body.pos
-            if not body.joints:
-                raise mjcf.MJCFError(f"body {body.name!r} has no joint; welded bodies are not supported")
-            anchor = body.joints[-1].pos
-            for joint in body.joints[:-1]:
-                if joint.type == "hinge" and not np.allclose(joint.pos, anchor):
-                    raise mjcf.MJCFError(f"body {body.name!r}: stacked hinges need one anchor")
-            frame_pos[body.name] = world_pos[body.name] + anchor
-            parent_index = carrier[body.parent] if body.parent else -1
-            parent_frame = frame_pos[body.parent] if body.parent else np.zeros(3)
-            for k, joint in enumerate(body.joints):
-                is_carrier = k == len(body.joints) - 1
-                link = _Link(
-                    name=joint.name,
-                    parent=parent_index,
-                    joint_type=pybullet.JOINT_REVOLUTE if joint.type == "hinge" else pybullet.JOINT_PRISMATIC,
-                    axis=joint.axis,
-                    position=(frame_pos[body.name] - parent_frame) if k == 0 else np.zeros(3),
-                    inertial_position=np.zeros(3),
-                    inertia_diagonal=np.zeros(3),
-                )
-                if is_carrier:
-                    self._dress_carrier(link, body, anchor)
-                links.append(link)
-                parent_index = len(links) - 1
-            carrier[body.name] = parent_index
-            hinge = body.joints[-1]
-            if self.emulate_armature and hinge.type == "hinge" and self._is_actuated(hinge.name):
-                parent_link = carrier[body.parent] if body.parent else -1
-                rotor = _Link(
-                    name=f"{hinge.name}:rotor",
-                    parent=parent_link,
-                    joint_type=pybullet.JOINT_REVOLUTE,
-                    axis=hinge.axis,
-                    position=links[carrier[body.name]].position.copy(),
-                    mass=ROTOR_MASS,
-                    inertial_position=np.zeros(3),
-                    inertia_diagonal=np.zeros(3),
-                )
-                rotors_of.setdefault(parent_link, []).append(rotor)
-            for child in model.bodies:
-                if child.parent == body.name:
-                    add_body(child)
-            # Bullet orders links depth-first, visiting a link's children in index order; a rotor is
-            # the last child of its parent, so it comes right after the parent's whole subtree.
-            links.extend(rotors_of.pop(carrier[body.name], []))
-
-        for body in model.bodies:
-            if body.parent is None:
-                add_body(body)
-        del cid
-        return links
-
-    def _dress_carrier(self, link: _Link, body: mjcf.Body, anchor: np.ndarray) -> None:
-        """Give the link that carries a body its mass, inertia, collision shape and friction."""
-        cid = self._client
-        link.body = body.name
-        link.mass = body.mass
-        link.inertial_position = body.com - anchor
-        w, x, y, z = body.inertia_quat
-        link.inertial_orientation = (x, y, z, w)
-        link.inertia_diagonal = body.inertia_diagonal.copy()
-        geoms = [g for g in body.geoms if g.type == "capsule"]
-        if geoms:
-            geom = geoms[0]
-            gw, gx, gy, gz = geom.quat
-            link.collision = pybullet.createCollisionShape(
-                pybullet.GEOM_CAPSULE,
-                radius=geom.size[0],
-                height=2.0 * geom.size[1],
-                collisionFramePosition=(geom.pos - anchor).tolist(),
-                collisionFrameOrientation=(gx, gy, gz, gw),
-                physicsClientId=cid,
-            )
-            link.friction = max(geom.friction, self._floor_friction)
-
-    def _is_actuated(self, joint: str) -> bool:
-        return any(a.joint == joint for a in self.model.actuators)
-
-    def _build_robot(self) -> int:
-        links, cid = self._links, self._client
-        robot = pybullet.createMultiBody(
-            baseMass=0.0,
-            baseCollisionShapeIndex=-1,
-            basePosition=[0.0, 0.0, 0.0],
-            linkMasses=[link.mass for link in links],
-            linkCollisionShapeIndices=[link.collision for link in links],
-            linkVisualShapeIndices=[-1] * len(links),
-            linkPositions=[link.position.tolist() for link in links],
-            linkOrientations=[[0.0, 0.0, 0.0, 1.0]] * len(links),
-            linkInertialFramePositions=[link.inertial_position.tolist() for link in links],
-            linkInertialFrameOrientations=[list(link.inertial_orientation) for link in links],
-            linkParentIndices=[link.parent + 1 for link in links],  # Bullet counts the base as 0 here
-            linkJointTypes=[link.joint_type for link in links],
-            linkJointAxis=[link.axis.tolist() for link in links],
-            physicsClientId=cid,
-        )
-        if robot < 0:
-            raise RuntimeError("PyBullet could not create the multibody")
-        for index, link in enumerate(links):
-            info = pybullet.getJointInfo(robot, index, physicsClientId=cid)
-            # Bullet names joints "joint1", "joint2", ... in the order it keeps them.
-            if info[16] != link.parent or info[1].decode() != f"joint{index + 1}":
-                raise RuntimeError(f"PyBullet reordered link {link.name!r}; the link map is wrong")
-        return robot
-
     def _setup_dynamics(self) -> None:
         cid, robot, links = self._client, self._robot, self._links
         index = {link.name: i for i, link in enumerate(links)}

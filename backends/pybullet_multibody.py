@@ -1,0 +1,163 @@
+"""The Hopper's Bullet multibody, built by hand from the MJCF model (:mod:`backends.mjcf`).
+
+Why by hand: ``loadMJCF`` mis-builds the Hopper and drops armature, damping, gear, timestep and
+contact settings (bullet3 issues 1916, 1485). ``createMultiBody`` gets a fixed, massless base at the
+world origin, then one link per joint (a body with several joints gets massless links for all but its
+last joint), so MuJoCo's planar root ``rootx, rootz, rooty`` becomes prismatic x, prismatic z, revolute y.
+With armature emulation each actuated hinge also gets a light rotor link on its parent
+(:mod:`backends.pybullet` ties it to the hinge by a gear constraint).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet
+
+from backends import mjcf
+
+ROTOR_MASS = 1.0e-6  # kg; the rotor only carries rotational inertia
+
+
+@dataclass
+class Link:
+    """One Bullet link as handed to createMultiBody."""
+
+    name: str  # joint name, or "<joint>:rotor"
+    parent: int  # Bullet link index of the parent; -1 for the base
+    joint_type: int
+    axis: np.ndarray
+    position: np.ndarray  # link frame in the parent's link frame
+    mass: float = 0.0
+    inertial_position: np.ndarray = None  # type: ignore[assignment]
+    inertial_orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    inertia_diagonal: np.ndarray = None  # type: ignore[assignment]
+    collision: int = -1
+    body: str | None = None  # the MJCF body this link carries
+    friction: float = 1.0
+
+
+def build_floor(cid: int) -> int:
+    """The ground plane (friction 1: Bullet multiplies the two bodies' coefficients)."""
+    shape = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=cid)
+    floor = pybullet.createMultiBody(0.0, shape, physicsClientId=cid)
+    pybullet.changeDynamics(floor, -1, lateralFriction=1.0, physicsClientId=cid)
+    return floor
+
+
+def link_list(model: mjcf.Model, cid: int, floor_friction: float, emulate_armature: bool) -> list[Link]:
+    """Links in Bullet's own depth-first order, so that createMultiBody keeps our indices."""
+    world_pos = {}  # body name -> world position of its origin at the reference pose
+    frame_pos = {}  # body name -> world position of its Bullet link frame (its last joint's anchor)
+    carrier = {}  # body name -> Bullet index of the link that carries it
+    links: list[Link] = []
+    rotors_of: dict[int, list[Link]] = {}  # parent link -> rotor links to place after its subtree
+    actuated = {a.joint for a in model.actuators}
+
+    def add_body(body: mjcf.Body) -> None:
+        parent_world = world_pos[body.parent] if body.parent else np.zeros(3)
+        world_pos[body.name] = parent_world + body.pos
+        if not body.joints:
+            raise mjcf.MJCFError(f"body {body.name!r} has no joint; welded bodies are not supported")
+        anchor = body.joints[-1].pos
+        for joint in body.joints[:-1]:
+            if joint.type == "hinge" and not np.allclose(joint.pos, anchor):
+                raise mjcf.MJCFError(f"body {body.name!r}: stacked hinges need one anchor")
+        frame_pos[body.name] = world_pos[body.name] + anchor
+        parent_index = carrier[body.parent] if body.parent else -1
+        parent_frame = frame_pos[body.parent] if body.parent else np.zeros(3)
+        for k, joint in enumerate(body.joints):
+            is_carrier = k == len(body.joints) - 1
+            link = Link(
+                name=joint.name,
+                parent=parent_index,
+                joint_type=pybullet.JOINT_REVOLUTE if joint.type == "hinge" else pybullet.JOINT_PRISMATIC,
+                axis=joint.axis,
+                position=(frame_pos[body.name] - parent_frame) if k == 0 else np.zeros(3),
+                inertial_position=np.zeros(3),
+                inertia_diagonal=np.zeros(3),
+            )
+            if is_carrier:
+                _dress_carrier(link, body, anchor, cid, floor_friction)
+            links.append(link)
+            parent_index = len(links) - 1
+        carrier[body.name] = parent_index
+        hinge = body.joints[-1]
+        if emulate_armature and hinge.type == "hinge" and hinge.name in actuated:
+            parent_link = carrier[body.parent] if body.parent else -1
+            rotor = Link(
+                name=f"{hinge.name}:rotor",
+                parent=parent_link,
+                joint_type=pybullet.JOINT_REVOLUTE,
+                axis=hinge.axis,
+                position=links[carrier[body.name]].position.copy(),
+                mass=ROTOR_MASS,
+                inertial_position=np.zeros(3),
+                inertia_diagonal=np.zeros(3),
+            )
+            rotors_of.setdefault(parent_link, []).append(rotor)
+        for child in model.bodies:
+            if child.parent == body.name:
+                add_body(child)
+        # Bullet orders links depth-first, visiting a link's children in index order; a rotor is
+        # the last child of its parent, so it comes right after the parent's whole subtree.
+        links.extend(rotors_of.pop(carrier[body.name], []))
+
+    for body in model.bodies:
+        if body.parent is None:
+            add_body(body)
+    return links
+
+
+def _dress_carrier(link: Link, body: mjcf.Body, anchor: np.ndarray, cid: int, floor_friction: float) -> None:
+    """Give the link that carries a body its mass, inertia, collision shape and friction."""
+    link.body = body.name
+    link.mass = body.mass
+    link.inertial_position = body.com - anchor
+    w, x, y, z = body.inertia_quat
+    link.inertial_orientation = (x, y, z, w)
+    link.inertia_diagonal = body.inertia_diagonal.copy()
+    geoms = [g for g in body.geoms if g.type == "capsule"]
+    if geoms:
+        geom = geoms[0]
+        gw, gx, gy, gz = geom.quat
+        link.collision = pybullet.createCollisionShape(
+            pybullet.GEOM_CAPSULE,
+            radius=geom.size[0],
+            height=2.0 * geom.size[1],
+            collisionFramePosition=(geom.pos - anchor).tolist(),
+            collisionFrameOrientation=(gx, gy, gz, gw),
+            physicsClientId=cid,
+        )
+        # Bullet multiplies the coefficients where MuJoCo takes the larger: with the floor at 1 this
+        # gives MuJoCo's combined value
+        link.friction = max(geom.friction, floor_friction)
+
+
+def build_robot(links: list[Link], cid: int) -> int:
+    """The multibody of ``links``; RuntimeError if Bullet did not keep their order."""
+    robot = pybullet.createMultiBody(
+        baseMass=0.0,
+        baseCollisionShapeIndex=-1,
+        basePosition=[0.0, 0.0, 0.0],
+        linkMasses=[link.mass for link in links],
+        linkCollisionShapeIndices=[link.collision for link in links],
+        linkVisualShapeIndices=[-1] * len(links),
+        linkPositions=[link.position.tolist() for link in links],
+        linkOrientations=[[0.0, 0.0, 0.0, 1.0]] * len(links),
+        linkInertialFramePositions=[link.inertial_position.tolist() for link in links],
+        linkInertialFrameOrientations=[list(link.inertial_orientation) for link in links],
+        linkParentIndices=[link.parent + 1 for link in links],  # Bullet counts the base as 0 here
+        linkJointTypes=[link.joint_type for link in links],
+        linkJointAxis=[link.axis.tolist() for link in links],
+        physicsClientId=cid,
+    )
+    if robot < 0:
+        raise RuntimeError("PyBullet could not create the multibody")
+    for index, link in enumerate(links):
+        info = pybullet.getJointInfo(robot, index, physicsClientId=cid)
+        # Bullet names joints "joint1", "joint2", ... in the order it keeps them.
+        if info[16] != link.parent or info[1].decode() != f"joint{index + 1}":
+            raise RuntimeError(f"PyBullet reordered link {link.name!r}; the link map is wrong")
+    return robot
