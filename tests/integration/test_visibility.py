@@ -43,7 +43,13 @@ def test_the_tables_count_weak_cases_apart():
         results.append({"spec": asdict(spec), "transitions": 100, "score": score, "diagnosis_seconds": 0.1})
     rows = suite.case_rows(results)
     assert [r["weakest_visibility"] for r in rows] == [0.01, 5.0, ""]
-    assert suite.summarize(results, 0)["by_condition"]["weakest effect < 0.1 floor"]["cases"] == 1
+    summary = suite.summarize(results, 0)
+    assert summary["by_condition"]["weakest effect < 0.1 floor"]["cases"] == 1
+    goals = summary["goals"]
+    engines = [f"verdict right, {engine}" for engine in suite.CASE_ENGINES]
+    assert [sum(goals[subset][g][1] for g in engines) for subset in goals] == [3, 2, 2, 2]  # 0.01 is below every share
+    assert goals["every effect >= 0.03 floor"] == goals["every effect >= 0.1 floor"]
+    assert all(k == 0 for subset in goals.values() for k, _ in subset.values())  # no_gap is wrong for all three
 
 
 def test_a_resumed_suite_adds_visibility_to_older_case_files(backend, tmp_path, monkeypatch):
@@ -72,6 +78,7 @@ def test_a_resumed_suite_adds_visibility_to_older_case_files(backend, tmp_path, 
     assert moved > 0 and saved["score"]["visibility"] == {name: pytest.approx(moved / 1e-3, rel=1e-9)}
     assert "git" in saved["visibility_provenance"]
     assert "weakest_visibility" in (folder / "suite_cases.csv").read_text()
+    assert "Visibility added to older case files at: " in (folder / "suite.md").read_text()
 
     monkeypatch.setattr(runner, "case_data", lambda s: pytest.fail("visibility computed twice"))
     runner.run_suite(spec.index + 1, 0, folder, progress=False, kinds=["single"])  # nothing left to do

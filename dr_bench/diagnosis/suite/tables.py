@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +68,35 @@ def _group(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+#: the issue's goals, each a count over the rows it names: (title, rows it counts, what it counts)
+GOALS: tuple[tuple[str, Callable[[dict[str, Any]], bool], str], ...] = (
+    ("verdict right, noise <= 2 %", lambda r: r["noise"] <= 0.02, "correct"),
+    ("verdict right, noise 5 %", lambda r: r["noise"] == 0.05, "correct"),
+    ("effect set named, in-library, noise <= 2 %", lambda r: r["kind"] in IN_LIBRARY and r["noise"] <= 0.02,
+     "correct"),
+    ("false verdict, withheld and clean", lambda r: r["kind"] not in IN_LIBRARY, "false_verdict"),
+    *((f"verdict right, {engine}", lambda r, e=engine: r["backend"] == e, "correct") for engine in CASE_ENGINES),
+)
+#: the goals are also counted on the cases whose every true effect moves the data by at least this
+#: share of the noise floor (:mod:`dr_bench.diagnosis.visibility`), at three such shares
+VISIBLE_AT = (0.03, WEAK, 0.3)
+
+
+def visible(row: dict[str, Any], share: float) -> bool:
+    """Every true effect of the case moves its one-step predictions by at least ``share`` of its floor
+    (a case without one, or with a nil floor, is)."""
+    return row["weakest_visibility"] == "" or row["weakest_visibility"] >= share
+
+
+def goals(rows: list[dict[str, Any]]) -> dict[str, dict[str, list[int]]]:
+    """[count, cases] of each of :data:`GOALS`, on all cases and on the visible ones at each share of
+    :data:`VISIBLE_AT`."""
+    subsets = {"all cases": rows, **{f"every effect >= {share:g} floor": [r for r in rows if visible(r, share)]
+                                     for share in VISIBLE_AT}}
+    return {name: {title: [sum(bool(r[what]) for r in subset if counts(r)), sum(1 for r in subset if counts(r))]
+                   for title, counts, what in GOALS} for name, subset in subsets.items()}
+
+
 def _effect_names(row: dict[str, Any]) -> set[str]:
     parts = [p for p in row["effects"].split("+") if p] + [p for p in row["exclude"].split("+") if p]
     return {p.split("=")[0] for p in parts}
@@ -92,16 +122,20 @@ def summarize(results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
     }
     by_kind = {kind: _group([r for r in rows if r["kind"] == kind]) for kind in dict.fromkeys(SCHEDULE)
                if any(r["kind"] == kind for r in rows)}
-    return {"cases": len(rows), "seed": seed, "commits": _commits(results), "overall": _group(rows),
+    return {"cases": len(rows), "seed": seed, "commits": _commits(results),
+            "visibility_added": _commits(results, "visibility_provenance"), "goals": goals(rows), "overall": _group(rows),
             "by_kind": by_kind, "by_effect": by_effect, "by_noise": by_noise,
             "by_condition": {k: v for k, v in by_condition.items() if v["cases"]}}
 
 
-def _commits(results: list[dict[str, Any]]) -> dict[str, int]:
-    """How many cases each commit diagnosed ("+" after one with local changes; "unknown" without a record)."""
+def _commits(results: list[dict[str, Any]], key: str = "provenance") -> dict[str, int]:
+    """How many cases each commit diagnosed ("+" after one with local changes; "unknown" without a record);
+    with ``key="visibility_provenance"``, how many were given their visibility afterwards, by commit."""
     counts: dict[str, int] = {}
     for result in results:
-        git = result.get("provenance", {}).get("git", {})
+        if key not in result and key != "provenance":
+            continue
+        git = result.get(key, {}).get("git", {})
         name = f"{git['commit'][:7]}{'+' if git.get('dirty') else ''}" if git.get("commit") else "unknown"
         counts[name] = counts.get(name, 0) + 1
     return counts
@@ -122,8 +156,10 @@ COLUMNS = ("cases", "in_library", "top1", "verdict_correct", "param_error_median
 
 def summary_markdown(summary: dict[str, Any], command: str) -> str:
     commits = ", ".join(f"{name} ({n})" for name, n in summary.get("commits", {}).items())
+    added = ", ".join(f"{name} ({n})" for name, n in summary.get("visibility_added", {}).items())
     lines = [f"# Diagnosis suite: {summary['cases']} cases, seed {summary['seed']}", "", f"`{command}`", "",
-             f"Cases diagnosed at commit: {commits}.", "",
+             f"Cases diagnosed at commit: {commits}." + (f" Visibility added to older case files at: {added}."
+                                                        if added else ""), "",
              "Rates are fractions of the cases in the row; in-library = single, pair and multi cases (the right "
              "answer is their effect set), withheld = the true effect (or, in multi_withheld, one of the "
              "effects) excluded (right answer: unexplained), "
@@ -132,6 +168,7 @@ def summary_markdown(summary: dict[str, Any], command: str) -> str:
              "true, median over in-library cases; shrinkage: held-out explained fraction of the true "
              "candidate, median; missed: verdict no_gap although there is an effect; withheld false rate: an effect was named "
              "(explained) although the true one was withheld.", ""]
+    lines += _goals_markdown(summary.get("goals", {}))
     header = "| group | " + " | ".join(COLUMNS) + " |"
     rule = "|" + "---|" * (len(COLUMNS) + 1)
     for title, groups in (("Overall", {"all": summary["overall"]}), ("By kind", summary.get("by_kind", {})),
@@ -143,6 +180,21 @@ def summary_markdown(summary: dict[str, Any], command: str) -> str:
             lines.append(f"| {name} | " + " | ".join(_fmt(g[c]) for c in COLUMNS) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _goals_markdown(counts: dict[str, dict[str, list[int]]]) -> list[str]:
+    if not counts:
+        return []
+    subsets = list(counts)
+    lines = ["## The goals, on all cases and on the cases whose every true effect is visible", "",
+             "Counts (rate). A true effect's visibility: the mean squared standardized change it makes in the "
+             "one-step predictions, as a share of the diagnosis' noise floor (suite_cases.csv, "
+             "weakest_visibility); cases without a replayed effect, or with a nil floor, count as visible.", "",
+             "| goal | " + " | ".join(subsets) + " |", "|" + "---|" * (len(subsets) + 1)]
+    for title in counts[subsets[0]]:
+        cells = [f"{k}/{n} ({k / n:.2f})" if n else "–" for k, n in (counts[name][title] for name in subsets)]
+        lines.append(f"| {title} | " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir: Path, command: str) -> None:
