@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -291,15 +292,6 @@ class Fitter:
         fit.evals = self.evals - start_evals
         return fit
 
-    def _fd_jacobian(self, values_of, u: np.ndarray, r: np.ndarray, highs: np.ndarray) -> np.ndarray:
-        """Forward-difference Jacobian of the residual in the search coordinates at ``u`` (one replay per column)."""
-        jac = np.empty((r.size, len(u)))
-        for i in range(len(u)):
-            x = u.copy()
-            x[i] = x[i] + FD_STEP if x[i] + FD_STEP <= highs[i] else x[i] - FD_STEP
-            jac[:, i] = ((self.residual(values_of(x)) - r) / (x[i] - u[i])).ravel()
-        return jac
-
     def _joint_gauss_newton(self, values: dict[str, float], names: list[str]) -> Fit:
         """Gauss-Newton steps on ``names`` together (the others held), in the search coordinates."""
         coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(self.base)) for n in names]
@@ -314,7 +306,7 @@ class Fitter:
         jac, fresh = None, False
         for _ in range(SET_GN_STEPS):
             if jac is None:
-                jac, fresh = self._fd_jacobian(values_of, u, r, highs), True
+                jac, fresh = fd_jacobian(self.residual, values_of, u, r, highs), True
             step = -np.linalg.solve(jac.T @ jac + 1e-9 * np.eye(len(names)), jac.T @ r.ravel())
             improved = False
             for _halving in range(3):
@@ -378,6 +370,18 @@ class HorizonFitter(Fitter):
                    polished.at_bound)
 
 
+def fd_jacobian(residual: Callable[[dict[str, float]], np.ndarray], values_of: Callable[[np.ndarray], dict[str, float]],
+                u: np.ndarray, r: np.ndarray, highs: np.ndarray) -> np.ndarray:
+    """Forward-difference Jacobian [r.size, len(u)] of ``residual`` in the search coordinates at ``u``, where
+    it is ``r`` (one replay per column; a column steps down where stepping up would pass ``highs``)."""
+    jac = np.empty((r.size, len(u)))
+    for i in range(len(u)):
+        x = u.copy()
+        x[i] = x[i] + FD_STEP if x[i] + FD_STEP <= highs[i] else x[i] - FD_STEP
+        jac[:, i] = ((residual(values_of(x)) - r) / (x[i] - u[i])).ravel()
+    return jac
+
+
 def _cluster_sums(x: np.ndarray, groups: np.ndarray) -> np.ndarray:
     """Sums of the rows of ``x`` [n, k] within each group: [groups, k]."""
     _, index = np.unique(groups, return_inverse=True)
@@ -404,11 +408,12 @@ def confidence_intervals(fitter: Fitter, values: dict[str, float], groups: np.nd
     coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(fitter.base)) for n in names]
     u = np.array([c.to_u(values[n]) for c, n in zip(coords, names)])
     r = fitter.residual(values)  # [rows, 11]
-    jac = np.empty((*r.shape, len(names)))
-    for i, c in enumerate(coords):
-        x = u[i] + FD_STEP if u[i] + FD_STEP <= c.high else u[i] - FD_STEP
-        jac[..., i] = (fitter.residual({**values, names[i]: c.to_value(float(x))}) - r) / (x - u[i])
-    flat = jac.reshape(-1, len(names))
+
+    def values_of(x: np.ndarray) -> dict[str, float]:  # the stepped coordinate only: the others stay as given
+        return {**values, **{n: c.to_value(float(xi)) for n, c, xi, ui in zip(names, coords, x, u) if xi != ui}}
+
+    flat = fd_jacobian(fitter.residual, values_of, u, r, np.array([c.high for c in coords]))
+    jac = flat.reshape(*r.shape, len(names))
     bread = np.linalg.pinv(flat.T @ flat)
     scores = _cluster_sums(np.einsum("rsk,rs->rk", jac, r), groups)  # per-episode J' r
     n_groups = len(scores)
