@@ -25,6 +25,10 @@ from dr_bench.diagnosis.scoring import Judge, Scored, rank
 from dr_bench.domain.effects import EFFECT_GROUPS
 from dr_bench.domain.parameters import DomainParameters
 
+#: an effect is named (added to a set, or kept in it) only when it removes at least this share of the
+#: simulator's gap: on noise-free data, where any change is significant, this is the resolution
+GAP_SHARE_NAMED = 1e-4
+
 
 class ScoredModels:
     """The state one search shares between its steps, and how it fits and scores a model."""
@@ -159,10 +163,12 @@ class ForwardSelection(ScoredModels):
             name, model, gain, se, needed = min(costs, key=lambda c: c[2] - c[4])
             if gain > needed:
                 break
+            reason = ("removed: keeping it is not significant" if gain <= self.cfg.z * se else
+                      f"removed: keeping it gains less than {self.cfg.detect_min:g} of the noise floor or "
+                      f"{GAP_SHARE_NAMED:g} of the simulator's gap (significant, but not named)")
             steps.append(SearchStep(model.effects, (), dict(model.fit.values) if model.fit else {},
                                        float(model.stats.explained), float(gain), float(se), float(needed), True,
-                                       "removed: keeping it is not significant", [m.effects for _, m in without],
-                                       (name,)))
+                                       reason, [m.effects for _, m in without], (name,)))
             current, removed = model, removed | {name}
         return current, removed
 
@@ -174,7 +180,7 @@ class ForwardSelection(ScoredModels):
         gain, se = judge.paired(smaller, larger)
         if larger.obs_noise and not smaller.obs_noise:  # modelled noise: no paired evidence
             gain, se = smaller.stats.total - larger.stats.total, larger.stats.se_total
-        needed = max(cfg.z * se, cfg.detect_min * judge.floor.total, 1e-4 * max(scored[()].stats.total, 0.0),
+        needed = max(cfg.z * se, cfg.detect_min * judge.floor.total, GAP_SHARE_NAMED * max(scored[()].stats.total, 0.0),
                      cfg.set_reduction * max(smaller.stats.total, 0.0) if share else 0.0)
         return float(gain), float(se), float(needed)
 
