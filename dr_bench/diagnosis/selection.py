@@ -8,7 +8,9 @@ when the best addition is not significant: it must remove a share of what the se
 ``z`` standard errors of a paired comparison on the same held-out rows (where sensor noise cancels),
 with every effect moved from the simulator's value (a group's members the data leave where they were
 drop out of its addition). Backward elimination then drops what later additions made redundant, but
-never a member the set needs to pass the floor or the multi-step test. The noise floor (:mod:`.noise`)
+never a member the set needs to pass the floor or the multi-step test. An effect is named only when it
+removes at least ``GAP_SHARE_NAMED`` of the simulator's gap; on noise-free data, where a right set fits
+exactly, elimination keeps a member whose dropping more than doubles what the set leaves, however small. The noise floor (:mod:`.noise`)
 is estimated from the best single model and again from each set selection accepts.
 """
 
@@ -28,6 +30,8 @@ from dr_bench.domain.parameters import DomainParameters
 #: an effect is named (added to a set, or kept in it) only when it removes at least this share of the
 #: simulator's gap: on noise-free data, where any change is significant, this is the resolution
 GAP_SHARE_NAMED = 1e-4
+#: data whose noise floor is below this share of the simulator's error count as noise-free
+NOISE_FREE = 1e-12
 
 
 class ScoredModels:
@@ -164,8 +168,9 @@ class ForwardSelection(ScoredModels):
             if gain > needed:
                 break
             reason = ("removed: keeping it is not significant" if gain <= self.cfg.z * se else
-                      f"removed: keeping it gains less than {self.cfg.detect_min:g} of the noise floor or "
-                      f"{GAP_SHARE_NAMED:g} of the simulator's gap (significant, but not named)")
+                      f"removed: significant, but keeping it gains less than a member must ({self.cfg.detect_min:g} "
+                      f"of the noise floor; {GAP_SHARE_NAMED:g} of the simulator's gap, or on noise-free data what "
+                      "the set leaves)")
             steps.append(SearchStep(model.effects, (), dict(model.fit.values) if model.fit else {},
                                        float(model.stats.explained), float(gain), float(se), float(needed), True,
                                        reason, [m.effects for _, m in without], (name,)))
@@ -180,7 +185,13 @@ class ForwardSelection(ScoredModels):
         gain, se = judge.paired(smaller, larger)
         if larger.obs_noise and not smaller.obs_noise:  # modelled noise: no paired evidence
             gain, se = smaller.stats.total - larger.stats.total, larger.stats.se_total
-        needed = max(cfg.z * se, cfg.detect_min * judge.floor.total, GAP_SHARE_NAMED * max(scored[()].stats.total, 0.0),
+        named = GAP_SHARE_NAMED * max(scored[()].stats.total, 0.0)
+        if not share and judge.floor.total <= NOISE_FREE * max(scored[()].stats.raw_total, 0.0):
+            # noise-free data, where every change is significant and a right set fits exactly: a member
+            # stays when dropping it more than doubles what the set leaves, however small a share of the
+            # gap that is (Hopper-v5 with its gear at 160: a leg mass 3.4 % off removed 7e-6 of the gap)
+            named = min(named, max(larger.stats.raw_total, 0.0))
+        needed = max(cfg.z * se, cfg.detect_min * judge.floor.total, named,
                      cfg.set_reduction * max(smaller.stats.total, 0.0) if share else 0.0)
         return float(gain), float(se), float(needed)
 

@@ -223,6 +223,19 @@ def test_every_link_heavier_is_the_link_masses_group(backend):
     assert verdict["status"] == "explained" and set(verdict["effects"]) == set(masses)
 
 
+def test_on_noise_free_data_a_small_member_beside_a_large_effect_is_kept(backend):
+    # Hopper-v5's compiled masses and a gain of 0.8 (Gymnasium's Hopper-v5 with its gear at 160): the gain
+    # makes most of the gap, so a mass 3 % off removes a few millionths of it. On noise-free data elimination
+    # keeps a member whose dropping more than doubles what the set leaves (it used to need 1e-4 of the gap)
+    masses = {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}
+    real = data(backend, [*(f"{k}={v}" for k, v in masses.items()), "actuator_gain=0.8"], episodes=40)
+    report = diagnose(real, backend, "target", effects=[*masses, "actuator_gain", "armature"], config=FAST)
+    verdict = report["verdict"]
+    assert verdict["status"] == "explained" and set(verdict["effects"]) == {*masses, "actuator_gain"}
+    for name, true in masses.items():
+        assert abs(verdict["params"][name]["mass"] / true - 1) < 0.02, name
+
+
 def test_a_group_s_unmoved_members_leave_the_addition():
     # two of the four link masses and the gain: the link_masses group, added to the gain, leaves the torso
     # and leg masses at the simulator's values; its moved members are the addition, so the verdict names
