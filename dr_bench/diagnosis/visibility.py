@@ -34,12 +34,12 @@ def one_step_visibility(real: Transitions, sim: PhysicsBackend, base: DomainPara
     replayer = Replayer.from_transitions(sim, real)
     rows = np.flatnonzero(data.valid)
 
-    def predict(values: dict[str, float]) -> np.ndarray:
-        return replayer.predict(with_values(base, values), rows)
-
-    truth = predict(replayed)
-    return {name: float(((((truth - predict({n: v for n, v in replayed.items() if n != name})) / data.scale) ** 2)
-                         .sum(axis=1)).mean()) for name in replayed}
+    # the truth and each effect left out, in one batched replay where the engine batches
+    domains = [with_values(base, replayed),
+               *(with_values(base, {n: v for n, v in replayed.items() if n != name}) for name in replayed)]
+    truth, *without = replayer.predict_many(domains, rows)
+    return {name: float(((((truth - moved) / data.scale) ** 2).sum(axis=1)).mean())
+            for name, moved in zip(replayed, without)}
 
 
 def floor_shares(real: Transitions, backend: str, options: Mapping[str, Any], base: DomainParameters,

@@ -121,5 +121,3 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
     if results_dir is not None and Path(results_dir).resolve() != out_dir.resolve():
         write_tables(results, summary, Path(results_dir), command)
     return summary
-
-

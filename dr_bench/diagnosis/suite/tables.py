@@ -123,7 +123,8 @@ def summarize(results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
     by_kind = {kind: _group([r for r in rows if r["kind"] == kind]) for kind in dict.fromkeys(SCHEDULE)
                if any(r["kind"] == kind for r in rows)}
     return {"cases": len(rows), "seed": seed, "commits": _commits(results),
-            "visibility_added": _commits(results, "visibility_provenance"), "goals": goals(rows), "overall": _group(rows),
+            "visibility_added": _commits(results, "visibility_provenance"), "goals": goals(rows),
+            "overall": _group(rows),
             "by_kind": by_kind, "by_effect": by_effect, "by_noise": by_noise,
             "by_condition": {k: v for k, v in by_condition.items() if v["cases"]}}
 
