@@ -54,6 +54,9 @@ class DiagnosisConfig:
     floor_tolerance: float = 0.15  # relative uncertainty of the estimated noise floor
     signal_tolerance: float = 0.02  # share of a signal's gap a cause may leave (beyond the floor's uncertainty)
     explained_min: float = 0.9999  # share of the total gap a cause must remove (beyond the floor's uncertainty)
+    misfit_floors: float = 10.0  # ... and the sampling error it may claim for what it leaves is at most this many
+    #                              noise floors (suite at 4378ff5: true causes at most 2.5 floors, two stand-ins
+    #                              on zero-noise PyBullet data 97 and 119, passed on their own wide SE)
     share_min: float = 0.05  # a signal carries the gap when it holds this share of it
     return_episodes: int = 10
     threads: int | None = None  # an engine that takes a thread count (MuJoCo's mujoco.rollout)

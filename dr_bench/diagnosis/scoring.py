@@ -239,7 +239,12 @@ class Judge:
         cfg, s, base = self.cfg, m.stats, nominal.stats
         floor_signal = self.floor.signal if self.regime == "floor" else np.zeros(N_SIGNALS)
         reasons = []
-        limit = (1 - cfg.explained_min) * base.total + cfg.z * s.se_total + cfg.floor_tolerance * floor_signal.sum()
+        # The SE is the candidate's own: a stand-in that misses a few contact rows by much has a wide one. Under
+        # the floor the SE of a mean error is a small share of the floor, so more than a few floors is misfit.
+        sampling = cfg.z * s.se_total
+        if self.regime == "floor":
+            sampling = min(sampling, cfg.misfit_floors * floor_signal.sum())
+        limit = (1 - cfg.explained_min) * base.total + sampling + cfg.floor_tolerance * floor_signal.sum()
         if s.total > limit:
             reasons.append(f"leaves {_percent(1 - s.explained)} of the held-out gap")
         left = [
