@@ -11,7 +11,8 @@ Presets are entries of the kit's own rl-zoo3-style ``hyperparams/ppo.yml`` (ship
 ``zoo`` is rl-zoo3's Hopper entry unchanged, one env (the faithful default); ``many-env`` steps many
 Hoppers per policy call (:class:`dr_bench.envs.vector.HopperVectorEnv`) with few, large minibatches,
 as rl_games' EnvPool configs do; ``many-env-lin`` is that entry with rl-zoo3's linear learning-rate
-decay (what a run of many envs gets unless it names a preset: :data:`MANY_ENV_DEFAULT`).
+decay (what a run of many envs gets unless it names a preset: :data:`MANY_ENV_DEFAULT`), and
+``many-env-lin-64`` that one with 64 envs x 32 steps and 8 epochs: faster, less sure to hop by 500k steps.
 ``zoo_env_id`` reads an entry of the installed rl_zoo3's own file instead. Entries are processed the way rl-zoo3's ``ExperimentManager`` does (``policy_kwargs``/``normalize`` strings evaluated with ``nn`` in
 scope, ``lin_<x>`` schedules, ``normalize`` -> ``VecNormalize`` with the algorithm's gamma).
 ``rl_zoo3`` itself is not imported: importing it monkeypatches ``gymnasium.wrappers.TimeLimit``
@@ -67,7 +68,7 @@ _SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
 #: the kit's rl-zoo3-style hyperparameter file and the entry of each preset in it
 HYPERPARAMS_FILE = os.path.join(os.path.dirname(__file__), "hyperparams", "ppo.yml")
 PRESETS = {"zoo": "dr_bench/Hopper-v0", "many-env": "dr_bench/Hopper-v0-many-env",
-           "many-env-lin": "dr_bench/Hopper-v0-many-env-lin"}
+           "many-env-lin": "dr_bench/Hopper-v0-many-env-lin", "many-env-lin-64": "dr_bench/Hopper-v0-many-env-lin-64"}
 #: the preset of a run with many envs that names none. A preset's name always means the same entry: a
 #: results folder records the name, so changing an entry would change what a resumed grid trains.
 MANY_ENV_DEFAULT = "many-env-lin"
@@ -80,7 +81,7 @@ class PPOConfig:
     #: a constant learning rate, or rl-zoo3's linear schedule ``"lin_<initial>"`` (to 0 at the end of the
     #: budget); None keeps the entry's value or schedule
     learning_rate: float | str | None = None
-    preset: str = "zoo"  #: "zoo" (rl-zoo3's Hopper entry, one env), "many-env" or "many-env-lin" (see PRESETS)
+    preset: str = "zoo"  #: "zoo" (rl-zoo3's Hopper entry, one env), "many-env", "many-env-lin", ... (see PRESETS)
     n_envs: int | None = None  #: envs stepped per policy call; None: the preset's
     zoo_env_id: str | None = None  #: an entry of the installed rl_zoo3's ppo.yml instead (e.g. "Hopper-v4")
     overrides: dict[str, Any] = field(default_factory=dict)  #: other zoo keys, yml syntax (e.g. {"n_steps": 256})

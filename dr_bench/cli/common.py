@@ -143,8 +143,9 @@ def add_many_env_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"envs stepped per policy call (PPO only); N > 1 selects the {MANY_ENV_DEFAULT} "
                              "preset unless --preset names another (default: the preset's, 1 for zoo)")
     parser.add_argument("--preset", help="PPO hyperparameter preset: zoo (rl-zoo3's Hopper entry, the default), "
-                                         "many-env (32 envs, constant learning rate) or many-env-lin (its linear "
-                                         "decay); see dr_bench/agents/hyperparams/ppo.yml")
+                                         "many-env (32 envs, constant learning rate), many-env-lin (its linear "
+                                         "decay) or many-env-lin-64 (that with 64 envs x 32 steps, 8 epochs: faster); "
+                                         "see dr_bench/agents/hyperparams/ppo.yml")
     parser.add_argument("--threads", type=int, metavar="T",
                         help="cores one many-env run may use (torch and the engine batch); "
                              "default: the machine's cores shared among the runs side by side")

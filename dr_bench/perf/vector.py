@@ -12,9 +12,10 @@ autoreset on), for:
   and the raw ``stepSimulation`` rate of one core on the kit's PyBullet Hopper (its motors set each
   physics step), times the cores, divided by the frame skip.
 
-PPO training steps per second (``learn`` only, fresh agents) for the kit's many-env preset, today's
-zoo preset (one env), and plain SB3 PPO on ``Hopper-v5`` with the many-env preset's hyperparameters
-(``DummyVecEnv``, VecNormalize, the same torch threads).
+PPO training steps per second (``learn`` only, fresh agents) for the kit's many-env preset (the one
+``--n-envs N > 1`` selects, :data:`~dr_bench.agents.ppo.MANY_ENV_DEFAULT`), the faster ``many-env-lin-64``
+(64 envs x 32 steps, 8 epochs), today's zoo preset (one env), and plain SB3 PPO on ``Hopper-v5`` with the
+many-env preset's hyperparameters (``DummyVecEnv``, VecNormalize, the same torch threads).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNorm
 from backends import HOPPER_ASSET, backend_class
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Budget, make_agent
-from dr_bench.agents.ppo import PRESETS, kit_hyperparams, process_zoo_hyperparams
+from dr_bench.agents.ppo import MANY_ENV_DEFAULT, PRESETS, kit_hyperparams, process_zoo_hyperparams
 from dr_bench.envs.hopper import FRAME_SKIP
 from dr_bench.perf.timer import interleaved_rounds, machine, medians, ratio_table
 
@@ -167,7 +168,7 @@ def _kit_ppo_rate(preset: str, timesteps: int, threads: int, seed: int) -> float
 
 def _sb3_ppo_rate(timesteps: int, threads: int, seed: int) -> float:
     """Plain SB3 PPO on Hopper-v5 with the many-env preset's hyperparameters, DummyVecEnv of its n_envs."""
-    setup = process_zoo_hyperparams(kit_hyperparams(PRESETS["many-env"]))
+    setup = process_zoo_hyperparams(kit_hyperparams(PRESETS[MANY_ENV_DEFAULT]))
     torch.set_num_threads(threads)
     venv = VecNormalize(DummyVecEnv([lambda: gym.make("Hopper-v5") for _ in range(setup.n_envs)]),
                         **(setup.normalize_kwargs or {}))
@@ -182,7 +183,8 @@ def _sb3_ppo_rate(timesteps: int, threads: int, seed: int) -> float:
 
 def ppo_candidates(timesteps: int, zoo_timesteps: int, threads: int, seed: int) -> dict[str, Callable[[], float]]:
     return {
-        "kit_ppo_many_env_mujoco": lambda: _kit_ppo_rate("many-env", timesteps, threads, seed),
+        "kit_ppo_many_env_mujoco": lambda: _kit_ppo_rate(MANY_ENV_DEFAULT, timesteps, threads, seed),
+        "kit_ppo_many_env_lin_64_mujoco": lambda: _kit_ppo_rate("many-env-lin-64", timesteps, threads, seed),
         "kit_ppo_zoo_mujoco": lambda: _kit_ppo_rate("zoo", zoo_timesteps, threads, seed),
         "sb3_ppo_many_env_hopper_v5": lambda: _sb3_ppo_rate(timesteps, threads, seed),
     }
@@ -217,18 +219,21 @@ def run_vector_benchmark(ns: tuple[int, ...] = (16, 64), env_steps: int = 20_000
     ppo_median = medians(ppo_rates)
     ppo_pairs = {
         "kit_ppo_many_env_mujoco / kit_ppo_zoo_mujoco": ("kit_ppo_many_env_mujoco", "kit_ppo_zoo_mujoco"),
+        "kit_ppo_many_env_lin_64_mujoco / kit_ppo_zoo_mujoco": ("kit_ppo_many_env_lin_64_mujoco", "kit_ppo_zoo_mujoco"),
         "kit_ppo_many_env_mujoco / sb3_ppo_many_env_hopper_v5": ("kit_ppo_many_env_mujoco", "sb3_ppo_many_env_hopper_v5"),
     }
     ratios = {**ratio_table(env_median, pairs), **ratio_table(ppo_median, ppo_pairs)}
     targets = {label: goal for label, goal in (
         ("kit_mujoco_n64 / gymnasium_sync_hopper_v5_n64", 3.0), ("kit_mujoco_n64 / physics_limit", 0.8),
-        ("kit_pybullet_n64 / kit_mujoco_n64", 0.5), ("kit_ppo_many_env_mujoco / kit_ppo_zoo_mujoco", 5.0)) if label in ratios}
+        ("kit_pybullet_n64 / kit_mujoco_n64", 0.5), ("kit_ppo_many_env_mujoco / kit_ppo_zoo_mujoco", 5.0),
+        ("kit_ppo_many_env_lin_64_mujoco / kit_ppo_zoo_mujoco", 5.0)) if label in ratios}
     return {
         "command": (f"dr-bench perf vector --n-envs {','.join(map(str, ns))} --env-steps {env_steps} "
                     f"--ppo-timesteps {ppo_timesteps} --zoo-timesteps {zoo_timesteps} --repeats {rounds} --threads {threads}"),
         "method": (f"{rounds} interleaved rounds, medians of wall-clock rates; env candidates take {env_steps} env "
                    "steps of uniform random actions (autoreset); PPO candidates train fresh agents (seed "
-                   f"{seed}) for {ppo_timesteps} steps ({zoo_timesteps} for the one-env zoo preset); the kit's "
+                   f"{seed}) for {ppo_timesteps} steps ({zoo_timesteps} for the one-env zoo preset); kit_ppo_many_env is "
+                   f"the {MANY_ENV_DEFAULT} preset, kit_ppo_many_env_lin_64 the many-env-lin-64 one; the kit's "
                    f"vector env and the many-env PPO use {threads} threads; physics_limit = mj_step_one_core x "
                    f"{cores} cores / frame skip {FRAME_SKIP}; pybullet_physics_limit the same of bare stepSimulation on the "
                    "kit's PyBullet Hopper; mujoco_batch_bare_nN a bare mujoco.batch.Batch of N Hoppers, no env."),

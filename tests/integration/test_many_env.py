@@ -126,6 +126,16 @@ def test_many_envs_without_a_preset_get_the_linear_learning_rate_decay():
     assert many_env_config("ppo", {}, 4, "many-env")["preset"] == "many-env"
 
 
+def test_the_fast_preset_takes_the_same_samples_per_update_from_half_the_policy_calls():
+    fast = kit_hyperparams(PRESETS["many-env-lin-64"])
+    lin = kit_hyperparams(PRESETS["many-env-lin"])
+    assert fast["n_envs"] == 2 * lin["n_envs"] and fast["n_envs"] * fast["n_steps"] == lin["n_envs"] * lin["n_steps"]
+    assert fast["n_epochs"] == 8 and lin["n_epochs"] == 10
+    changed = ("n_envs", "n_steps", "n_epochs")
+    assert {k: v for k, v in fast.items() if k not in changed} == {k: v for k, v in lin.items() if k not in changed}
+    assert many_env_config("ppo", {}, None, "many-env-lin-64") == {"preset": "many-env-lin-64"}
+
+
 def _cli(*args: str, cwd) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "dr_bench.cli", *args], capture_output=True, text=True, cwd=cwd)
 
@@ -134,7 +144,7 @@ def _cli(*args: str, cwd) -> subprocess.CompletedProcess:
     (["--algo", "reinforce", "--n-envs", "4"], "--n-envs 4 needs an algorithm that trains in many envs at once: ppo"),
     (["--algo", "ppo", "--n-envs", "0"], "--n-envs must be >= 1"),
     (["--algo", "ppo", "--threads", "0"], "--threads must be >= 1"),
-    (["--algo", "ppo", "--preset", "fast"], "unknown --preset 'fast'; valid: zoo, many-env, many-env-lin"),
+    (["--algo", "ppo", "--preset", "fast"], "unknown --preset 'fast'; valid: zoo, many-env, many-env-lin, many-env-lin-64"),
     (["--algo", "a2c", "--preset", "many-env"], "--preset is for ppo"),
 ])
 def test_bad_many_env_arguments_get_one_line_and_exit_2(tmp_path, args, message):

@@ -3,7 +3,7 @@
 #                      --conf-file <this file>
 #                      [-params n_steps:256 ...]  (rl-zoo3 picks the entry named by --env, the zoo preset)
 # dr-bench train --algo ppo reads it: --preset zoo is the first entry, --preset many-env the second,
-# --preset many-env-lin the third (what --n-envs N > 1 selects);
+# --preset many-env-lin the third (what --n-envs N > 1 selects), --preset many-env-lin-64 the fourth;
 # --set KEY=VALUE overrides a key of the entry (--set n_steps=256, as rl-zoo3's -params n_steps:256).
 
 # rl-zoo3's own Hopper-v4 entry (rl_zoo3 2.9.2, hyperparams/ppo.yml), unchanged: the faithful default.
@@ -61,4 +61,16 @@ dr_bench/Hopper-v0-many-env: &many_env
 # tunes were trained with it.
 dr_bench/Hopper-v0-many-env-lin:
   <<: *many_env
+  learning_rate: lin_5e-4
+
+# The many-env-lin entry with 64 envs x 32 steps (the same 2,048 samples per update from half the policy calls)
+# and 8 epochs (64 gradient steps per update, not 80): 1.33x faster than many-env-lin in training steps/s. On the
+# MuJoCo target (3 seeds) it meets the return goals (median 2,587 at 500k steps, 3,208 at 1M); on PyBullet's
+# one seed of three stays standing. Measured: results/README.md, "Shorter rollouts and fewer epochs".
+# With --n-envs N the entry's n_steps stays 32 (N x 32 samples per update).
+dr_bench/Hopper-v0-many-env-lin-64:
+  <<: *many_env
+  n_envs: 64
+  n_steps: 32
+  n_epochs: 8
   learning_rate: lin_5e-4
