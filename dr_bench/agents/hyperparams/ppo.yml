@@ -64,9 +64,9 @@ dr_bench/Hopper-v0-many-env-lin:
   learning_rate: lin_5e-4
 
 # The many-env-lin entry with 64 envs x 32 steps (the same 2,048 samples per update from half the policy calls)
-# and 8 epochs (64 gradient steps per update, not 80): 1.33x faster than many-env-lin in training steps/s. On the
-# MuJoCo target (3 seeds) it meets the return goals (median 2,587 at 500k steps, 3,208 at 1M); on PyBullet's
-# one seed of three stays standing. Measured: results/README.md, "Shorter rollouts and fewer epochs".
+# and 8 epochs (64 gradient steps per update, not 80): 1.33-1.35x faster than many-env-lin in training steps/s.
+# On the MuJoCo target (3 seeds) it meets the return goals (median 2,587 at 500k steps, 3,208 at 1M); on
+# PyBullet's one seed of four stays standing. Measured: results/README.md, "Shorter rollouts and fewer epochs".
 # With --n-envs N the entry's n_steps stays 32 (N x 32 samples per update).
 dr_bench/Hopper-v0-many-env-lin-64:
   <<: *many_env
