@@ -65,8 +65,9 @@ dr_bench/Hopper-v0-many-env-lin:
 
 # The many-env-lin entry with 64 envs x 32 steps (the same 2,048 samples per update from half the policy calls)
 # and 8 epochs (64 gradient steps per update, not 80): 1.33-1.35x faster than many-env-lin in training steps/s.
-# On the MuJoCo target (3 seeds) it meets the return goals (median 2,587 at 500k steps, 3,208 at 1M); on
-# PyBullet's one seed of four stays standing. Measured: results/README.md, "Shorter rollouts and fewer epochs".
+# On the targets, 6 seeds, medians at 500k steps and 1M: MuJoCo 2,005 and 3,016, PyBullet 2,262 and 3,289, but two
+# PyBullet seeds of six never take off (many-env-lin: none of six). Measured: results/README.md, "Shorter rollouts
+# and fewer epochs" and "Six seeds of each preset".
 # With --n-envs N the entry's n_steps stays 32 (N x 32 samples per update).
 dr_bench/Hopper-v0-many-env-lin-64:
   <<: *many_env
