@@ -57,8 +57,8 @@ dr_bench/Hopper-v0-many-env: &many_env
 # (a timestep budget: with an episode budget the schedule stays at 5e-4). On the targets, median at 500k steps and
 # 1M: MuJoCo 2,213 and 2,803, PyBullet 2,392 and 3,558 (6 seeds; no seed standing at 1M); the constant rate (3 seeds:
 # MuJoCo 1,910 and 2,172, PyBullet 2,563 and 2,990) reaches the same peaks and falls back from them. Measured:
-# results/README.md, "PPO's learning-rate schedule" and "Six seeds of each preset". The constant-rate entry stays under its own name: the 1M-step benchmark and
-# tunes were trained with it.
+# results/README.md, "PPO's learning-rate schedule" and "Six seeds of each preset". The constant-rate entry stays
+# under its own name: the 1M-step benchmark and tunes were trained with it.
 dr_bench/Hopper-v0-many-env-lin:
   <<: *many_env
   learning_rate: lin_5e-4
