@@ -404,6 +404,7 @@ def _metrics(run: _Run, agent: Agent, resumed_from: int | None, n_envs: int, thr
         "final_eval_mean": final["eval_mean"], "final_eval_std": final["eval_std"],
         "best_eval_mean": max(r["eval_mean"] for r in run.rows), "eval_points": len(run.rows),
         "resumed_from_episode": resumed_from, "n_envs": n_envs, "threads": threads,
+        "openmp": {name: os.environ.get(name) for name in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")},  # dr_bench/openmp.py
         # what it trained with: PPO's preset entry with the overrides applied (the spec names only the preset)
         "hyperparameters": json.loads(json.dumps(agent.config.entry() if isinstance(agent, PPOAgent)
                                                  else asdict(agent.config))),

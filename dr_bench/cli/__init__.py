@@ -14,6 +14,7 @@ import sys
 import threading
 from collections.abc import Sequence
 
+import dr_bench.openmp  # noqa: F401  (first of the kit: sets OpenMP's spin count before torch loads)
 from dr_bench import __version__
 from dr_bench.agents import UntrustedModelError
 from dr_bench.cli.common import CLIError
