@@ -61,6 +61,11 @@ def with_values(base: DomainParameters, values: dict[str, float]) -> DomainParam
     return domain
 
 
+def replayed_key(domain: DomainParameters) -> tuple[float, ...]:
+    """What a replay of ``domain`` depends on: the engine's values and the action delay (not the sensor noise)."""
+    return (*(getattr(domain, n) for n in DomainParameters.physical_names()), domain.action_delay)
+
+
 def moved(name: str, value: float, base: DomainParameters, tol: float = 0.01) -> bool:
     """Whether a fitted value differs from the base domain's (by more than ``tol`` in the search
     coordinate: relative for log effects)."""
@@ -125,11 +130,13 @@ class Fitter:
         self.replayer, self.data, self.base, self.rows = replayer, data, base, rows
         self.evals = 0  # replays run (a residual met again is not replayed)
         self._memo: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        self._base_key = replayed_key(base)
 
     def residual(self, values: dict[str, float]) -> np.ndarray:
         """The residual of the rows with the effects at ``values`` (read-only: the last
-        ``MEMO_SIZE`` are kept, since fits of nested sets meet the same values again)."""
-        key = tuple(sorted((n, float(v)) for n, v in values.items() if n != "observation_noise"))
+        ``MEMO_SIZE`` are kept, since fits of nested sets meet the same domains again, often as values
+        that differ only by an effect held at the base's own value)."""
+        key = replayed_key(with_values(self.base, values))
         if key in self._memo:
             self._memo.move_to_end(key)
             return self._memo[key]
@@ -138,7 +145,7 @@ class Fitter:
         r.setflags(write=False)
         self._memo[key] = r
         if len(self._memo) > MEMO_SIZE:  # the oldest goes, but never the simulator as given
-            oldest = next(k for k in self._memo if k)
+            oldest = next(k for k in self._memo if k != self._base_key)
             del self._memo[oldest]
         return r
 

@@ -1,5 +1,5 @@
-"""The fitter: a residual met again is not replayed again, and the joint Gauss-Newton fit of a set (its
-Jacobian carried by Broyden updates) recovers two effects at once."""
+"""The fitter: a residual met again (the same domain) is not replayed again, and the joint Gauss-Newton fit
+of a set (its Jacobian carried by Broyden updates) recovers two effects at once."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import pytest
 from dr_bench.diagnosis import DiagnosisConfig
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.fit import Fitter
+from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.replay import make_simulator
@@ -37,6 +38,16 @@ def test_a_residual_met_again_is_not_replayed(fitter):
     other = fitter.residual({"torso_mass": 4.1})
     assert fitter.evals == replays + 1 and not np.array_equal(other, first)
     assert fitter.loss(fitter.residual({})) > fitter.loss(fitter.residual(TRUTH))
+
+
+def test_an_effect_held_at_the_base_value_is_the_same_replay(fitter):
+    first = fitter.residual({"torso_mass": 4.0})
+    replays = fitter.evals
+    armature = EFFECTS["armature"].value_in(fitter.base)
+    again = fitter.residual({"torso_mass": 4.0, "armature": armature})  # what a set's fit meets again
+    assert fitter.evals == replays and again is first
+    fitter.residual({"torso_mass": 4.0, "armature": armature * 1.5})
+    assert fitter.evals == replays + 1
 
 
 def test_a_set_is_fitted_jointly_to_both_effects(fitter):
