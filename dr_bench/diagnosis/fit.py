@@ -25,7 +25,7 @@ from dr_bench.diagnosis.data import Dataset
 from dr_bench.domain.effects import EFFECTS, Effect
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import state_to_observation
-from dr_bench.rollout.replay import Replayer
+from dr_bench.rollout.replay import Replayer, replayed_key
 
 LOG_EFFECTS = {"torso_mass", "thigh_mass", "leg_mass", "foot_mass", "actuator_gain", "ground_friction"}
 GRID_FACTORS = (0.6, 1.0, 1.6)  # log effects: nominal times these
@@ -59,11 +59,6 @@ def with_values(base: DomainParameters, values: dict[str, float]) -> DomainParam
             continue
         domain = effect.apply(domain, int(round(value)) if effect.integer else value)
     return domain
-
-
-def replayed_key(domain: DomainParameters) -> tuple[float, ...]:
-    """What a replay of ``domain`` depends on: the engine's values and the action delay (not the sensor noise)."""
-    return (*(getattr(domain, n) for n in DomainParameters.physical_names()), domain.action_delay)
 
 
 def moved(name: str, value: float, base: DomainParameters, tol: float = 0.01) -> bool:

@@ -64,6 +64,16 @@ def delayed_actions(actions: np.ndarray, step_in_episode: np.ndarray, steps: int
     return out
 
 
+def engine_values(domain: DomainParameters) -> tuple[float, ...]:
+    """The domain's values the engine sees (what :meth:`Replayer.set_domain` puts into it)."""
+    return tuple(getattr(domain, n) for n in DomainParameters.physical_names())
+
+
+def replayed_key(domain: DomainParameters) -> tuple[float, ...]:
+    """What a replay of ``domain`` depends on: the engine's values and the action delay (not the sensor noise)."""
+    return (*engine_values(domain), domain.action_delay)
+
+
 class Replayer:
     """Replays recorded rows (start states ``qpos``, ``qvel`` and commands ``actions``) in ``sim``.
 
@@ -108,7 +118,7 @@ class Replayer:
 
     def set_domain(self, domain: DomainParameters) -> None:
         """Put the domain's physical values into the engine (only when they changed)."""
-        key = tuple(getattr(domain, n) for n in DomainParameters.physical_names())
+        key = engine_values(domain)
         if key != self._physical:
             with self.timed():
                 self.sim.set_parameters(domain.to_physical())
