@@ -12,12 +12,16 @@ import pytest
 LIBGOMP_DEFAULT_SPINS = "300000"
 
 
+def _environment(**variables: str) -> dict[str, str]:
+    """This process's environment without the settings under test, libgomp told to print its own, plus these."""
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    return {**env, "OMP_DISPLAY_ENV": "verbose", **variables}
+
+
 def _spin_count(**variables: str) -> str:
     """libgomp's spin count in a fresh ``dr-bench --version`` process, as its OMP_DISPLAY_ENV prints it."""
-    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
-    env.update(OMP_DISPLAY_ENV="verbose", **variables)
-    done = subprocess.run([sys.executable, "-m", "dr_bench", "--version"], env=env, capture_output=True,
-                          text=True, check=True, timeout=120)
+    done = subprocess.run([sys.executable, "-m", "dr_bench", "--version"], env=_environment(**variables),
+                          capture_output=True, text=True, check=True, timeout=120)
     for line in (done.stderr + done.stdout).splitlines():
         if "GOMP_SPINCOUNT" in line:
             return line.split("=", 1)[1].strip().strip("'")
@@ -38,9 +42,8 @@ def test_a_setting_the_user_made_is_kept(variables: dict[str, str], spins: str) 
 
 
 def test_the_default_is_libgomps_own_without_the_command_line() -> None:
-    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
-    done = subprocess.run([sys.executable, "-c", "import torch"], env={**env, "OMP_DISPLAY_ENV": "verbose"},
-                          capture_output=True, text=True, check=True, timeout=120)
+    done = subprocess.run([sys.executable, "-c", "import torch"], env=_environment(), capture_output=True,
+                          text=True, check=True, timeout=120)
     if "GOMP_SPINCOUNT" not in done.stderr:
         pytest.skip("torch's OpenMP runtime is not libgomp")
     assert f"GOMP_SPINCOUNT = '{LIBGOMP_DEFAULT_SPINS}'" in done.stderr  # what the module changes
