@@ -25,6 +25,7 @@ from dr_bench.domain.effects import apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.recording import EpisodeLog, RerunRecorder
 from dr_bench.rollout.collection import BUILTIN_POLICIES, collect, collect_gym
+from dr_bench.rollout.sensor_noise import add_sensor_noise, check_sensor_noise
 from dr_bench.rollout.transitions import Transitions
 
 
@@ -43,6 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="an unmodelled effect added to the domain, e.g. armature=2.0 (repeatable)")
     p.add_argument("--stochastic", action="store_true", help="sample a model policy's actions (default: its mean)")
     p.add_argument("--max-episode-steps", type=int, default=1000, help="time limit per episode")
+    p.add_argument("--sensor-noise", type=float, default=0.0, metavar="LEVEL",
+                   help="Gaussian noise of LEVEL times each state signal's spread on every recorded state, and the "
+                        "observations made from the noisy states (what the diagnosis suite's noisy cases have; "
+                        "drawn from --seed + 1); with --gym-env too")
     p.add_argument("--out", required=True, help="output transitions file (.npz), or with --format minari a Minari "
                                                 "dataset (folder or id)")
     add_format_option(p, "--out")
@@ -64,6 +69,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
     if args.max_episode_steps < 1:
         raise CLIError(f"--max-episode-steps must be >= 1, got {args.max_episode_steps}")
+    sensor_noise = _sensor_noise_arg(args.sensor_noise)
     domain = domain_arg(args.domain)
     backend_options = backend_options_arg(args.backend, args.backend_option)
     effects = normalize_effects(args.effect)  # bad NAME=VALUE: ValueError, one line
@@ -84,6 +90,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
         effects=effects, deterministic=not args.stochastic, max_episode_steps=args.max_episode_steps,
         backend_options=backend_options, progress=not args.quiet, on_step=on_step, trust_model=args.trust_model,
     )
+    data = add_sensor_noise(data, sensor_noise, np.random.default_rng(args.seed + 1))
     data.meta["command"] = _command(args)
     if args.rerun:
         _record(data, reward_terms, Path(args.rerun))
@@ -93,7 +100,14 @@ def cmd_collect(args: argparse.Namespace) -> None:
     print(f"collected {len(written)} transitions in {len(lengths)} episodes (length {sum(lengths) / len(lengths):.1f} "
           f"mean, {min(lengths)}-{max(lengths)}; return {written.meta['return_mean']:.1f} ± "
           f"{written.meta['return_std']:.1f}) on {args.backend}, domain {args.domain}, policy {policy}, "
-          f"effects {effect_text}; wrote {where}")
+          f"effects {effect_text}" + (f", sensor noise {sensor_noise}" if sensor_noise else "") + f"; wrote {where}")
+
+
+def _sensor_noise_arg(level: float) -> float:
+    try:
+        return check_sensor_noise(level)
+    except ValueError as exc:
+        raise CLIError(f"--sensor-noise: {exc}") from None
 
 
 def _gym_kwargs(text: str) -> dict:
@@ -119,10 +133,15 @@ def _collect_gym(args: argparse.Namespace) -> None:
     kwargs = _gym_kwargs(args.gym_kwargs)
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
+    sensor_noise = _sensor_noise_arg(args.sensor_noise)
     data = collect_gym(args.gym_env, kwargs, policy=args.policy, episodes=args.episodes, seed=args.seed,
                        max_episode_steps=args.max_episode_steps, progress=not args.quiet)
+    if sensor_noise and not data.has_state:
+        raise CLIError(f"--sensor-noise is added to the recorded states, and {args.gym_env} gives observations only")
+    data = add_sensor_noise(data, sensor_noise, np.random.default_rng(args.seed + 1))
     data.meta["command"] = (f"dr-bench collect --gym-env {args.gym_env} --gym-kwargs '{args.gym_kwargs}' --policy "
-                            f"{args.policy} --episodes {args.episodes} --seed {args.seed} --out {args.out}"
+                            f"{args.policy} --episodes {args.episodes} --seed {args.seed}"
+                            + (f" --sensor-noise {sensor_noise}" if sensor_noise else "") + f" --out {args.out}"
                             + (" --format minari" if args.format == "minari" else ""))
     written, where = write_transitions_as(out, data, args.format)
     state = "full state" if data.qpos is not None else "observations only"
@@ -142,6 +161,8 @@ def _command(args: argparse.Namespace) -> str:
         parts.append("--trust-model")
     if args.max_episode_steps != 1000:
         parts.append(f"--max-episode-steps {args.max_episode_steps}")
+    if args.sensor_noise:
+        parts.append(f"--sensor-noise {args.sensor_noise}")
     if args.rerun:
         parts.append(f"--rerun {args.rerun}")
     parts.append(f"--out {args.out}")

@@ -80,6 +80,10 @@ def test_model_policy_deterministic_and_stochastic(tmp_path):
         (["--backend", "bullet"], "invalid choice"),
         (["--max-episode-steps", "0"], "--max-episode-steps must be >= 1"),
         (["--backend", "pybullet", "--backend-option", "gravity=0"], "unknown --backend-option gravity for pybullet"),
+        (["--sensor-noise", "-0.01"], "--sensor-noise: sensor noise must be a fraction of each signal's spread in [0, 1), got -0.01"),
+        (["--sensor-noise", "nan"], "in [0, 1), got nan"),
+        (["--sensor-noise", "1.5"], "in [0, 1), got 1.5"),
+        (["--sensor-noise", "lots"], "invalid float value: 'lots'"),
     ],
 )
 def test_bad_input_one_line_exit_2_no_file(tmp_path, capsys, extra, expected):
@@ -89,6 +93,28 @@ def test_bad_input_one_line_exit_2_no_file(tmp_path, capsys, extra, expected):
     assert rc == 2
     assert len(err) == 1 and err[0].startswith("dr-bench: error:") and expected in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_sensor_noise_is_one_draw_per_recorded_state(tmp_path, backend):
+    from dr_bench.envs.hopper import state_to_observation
+
+    outs = {}
+    for level in ("0", "0.02"):
+        out = tmp_path / f"n{level}.npz"
+        assert run_cli(["collect", "--backend", backend, "--policy", "smooth", "--episodes", "4", "--seed", "2",
+                        "--sensor-noise", level, "--out", str(out), "--quiet"]) == 0
+        outs[level] = read_transitions(out)
+    clean, noisy = outs["0"], outs["0.02"]
+    np.testing.assert_array_equal(clean.actions, noisy.actions)  # the same episodes, then the noise
+    assert noisy.meta["sensor_noise"] == 0.02 and "--sensor-noise 0.02" in noisy.meta["command"]
+    assert "sensor_noise" not in clean.meta
+    spread = np.vstack([clean.qvel, clean.next_qvel]).std(axis=0)
+    ratio = (noisy.qvel - clean.qvel).std(axis=0) / spread
+    assert np.all((ratio > 0.012) & (ratio < 0.03)), ratio  # 0.02 of each signal's spread
+    # a sensor reads each state once: row t's next state is row t+1's state, noise included
+    for a, b in noisy.episode_bounds():
+        np.testing.assert_array_equal(noisy.next_qpos[a:b - 1], noisy.qpos[a + 1:b])
+    np.testing.assert_allclose(noisy.observations, state_to_observation(noisy.qpos, noisy.qvel), atol=1e-12)
 
 
 def test_backend_options_reach_the_engine_and_the_meta(tmp_path):
@@ -145,6 +171,14 @@ def test_collect_from_a_gymnasium_env_with_its_full_state(tmp_path, capsys):
     np.testing.assert_allclose(data.observations, state_to_observation(data.qpos, data.qvel), atol=1e-12)
     np.testing.assert_allclose(data.next_observations, state_to_observation(data.next_qpos, data.next_qvel),
                                atol=1e-12)
+
+
+def test_sensor_noise_on_a_gymnasium_env(tmp_path):
+    out = tmp_path / "gym.npz"
+    assert run_cli(["collect", "--gym-env", "Hopper-v5", "--policy", "smooth", "--episodes", "2", "--seed", "1",
+                    "--sensor-noise", "0.05", "--out", str(out), "--quiet"]) == 0
+    data = read_transitions(out)
+    assert data.meta["sensor_noise"] == 0.05 and "--sensor-noise 0.05 --out" in data.meta["command"]
 
 
 @pytest.mark.parametrize("extra, expected", [

@@ -8,6 +8,7 @@ import copy
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +17,8 @@ from dr_bench.cli import main
 from dr_bench.rollout.collection import collect
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, prepare, split_episodes, validate_report
 from dr_bench.io import LOCK_FILE
-from dr_bench.diagnosis.suite import CaseSpec, add_sensor_noise, case_data, make_case, observation_only, runner, score_case
+from dr_bench.diagnosis.suite import CaseSpec, case_data, make_case, observation_only, runner, score_case
+from dr_bench.rollout.sensor_noise import add_sensor_noise
 from dr_bench.rollout.transitions import Transitions, validate, write_transitions
 
 # Small and quick: a few hundred fitting rows, short horizons (the defaults are for real data sizes).
@@ -156,6 +158,28 @@ def test_gymnasium_hopper_v5_is_the_kit_s_target_with_its_compiled_masses():
     for name, mass in {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}.items():
         assert abs(verdict["params"][name]["mass"] / mass - 1) < 0.02, name
     assert verdict["explained"] > 0.95
+
+
+@pytest.mark.parametrize("old, new", [
+    ('<option integrator="RK4" timestep="0.002"/>', '<option integrator="RK4" timestep="0.002" gravity="0 0 -9.0"/>'),
+    ('<joint armature="1" damping="1" limited="true"/>', '<joint armature="1" damping="1" frictionloss="2" limited="true"/>'),
+], ids=["gravity", "frictionloss"])
+def test_an_effect_outside_the_library_is_unexplained(tmp_path, old, new):
+    # Hopper-v5 under 9.0 m/s^2 of gravity, or with dry friction in its hinges: the library has neither, so
+    # no set of its effects may be named as the cause, however much of the gap a stand-in removes
+    import gymnasium
+
+    from dr_bench.rollout.collection import collect_gym
+
+    xml = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets" / "hopper.xml"
+    text = xml.read_text()
+    assert old in text
+    changed = tmp_path / "hopper.xml"
+    changed.write_text(text.replace(old, new))
+    real = collect_gym("Hopper-v5", {"xml_file": str(changed)}, policy="smooth", episodes=60, seed=0)
+    report = diagnose(real, "mujoco", "target", config=FAST)
+    validate_report(report)
+    assert report["verdict"]["status"] == "unexplained" and report["stand_in"]["effects"]
 
 
 def test_a_uniformly_heavier_robot_is_not_named_for_a_withheld_gain():

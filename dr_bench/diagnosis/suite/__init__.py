@@ -21,7 +21,7 @@ suite), :mod:`.tables` (the tables).
 """
 
 from dr_bench.diagnosis.suite.cases import (CASE_ENGINES, IN_LIBRARY, NOISE_LEVELS, SCHEDULE, WEAK, WITHHELD,
-                                            CaseSpec, add_sensor_noise, case_data, make_case, observation_only,
+                                            CaseSpec, case_data, make_case, observation_only,
                                             score_case)
 from dr_bench.diagnosis.suite.runner import check_kinds, run_case, run_suite
 from dr_bench.diagnosis.suite.tables import case_rows, summarize, write_tables
@@ -34,7 +34,6 @@ __all__ = [
     "WEAK",
     "WITHHELD",
     "CaseSpec",
-    "add_sensor_noise",
     "case_data",
     "case_rows",
     "check_kinds",
