@@ -123,6 +123,15 @@ def _mujoco_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray] | None:
     return np.array(qpos, dtype=np.float64), np.array(qvel, dtype=np.float64)
 
 
+def _xml_file_hint(env_kwargs: Mapping[str, Any] | None) -> str:
+    """Why a MuJoCo env may not find an ``xml_file`` that exists here: Gymnasium's MujocoEnv reads a
+    relative name that starts with neither "." nor "/" from its own assets folder."""
+    xml_file = dict(env_kwargs or {}).get("xml_file")
+    if isinstance(xml_file, str) and not xml_file.startswith((".", "/")) and Path(xml_file).is_file():
+        return f" (Gymnasium reads a relative xml_file from its assets folder: write ./{xml_file} or an absolute path)"
+    return ""
+
+
 def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy: str = "smooth", episodes: int = 10,
                 seed: int = 0, max_episode_steps: int = 1000, progress: bool = False) -> Transitions:
     """Run a built-in policy for ``episodes`` episodes in the Gymnasium env ``env_id`` (made with
@@ -136,7 +145,7 @@ def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy
     try:
         env = gym.make(env_id, max_episode_steps=max_episode_steps, **dict(env_kwargs or {}))
     except (gym.error.Error, TypeError, ValueError, OSError) as exc:  # unknown id, bad keyword, missing file
-        raise ValueError(f"cannot make Gymnasium env {env_id!r}: {exc}") from None
+        raise ValueError(f"cannot make Gymnasium env {env_id!r}: {exc}{_xml_file_hint(env_kwargs)}") from None
     try:
         obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
         if obs_shape != (HOPPER_OBSERVATIONS,) or act_shape != (HOPPER_ACTIONS,):

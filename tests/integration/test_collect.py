@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,6 +172,20 @@ def test_collect_from_a_gymnasium_env_with_its_full_state(tmp_path, capsys):
     np.testing.assert_allclose(data.observations, state_to_observation(data.qpos, data.qvel), atol=1e-12)
     np.testing.assert_allclose(data.next_observations, state_to_observation(data.next_qpos, data.next_qvel),
                                atol=1e-12)
+
+
+def test_a_model_file_here_that_gymnasium_looks_for_in_its_assets(tmp_path, capsys, monkeypatch):
+    import gymnasium
+
+    monkeypatch.chdir(tmp_path)
+    xml = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets" / "hopper.xml"
+    (tmp_path / "my_hopper.xml").write_text(xml.read_text())
+    args = ["collect", "--gym-env", "Hopper-v5", "--policy", "smooth", "--episodes", "1", "--quiet"]
+    assert run_cli([*args, "--gym-kwargs", '{"xml_file": "my_hopper.xml"}', "--out", "a.npz"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "write ./my_hopper.xml or an absolute path" in err[0], err
+    assert not (tmp_path / "a.npz").exists()
+    assert run_cli([*args, "--gym-kwargs", '{"xml_file": "./my_hopper.xml"}', "--out", "b.npz"]) == 0
 
 
 def test_sensor_noise_on_a_gymnasium_env(tmp_path):
