@@ -111,6 +111,8 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
     if report["return_gap"] is not None:
         rg = report["return_gap"]
         lines.append(f"return gap: {rg['before']:.1f} -> {rg['after']:.1f} (real {rg['real']:.1f})")
+    if report["data"].get("caution"):
+        lines.append(f"caution: {report['data']['caution']}")
     t = report["timing"]
     lines.append(f"time: {t['total_s']:.1f} s (simulation {t['simulation_s']:.1f} s, fitting {t['fitting_s']:.1f} s)")
     return lines

@@ -214,6 +214,8 @@ class DataSummary(_ReportPart):
     unusable_transitions: int = _field()
     stance_fraction: float = _field()
     signal_spread: dict[str, float] = _field()
+    heldout_episodes: int | None = _field(omit_none=True)  # the clusters of every SE (absent in reports before it)
+    caution: str | None = _field(omit_none=True)  # why the verdict may be less reliable than its tests say
 
 
 @dataclass

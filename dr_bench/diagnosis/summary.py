@@ -35,6 +35,8 @@ from dr_bench.domain.effects import EFFECTS
 from dr_bench.envs.hopper import OBSERVATION_NAMES
 from dr_bench.envs.hopper import FRAME_SKIP
 
+#: fewer held-out episodes than this (the clusters of every SE) make the report carry a caution
+FEW_HELDOUT_EPISODES = 10
 FLOOR_METHOD = ("sensor noise from the lag-1 covariance of the best model's held-out residual after "
                 "a local linear model; plus that noise propagated through the start state (a "
                 "perturbed replay); plus the simulator's own replay discrepancy")
@@ -172,13 +174,29 @@ def _noise_floor(ctx: Context, outcome: Outcome) -> NoiseFloorReport:
 
 def _data(ctx: Context, outcome: Outcome) -> DataSummary:
     data = ctx.data
+    heldout_episodes = int(len(np.unique(data.episode[ctx.held])))
     return DataSummary(
         transitions=int(len(data)), episodes=int(len(data.bounds)), fit_transitions=int(len(ctx.fit_rows)),
-        heldout_transitions=int(len(ctx.held)), fit_subsample=int(outcome.fit_subsample),
+        heldout_transitions=int(len(ctx.held)), heldout_episodes=heldout_episodes,
+        fit_subsample=int(outcome.fit_subsample),
         has_state=bool(data.has_state), unusable_transitions=int((~data.valid).sum()),
         stance_fraction=float(ctx.stance.mean()),
         signal_spread={n: float(data.scale[k]) for k, n in enumerate(OBSERVATION_NAMES)},
+        caution=_few_episodes_caution(heldout_episodes, len(data.bounds)),
     )
+
+
+def _few_episodes_caution(heldout_episodes: int, episodes: int) -> str | None:
+    """A caution where the held-out episodes are too few for the episode-clustered standard errors: with
+    G clusters such an SE has about G - 1 degrees of freedom, so "z standard errors" overstates the
+    evidence when G is small. Measured on 10 episodes of a trained policy at 2 % sensor noise: the exact
+    simulator failed the multi-step test (3.2 SE) on 4 held-out episodes and passed it on 13 (40 episodes;
+    results/README.md, "Data from a trained policy")."""
+    if heldout_episodes >= FEW_HELDOUT_EPISODES:
+        return None
+    return (f"only {heldout_episodes} held-out episodes (of {episodes}): the standard errors are clustered by episode "
+            f"and understate the uncertainty with fewer than {FEW_HELDOUT_EPISODES}; collect more episodes "
+            "(short, varied ones, e.g. --policy smooth) before trusting the verdict")
 
 
 def _selection(outcome: Outcome) -> list[SelectionStep]:

@@ -108,6 +108,20 @@ def test_observation_only_file():
     assert report["verdict"]["effects"] == ["actuator_gain"]
 
 
+def test_few_held_out_episodes_carry_a_caution():
+    from dr_bench.cli.diagnose import summary_lines
+
+    few = diagnose(data("mujoco", episodes=20), "mujoco", "target", effects=["torso_mass"], config=FAST)
+    validate_report(few)
+    assert 1 <= few["data"]["heldout_episodes"] < 10
+    assert f"only {few['data']['heldout_episodes']} held-out episodes (of 20)" in few["data"]["caution"]
+    assert any(line.startswith("caution: only") for line in summary_lines(few))
+    many = diagnose(data("mujoco", episodes=60), "mujoco", "target", effects=["torso_mass"], config=FAST)
+    validate_report(many)
+    assert many["data"]["heldout_episodes"] >= 10 and "caution" not in many["data"]
+    assert not any(line.startswith("caution:") for line in summary_lines(many))
+
+
 def test_delay_and_a_pair():
     real = data("mujoco", ["action_delay=2", "torso_mass=5.0"], episodes=40)
     report = diagnose(real, "mujoco", "target", effects=["action_delay", "torso_mass", "joint_damping"],
