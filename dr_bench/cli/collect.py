@@ -136,8 +136,7 @@ def _collect_gym(args: argparse.Namespace) -> None:
     sensor_noise = _sensor_noise_arg(args.sensor_noise)
     data = collect_gym(args.gym_env, kwargs, policy=args.policy, episodes=args.episodes, seed=args.seed,
                        max_episode_steps=args.max_episode_steps, progress=not args.quiet)
-    if sensor_noise and not data.has_state:
-        raise CLIError(f"--sensor-noise is added to the recorded states, and {args.gym_env} gives observations only")
+    # an env without MuJoCo's state: add_sensor_noise refuses it (ValueError, one line, nothing written)
     data = add_sensor_noise(data, sensor_noise, np.random.default_rng(args.seed + 1))
     data.meta["command"] = (f"dr-bench collect --gym-env {args.gym_env} --gym-kwargs '{args.gym_kwargs}' --policy "
                             f"{args.policy} --episodes {args.episodes} --seed {args.seed}"

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from dr_bench.cli import main
+from dr_bench.diagnosis.suite import observation_only
+from dr_bench.rollout.sensor_noise import add_sensor_noise
 from dr_bench.rollout.transitions import read_transitions
 
 
@@ -116,6 +118,8 @@ def test_sensor_noise_is_one_draw_per_recorded_state(tmp_path, backend):
     for a, b in noisy.episode_bounds():
         np.testing.assert_array_equal(noisy.next_qpos[a:b - 1], noisy.qpos[a + 1:b])
     np.testing.assert_allclose(noisy.observations, state_to_observation(noisy.qpos, noisy.qvel), atol=1e-12)
+    with pytest.raises(ValueError, match="these transitions have none"):
+        add_sensor_noise(observation_only(clean), 0.02, np.random.default_rng(0))
 
 
 def test_backend_options_reach_the_engine_and_the_meta(tmp_path):
