@@ -21,6 +21,14 @@ MIN_EPISODES_PER_SPLIT = 2
 MIN_ROWS_PER_SPLIT = 100
 HELDOUT_FRACTION = 0.3
 N_SIGNALS = len(OBSERVATION_NAMES)
+#: rows per block of a long episode, the second clustering of the gap's detection (:func:`blocks`). Under
+#: the simulator as given, when it is right, a row's residual is sensor noise on its own start and on the
+#: next rows of its horizon (at most 16 in the multi-step test), so blocks this long are nearly independent;
+#: an episode of a trained policy (about 400 rows) as one cluster left 4 clusters in a 10-episode file and
+#: a false multi-step gap at 3.2 SE (results/README.md, "Data from a trained policy"). Candidates keep
+#: whole episodes: where a policy repeats one trajectory, a stand-in's error is alike in every episode but
+#: not along it, and blocks let such stand-ins pass (measured there too).
+BLOCK_ROWS = 64
 
 
 @dataclass
@@ -35,6 +43,7 @@ class Dataset:
     rewards: np.ndarray  # [N]
     episode: np.ndarray  # [N] episode number
     t: np.ndarray  # [N] step within the episode
+    block: np.ndarray  # [N] the episode cut into blocks of BLOCK_ROWS rows (:func:`blocks`)
     valid: np.ndarray  # [N] bool, usable in scores
     has_state: bool
     scale: np.ndarray  # [11] each signal's spread (std of the targets over valid rows)
@@ -80,8 +89,20 @@ def prepare(real: Transitions) -> Dataset:
     target = real.next_observations
     scale = target[valid].std(axis=0) if valid.sum() > 1 else np.ones(N_SIGNALS)
     scale = np.where(scale > 1e-12, scale, 1.0)
-    return Dataset(qpos, qvel, real.actions, target, real.observations, real.rewards, episode, t, valid,
-                   real.has_state, scale, bounds, state_obs)
+    return Dataset(qpos, qvel, real.actions, target, real.observations, real.rewards, episode, t,
+                   blocks(episode, t, bounds), valid, real.has_state, scale, bounds, state_obs)
+
+
+def blocks(episode: np.ndarray, t: np.ndarray, bounds: list[tuple[int, int]],
+           rows: int = BLOCK_ROWS) -> np.ndarray:
+    """[N] the block of each row: its episode cut into consecutive blocks of ``rows`` rows, the last block
+    taking the remainder (so every block has at least ``rows`` rows, or the whole episode, and an episode
+    shorter than ``2 * rows`` is one block). Numbered from 0 in row order."""
+    lengths = np.array([b - a for a, b in bounds], dtype=int)
+    blocks = np.maximum(lengths // rows, 1)  # per episode
+    block = np.minimum(t // rows, blocks[episode] - 1)
+    first = np.concatenate([[0], np.cumsum(blocks)[:-1]])  # each episode's first cluster number
+    return first[episode] + block
 
 
 def split_episodes(data: Dataset, seed: int = 0, heldout_fraction: float = HELDOUT_FRACTION) -> tuple[np.ndarray, np.ndarray]:

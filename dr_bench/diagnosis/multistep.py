@@ -16,13 +16,14 @@ from x_t + e_t + e' (e' drawn with the estimated sensor noise) and compared with
 fresh end noise, which gives J_K e' - e'' with the same distribution as the noise part of r_K, contact
 nonlinearity included. The statistic is the mean over starts of |r_K|^2 minus that simulated floor
 (standardized signals, averaged over the 11); its standard error is clustered by episode. A model whose
-excess is not significantly positive shows no error the horizon can find.
+excess is not significantly positive shows no error the horizon can find. The simulator as given shows a gap
+only beyond the larger of that SE and the one clustered by blocks of long episodes (:func:`.data.blocks`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -49,6 +50,8 @@ class MultiStep:
     starts: int
     errors: np.ndarray = field(default=None, repr=False)  # [starts] squared K-step error of each start
     groups: np.ndarray = field(default=None, repr=False)  # [starts] episode of each start
+    se_blocks: float = 0.0  # SE of error - floor clustered by blocks of long episodes (= se where they are short)
+    blocks: np.ndarray = field(default=None, repr=False)  # [starts] block of each start (:func:`.data.blocks`)
 
     @property
     def excess(self) -> float:
@@ -56,7 +59,7 @@ class MultiStep:
 
     def as_dict(self) -> dict[str, float | int]:
         return {"steps": self.steps, "error": self.error, "floor": self.floor, "excess": self.excess,
-                "se": self.se, "starts": self.starts}
+                "se": self.se, "se_blocks": self.se_blocks, "starts": self.starts}
 
 
 def horizon_starts(ctx: Context, steps: int, limit: int, rows: np.ndarray | None = None) -> np.ndarray:
@@ -99,13 +102,14 @@ def multistep(ctx: Context, domain: DomainParameters, sensor: np.ndarray, rows: 
     if obs_noise:
         floor = floor + ((obs_noise / data.scale) ** 2).mean()
     lasting = remaining_rows(ctx, rows)
-    groups = data.episode[rows]
+    groups, blocks = data.episode[rows], data.block[rows]
     points = []
     for i, k in enumerate(steps):
         keep = lasting >= k
-        se = float(cluster_se((error[keep, i] - floor[keep, i])[:, None], groups[keep])[0])
+        excess = (error[keep, i] - floor[keep, i])[:, None]
+        se, se_blocks = (float(cluster_se(excess, g[keep])[0]) for g in (groups, blocks))
         points.append(MultiStep(int(k), float(error[keep, i].mean()), float(floor[keep, i].mean()), se,
-                                int(keep.sum()), error[keep, i], groups[keep]))
+                                int(keep.sum()), error[keep, i], groups[keep], se_blocks, blocks[keep]))
     return points
 
 
@@ -116,22 +120,29 @@ def remaining_rows(ctx: Context, rows: np.ndarray) -> np.ndarray:
     return stops - rows
 
 
-def paired_gain(before: list[MultiStep], after: list[MultiStep], tail_cut: float = np.inf) -> tuple[float, float]:
+def paired_gain(before: list[MultiStep], after: list[MultiStep], tail_cut: float = np.inf,
+                either: bool = False) -> tuple[float, float]:
     """How much better ``after`` predicts than ``before`` (paired over the same starts) at the horizon
     where the gain is most significant, and its SE; without the starts where ``before`` errs beyond
-    ``tail_cut`` times its median when that is more significant (:func:`.scoring.paired_rows`)."""
+    ``tail_cut`` times its median when that is more significant (:func:`.scoring.paired_rows`). The SE is
+    clustered by episode; with ``either``, the larger of that and the one clustered by blocks."""
     gains = []
     for b, a in zip(before, after):
         keep = paired_rows(b.errors, a.errors, b.groups, tail_cut)
         diff = (b.errors - a.errors)[keep, None]
-        gains.append((float(diff.mean()), float(cluster_se(diff, b.groups[keep])[0])))
+        se = float(cluster_se(diff, b.groups[keep])[0])
+        if either and b.blocks is not None:
+            se = max(se, float(cluster_se(diff, b.blocks[keep])[0]))
+        gains.append((float(diff.mean()), se))
     return max(gains, key=lambda g: g[0] / max(g[1], 1e-300))
 
 
-def improves(before: list[MultiStep], after: list[MultiStep], z: float, tail_cut: float = np.inf) -> bool:
+def improves(before: list[MultiStep], after: list[MultiStep], z: float, tail_cut: float = np.inf,
+             either: bool = False) -> bool:
     """Whether ``after`` predicts some horizon significantly better than ``before`` (paired over the
-    same starts, so sensor noise cancels and the estimated floor plays no part)."""
-    gain, se = paired_gain(before, after, tail_cut)
+    same starts, so sensor noise cancels and the estimated floor plays no part); ``either``: beyond both
+    SEs (:func:`paired_gain`)."""
+    gain, se = paired_gain(before, after, tail_cut, either)
     return gain > z * se
 
 
@@ -157,12 +168,13 @@ def passes(points: list[MultiStep], z: float, floor_tolerance: float, reference:
 def horizon_passes(tests: dict[tuple[str, ...], list[MultiStep]], key: tuple[str, ...], cfg: DiagnosisConfig) -> bool:
     """The multi-step test of model ``key`` in ``tests`` (() the simulator as given). Both ways conservative:
     the simulator as given fails (shows a gap) only beyond ``multistep_detect_tolerance`` of its floor, as
-    the sensor noise behind the floor is itself estimated; a candidate passes only within the tighter
+    the sensor noise behind the floor is itself estimated, and beyond the larger of its two SEs; a candidate passes only within the tighter
     ``multistep_floor_tolerance``, beyond which it may leave ``multistep_fit_share`` of the simulator's excess
     at each horizon (a fitted value is never exact, and 16 steps magnify its error), and at most
     ``multistep_leave`` of it at some horizon where the simulator's excess is significant."""
     if not key:
-        return passes(tests[key], cfg.z, cfg.multistep_detect_tolerance)
+        either = [replace(p, se=max(p.se, p.se_blocks)) for p in tests[key]]
+        return passes(either, cfg.z, cfg.multistep_detect_tolerance)
     return passes(tests[key], cfg.z, cfg.multistep_floor_tolerance, tests.get(()), cfg.multistep_fit_share,
                   cfg.multistep_leave)
 
@@ -273,10 +285,10 @@ class HorizonCheck:
             current = best[2]
         return current, steps
 
-    def _gains(self, model: Scored, z: float | None = None) -> bool:
+    def _gains(self, model: Scored, z: float | None = None, either: bool = False) -> bool:
         return (self.ok(None) is not None and self.ok(model) is not None
                 and improves(self.tests[()], self.tests[model.effects], self.cfg.z if z is None else z,
-                             self.cfg.tail_cut))
+                             self.cfg.tail_cut, either))
 
     def first_cause(self, tried: list[Scored], z: float | None = None) -> Scored | None:
         """The first of ``tried`` that predicts the horizon better than the simulator as given by ``z``
@@ -284,5 +296,6 @@ class HorizonCheck:
         return next((m for m in tried if self._gains(m, z) and self.ok(m)), None)
 
     def any_gain(self, tried: list[Scored]) -> bool:
-        """Whether one of ``tried`` predicts the horizon significantly better than the simulator as given."""
-        return any(self._gains(m) for m in tried)
+        """Whether one of ``tried`` predicts the horizon significantly better than the simulator as given,
+        beyond both SEs: this shows a gap, as the simulator's own test does (:func:`horizon_passes`)."""
+        return any(self._gains(m, either=True) for m in tried)

@@ -141,6 +141,7 @@ class MultiStepPoint(_ReportPart):
     excess: float = _field()  # error - floor
     se: float = _field()  # its episode-clustered standard error
     starts: int = _field()
+    se_blocks: float | None = _field(omit_none=True)  # clustered by blocks of long episodes (absent before it)
 
 
 @dataclass
@@ -215,6 +216,7 @@ class DataSummary(_ReportPart):
     stance_fraction: float = _field()
     signal_spread: dict[str, float] = _field()
     heldout_episodes: int | None = _field(omit_none=True)  # the clusters of every SE (absent in reports before it)
+    heldout_blocks: int | None = _field(omit_none=True)  # the gap detection's second clustering (absent before it)
     caution: str | None = _field(omit_none=True)  # why the verdict may be less reliable than its tests say
 
 

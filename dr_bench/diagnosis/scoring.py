@@ -40,6 +40,7 @@ class Stats:
     raw_total: float
     by_phase: dict[str, np.ndarray]  # phase -> [11] excess, as shares of all held-out rows
     raw_by_phase: dict[str, np.ndarray]
+    se_total_blocks: float = 0.0  # se_total clustered by blocks of long episodes (:func:`.data.blocks`)
     explained: float = 0.0  # share of the nominal gap this model removes
     explained_by_signal: np.ndarray = field(default_factory=lambda: np.zeros(N_SIGNALS))
 
@@ -107,6 +108,7 @@ class Judge:
     def __init__(self, ctx: Context, floor: NoiseFloor) -> None:
         self.ctx, self.cfg, self.floor = ctx, ctx.cfg, floor
         self.groups = ctx.data.episode[ctx.held]
+        self.blocks = ctx.data.block[ctx.held]
         self.detected, self.detected_by, self.regime = False, None, "floor"
         self.detection: dict[str, Any] = {"gain": 0.0, "se": 0.0, "effects": []}  # best paired improvement
 
@@ -122,6 +124,7 @@ class Judge:
         return Stats(
             excess=per_signal, se=cluster_se(sq, self.groups), total=float(per_signal.sum()),
             se_total=float(cluster_se(sq.sum(axis=1, keepdims=True), self.groups)[0]),
+            se_total_blocks=float(cluster_se(sq.sum(axis=1, keepdims=True), self.blocks)[0]),
             raw=sq.mean(axis=0), raw_total=float(sq.mean(axis=0).sum()),
             by_phase={name: (excess_rows[m].sum(axis=0) / n) if m.any() else np.zeros(N_SIGNALS)
                       for name, m in zip(PHASES, masks)},
@@ -129,15 +132,19 @@ class Judge:
                           for name, m in zip(PHASES, masks)},
         )
 
-    def paired(self, a: Scored, b: Scored, every_row: bool = False) -> tuple[float, float]:
+    def paired(self, a: Scored, b: Scored, every_row: bool = False, either: bool = False) -> tuple[float, float]:
         """How much lower b's held-out squared residual is than a's (same rows, so sensor noise
         cancels), with its episode-clustered standard error; modelled observation noise included. The rows
         are :func:`paired_rows`: without those where a errs beyond ``tail_cut`` times its median, when
-        that is more significant (``every_row``: all of them)."""
+        that is more significant (``every_row``: all of them). ``either``: the SE is the larger of that
+        and the one clustered by blocks of long episodes (what a test of whether there is a gap uses)."""
         before, after = self._per_row(a), self._per_row(b)
         keep = paired_rows(before, after, self.groups, np.inf if every_row else self.cfg.tail_cut)
         diff = (before - after)[keep, None]
-        return float(diff.mean()), float(cluster_se(diff, self.groups[keep])[0])
+        se = float(cluster_se(diff, self.groups[keep])[0])
+        if either:
+            se = max(se, float(cluster_se(diff, self.blocks[keep])[0]))
+        return float(diff.mean()), se
 
     def paired_signal(self, a: Scored, b: Scored) -> tuple[np.ndarray, np.ndarray]:
         """Per signal: how much lower b's held-out squared residual is than a's, and its SE (the rows
@@ -156,7 +163,8 @@ class Judge:
 
         Detection: the nominal gap above the floor's uncertainty, or (more sensitive, as sensor noise
         cancels in a paired comparison) a fitted effect that predicts the held-out data significantly
-        better. In the second case the gap is at least that improvement.
+        better. In the second case the gap is at least that improvement. Both count beyond the larger of
+        the SEs by episode and by blocks of long episodes (:func:`.data.blocks`).
         """
         for m in scored.values():
             m.stats = self.stats(m)
@@ -186,13 +194,14 @@ class Judge:
 
         for key, m in scored.items():
             if key and m.obs_noise == 0.0 and not (m.fit and m.fit.at_bound):
-                gain, se = self.paired(nominal, m)
+                gain, se = self.paired(nominal, m, either=True)
                 if gain > self.detection["gain"]:
                     self.detection = {"gain": gain, "se": se, "effects": list(key)}
                 # Significant on every row too: this improvement alone then shows the gap and lets
                 # the multi-step test name a cause, and a gap seen only without the extreme rows let
                 # a stand-in through (suite case 27: a withheld thigh mass read as the leg's, PyBullet)
-                if gain > best_gain and significant(gain, se) and significant(*self.paired(nominal, m, every_row=True)):
+                every_row = self.paired(nominal, m, every_row=True, either=True)
+                if gain > best_gain and significant(gain, se) and significant(*every_row):
                     best_gain, best = gain, m
         return best, best_gain
 
@@ -226,8 +235,11 @@ class Judge:
         return float(1.0 - max(stats.total, 0.0) / base.total)
 
     def no_gap(self, nominal: Scored) -> bool:
+        """The nominal gap within the floor's uncertainty and z of the larger of its SEs (by episode, and by
+        blocks of long episodes: a few long episodes make a poor estimate of the first)."""
         s, cfg = nominal.stats, self.cfg
-        return s.total <= cfg.floor_tolerance * self.floor.total + cfg.z * s.se_total + 1e-10
+        se = max(s.se_total, s.se_total_blocks)
+        return s.total <= cfg.floor_tolerance * self.floor.total + cfg.z * se + 1e-10
 
     def carrying(self, base: Stats) -> np.ndarray:
         """[11] bool: the signals that carry the gap (a share of it, significantly)."""

@@ -175,9 +175,11 @@ def _noise_floor(ctx: Context, outcome: Outcome) -> NoiseFloorReport:
 def _data(ctx: Context, outcome: Outcome) -> DataSummary:
     data = ctx.data
     heldout_episodes = int(len(np.unique(data.episode[ctx.held])))
+    heldout_blocks = int(len(np.unique(data.block[ctx.held])))
     return DataSummary(
         transitions=int(len(data)), episodes=int(len(data.bounds)), fit_transitions=int(len(ctx.fit_rows)),
         heldout_transitions=int(len(ctx.held)), heldout_episodes=heldout_episodes,
+        heldout_blocks=heldout_blocks,
         fit_subsample=int(outcome.fit_subsample),
         has_state=bool(data.has_state), unusable_transitions=int((~data.valid).sum()),
         stance_fraction=float(ctx.stance.mean()),

@@ -4,6 +4,8 @@ excess."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -52,3 +54,14 @@ def test_removing_more_at_every_horizon_never_fails_a_candidate_that_passed(exce
     candidate = horizon([0.5 * e for e in excess])
     better = horizon([keep * 0.5 * e for e in excess])
     assert not candidate_passes(candidate, simulator) or candidate_passes(better, simulator)
+
+
+def test_the_simulator_shows_a_gap_only_beyond_the_larger_of_its_two_ses_and_a_candidate_by_episodes():
+    # 4 long episodes: an episode-clustered SE of 0.1 from 4 clusters, 0.4 by blocks
+    shown = horizon([1.0, 1.0, 1.0], se=0.1)
+    assert not horizon_passes({(): shown}, (), CONFIG)  # 1.0 > 0.5 floor + 3 x 0.1
+    either = [replace(p, se_blocks=0.4) for p in shown]
+    assert horizon_passes({(): either}, (), CONFIG)  # 1.0 < 0.5 + 3 x 0.4: no gap
+    simulator = horizon([5.0, 10.0, 20.0])
+    leaves = [replace(p, se=0.01, se_blocks=1.0) for p in horizon([0.0, 0.5, 0.0])]
+    assert not candidate_passes(leaves, simulator)  # a candidate is held to its episode-clustered SE

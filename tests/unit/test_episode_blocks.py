@@ -1,0 +1,38 @@
+"""The blocks of a diagnosis' gap detection: whole episodes, long ones cut into blocks."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dr_bench.diagnosis.data import BLOCK_ROWS, blocks
+
+
+def _layout(lengths: list[int]) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int]]]:
+    stops = np.cumsum(lengths)
+    bounds = [(int(b - n), int(b)) for n, b in zip(lengths, stops)]
+    episode = np.repeat(np.arange(len(lengths)), lengths)
+    t = np.concatenate([np.arange(n) for n in lengths])
+    return episode, t, bounds
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(1, 700), min_size=1, max_size=12), st.sampled_from([8, 32, BLOCK_ROWS]))
+def test_blocks_have_at_least_the_block_length_within_an_episode(lengths, rows):
+    episode, t, bounds = _layout(lengths)
+    block = blocks(episode, t, bounds, rows)
+    assert block[0] == 0 and (np.diff(block) >= 0).all() and (np.diff(block) <= 1).all()  # in row order
+    for c in np.unique(block):
+        members = np.flatnonzero(block == c)
+        assert len(np.unique(episode[members])) == 1  # never across episodes
+        assert (np.diff(members) == 1).all()  # consecutive rows
+        length = lengths[episode[members[0]]]
+        assert len(members) >= min(rows, length) and len(members) < 2 * rows or len(members) == length
+    for k, n in enumerate(lengths):  # an episode shorter than two blocks is one block; longer, n // rows
+        assert len(np.unique(block[episode == k])) == max(n // rows, 1)
+
+
+def test_short_episodes_are_one_block():
+    episode, t, bounds = _layout([20, 17, 2 * BLOCK_ROWS - 1, 25])
+    assert (blocks(episode, t, bounds) == episode).all()
