@@ -1,4 +1,5 @@
-"""Judge.passes: the sampling error a candidate claims for the gap it leaves is capped at a few noise floors.
+"""Judge.passes and Judge.no_gap on made-up scores. The sampling error a candidate claims for the gap it leaves
+is capped at a few noise floors; the nominal gap counts beyond the larger of its two SEs.
 
 Suite case 192 at 4378ff5 (zero-noise PyBullet data, 643 transitions, a leg mass withheld): a stand-in left
 97 floors of held-out gap and passed on its own wide SE (a few contact rows it misses by much)."""
@@ -50,3 +51,15 @@ def test_the_cap_is_on_the_floor_not_on_the_paired_regime():
     j = judge()
     j.regime = "paired"
     assert j.passes(scored(100 * FLOOR, 4e-4, 1 - 100 * FLOOR), NOMINAL) == (True, [])
+
+
+def test_the_nominal_gap_counts_beyond_the_larger_of_its_episode_and_block_ses():
+    # floor 1e-5: 0.15 of it is the floor's tolerance; a gap of 1e-3 is 10 SE by episode, 1 SE by blocks
+    j = judge()
+    j.floor.total = FLOOR
+    shown = scored(1e-3, 1e-4, 0.0)
+    assert not j.no_gap(shown)
+    shown.stats.se_total_blocks = 1e-3
+    assert j.no_gap(shown)
+    shown.stats.se_total, shown.stats.se_total_blocks = 1e-3, 1e-4  # the larger one either way
+    assert j.no_gap(shown)
