@@ -44,6 +44,7 @@ class Dataset:
     episode: np.ndarray  # [N] episode number
     t: np.ndarray  # [N] step within the episode
     block: np.ndarray  # [N] the episode cut into blocks of BLOCK_ROWS rows (:func:`blocks`)
+    unit: np.ndarray  # [N] the unit of the fit / held-out split and of the SE clusters (:func:`split_units`)
     valid: np.ndarray  # [N] bool, usable in scores
     has_state: bool
     scale: np.ndarray  # [11] each signal's spread (std of the targets over valid rows)
@@ -89,8 +90,21 @@ def prepare(real: Transitions) -> Dataset:
     target = real.next_observations
     scale = target[valid].std(axis=0) if valid.sum() > 1 else np.ones(N_SIGNALS)
     scale = np.where(scale > 1e-12, scale, 1.0)
-    return Dataset(qpos, qvel, real.actions, target, real.observations, real.rewards, episode, t,
-                   blocks(episode, t, bounds), valid, real.has_state, scale, bounds, state_obs)
+    block = blocks(episode, t, bounds)
+    return Dataset(qpos, qvel, real.actions, target, real.observations, real.rewards, episode, t, block,
+                   split_units(episode, block, len(bounds)), valid, real.has_state, scale, bounds, state_obs)
+
+
+def split_units(episode: np.ndarray, block: np.ndarray, episodes: int) -> np.ndarray:
+    """[N] the unit of each row for the fit / held-out split and the SEs: its episode, or, in a file of fewer
+    than ``2 * MIN_EPISODES_PER_SPLIT`` episodes (one or a few long recordings, which could not be split
+    by episode), its block of :data:`BLOCK_ROWS` rows."""
+    return episode if episodes >= 2 * MIN_EPISODES_PER_SPLIT else block
+
+
+def split_by_blocks(data: Dataset) -> bool:
+    """Whether the split and the SEs use blocks of long episodes, not whole episodes (:func:`split_units`)."""
+    return bool(len(data.bounds) < 2 * MIN_EPISODES_PER_SPLIT)
 
 
 def blocks(episode: np.ndarray, t: np.ndarray, bounds: list[tuple[int, int]],
@@ -106,33 +120,38 @@ def blocks(episode: np.ndarray, t: np.ndarray, bounds: list[tuple[int, int]],
 
 
 def split_episodes(data: Dataset, seed: int = 0, heldout_fraction: float = HELDOUT_FRACTION) -> tuple[np.ndarray, np.ndarray]:
-    """Row indices of the fitting and held-out parts: whole episodes, in a seeded random order, until
-    the held-out part has ``heldout_fraction`` of the valid rows. ValueError when the file is too short."""
-    n_episodes = len(data.bounds)
+    """Row indices of the fitting and held-out parts: whole split units (episodes, or blocks of a few long
+    ones: :func:`split_units`), in a seeded random order, until the held-out part has ``heldout_fraction``
+    of the valid rows. ValueError when the file is too short."""
+    starts = np.flatnonzero(np.diff(data.unit, prepend=-1))  # units are runs of consecutive rows
+    bounds = list(zip(starts, np.append(starts[1:], len(data))))
+    n_units = len(bounds)
     n_valid = int(data.valid.sum())
-    need = f"at least {2 * MIN_EPISODES_PER_SPLIT} episodes and {2 * MIN_ROWS_PER_SPLIT} usable transitions"
-    if n_episodes < 2 * MIN_EPISODES_PER_SPLIT or n_valid < 2 * MIN_ROWS_PER_SPLIT:
+    what = "blocks" if split_by_blocks(data) else "episodes"
+    need = (f"at least {2 * MIN_EPISODES_PER_SPLIT} episodes (or episodes of {2 * MIN_EPISODES_PER_SPLIT * BLOCK_ROWS} "
+            f"rows in all, split into blocks of {BLOCK_ROWS}) and {2 * MIN_ROWS_PER_SPLIT} usable transitions")
+    if n_units < 2 * MIN_EPISODES_PER_SPLIT or n_valid < 2 * MIN_ROWS_PER_SPLIT:
         raise ValueError(
             f"too short to split into fitting and held-out parts: {len(data)} transitions "
-            f"({n_valid} usable) in {n_episodes} episodes; need {need}"
+            f"({n_valid} usable) in {len(data.bounds)} episodes; need {need}"
         )
-    order = np.random.default_rng(seed).permutation(n_episodes)
-    valid_per_episode = np.array([data.valid[a:b].sum() for a, b in data.bounds])
+    order = np.random.default_rng(seed).permutation(n_units)
+    valid_per_unit = np.array([data.valid[a:b].sum() for a, b in bounds])
     held, count = [], 0
     for k in order:
         if count >= heldout_fraction * n_valid and len(held) >= MIN_EPISODES_PER_SPLIT:
             break
         held.append(k)
-        count += valid_per_episode[k]
+        count += valid_per_unit[k]
     held_set = set(int(k) for k in held)
-    fit_eps = [k for k in range(n_episodes) if k not in held_set]
-    rows = lambda eps: np.concatenate([np.arange(*data.bounds[k]) for k in sorted(eps)])  # noqa: E731
-    fit_rows, held_rows = rows(fit_eps), rows(held_set)
+    fit_units = [k for k in range(n_units) if k not in held_set]
+    rows = lambda units: np.concatenate([np.arange(*bounds[k]) for k in sorted(units)])  # noqa: E731
+    fit_rows, held_rows = rows(fit_units), rows(held_set)
     fit_rows, held_rows = fit_rows[data.valid[fit_rows]], held_rows[data.valid[held_rows]]
-    if (len(fit_eps) < MIN_EPISODES_PER_SPLIT or len(fit_rows) < MIN_ROWS_PER_SPLIT
+    if (len(fit_units) < MIN_EPISODES_PER_SPLIT or len(fit_rows) < MIN_ROWS_PER_SPLIT
             or len(held_rows) < MIN_ROWS_PER_SPLIT):
         raise ValueError(
-            f"too short to split into fitting and held-out parts: {len(data)} transitions in {n_episodes} "
-            f"episodes give {len(fit_rows)} fitting and {len(held_rows)} held-out usable transitions; need {need}"
+            f"too short to split into fitting and held-out parts: {len(data)} transitions in {n_units} "
+            f"{what} give {len(fit_rows)} fitting and {len(held_rows)} held-out usable transitions; need {need}"
         )
     return fit_rows, held_rows

@@ -102,7 +102,7 @@ def multistep(ctx: Context, domain: DomainParameters, sensor: np.ndarray, rows: 
     if obs_noise:
         floor = floor + ((obs_noise / data.scale) ** 2).mean()
     lasting = remaining_rows(ctx, rows)
-    groups, blocks = data.episode[rows], data.block[rows]
+    groups, blocks = data.unit[rows], data.block[rows]
     points = []
     for i, k in enumerate(steps):
         keep = lasting >= k

@@ -107,7 +107,7 @@ class Judge:
 
     def __init__(self, ctx: Context, floor: NoiseFloor) -> None:
         self.ctx, self.cfg, self.floor = ctx, ctx.cfg, floor
-        self.groups = ctx.data.episode[ctx.held]
+        self.groups = ctx.data.unit[ctx.held]
         self.blocks = ctx.data.block[ctx.held]
         self.detected, self.detected_by, self.regime = False, None, "floor"
         self.detection: dict[str, Any] = {"gain": 0.0, "se": 0.0, "effects": []}  # best paired improvement

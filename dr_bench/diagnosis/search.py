@@ -41,7 +41,7 @@ class Search(ForwardSelection):
         outcome = self._verdict(scored, len(fit_sub), selection)
         model = outcome.after_model
         if outcome.status != "no_gap" and model is not None and model.fit is not None:
-            outcome.intervals = confidence_intervals(fitter, model.fit.values, ctx.data.episode[fit_sub])
+            outcome.intervals = confidence_intervals(fitter, model.fit.values, ctx.data.unit[fit_sub])
         return outcome
 
     # --------------------------------------------------------------------------------- singles

@@ -8,7 +8,7 @@ import numpy as np
 
 from dr_bench.diagnosis.config import GAP_METRIC, PHASES
 from dr_bench.diagnosis.context import Context
-from dr_bench.diagnosis.data import N_SIGNALS
+from dr_bench.diagnosis.data import BLOCK_ROWS, N_SIGNALS, split_by_blocks
 from dr_bench.diagnosis.fit import Fit
 from dr_bench.diagnosis.report import (
     Candidate,
@@ -184,7 +184,9 @@ def _data(ctx: Context, outcome: Outcome) -> DataSummary:
         has_state=bool(data.has_state), unusable_transitions=int((~data.valid).sum()),
         stance_fraction=float(ctx.stance.mean()),
         signal_spread={n: float(data.scale[k]) for k, n in enumerate(OBSERVATION_NAMES)},
-        caution=_few_episodes_caution(heldout_episodes, len(data.bounds)),
+        caution=(_blocks_caution(heldout_blocks, len(data.bounds)) if split_by_blocks(data)
+                 else _few_episodes_caution(heldout_episodes, len(data.bounds))),
+        split_by=("blocks" if split_by_blocks(data) else "episodes"),
     )
 
 
@@ -199,6 +201,14 @@ def _few_episodes_caution(heldout_episodes: int, episodes: int) -> str | None:
     return (f"only {heldout_episodes} held-out episodes (of {episodes}): the standard errors are clustered by episode "
             f"and understate the uncertainty with fewer than {FEW_HELDOUT_EPISODES}; collect more episodes "
             "(short, varied ones, e.g. --policy smooth) before trusting the verdict")
+
+
+def _blocks_caution(heldout_blocks: int, episodes: int) -> str:
+    """The caution of a file of too few episodes to split by episode: its split and SEs use blocks."""
+    return (f"{episodes} episode{'s' if episodes > 1 else ''}: too few to split by episode, so the fit / held-out "
+            f"split and the standard errors use blocks of {BLOCK_ROWS} rows ({heldout_blocks} held out), which "
+            "count an error that differs along the trajectory as noise and may let a stand-in pass; collect "
+            "more episodes (short, varied ones, e.g. --policy smooth) before trusting the verdict")
 
 
 def _selection(outcome: Outcome) -> list[SelectionStep]:

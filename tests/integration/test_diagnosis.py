@@ -174,6 +174,26 @@ def test_gymnasium_hopper_v5_is_the_kit_s_target_with_its_compiled_masses():
     assert verdict["explained"] > 0.95
 
 
+def test_two_long_recordings_are_split_by_blocks():
+    # one or two long runs are what a robot often records: Hopper-v5 kept running after it falls, 2 x 300 steps
+    # of random torques (the smooth policy's fallen hopper lies too still to fit four masses exactly)
+    from dr_bench.rollout.collection import collect_gym
+
+    real = collect_gym("Hopper-v5", {"terminate_when_unhealthy": False}, policy="random", episodes=2, seed=0,
+                       max_episode_steps=300)
+    d = prepare(real)
+    fit, held = split_episodes(d, seed=0)
+    assert len(set(d.block[fit]) & set(d.block[held])) == 0 and set(d.episode[held]) <= {0, 1}
+    report = diagnose(real, "mujoco", "target", config=FAST)
+    validate_report(report)
+    assert report["data"]["split_by"] == "blocks" and report["data"]["heldout_blocks"] >= 2
+    assert report["data"]["caution"].startswith("2 episodes: too few to split by episode")
+    verdict = report["verdict"]
+    assert verdict["status"] == "explained"
+    assert set(verdict["effects"]) == {"torso_mass", "thigh_mass", "leg_mass", "foot_mass"}
+    assert abs(verdict["params"]["torso_mass"]["mass"] / 3.66519 - 1) < 0.02
+
+
 @pytest.mark.parametrize("old, new", [
     ('<option integrator="RK4" timestep="0.002"/>', '<option integrator="RK4" timestep="0.002" gravity="0 0 -9.0"/>'),
     ('<joint armature="1" damping="1" limited="true"/>', '<joint armature="1" damping="1" frictionloss="2" limited="true"/>'),

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dr_bench.diagnosis.data import BLOCK_ROWS, blocks
+from dr_bench.diagnosis.data import BLOCK_ROWS, blocks, split_units
 
 
 def _layout(lengths: list[int]) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int]]]:
@@ -36,3 +36,11 @@ def test_blocks_have_at_least_the_block_length_within_an_episode(lengths, rows):
 def test_short_episodes_are_one_block():
     episode, t, bounds = _layout([20, 17, 2 * BLOCK_ROWS - 1, 25])
     assert (blocks(episode, t, bounds) == episode).all()
+
+
+def test_a_file_of_too_few_episodes_is_split_by_blocks():
+    episode, t, bounds = _layout([300, 500])
+    block = blocks(episode, t, bounds)
+    assert (split_units(episode, block, len(bounds)) == block).all()  # 2 episodes: 4 + 7 blocks
+    episode, t, bounds = _layout([300, 500, 20, 20])
+    assert (split_units(episode, blocks(episode, t, bounds), len(bounds)) == episode).all()

@@ -27,8 +27,8 @@ def scored(total: float, se_total: float, explained: float) -> Scored:
 
 def judge() -> Judge:
     one_episode = np.zeros(10, dtype=int)
-    ctx = SimpleNamespace(cfg=DiagnosisConfig(), data=SimpleNamespace(episode=one_episode, block=one_episode),
-                          held=np.arange(10))
+    data = SimpleNamespace(episode=one_episode, block=one_episode, unit=one_episode)
+    ctx = SimpleNamespace(cfg=DiagnosisConfig(), data=data, held=np.arange(10))
     return Judge(ctx, SimpleNamespace(signal=np.full(N_SIGNALS, FLOOR / N_SIGNALS)))
 
 
