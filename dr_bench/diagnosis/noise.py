@@ -73,8 +73,9 @@ def local_features(data: Dataset, rows: np.ndarray, stance: np.ndarray) -> np.nd
 def lag_noise(resid: np.ndarray, rows: np.ndarray, data: Dataset, stance: np.ndarray,
               shifts: list[np.ndarray] | None = None) -> np.ndarray:
     """Per-signal sensor-noise variance times J_ss (standardized units) from the residuals ``resid`` of
-    ``rows`` (whole episodes), by the lag-1 covariance of the residual left after the local model;
-    ``shifts``: prediction changes under perturbed starts (step 1 of the module's docstring)."""
+    ``rows`` (whole split units: episodes, or blocks of a few long ones), by the lag-1 covariance of the
+    residual left after the local model; ``shifts``: prediction changes under perturbed starts (step 1 of
+    the module's docstring)."""
     features = local_features(data, rows, stance)
     coef, *_ = np.linalg.lstsq(features, resid, rcond=None)
     left = resid - features @ coef
