@@ -44,6 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="an unmodelled effect added to the domain, e.g. armature=2.0 (repeatable)")
     p.add_argument("--stochastic", action="store_true", help="sample a model policy's actions (default: its mean)")
     p.add_argument("--max-episode-steps", type=int, default=1000, help="time limit per episode")
+    p.add_argument("--no-termination", action="store_true",
+                   help="run every episode to --max-episode-steps, on after the hopper falls (long recordings; with "
+                        "--gym-env use the env's keyword, e.g. --gym-kwargs '{\"terminate_when_unhealthy\": false}')")
     p.add_argument("--sensor-noise", type=float, default=0.0, metavar="LEVEL",
                    help="Gaussian noise of LEVEL times each state signal's spread on every recorded state, and the "
                         "observations made from the noisy states (what the diagnosis suite's noisy cases have; "
@@ -89,6 +92,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
         backend=args.backend, domain=domain, policy=policy, episodes=args.episodes, seed=args.seed,
         effects=effects, deterministic=not args.stochastic, max_episode_steps=args.max_episode_steps,
         backend_options=backend_options, progress=not args.quiet, on_step=on_step, trust_model=args.trust_model,
+        terminate_when_unhealthy=not args.no_termination,
     )
     data = add_sensor_noise(data, sensor_noise, np.random.default_rng(args.seed + 1))
     data.meta["command"] = _command(args)
@@ -125,7 +129,8 @@ def _collect_gym(args: argparse.Namespace) -> None:
     out = transitions_output(args.out, args.format, "--out")
     ignored = [flag for flag, used in (("--effect", args.effect), ("--backend-option", args.backend_option),
                                        ("--stochastic", args.stochastic), ("--rerun", args.rerun),
-                                       ("--trust-model", args.trust_model)) if used]
+                                       ("--trust-model", args.trust_model),
+                                       ("--no-termination", args.no_termination)) if used]
     if ignored:
         raise CLIError(f"{', '.join(ignored)} do not apply to --gym-env (the env is collected as it is)")
     if args.policy not in BUILTIN_POLICIES:
@@ -133,6 +138,8 @@ def _collect_gym(args: argparse.Namespace) -> None:
     kwargs = _gym_kwargs(args.gym_kwargs)
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.max_episode_steps < 1:
+        raise CLIError(f"--max-episode-steps must be >= 1, got {args.max_episode_steps}")
     sensor_noise = _sensor_noise_arg(args.sensor_noise)
     data = collect_gym(args.gym_env, kwargs, policy=args.policy, episodes=args.episodes, seed=args.seed,
                        max_episode_steps=args.max_episode_steps, progress=not args.quiet)
@@ -140,6 +147,8 @@ def _collect_gym(args: argparse.Namespace) -> None:
     data = add_sensor_noise(data, sensor_noise, np.random.default_rng(args.seed + 1))
     data.meta["command"] = (f"dr-bench collect --gym-env {args.gym_env} --gym-kwargs '{args.gym_kwargs}' --policy "
                             f"{args.policy} --episodes {args.episodes} --seed {args.seed}"
+                            + (f" --max-episode-steps {args.max_episode_steps}" if args.max_episode_steps != 1000
+                               else "")
                             + (f" --sensor-noise {sensor_noise}" if sensor_noise else "") + f" --out {args.out}"
                             + (" --format minari" if args.format == "minari" else ""))
     written, where = write_transitions_as(out, data, args.format)
@@ -160,6 +169,8 @@ def _command(args: argparse.Namespace) -> str:
         parts.append("--trust-model")
     if args.max_episode_steps != 1000:
         parts.append(f"--max-episode-steps {args.max_episode_steps}")
+    if args.no_termination:
+        parts.append("--no-termination")
     if args.sensor_noise:
         parts.append(f"--sensor-noise {args.sensor_noise}")
     if args.rerun:

@@ -72,19 +72,21 @@ def collect(
     progress: bool = False,
     on_step: Callable[[int, dict[str, Any]], None] | None = None,
     trust_model: bool = False,
+    terminate_when_unhealthy: bool = True,
 ) -> Transitions:
     """Run ``episodes`` episodes and return their transitions (with the full state and provenance).
 
     ``on_step(episode, row)`` is called after every step with the row's values (for recordings).
     ``policy``: a built-in name or a model (dr-bench, SB3 PPO zip, rl-zoo3 folder; ``trust_model`` lets
-    its pickled parts be read).
+    its pickled parts be read). ``terminate_when_unhealthy=False`` runs every episode to
+    ``max_episode_steps``, on after the hopper falls (one long recording).
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     effect_values = normalize_effects(effects)
     params = apply_effects(resolve_domain(domain), effect_values)
     env = gym.make(HOPPER_ENV_ID, backend=backend, domain=params, backend_options=dict(backend_options or {}),
-                   max_episode_steps=max_episode_steps)
+                   max_episode_steps=max_episode_steps, terminate_when_unhealthy=terminate_when_unhealthy)
     act, reset_policy = _policy(policy, env, np.random.default_rng(seed), deterministic, trust_model)
 
     def clipped(obs: np.ndarray) -> np.ndarray:
@@ -102,6 +104,7 @@ def collect(
         "source": "dr-bench collect", "backend": backend, "backend_options": dict(backend_options or {}),
         "domain": params.as_dict(), "effects": effect_values, "policy": str(policy),
         "deterministic": deterministic, "episodes": episodes, "seed": seed, "max_episode_steps": max_episode_steps,
+        "terminate_when_unhealthy": terminate_when_unhealthy,
         "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
     }
     return validate({**arrays, "meta": np.array(json.dumps(meta))})

@@ -35,6 +35,16 @@ def test_collect_writes_a_valid_file(tmp_path, backend, capsys):
     assert data.meta["domain"]["torso_mass"] == pytest.approx(3.53429174)
 
 
+def test_no_termination_runs_every_episode_to_its_time_limit(tmp_path, backend):
+    out = tmp_path / "long.npz"
+    assert run_cli(["collect", "--backend", backend, "--policy", "random", "--episodes", "2", "--max-episode-steps",
+                    "150", "--no-termination", "--out", str(out), "--quiet"]) == 0
+    data = read_transitions(out)
+    assert [b - a for a, b in data.episode_bounds()] == [150, 150]
+    assert data.meta["terminate_when_unhealthy"] is False and "--no-termination" in data.meta["command"]
+    assert data.qpos[:, 1].min() < 0.7  # the random hopper fell and the episode ran on (healthy z > 0.7)
+
+
 def test_domain_file_and_effects_reach_meta_and_change_the_data(tmp_path):
     domain = tmp_path / "domain.json"
     domain.write_text(json.dumps({"parameters": {"preset": "source", "foot_mass": 5.5}}))
@@ -205,6 +215,8 @@ def test_sensor_noise_on_a_gymnasium_env(tmp_path):
     (["--gym-env", "Nosuch-v0"], "cannot make Gymnasium env 'Nosuch-v0'"),
     (["--gym-env", "Hopper-v5", "--gym-kwargs", "[1]"], "--gym-kwargs must be a JSON object"),
     (["--gym-env", "Hopper-v5", "--effect", "armature=2"], "--effect do not apply to --gym-env"),
+    (["--gym-env", "Hopper-v5", "--no-termination"], "--no-termination do not apply to --gym-env"),
+    (["--gym-env", "Hopper-v5", "--max-episode-steps", "0"], "--max-episode-steps must be >= 1"),
 ])
 def test_bad_gymnasium_input_one_line_exit_2_no_file(tmp_path, capsys, extra, expected):
     out = tmp_path / "gym.npz"

@@ -174,6 +174,15 @@ def test_gymnasium_hopper_v5_is_the_kit_s_target_with_its_compiled_masses():
     assert verdict["explained"] > 0.95
 
 
+def test_a_long_recording_on_the_kit_s_engine_is_split_by_blocks(backend):
+    real = collect(backend, "target", "random", episodes=1, seed=0, effects=["torso_mass=2.5"], max_episode_steps=400,
+                   terminate_when_unhealthy=False)
+    report = diagnose(real, backend, "target", effects=["torso_mass", "leg_mass"], config=FAST)
+    assert report["data"]["split_by"] == "blocks" and report["data"]["caution"].startswith("1 episode: too few")
+    assert report["verdict"]["effects"] == ["torso_mass"]
+    assert abs(report["verdict"]["params"]["torso_mass"]["mass"] / 2.5 - 1) < 0.01
+
+
 def test_two_long_recordings_are_split_by_blocks():
     # one or two long runs are what a robot often records: Hopper-v5 kept running after it falls, 2 x 300 steps
     # of random torques (the smooth policy's fallen hopper lies too still to fit four masses exactly)
