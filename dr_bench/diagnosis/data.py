@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dr_bench.envs.hopper import FRAME_SKIP, OBSERVATION_NAMES, VELOCITY_CLIP, state_to_observation
+from dr_bench.envs.hopper import CONTROL_DT, FRAME_SKIP, OBSERVATION_NAMES, VELOCITY_CLIP, state_to_observation
 from dr_bench.rollout.replay import delayed_actions, recorded_states
 from dr_bench.rollout.transitions import Transitions
 
@@ -119,6 +119,35 @@ def blocks(episode: np.ndarray, t: np.ndarray, bounds: list[tuple[int, int]],
     return first[episode] + block
 
 
+#: a file whose positions move as if its control step differed from the simulator's by more than this share
+#: gets a caution (the kit's and Gymnasium's MuJoCo data give 0.008 s within 0.3 %, PyBullet's within 2 %)
+STEP_TOLERANCE = 0.1
+
+
+def recorded_step(data: Dataset) -> float | None:
+    """The control step (s) the recorded observations move by: the least-squares time that turns each row's mean
+    velocity (this and the next observation's, trapezoidal) into its change of position, over the observed
+    positions (height, torso and joint angles) and their velocities; rows with a clipped velocity left out.
+    None without such rows. The kit's and Gymnasium's Hopper give 0.008 s (4 physics steps of 0.002 s);
+    data recorded at another rate are replayed with the wrong step and show a gap no effect explains."""
+    obs, nxt = data.observations, data.target
+    clipped = VELOCITY_CLIP - 1e-9
+    rows = (np.abs(obs[:, 5:]) < clipped).all(axis=1) & (np.abs(nxt[:, 5:]) < clipped).all(axis=1)
+    moved = nxt[rows, :5] - obs[rows, :5]
+    velocity = 0.5 * (obs[rows, 6:] + nxt[rows, 6:])  # observation 5 is vx: its position, x, is not observed
+    power = float((velocity * velocity).sum())
+    return float((moved * velocity).sum() / power) if power > 0 else None
+
+
+def step_caution(step: float | None) -> str | None:
+    """A caution when :func:`recorded_step` differs from the simulator's control step by more than
+    :data:`STEP_TOLERANCE`."""
+    if step is None or abs(step / CONTROL_DT - 1) <= STEP_TOLERANCE:
+        return None
+    return (f"the recorded positions move as if each step lasted {step:.4f} s, not the simulator's {CONTROL_DT} s "
+            f"({FRAME_SKIP} physics steps): resample the data to that rate, or the replay is not of the same motion")
+
+
 def split_episodes(data: Dataset, seed: int = 0, heldout_fraction: float = HELDOUT_FRACTION) -> tuple[np.ndarray, np.ndarray]:
     """Row indices of the fitting and held-out parts: whole split units (episodes, or blocks of a few long
     ones: :func:`split_units`), in a seeded random order, until the held-out part has ``heldout_fraction``
@@ -128,8 +157,8 @@ def split_episodes(data: Dataset, seed: int = 0, heldout_fraction: float = HELDO
     n_units = len(bounds)
     n_valid = int(data.valid.sum())
     what = "blocks" if split_by_blocks(data) else "episodes"
-    need = (f"at least {2 * MIN_EPISODES_PER_SPLIT} episodes (or episodes of {2 * MIN_EPISODES_PER_SPLIT * BLOCK_ROWS} "
-            f"rows in all, split into blocks of {BLOCK_ROWS}) and {2 * MIN_ROWS_PER_SPLIT} usable transitions")
+    need = (f"at least {2 * MIN_EPISODES_PER_SPLIT} episodes (or, from fewer and longer ones, {2 * MIN_EPISODES_PER_SPLIT} "
+            f"blocks of {BLOCK_ROWS} rows) and {MIN_ROWS_PER_SPLIT} usable transitions in each part")
     if n_units < 2 * MIN_EPISODES_PER_SPLIT or n_valid < 2 * MIN_ROWS_PER_SPLIT:
         raise ValueError(
             f"too short to split into fitting and held-out parts: {len(data)} transitions "

@@ -218,6 +218,7 @@ class DataSummary(_ReportPart):
     heldout_episodes: int | None = _field(omit_none=True)  # the clusters of every SE (absent in reports before it)
     heldout_blocks: int | None = _field(omit_none=True)  # the gap detection's second clustering (absent before it)
     split_by: str | None = _field({"enum": ["episodes", "blocks"]}, omit_none=True)  # the split's and SEs' unit
+    step_seconds: float | None = _field(omit_none=True)  # the control step the recorded positions move by
     caution: str | None = _field(omit_none=True)  # why the verdict may be less reliable than its tests say
 
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from dr_bench.diagnosis.config import GAP_METRIC, PHASES
 from dr_bench.diagnosis.context import Context
-from dr_bench.diagnosis.data import BLOCK_ROWS, N_SIGNALS, split_by_blocks
+from dr_bench.diagnosis.data import BLOCK_ROWS, N_SIGNALS, recorded_step, split_by_blocks, step_caution
 from dr_bench.diagnosis.fit import Fit
 from dr_bench.diagnosis.report import (
     Candidate,
@@ -176,6 +176,7 @@ def _data(ctx: Context, outcome: Outcome) -> DataSummary:
     data = ctx.data
     heldout_episodes = int(len(np.unique(data.episode[ctx.held])))
     heldout_blocks = int(len(np.unique(data.block[ctx.held])))
+    step = recorded_step(data)
     return DataSummary(
         transitions=int(len(data)), episodes=int(len(data.bounds)), fit_transitions=int(len(ctx.fit_rows)),
         heldout_transitions=int(len(ctx.held)), heldout_episodes=heldout_episodes,
@@ -184,10 +185,16 @@ def _data(ctx: Context, outcome: Outcome) -> DataSummary:
         has_state=bool(data.has_state), unusable_transitions=int((~data.valid).sum()),
         stance_fraction=float(ctx.stance.mean()),
         signal_spread={n: float(data.scale[k]) for k, n in enumerate(OBSERVATION_NAMES)},
-        caution=(_blocks_caution(heldout_blocks, len(data.bounds)) if split_by_blocks(data)
-                 else _few_episodes_caution(heldout_episodes, len(data.bounds))),
+        caution=_cautions(_blocks_caution(heldout_blocks, len(data.bounds)) if split_by_blocks(data)
+                          else _few_episodes_caution(heldout_episodes, len(data.bounds)), step_caution(step)),
         split_by=("blocks" if split_by_blocks(data) else "episodes"),
+        step_seconds=step,
     )
+
+
+def _cautions(*texts: str | None) -> str | None:
+    """The cautions that apply, in one line."""
+    return "; and ".join(t for t in texts if t) or None
 
 
 def _few_episodes_caution(heldout_episodes: int, episodes: int) -> str | None:

@@ -179,8 +179,19 @@ def test_a_long_recording_on_the_kit_s_engine_is_split_by_blocks(backend):
                    terminate_when_unhealthy=False)
     report = diagnose(real, backend, "target", effects=["torso_mass", "leg_mass"], config=FAST)
     assert report["data"]["split_by"] == "blocks" and report["data"]["caution"].startswith("1 episode: too few")
+    assert abs(report["data"]["step_seconds"] / 0.008 - 1) < 0.03 and "step lasted" not in report["data"]["caution"]
     assert report["verdict"]["effects"] == ["torso_mass"]
     assert abs(report["verdict"]["params"]["torso_mass"]["mass"] / 2.5 - 1) < 0.01
+
+
+def test_data_recorded_at_another_rate_carry_a_caution():
+    # Hopper-v5 with 2 physics steps per control step: 0.004 s, not the simulator's 0.008 s
+    from dr_bench.rollout.collection import collect_gym
+
+    real = collect_gym("Hopper-v5", {"frame_skip": 2}, policy="smooth", episodes=30, seed=1)
+    report = diagnose(real, "mujoco", "target", effects=["torso_mass"], config=FAST)
+    assert abs(report["data"]["step_seconds"] / 0.004 - 1) < 0.02
+    assert "each step lasted 0.0040 s, not the simulator's 0.008 s" in report["data"]["caution"]
 
 
 def test_two_long_recordings_are_split_by_blocks():
