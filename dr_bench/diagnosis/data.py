@@ -27,7 +27,8 @@ N_SIGNALS = len(OBSERVATION_NAMES)
 #: an episode of a trained policy (about 400 rows) as one cluster left 4 clusters in a 10-episode file and
 #: a false multi-step gap at 3.2 SE (results/README.md, "Data from a trained policy"). Candidates keep
 #: whole episodes: where a policy repeats one trajectory, a stand-in's error is alike in every episode but
-#: not along it, and blocks let such stand-ins pass (measured there too).
+#: not along it, and blocks let such stand-ins pass (measured there too). A file of too few episodes to split
+#: by episode is split, and clustered, by blocks (:func:`split_units`).
 BLOCK_ROWS = 64
 
 
@@ -113,9 +114,9 @@ def blocks(episode: np.ndarray, t: np.ndarray, bounds: list[tuple[int, int]],
     taking the remainder (so every block has at least ``rows`` rows, or the whole episode, and an episode
     shorter than ``2 * rows`` is one block). Numbered from 0 in row order."""
     lengths = np.array([b - a for a, b in bounds], dtype=int)
-    blocks = np.maximum(lengths // rows, 1)  # per episode
-    block = np.minimum(t // rows, blocks[episode] - 1)
-    first = np.concatenate([[0], np.cumsum(blocks)[:-1]])  # each episode's first cluster number
+    per_episode = np.maximum(lengths // rows, 1)
+    block = np.minimum(t // rows, per_episode[episode] - 1)
+    first = np.concatenate([[0], np.cumsum(per_episode)[:-1]])  # each episode's first block number
     return first[episode] + block
 
 
@@ -157,8 +158,9 @@ def split_episodes(data: Dataset, seed: int = 0, heldout_fraction: float = HELDO
     n_units = len(bounds)
     n_valid = int(data.valid.sum())
     what = "blocks" if split_by_blocks(data) else "episodes"
-    need = (f"at least {2 * MIN_EPISODES_PER_SPLIT} episodes (or, from fewer and longer ones, {2 * MIN_EPISODES_PER_SPLIT} "
-            f"blocks of {BLOCK_ROWS} rows) and {MIN_ROWS_PER_SPLIT} usable transitions in each part")
+    need = (f"at least {2 * MIN_EPISODES_PER_SPLIT} episodes (or, from fewer and longer ones, "
+            f"{2 * MIN_EPISODES_PER_SPLIT} blocks of {BLOCK_ROWS} rows) and {MIN_ROWS_PER_SPLIT} usable transitions "
+            "in each part")
     if n_units < 2 * MIN_EPISODES_PER_SPLIT or n_valid < 2 * MIN_ROWS_PER_SPLIT:
         raise ValueError(
             f"too short to split into fitting and held-out parts: {len(data)} transitions "

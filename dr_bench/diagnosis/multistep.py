@@ -49,7 +49,7 @@ class MultiStep:
     se: float  # episode-clustered SE of error - floor
     starts: int
     errors: np.ndarray = field(default=None, repr=False)  # [starts] squared K-step error of each start
-    groups: np.ndarray = field(default=None, repr=False)  # [starts] episode of each start
+    groups: np.ndarray = field(default=None, repr=False)  # [starts] split unit (episode) of each start
     se_blocks: float = 0.0  # SE of error - floor clustered by blocks of long episodes (= se where they are short)
     blocks: np.ndarray = field(default=None, repr=False)  # [starts] block of each start (:func:`.data.blocks`)
 
@@ -168,10 +168,11 @@ def passes(points: list[MultiStep], z: float, floor_tolerance: float, reference:
 def horizon_passes(tests: dict[tuple[str, ...], list[MultiStep]], key: tuple[str, ...], cfg: DiagnosisConfig) -> bool:
     """The multi-step test of model ``key`` in ``tests`` (() the simulator as given). Both ways conservative:
     the simulator as given fails (shows a gap) only beyond ``multistep_detect_tolerance`` of its floor, as
-    the sensor noise behind the floor is itself estimated, and beyond the larger of its two SEs; a candidate passes only within the tighter
-    ``multistep_floor_tolerance``, beyond which it may leave ``multistep_fit_share`` of the simulator's excess
-    at each horizon (a fitted value is never exact, and 16 steps magnify its error), and at most
-    ``multistep_leave`` of it at some horizon where the simulator's excess is significant."""
+    the sensor noise behind the floor is itself estimated, and beyond the larger of its two SEs; a candidate
+    passes only within the tighter ``multistep_floor_tolerance``, beyond which it may leave
+    ``multistep_fit_share`` of the simulator's excess at each horizon (a fitted value is never exact, and 16
+    steps magnify its error), and at most ``multistep_leave`` of it at some horizon where the simulator's
+    excess is significant."""
     if not key:
         either = [replace(p, se=max(p.se, p.se_blocks)) for p in tests[key]]
         return passes(either, cfg.z, cfg.multistep_detect_tolerance)
