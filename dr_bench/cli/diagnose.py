@@ -86,7 +86,12 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
     head = f"verdict: {v['status']}"
     if v["effects"]:
         params = _params_text(v)
-        head += f" by {' + '.join(v['effects'])} ({params}), explains {100 * v['explained']:.0f}% of the held-out gap"
+        head += f" by {' + '.join(v['effects'])} ({params}), "
+        if v.get("horizon_explained") is not None:  # the one-step share is noise where only the horizon shows a gap
+            head += (f"removes {100 * v['horizon_explained']:.0f}% of the simulator's {v['horizon_steps']}-step error "
+                     "above the noise floor (the one-step gap is within the floor's uncertainty)")
+        else:
+            head += f"explains {100 * v['explained']:.0f}% of the held-out gap"
     lines.append(head)
     if report.get("stand_in"):
         s = report["stand_in"]

@@ -36,6 +36,8 @@ from dr_bench.envs.hopper import state_to_observation
 
 MIN_STARTS = 30  # starts a horizon of the test (or the refit on it) needs
 OBSERVATION_NOISE = ("observation_noise",)
+#: the report's ``detected_by`` where only the multi-step test shows the gap
+MULTISTEP_DETECTION = "the multi-step test (the one-step gap is within the floor's uncertainty)"
 Models = dict[tuple[str, ...], Scored]
 
 

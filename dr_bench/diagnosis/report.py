@@ -107,6 +107,10 @@ class Verdict(_ReportPart):
     explained: float = _field()
     reason: str | None = _field(omit_none=True)  # why unexplained or no gap; when explained, a note on the set
     intervals: Intervals | None = _field(INTERVALS_SCHEMA, omit_none=True)  # of params, when explained
+    # where only the multi-step test shows the gap (``explained`` is then a share of noise): the share of the
+    # simulator's multi-step excess the cause removes, at the horizon (steps) where that excess is most significant
+    horizon_explained: float | None = _field(omit_none=True)
+    horizon_steps: int | None = _field({"minimum": 1}, omit_none=True)
 
 
 @dataclass

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import numpy as np
 
 from dr_bench.diagnosis.fit import Fit, Fitter, confidence_intervals, moved
-from dr_bench.diagnosis.multistep import OBSERVATION_NOISE
+from dr_bench.diagnosis.multistep import MULTISTEP_DETECTION, OBSERVATION_NOISE
 from dr_bench.diagnosis.outcome import Outcome, SearchStep, effect_key
 from dr_bench.diagnosis.scaling import SCALE_INVARIANT, scale_equivalent, scaled_stand_in, smaller_readings
 from dr_bench.diagnosis.scoring import Scored, rank
@@ -146,7 +146,7 @@ class Search(ForwardSelection):
             # withheld effect's stand-in passes the horizon as well as a cause does.
             screened = self.horizon.screen(scored, self._rescore)
             if self.horizon.any_gain(screened):
-                judge.detected, judge.detected_by = True, "the multi-step test (the one-step gap is within the floor's uncertainty)"
+                judge.detected, judge.detected_by = True, MULTISTEP_DETECTION
                 chosen = self.horizon.first_cause(screened, cfg.multistep_name_z)
             else:
                 status = "no_gap"

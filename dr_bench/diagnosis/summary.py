@@ -10,6 +10,7 @@ from dr_bench.diagnosis.config import GAP_METRIC, PHASES
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.data import BLOCK_ROWS, N_SIGNALS, recorded_step, split_by_blocks, step_caution
 from dr_bench.diagnosis.fit import Fit
+from dr_bench.diagnosis.multistep import MULTISTEP_DETECTION, MultiStep
 from dr_bench.diagnosis.report import (
     Candidate,
     DataSummary,
@@ -97,6 +98,21 @@ def _equivalence(reading: dict[str, float]) -> str:
             f"is the same dynamics as {values} (some excluded from the library): the data cannot tell them apart")
 
 
+def _horizon_share(outcome: Outcome, effects: tuple[str, ...]) -> tuple[float | None, int | None]:
+    """The share of the simulator's multi-step excess over its floor that the model ``effects`` removes, at the
+    horizon where that excess is most significant (its larger SE), and that horizon's steps."""
+    simulator, model = outcome.multistep.get(()), outcome.multistep.get(effects)
+    if not simulator or not model:
+        return None, None
+    def significance(p: MultiStep) -> float:
+        return p.excess / max(p.se, p.se_blocks, 1e-300)
+
+    best = max(range(len(simulator)), key=lambda i: significance(simulator[i]))
+    if simulator[best].excess <= 0:
+        return None, None
+    return float(1.0 - max(model[best].excess, 0.0) / simulator[best].excess), int(simulator[best].steps)
+
+
 def _intervals(outcome: Outcome) -> dict[str, list[float]]:
     return {name: [float(low), float(high)] for name, (low, high) in outcome.intervals.items()}
 
@@ -107,6 +123,8 @@ def _verdict(outcome: Outcome) -> Verdict:
                       float(chosen.stats.explained) if chosen else 0.0)
     if chosen is not None:
         verdict.intervals = _intervals(outcome) or None
+    if chosen is not None and outcome.judge.detected_by == MULTISTEP_DETECTION:
+        verdict.horizon_explained, verdict.horizon_steps = _horizon_share(outcome, chosen.effects)
     if chosen is not None and outcome.larger_reading:
         verdict.reason = (f"the smaller of two readings the data cannot tell apart: {' + '.join(outcome.larger_reading)}, "
                           "fitted, predicts the data no better, and a common scaling of the masses, damping, armature "

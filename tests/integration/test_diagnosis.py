@@ -119,6 +119,7 @@ def test_few_held_out_episodes_carry_a_caution():
     many = diagnose(data("mujoco", episodes=60), "mujoco", "target", effects=["torso_mass"], config=FAST)
     validate_report(many)
     assert many["data"]["heldout_episodes"] >= 10 and "caution" not in many["data"]
+    assert "horizon_explained" not in many["verdict"]  # the one-step test shows this gap
     assert not any(line.startswith("caution:") for line in summary_lines(many))
 
 
@@ -484,6 +485,11 @@ def test_a_cause_only_the_multistep_test_sees_is_named_on_strong_evidence_and_a_
     assert spec.backend == "pybullet" and set(spec.effects) == {"joint_damping"} and spec.noise == 0.02
     report = named_and_not_when_withheld(spec)
     assert "multi-step test" in report["detected_by"]
+    # its one-step share is noise: the verdict gives the share of the simulator's multi-step excess removed
+    from dr_bench.cli.diagnose import summary_lines
+
+    assert 0.75 <= report["verdict"]["horizon_explained"] <= 1 and report["verdict"]["horizon_steps"] in (4, 8, 16)
+    assert "-step error above the noise floor" in summary_lines(report)[0]
 
 
 def test_a_set_that_reaches_the_floor_still_gains_an_effect_the_horizon_shows():
