@@ -145,12 +145,7 @@ def _collect_gym(args: argparse.Namespace) -> None:
                        max_episode_steps=args.max_episode_steps, progress=not args.quiet)
     # an env without MuJoCo's state: add_sensor_noise refuses it (ValueError, one line, nothing written)
     data = add_sensor_noise(data, sensor_noise, np.random.default_rng(args.seed + 1))
-    data.meta["command"] = (f"dr-bench collect --gym-env {args.gym_env} --gym-kwargs '{args.gym_kwargs}' --policy "
-                            f"{args.policy} --episodes {args.episodes} --seed {args.seed}"
-                            + (f" --max-episode-steps {args.max_episode_steps}" if args.max_episode_steps != 1000
-                               else "")
-                            + (f" --sensor-noise {sensor_noise}" if sensor_noise else "") + f" --out {args.out}"
-                            + (" --format minari" if args.format == "minari" else ""))
+    data.meta["command"] = _command(args)
     written, where = write_transitions_as(out, data, args.format)
     state = "full state" if data.qpos is not None else "observations only"
     print(f"collected {len(written)} transitions in {len(written.episode_bounds())} episodes from {args.gym_env} "
@@ -159,8 +154,11 @@ def _collect_gym(args: argparse.Namespace) -> None:
 
 
 def _command(args: argparse.Namespace) -> str:
-    parts = ["dr-bench collect", f"--backend {args.backend}", f"--domain {args.domain}", f"--policy {args.policy}",
-             f"--episodes {args.episodes}", f"--seed {args.seed}"]
+    """The command line that makes the file again (the kit's engines, or ``--gym-env``)."""
+    source = ([f"--gym-env {args.gym_env}", f"--gym-kwargs '{args.gym_kwargs}'"] if args.gym_env
+              else [f"--backend {args.backend}", f"--domain {args.domain}"])
+    parts = ["dr-bench collect", *source, f"--policy {args.policy}", f"--episodes {args.episodes}",
+             f"--seed {args.seed}"]
     parts += [f"--backend-option {o}" for o in args.backend_option]
     parts += [f"--effect {e}" for e in args.effect]
     if args.stochastic:

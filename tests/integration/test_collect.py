@@ -205,9 +205,11 @@ def test_a_model_file_here_that_gymnasium_looks_for_in_its_assets(tmp_path, caps
 def test_sensor_noise_on_a_gymnasium_env(tmp_path):
     out = tmp_path / "gym.npz"
     assert run_cli(["collect", "--gym-env", "Hopper-v5", "--policy", "smooth", "--episodes", "2", "--seed", "1",
-                    "--sensor-noise", "0.05", "--out", str(out), "--quiet"]) == 0
+                    "--max-episode-steps", "50", "--sensor-noise", "0.05", "--out", str(out), "--quiet"]) == 0
     data = read_transitions(out)
-    assert data.meta["sensor_noise"] == 0.05 and "--sensor-noise 0.05 --out" in data.meta["command"]
+    assert data.meta["sensor_noise"] == 0.05
+    assert data.meta["command"] == (f"dr-bench collect --gym-env Hopper-v5 --gym-kwargs '{{}}' --policy smooth --episodes 2 "
+                                    f"--seed 1 --max-episode-steps 50 --sensor-noise 0.05 --out {out}")
 
 
 @pytest.mark.parametrize("extra, expected", [
