@@ -18,6 +18,8 @@ class DiagnosisConfig:
     """Settings of a diagnosis (the defaults are what the published results use)."""
 
     heldout_fraction: float = 0.3
+    heldout_rows_max: int = 20_000  # held-out transitions scored: a larger file's held-out episodes are sampled
+    #                                 (seeded, whole ones) to about this many (every candidate replays them all)
     fit_rows: int = 1200  # fitting subsample, engines that batch rollouts
     fit_rows_unbatched: int = 500  # engines that replay in a Python loop (PyBullet)
     set_rows_fraction: float = 0.6  # sets of effects are fitted on this share of the fitting subsample

@@ -14,7 +14,7 @@ import numpy as np
 
 from backends.base import PhysicsBackend
 from dr_bench.diagnosis.config import DiagnosisConfig
-from dr_bench.diagnosis.data import Dataset, prepare, split_episodes
+from dr_bench.diagnosis.data import Dataset, prepare, sample_units, split_episodes
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.rollout.replay import Replayer
 from dr_bench.rollout.transitions import Transitions
@@ -38,6 +38,7 @@ class Context:
     stance: np.ndarray  # [N] bool, every row's phase
     held_stance: np.ndarray  # [len(held)] bool, the held-out rows' phase
     phase_seconds: float  # time spent reading the phases (simulation time)
+    heldout_total: int = 0  # usable held-out rows before :data:`DiagnosisConfig.heldout_rows_max` sampled them
 
     @property
     def sim(self) -> PhysicsBackend:
@@ -48,9 +49,11 @@ class Context:
               cfg: DiagnosisConfig, seed: int) -> Context:
         """Prepare and split the data, and read every row's phase in ``sim``."""
         data = prepare(real)
-        fit_rows, held = split_episodes(data, seed, cfg.heldout_fraction)
+        fit_rows, every_held = split_episodes(data, seed, cfg.heldout_fraction)
+        held = sample_units(data, every_held, cfg.heldout_rows_max, seed)
         replayer = Replayer(sim, data.qpos, data.qvel, data.actions, data.t)
         start = time.perf_counter()
         stance = np.asarray(sim.contacts(data.qpos, data.qvel, CONTACT_BODY), dtype=bool)
         phase_seconds = time.perf_counter() - start
-        return cls(real, data, fit_rows, held, domain, names, cfg, seed, replayer, stance, stance[held], phase_seconds)
+        return cls(real, data, fit_rows, held, domain, names, cfg, seed, replayer, stance, stance[held], phase_seconds,
+                   len(every_held))

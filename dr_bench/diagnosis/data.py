@@ -120,6 +120,17 @@ def blocks(episode: np.ndarray, t: np.ndarray, bounds: list[tuple[int, int]],
     return first[episode] + block
 
 
+def sample_units(data: Dataset, rows: np.ndarray, limit: int, seed: int = 0) -> np.ndarray:
+    """``rows`` (whole split units) cut to about ``limit`` rows: whole units in a seeded order until the
+    limit is reached; ``rows`` themselves when they are no more."""
+    if len(rows) <= limit:
+        return rows
+    units, counts = np.unique(data.unit[rows], return_counts=True)
+    order = np.random.default_rng([seed, 5]).permutation(len(units))
+    enough = int(np.searchsorted(np.cumsum(counts[order]), limit)) + 1
+    return rows[np.isin(data.unit[rows], units[order[:enough]])]
+
+
 #: a file whose positions move as if its control step differed from the simulator's by more than this share
 #: gets a caution (the kit's and Gymnasium's MuJoCo data give 0.008 s within 0.3 %, PyBullet's within 2 %)
 STEP_TOLERANCE = 0.1

@@ -220,6 +220,7 @@ class DataSummary(_ReportPart):
     stance_fraction: float = _field()
     signal_spread: dict[str, float] = _field()
     heldout_episodes: int | None = _field(omit_none=True)  # the clusters of every SE (absent in reports before it)
+    heldout_sampled_from: int | None = _field(omit_none=True)  # the held-out transitions before sampling, when sampled
     heldout_blocks: int | None = _field(omit_none=True)  # the gap detection's second clustering (absent before it)
     split_by: str | None = _field({"enum": ["episodes", "blocks"]}, omit_none=True)  # the split's and SEs' unit
     step_seconds: float | None = _field(omit_none=True)  # the control step the recorded positions move by

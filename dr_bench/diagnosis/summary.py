@@ -199,6 +199,7 @@ def _data(ctx: Context, outcome: Outcome) -> DataSummary:
         transitions=int(len(data)), episodes=int(len(data.bounds)), fit_transitions=int(len(ctx.fit_rows)),
         heldout_transitions=int(len(ctx.held)), heldout_episodes=heldout_episodes,
         heldout_blocks=heldout_blocks,
+        heldout_sampled_from=ctx.heldout_total if ctx.heldout_total > len(ctx.held) else None,
         fit_subsample=int(outcome.fit_subsample),
         has_state=bool(data.has_state), unusable_transitions=int((~data.valid).sum()),
         stance_fraction=float(ctx.stance.mean()),

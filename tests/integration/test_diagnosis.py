@@ -5,6 +5,7 @@ refuse bad input with one line and write nothing."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import subprocess
 import sys
@@ -120,6 +121,11 @@ def test_few_held_out_episodes_carry_a_caution():
     validate_report(many)
     assert many["data"]["heldout_episodes"] >= 10 and "caution" not in many["data"]
     assert "horizon_explained" not in many["verdict"]  # the one-step test shows this gap
+    assert "heldout_sampled_from" not in many["data"]
+    sampled = diagnose(data("mujoco", episodes=60), "mujoco", "target", effects=["torso_mass"],
+                       config=dataclasses.replace(FAST, heldout_rows_max=150))
+    assert sampled["data"]["heldout_sampled_from"] == many["data"]["heldout_transitions"]
+    assert 150 <= sampled["data"]["heldout_transitions"] < many["data"]["heldout_transitions"]
     assert not any(line.startswith("caution:") for line in summary_lines(many))
 
 

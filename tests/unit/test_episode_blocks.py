@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dr_bench.diagnosis.data import BLOCK_ROWS, blocks, split_units
+from dr_bench.diagnosis.data import BLOCK_ROWS, blocks, sample_units, split_units
 
 
 def _layout(lengths: list[int]) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int]]]:
@@ -44,3 +46,20 @@ def test_a_file_of_too_few_episodes_is_split_by_blocks():
     assert (split_units(episode, block, len(bounds)) == block).all()  # 2 episodes: 4 + 7 blocks
     episode, t, bounds = _layout([300, 500, 20, 20])
     assert (split_units(episode, blocks(episode, t, bounds), len(bounds)) == episode).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(1, 90), min_size=2, max_size=40), st.integers(1, 1500), st.integers(0, 5))
+def test_held_out_rows_are_sampled_by_whole_units_to_about_the_limit(lengths, limit, seed):
+    episode, t, bounds = _layout(lengths)
+    block = blocks(episode, t, bounds)
+    data = SimpleNamespace(unit=split_units(episode, block, len(bounds)))
+    rows = np.arange(len(episode))
+    kept = sample_units(data, rows, limit, seed)
+    if len(rows) <= limit:
+        assert (kept == rows).all()
+        return
+    units = set(data.unit[kept])
+    assert all((data.unit[kept] == u).sum() == (data.unit == u).sum() for u in units)  # whole units
+    assert len(kept) >= limit and len(kept) - max(np.bincount(data.unit)[list(units)]) < limit  # no unit more
+    assert (sample_units(data, rows, limit, seed) == kept).all()  # seeded
