@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from backends.base import BACKENDS
 from dr_bench.cli.common import (
     RESULTS_DIR, CLIError, add_backend_option, add_trust_model_argument, backend_options_arg, domain_arg, output_file,
@@ -36,6 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="report JSON; plots go beside it (<stem>_where.png, <stem>_horizon.png)")
     p.add_argument("--rerun", metavar="FILE.rrd",
                    help="record held-out episodes: real, sim_before and sim_after (Rerun .rrd)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (the replayed steps, on a terminal)")
     p.set_defaults(func=cmd_diagnose)
 
     p = sub.add_parser("diagnose-suite", help="blind validation of the diagnosis on generated cases")
@@ -138,9 +141,13 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     options = backend_options_arg(args.backend, args.backend_option)
     domain = domain_arg(args.domain)
     real = load_transitions(args.real)
-    report = diagnose_to_files(real, args.backend, domain, out, _names(args.effects), _names(args.exclude),
-                               args.policy, options, args.seed, rerun, command=_command(args),
-                               trust_model=args.trust_model)
+    # the total is not known ahead (selection decides how many sets to fit): a count and a rate; tqdm shows it
+    # on a terminal only (disable=None), and clears it when done
+    with tqdm(desc="diagnose: replayed", unit=" steps", unit_scale=True, leave=False,
+              disable=True if args.quiet else None) as bar:
+        report = diagnose_to_files(real, args.backend, domain, out, _names(args.effects), _names(args.exclude),
+                                   args.policy, options, args.seed, rerun, command=_command(args),
+                                   trust_model=args.trust_model, progress=bar.update)
     for line in summary_lines(report):
         print(line)
     written = [str(out), *[str(out.parent / p) for p in report["plots"].values()]]

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -124,11 +124,13 @@ def _simulator(backend: str | PhysicsBackend, options: Mapping[str, Any], thread
 
 
 def _diagnose(sim: PhysicsBackend, real: Transitions, domain: DomainParameters, names: list[str],
-              cfg: DiagnosisConfig, seed: int, options: Mapping[str, Any]) -> tuple[Report, Context, dict[str, float]]:
+              cfg: DiagnosisConfig, seed: int, options: Mapping[str, Any],
+              progress: Callable[[int], None] | None = None) -> tuple[Report, Context, dict[str, float]]:
     """Steps 1 to 7 of the method, the horizon and the report (without the return gap)."""
     check_backend(sim, real)
     t0 = time.perf_counter()
     ctx = Context.build(real, sim, domain, names, cfg, seed)
+    ctx.replayer.on_steps = progress
     outcome = Search(ctx).run()
     t_fit_done = time.perf_counter()
     points = horizon(ctx, outcome.after_model)
@@ -158,6 +160,7 @@ def run_diagnosis(
     config: DiagnosisConfig | None = None,
     keep_simulator: bool = False,
     trust_model: bool = False,
+    progress: Callable[[int], None] | None = None,
 ) -> Diagnosis:
     """Diagnose the gap between ``real`` transitions and a simulator (a backend and a domain).
 
@@ -165,6 +168,7 @@ def run_diagnosis(
     saved model, or an SB3 zip or rl-zoo3 folder; ``trust_model`` lets its pickled parts be read) adds the
     return gap. ``backend``: an engine's name (the simulator is made here and
     closed unless ``keep_simulator``, when :meth:`Diagnosis.close` closes it) or a backend instance.
+    ``progress`` is called with the control steps of each replay (e.g. a progress bar's ``update``).
     """
     cfg = config or DiagnosisConfig()
     if not isinstance(real, Transitions):
@@ -178,7 +182,7 @@ def run_diagnosis(
     owns = isinstance(backend, str)
     try:
         agent = load_policy(policy, sim.name, sim_domain, options, trust_model) if policy is not None else None
-        report, ctx, after_values = _diagnose(sim, real, sim_domain, names, cfg, seed, options)
+        report, ctx, after_values = _diagnose(sim, real, sim_domain, names, cfg, seed, options, progress)
         if agent is not None:
             t = time.perf_counter()
             report.return_gap = return_gap(real, agent, sim.name, sim_domain, after_values, options, cfg, seed)
@@ -204,7 +208,8 @@ def diagnose(
     seed: int = 0,
     config: DiagnosisConfig | None = None,
     trust_model: bool = False,
+    progress: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
     """:func:`run_diagnosis`'s report as a JSON-able dict (see :data:`dr_bench.diagnosis.REPORT_SCHEMA`)."""
     return run_diagnosis(real, backend, domain, effects, exclude, policy, backend_options, seed, config,
-                         trust_model=trust_model).report.to_dict()
+                         trust_model=trust_model, progress=progress).report.to_dict()

@@ -65,14 +65,16 @@ def diagnose_to_files(real: Transitions | str | os.PathLike[str], backend: str |
                       domain: str | Mapping[str, float] | DomainParameters, out: Path,
                       effects: Iterable[str] | None = None, exclude: Iterable[str] | None = None,
                       policy: str | None = None, backend_options: Mapping[str, Any] | None = None, seed: int = 0,
-                      rerun: Path | None = None, command: str = "", trust_model: bool = False) -> dict[str, Any]:
+                      rerun: Path | None = None, command: str = "", trust_model: bool = False,
+                      progress: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Diagnose, then write the report (``out``), its two plots (:func:`plot_paths`) and, with
     ``rerun``, a recording of held-out episodes, all or nothing; returns the report as written.
-    ``trust_model``: the policy's pickled parts may be read (see :func:`dr_bench.agents.load_agent`)."""
+    ``trust_model``: the policy's pickled parts may be read (see :func:`dr_bench.agents.load_agent`);
+    ``progress``: see :func:`.core.run_diagnosis`."""
     out = Path(out)
     with run_diagnosis(real, backend, domain, effects=effects, exclude=exclude, policy=policy,
                        backend_options=backend_options, seed=seed, keep_simulator=rerun is not None,
-                       trust_model=trust_model) as diagnosis:
+                       trust_model=trust_model, progress=progress) as diagnosis:
         report = diagnosis.report
         report.command = command or None
         validate_report(report.to_dict())

@@ -15,7 +15,7 @@ the seam's reference loop (``set_state``, ``step``, ``get_state``) runs.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -96,6 +96,8 @@ class Replayer:
         #: whether this replayer batches: the engine's attribute, unless batching is turned off
         self.batched = bool(batched) and batches(sim)
         self.control_steps = 0
+        #: called with each replay's control steps (a progress bar's update), when set
+        self.on_steps: Callable[[int], None] | None = None
         self.sim_seconds = 0.0
         self._physical: tuple[float, ...] | None = None
         self._delayed: dict[int, np.ndarray] = {}
@@ -144,8 +146,13 @@ class Replayer:
         qpos = self.qpos[rows] if qpos is None else qpos
         qvel = self.qvel[rows] if qvel is None else qvel
         out_qpos, out_qvel = self._rollout(qpos, qvel, ctrl)
-        self.control_steps += len(rows)
+        self._count(len(rows))
         return state_to_observation(out_qpos[:, 0], out_qvel[:, 0])
+
+    def _count(self, steps: int) -> None:
+        self.control_steps += steps
+        if self.on_steps is not None:
+            self.on_steps(steps)
 
     def predict_many(self, domains: Sequence[DomainParameters], rows: np.ndarray) -> list[np.ndarray]:
         """:meth:`predict` for each domain; batched, all domains go to one ``rollout_variants`` call (on
@@ -164,7 +171,7 @@ class Replayer:
         apply it (or [N, 3] for one step)."""
         self.set_domain(domain)
         out = self._rollout(qpos, qvel, ctrl)
-        self.control_steps += out[0].shape[0] * out[0].shape[1]
+        self._count(out[0].shape[0] * out[0].shape[1])
         return out
 
     def rollout_many(self, domains: Sequence[DomainParameters], domain_of_row: np.ndarray, qpos: np.ndarray,
@@ -183,5 +190,5 @@ class Replayer:
         with self.timed():
             out = self.sim.rollout_variants([d.to_physical() for d in domains], domain_of_row, qpos, qvel, ctrl,
                                             FRAME_SKIP)
-        self.control_steps += out[0].shape[0] * out[0].shape[1]
+        self._count(out[0].shape[0] * out[0].shape[1])
         return out

@@ -201,6 +201,12 @@ def test_data_recorded_at_another_rate_carry_a_caution():
     assert "each step lasted 0.0040 s, not the simulator's 0.008 s" in report["data"]["caution"]
 
 
+def test_progress_counts_every_replayed_step(backend):
+    steps = []
+    report = diagnose(data(backend), backend, "target", effects=["torso_mass"], config=FAST, progress=steps.append)
+    assert len(steps) > 10 and sum(steps) == report["timing"]["replayed_transitions"]
+
+
 def test_two_long_recordings_are_split_by_blocks():
     # one or two long runs are what a robot often records: Hopper-v5 kept running after it falls, 2 x 300 steps
     # of random torques (the smooth policy's fallen hopper lies too still to fit four masses exactly)
