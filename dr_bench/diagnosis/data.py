@@ -100,12 +100,16 @@ def split_units(episode: np.ndarray, block: np.ndarray, episodes: int) -> np.nda
     """[N] the unit of each row for the fit / held-out split and the SEs: its episode, or, in a file of fewer
     than ``2 * MIN_EPISODES_PER_SPLIT`` episodes (one or a few long recordings, which could not be split
     by episode), its block of :data:`BLOCK_ROWS` rows."""
-    return episode if episodes >= 2 * MIN_EPISODES_PER_SPLIT else block
+    return block if _too_few_to_split_by_episode(episodes) else episode
+
+
+def _too_few_to_split_by_episode(episodes: int) -> bool:
+    return episodes < 2 * MIN_EPISODES_PER_SPLIT
 
 
 def split_by_blocks(data: Dataset) -> bool:
     """Whether the split and the SEs use blocks of long episodes, not whole episodes (:func:`split_units`)."""
-    return bool(len(data.bounds) < 2 * MIN_EPISODES_PER_SPLIT)
+    return _too_few_to_split_by_episode(len(data.bounds))
 
 
 def blocks(episode: np.ndarray, t: np.ndarray, bounds: list[tuple[int, int]],

@@ -30,7 +30,7 @@ import numpy as np
 from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.fit import Fit, HorizonFitter, with_values
-from dr_bench.diagnosis.scoring import Scored, cluster_se, paired_rows
+from dr_bench.diagnosis.scoring import Scored, cluster_se, detection_se, paired_rows
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import state_to_observation
 
@@ -58,6 +58,11 @@ class MultiStep:
     @property
     def excess(self) -> float:
         return self.error - self.floor
+
+    @property
+    def se_detect(self) -> float:
+        """The SE a test of whether there is a gap uses: the larger of ``se`` and ``se_blocks``."""
+        return max(self.se, self.se_blocks)
 
     def as_dict(self) -> dict[str, float | int]:
         return {"steps": self.steps, "error": self.error, "floor": self.floor, "excess": self.excess,
@@ -132,10 +137,8 @@ def paired_gain(before: list[MultiStep], after: list[MultiStep], tail_cut: float
     for b, a in zip(before, after):
         keep = paired_rows(b.errors, a.errors, b.groups, tail_cut)
         diff = (b.errors - a.errors)[keep, None]
-        se = float(cluster_se(diff, b.groups[keep])[0])
-        if either and b.blocks is not None:
-            se = max(se, float(cluster_se(diff, b.blocks[keep])[0]))
-        gains.append((float(diff.mean()), se))
+        blocks = b.blocks[keep] if either and b.blocks is not None else None
+        gains.append((float(diff.mean()), detection_se(diff, b.groups[keep], blocks)))
     return max(gains, key=lambda g: g[0] / max(g[1], 1e-300))
 
 
@@ -176,7 +179,7 @@ def horizon_passes(tests: dict[tuple[str, ...], list[MultiStep]], key: tuple[str
     steps magnify its error), and at most ``multistep_leave`` of it at some horizon where the simulator's
     excess is significant."""
     if not key:
-        either = [replace(p, se=max(p.se, p.se_blocks)) for p in tests[key]]
+        either = [replace(p, se=p.se_detect) for p in tests[key]]
         return passes(either, cfg.z, cfg.multistep_detect_tolerance)
     return passes(tests[key], cfg.z, cfg.multistep_floor_tolerance, tests.get(()), cfg.multistep_fit_share,
                   cfg.multistep_leave)

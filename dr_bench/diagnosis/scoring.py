@@ -92,6 +92,14 @@ def paired_rows(before: np.ndarray, after: np.ndarray, groups: np.ndarray, cut: 
     return keep if t(keep) > t(every) else every
 
 
+def detection_se(values: np.ndarray, groups: np.ndarray, blocks: np.ndarray | None) -> float:
+    """The SE a test of whether there is a gap uses: the larger of the mean of ``values`` [n, 1] clustered
+    by ``groups`` (episodes) and by ``blocks`` (:func:`.data.blocks`; None: by ``groups`` alone). A few long
+    episodes make a poor estimate of the first."""
+    se = float(cluster_se(values, groups)[0])
+    return se if blocks is None else max(se, float(cluster_se(values, blocks)[0]))
+
+
 def cluster_se(values: np.ndarray, groups: np.ndarray) -> np.ndarray:
     """Standard error of the mean of ``values`` [n, k] with rows clustered by ``groups``."""
     n = len(values)
@@ -118,13 +126,14 @@ class Judge:
         sq = model.resid**2
         extra = (model.obs_noise / scale) ** 2 if model.obs_noise else 0.0
         excess_rows = sq - self.floor.rows - extra
+        per_row = sq.sum(axis=1, keepdims=True)
         per_signal = excess_rows.mean(axis=0)
         n = len(self.ctx.held)
         masks = (held_stance, ~held_stance)
         return Stats(
             excess=per_signal, se=cluster_se(sq, self.groups), total=float(per_signal.sum()),
-            se_total=float(cluster_se(sq.sum(axis=1, keepdims=True), self.groups)[0]),
-            se_total_blocks=float(cluster_se(sq.sum(axis=1, keepdims=True), self.blocks)[0]),
+            se_total=float(cluster_se(per_row, self.groups)[0]),
+            se_total_blocks=float(cluster_se(per_row, self.blocks)[0]),
             raw=sq.mean(axis=0), raw_total=float(sq.mean(axis=0).sum()),
             by_phase={name: (excess_rows[m].sum(axis=0) / n) if m.any() else np.zeros(N_SIGNALS)
                       for name, m in zip(PHASES, masks)},
@@ -141,10 +150,7 @@ class Judge:
         before, after = self._per_row(a), self._per_row(b)
         keep = paired_rows(before, after, self.groups, np.inf if every_row else self.cfg.tail_cut)
         diff = (before - after)[keep, None]
-        se = float(cluster_se(diff, self.groups[keep])[0])
-        if either:
-            se = max(se, float(cluster_se(diff, self.blocks[keep])[0]))
-        return float(diff.mean()), se
+        return float(diff.mean()), detection_se(diff, self.groups[keep], self.blocks[keep] if either else None)
 
     def paired_signal(self, a: Scored, b: Scored) -> tuple[np.ndarray, np.ndarray]:
         """Per signal: how much lower b's held-out squared residual is than a's, and its SE (the rows
@@ -200,8 +206,8 @@ class Judge:
                 # Significant on every row too: this improvement alone then shows the gap and lets
                 # the multi-step test name a cause, and a gap seen only without the extreme rows let
                 # a stand-in through (suite case 27: a withheld thigh mass read as the leg's, PyBullet)
-                every_row = self.paired(nominal, m, every_row=True, either=True)
-                if gain > best_gain and significant(gain, se) and significant(*every_row):
+                if (gain > best_gain and significant(gain, se)
+                        and significant(*self.paired(nominal, m, every_row=True, either=True))):
                     best_gain, best = gain, m
         return best, best_gain
 

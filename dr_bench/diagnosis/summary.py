@@ -10,7 +10,7 @@ from dr_bench.diagnosis.config import GAP_METRIC, PHASES
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.data import BLOCK_ROWS, N_SIGNALS, recorded_step, split_by_blocks, step_caution
 from dr_bench.diagnosis.fit import Fit
-from dr_bench.diagnosis.multistep import MULTISTEP_DETECTION, MultiStep
+from dr_bench.diagnosis.multistep import MULTISTEP_DETECTION
 from dr_bench.diagnosis.report import (
     Candidate,
     DataSummary,
@@ -104,10 +104,7 @@ def _horizon_share(outcome: Outcome, effects: tuple[str, ...]) -> tuple[float | 
     simulator, model = outcome.multistep.get(()), outcome.multistep.get(effects)
     if not simulator or not model:
         return None, None
-    def significance(p: MultiStep) -> float:
-        return p.excess / max(p.se, p.se_blocks, 1e-300)
-
-    best = max(range(len(simulator)), key=lambda i: significance(simulator[i]))
+    best = max(range(len(simulator)), key=lambda i: simulator[i].excess / max(simulator[i].se_detect, 1e-300))
     if simulator[best].excess <= 0:
         return None, None
     return float(1.0 - max(model[best].excess, 0.0) / simulator[best].excess), int(simulator[best].steps)
@@ -195,6 +192,7 @@ def _data(ctx: Context, outcome: Outcome) -> DataSummary:
     heldout_episodes = int(len(np.unique(data.episode[ctx.held])))
     heldout_blocks = int(len(np.unique(data.block[ctx.held])))
     step = recorded_step(data)
+    by_blocks = split_by_blocks(data)
     return DataSummary(
         transitions=int(len(data)), episodes=int(len(data.bounds)), fit_transitions=int(len(ctx.fit_rows)),
         heldout_transitions=int(len(ctx.held)), heldout_episodes=heldout_episodes,
@@ -204,9 +202,9 @@ def _data(ctx: Context, outcome: Outcome) -> DataSummary:
         has_state=bool(data.has_state), unusable_transitions=int((~data.valid).sum()),
         stance_fraction=float(ctx.stance.mean()),
         signal_spread={n: float(data.scale[k]) for k, n in enumerate(OBSERVATION_NAMES)},
-        caution=_cautions(_blocks_caution(heldout_blocks, len(data.bounds)) if split_by_blocks(data)
+        caution=_cautions(_blocks_caution(heldout_blocks, len(data.bounds)) if by_blocks
                           else _few_episodes_caution(heldout_episodes, len(data.bounds)), step_caution(step)),
-        split_by=("blocks" if split_by_blocks(data) else "episodes"),
+        split_by="blocks" if by_blocks else "episodes",
         step_seconds=step,
     )
 
