@@ -47,6 +47,7 @@ from dr_bench.agents.ppo import PPOAgent
 from dr_bench.agents.zoo_folder import write_zoo_folder, zoo_env_kwargs
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
+from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean, read_curve
 from dr_bench.io import (
     LOCK_FILE, atomic_write_json, atomic_write_text, check_output_file, check_output_folder, locked_folder,
 )
@@ -56,7 +57,6 @@ from dr_bench.rollout.evaluation import EpisodeObserver, Evaluator, Observers, P
 from dr_bench.rollout.video import VideoObserver
 from dr_bench.run_logs import LOGS_FOLDER, RunLogs
 
-CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
 RESTART_HINT = "remove the run folder (or that file and checkpoint.zip) to start the run over"
 CHECKPOINT, PREVIOUS_CHECKPOINT, PROGRESS = "checkpoint.zip", "checkpoint.previous.zip", "progress.json"
@@ -75,6 +75,9 @@ class RunSpec:
     episodes: int | None = None  # ... or total training episodes (exactly one)
     seed: int = 0
     eval_every: int = 100  # training episodes between evaluations (the seed report's K)
+    # Evaluate at the first episode end past every this many env steps instead (None: every eval_every episodes):
+    # points evenly spread in steps, so the last 20 % of training holds a fixed number of them.
+    eval_every_timesteps: int | None = None
     eval_episodes: int = 50  # deterministic episodes per evaluation (the seed report's E)
     final_episodes: int | None = None  # episodes of the last curve point, after training (None: eval_episodes)
     config: dict[str, Any] = field(default_factory=dict)  # algorithm hyperparameter overrides
@@ -91,6 +94,9 @@ class RunSpec:
             raise ValueError(f"eval_every and eval_episodes must be >= 1, got {self.eval_every}, {self.eval_episodes}")
         if self.final_episodes is not None and self.final_episodes < 1:
             raise ValueError(f"final_episodes must be >= 1, got {self.final_episodes}")
+        every = self.eval_every_timesteps
+        if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
+            raise ValueError(f"eval_every_timesteps must be a positive integer, got {every!r}")
         resolve_domain(self.train_domain)
         resolve_domain(self.eval_domain)
         agent_class(self.algo)._coerce_config(self.config)  # bad hyperparameters: refused before any file
@@ -100,25 +106,19 @@ class RunSpec:
     def budget(self) -> Budget:
         return Budget(timesteps=self.timesteps, episodes=self.episodes)
 
+    def evaluation_due(self, progress: TrainingProgress, last: Mapping[str, float]) -> bool:
+        """Whether the episode that just ended is followed by an evaluation (``last``: the last curve point)."""
+        if self.eval_every_timesteps is None:
+            return progress.episodes % self.eval_every == 0
+        every = self.eval_every_timesteps
+        return progress.timesteps // every > int(last["timesteps"]) // every
+
     def as_dict(self) -> dict[str, Any]:
         data = json.loads(json.dumps(asdict(self)))
-        for optional in ("randomizer", "final_episodes"):
+        for optional in ("randomizer", "final_episodes", "eval_every_timesteps"):
             if data.get(optional) is None:
                 data.pop(optional, None)  # spec.json of runs that leave them out stays as before
         return data
-
-
-def _curve_csv(rows: list[dict[str, float]]) -> str:
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=CURVE_FIELDS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return buffer.getvalue()
-
-
-def read_curve(path: str | Path) -> list[dict[str, float]]:
-    with open(path, newline="") as handle:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)]
 
 
 def _deterministic(agent: Agent) -> Policy:
@@ -171,7 +171,7 @@ class _Run:
                "eval_mean": float(result.returns.mean()), "eval_std": float(result.returns.std())}
         self.rows.append(row)
         self.bar.set_postfix(eval=f"{row['eval_mean']:.0f}")
-        atomic_write_text(self.out / "curve.csv", _curve_csv(self.rows))
+        atomic_write_text(self.out / "curve.csv", curve_csv(self.rows))
         # Keep the committed checkpoint until progress.json names the new one (see the module docstring).
         if (self.out / CHECKPOINT).exists():
             os.replace(self.out / CHECKPOINT, self.out / PREVIOUS_CHECKPOINT)
@@ -196,7 +196,7 @@ class _Run:
             self.bar.update((progress.timesteps if budget.timesteps else progress.episodes) - self.bar.n)
             if self.logs is not None:
                 self.logs.episode(progress, self.wall())  # before the checkpoint, which it belongs to
-            if progress.episodes % self.spec.eval_every == 0:
+            if self.spec.evaluation_due(progress, self.rows[-1]):
                 self.evaluate_point(agent)
             return True
 
@@ -396,18 +396,19 @@ def _final_point(run: _Run, agent: Agent) -> None:
 
 def _metrics(run: _Run, agent: Agent, resumed_from: int | None, n_envs: int, threads: int) -> dict[str, Any]:
     final = run.rows[-1]
+    late, late_points = late_eval_mean(run.rows, run.spec.budget())
     return {
         "spec": run.spec.as_dict(),
         "episodes": agent.episodes,
         "timesteps": agent.timesteps,
         "wall_seconds": run.wall(),
         "final_eval_mean": final["eval_mean"], "final_eval_std": final["eval_std"],
+        "late_eval_mean": late, "late_eval_points": late_points, "late_share": LATE_SHARE,
         "best_eval_mean": max(r["eval_mean"] for r in run.rows), "eval_points": len(run.rows),
         "resumed_from_episode": resumed_from, "n_envs": n_envs, "threads": threads,
         "openmp": {name: os.environ.get(name) for name in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")},  # dr_bench/openmp.py
         # what it trained with: PPO's preset entry with the overrides applied (the spec names only the preset)
-        "hyperparameters": json.loads(json.dumps(agent.config.entry() if isinstance(agent, PPOAgent)
-                                                 else asdict(agent.config))),
+        "hyperparameters": agent.hyperparameters(agent.config),
         PROVENANCE_KEY: provenance(),
     }
 

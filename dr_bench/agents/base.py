@@ -1,9 +1,8 @@
 """Shared machinery of the dr-bench agents.
 
-Everything the three algorithms have in common lives here: the training budget, the
-per-episode progress report, the abstract :class:`Agent` (acting, counters, RNG,
-single-file checkpoints with atomic writes and clear load errors), the Gaussian MLP
-policy used by REINFORCE and A2C, and a seeding helper.
+The abstract :class:`Agent` the three algorithms share: acting, counters, RNG, single-file
+checkpoints with atomic writes and clear load errors. The training budget and progress report are
+:mod:`.budget`; the networks of REINFORCE and A2C and the seeding helper :mod:`.networks`.
 
 Checkpoint format: one zip archive holding ``meta.json`` (format tag, algorithm, config,
 spaces, counters, numpy RNG state), ``rng.pt`` (the agent's torch generator state) and
@@ -17,11 +16,9 @@ import dataclasses
 import io
 import json
 import os
-import random
 import typing
 import zipfile
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -30,8 +27,8 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from gymnasium.vector import VectorEnv
-from torch import nn
 
+from dr_bench.agents.budget import Budget, EpisodeCallback, TrainingProgress
 from dr_bench.agents.episode_log import LogsTraining
 from dr_bench.agents.sb3_files import UntrustedModelError, one_line, read_json_entry, untrusted
 from dr_bench.agents.values import check_value_type
@@ -43,101 +40,7 @@ META_FILE = "meta.json"
 RNG_FILE = "rng.pt"
 
 
-# ----------------------------------------------------------------------------- budget
-
-
-@dataclass(frozen=True)
-class Budget:
-    """How long to train, as a *total* counted from the agent's own counters.
-
-    Exactly one of the two fields is set, to a positive integer. ``learn`` stops as soon
-    as the agent's ``timesteps`` (or ``episodes``) counter reaches the value, so a resumed
-    agent trained with the same budget ends at the same total.
-    """
-
-    timesteps: int | None = None  #: total environment steps to reach
-    episodes: int | None = None  #: total finished training episodes to reach
-
-    def __post_init__(self) -> None:
-        given = [(n, v) for n, v in (("timesteps", self.timesteps), ("episodes", self.episodes)) if v is not None]
-        if len(given) != 1:
-            raise ValueError(
-                "Budget needs exactly one of timesteps or episodes, "
-                f"got timesteps={self.timesteps!r}, episodes={self.episodes!r}"
-            )
-        name, value = given[0]
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-            raise ValueError(f"Budget {name} must be a positive integer, got {value!r}")
-        object.__setattr__(self, name, int(value))
-
-    def reached(self, episodes: int, timesteps: int) -> bool:
-        """True once the given counters meet the budget."""
-        if self.timesteps is not None:
-            return timesteps >= self.timesteps
-        assert self.episodes is not None
-        return episodes >= self.episodes
-
-
-@dataclass(frozen=True)
-class TrainingProgress:
-    """Passed to the episode callback after every finished training episode."""
-
-    episodes: int  #: episodes finished so far (this one included), over the agent's whole life
-    timesteps: int  #: environment steps taken so far, over the agent's whole life
-    episode_return: float  #: undiscounted sum of the rewards of the episode just finished
-    episode_length: int  #: environment steps of the episode just finished
-
-
-#: Called after every finished training episode; returning ``False`` stops training.
-EpisodeCallback = Callable[[TrainingProgress], "bool | None"]
-
-
 # ----------------------------------------------------------------------------- helpers
-
-
-def seed_everything(seed: int) -> None:
-    """Seed Python's ``random``, numpy's global RNG and torch's global RNG."""
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
-
-
-def mlp(in_dim: int, out_dim: int, hidden_size: int) -> nn.Sequential:
-    """Three linear layers with tanh between them: in -> hidden -> hidden -> out."""
-    return nn.Sequential(
-        nn.Linear(in_dim, hidden_size),
-        nn.Tanh(),
-        nn.Linear(hidden_size, hidden_size),
-        nn.Tanh(),
-        nn.Linear(hidden_size, out_dim),
-    )
-
-
-class GaussianMLPPolicy(nn.Module):
-    """Diagonal Gaussian policy: MLP mean and a state-independent learnable log std."""
-
-    def __init__(self, obs_dim: int, act_dim: int, hidden_size: int = 64, log_std_init: float = 0.0) -> None:
-        super().__init__()
-        self.mean = mlp(obs_dim, act_dim, hidden_size)
-        self.log_std = nn.Parameter(torch.full((act_dim,), float(log_std_init)))
-
-    def distribution(self, obs: torch.Tensor) -> torch.distributions.Normal:
-        """The action distribution for a batch of observations (n, obs_dim)."""
-        return torch.distributions.Normal(self.mean(obs), self.log_std.exp().expand(obs.shape[0], -1))
-
-    def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """log pi(a|s), summed over action dimensions: shape (n,)."""
-        return self.distribution(obs).log_prob(actions).sum(-1)
-
-    def entropy(self, obs: torch.Tensor) -> torch.Tensor:
-        """Entropy of pi(.|s), summed over action dimensions: shape (n,)."""
-        return self.distribution(obs).entropy().sum(-1)
-
-    def sample(self, obs: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """Draw a ~ N(mean(s), std^2) using the given generator (not torch's global RNG)."""
-        mean = self.mean(obs)
-        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
-        return mean + self.log_std.exp() * noise
 
 
 def _box_to_json(space: spaces.Box) -> dict[str, Any]:
@@ -257,6 +160,11 @@ class Agent(LogsTraining, abc.ABC):
         """How many envs an agent with this config trains in at once (a vector env when more than one)."""
         cls._coerce_config(config)
         return 1
+
+    @classmethod
+    def hyperparameters(cls, config: Any = None) -> dict[str, Any]:
+        """Every hyperparameter an agent with this config trains with, resolved (as JSON values)."""
+        return json.loads(json.dumps(dataclasses.asdict(cls._coerce_config(config))))
 
     @abc.abstractmethod
     def _build(self) -> None:

@@ -51,7 +51,8 @@ from gymnasium.vector import VectorEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 from torch import nn
 
-from dr_bench.agents.base import RNG_FILE, Agent, Budget, EpisodeCallback
+from dr_bench.agents.base import RNG_FILE, Agent
+from dr_bench.agents.budget import Budget, EpisodeCallback
 from dr_bench.agents.sb3_files import (
     VECNORMALIZE_NPZ, VECNORMALIZE_PKL, UntrustedModelError, ZooLinearSchedule, load_sb3_zip, vecnormalize_from_npz,
     vecnormalize_from_pickle, vecnormalize_to_npz, zip_bytes,
@@ -317,6 +318,11 @@ class PPOAgent(Agent):
     @classmethod
     def env_count(cls, config: Any = None) -> int:
         return process_zoo_hyperparams(cls._coerce_config(config).entry()).n_envs
+
+    @classmethod
+    def hyperparameters(cls, config: Any = None) -> dict[str, Any]:
+        """The preset's entry with the overrides applied: what the run trains with (the spec names only the preset)."""
+        return json.loads(json.dumps(cls._coerce_config(config).entry()))
 
     def _zoo_setup(self) -> ZooSetup:
         setup = process_zoo_hyperparams(self.config.entry())

@@ -17,14 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dr_bench.agents.base import (
-    Agent,
-    Budget,
-    EpisodeCallback,
-    GaussianMLPPolicy,
-    tensor_from_bytes,
-    tensor_to_bytes,
-)
+from dr_bench.agents.base import Agent, tensor_from_bytes, tensor_to_bytes
+from dr_bench.agents.budget import Budget, EpisodeCallback
+from dr_bench.agents.networks import GaussianMLPPolicy
 
 BASELINES = ("none", "constant", "whitened")
 

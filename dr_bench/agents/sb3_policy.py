@@ -13,7 +13,8 @@ import gymnasium as gym
 from gymnasium.vector import VectorEnv
 from stable_baselines3 import PPO
 
-from dr_bench.agents.base import Budget, EpisodeCallback, _check_spaces
+from dr_bench.agents.base import _check_spaces
+from dr_bench.agents.budget import Budget, EpisodeCallback
 from dr_bench.agents.ppo import PPOAgent
 from dr_bench.agents.sb3_files import (
     VECNORMALIZE_PKL, UntrustedModelError, load_sb3_zip, locate_sb3_model, one_line, untrusted,

@@ -23,7 +23,9 @@ CLIP = (0.01, 10.0)  # DROID's clip on every parameter
 
 def droid(objective: Objective, names: Sequence[str], start: DomainParameters, settings: CalibrationSettings,
           progress: bool) -> tuple[np.ndarray, list[float], list[np.ndarray], float]:
-    """The seed report's Algorithm 3 (see the package's docstring): (parameters, history, trace, final distance)."""
+    """The seed report's Algorithm 3 (see the package's docstring): (parameters, history, trace, final distance).
+    The result is the iterate ``settings.result`` names (:func:`_droid_result`); the history and trace hold
+    every iterate."""
     theta = np.array([getattr(start, n) for n in names], dtype=np.float64)
     h, p = settings.step, len(names)
     history: list[float] = []
@@ -51,7 +53,22 @@ def droid(objective: Objective, names: Sequence[str], start: DomainParameters, s
     final = float(objective([candidate(start, names, theta)])[0])
     history.append(final)
     trace.append(theta.copy())
-    return theta, history, trace, final
+    return _droid_result(objective, names, start, settings, history, trace)
+
+
+def _droid_result(objective: Objective, names: Sequence[str], start: DomainParameters, settings: CalibrationSettings,
+                  history: list[float], trace: list[np.ndarray]) -> tuple[np.ndarray, list[float], list[np.ndarray], float]:
+    """DROID's result among its iterates (``settings.result``). The mean of the last iterates is a new point,
+    evaluated once more and appended to the history and trace; "best" takes the lowest distance among every
+    iterate and that mean (a descent still on its way down ends at its best iterate, one that oscillates
+    around the minimum at the mean of the oscillation)."""
+    if settings.result == "last":
+        return trace[-1], history, trace, history[-1]
+    theta = np.mean(trace[-settings.average_iterates:], axis=0)
+    history = [*history, float(objective([candidate(start, names, theta)])[0])]
+    trace = [*trace, theta.copy()]
+    chosen = len(trace) - 1 if settings.result == "average" else int(np.argmin(history))  # the earliest of ties
+    return trace[chosen].copy(), history, trace, history[chosen]
 
 
 def cmaes(objective: Objective, names: Sequence[str], start: DomainParameters, settings: CalibrationSettings,

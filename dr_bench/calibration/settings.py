@@ -11,6 +11,10 @@ from typing import Any
 import numpy as np
 
 
+#: which of DROID's iterates is its result (CalibrationSettings.result)
+DROID_RESULTS = ("best", "last", "average")
+
+
 @dataclass(frozen=True)
 class CalibrationSettings:
     """How a calibration runs; fields a method does not use are ignored by it."""
@@ -19,6 +23,11 @@ class CalibrationSettings:
     step: float = 0.05  # DROID: finite-difference probe step, in the parameters' units (kg for masses)
     lr: float = 0.5  # DROID: learning rate, parameter units per unit of distance gradient
     difference: str = "central"  # DROID: "central" (2 probes per parameter) or "forward" (1 probe + nominal)
+    # DROID: which point is the result. "last": the final iterate (the seed report's Algorithm 3); "average":
+    # the mean of the last ``average_iterates`` iterates (Polyak averaging); "best": the lowest distance among
+    # every iterate and that mean (neither of the others wins at every learning rate).
+    result: str = "best"
+    average_iterates: int = 5  # DROID with result "average": how many of the last iterates are averaged
     sigma: float = 0.2  # CMA-ES: initial step size, relative to the start values
     popsize: int | None = None  # CMA-ES: candidates per generation (None: cma's default, 8 for 4 parameters)
     transitions: int | None = None  # replay: real transitions replayed, a fixed random subset (None: all)
@@ -45,6 +54,9 @@ class CalibrationSettings:
         positive_float("sigma", self.sigma)
         if self.difference not in ("central", "forward"):
             raise ValueError(f"calibration setting difference must be 'central' or 'forward', got {self.difference!r}")
+        if self.result not in DROID_RESULTS:
+            raise ValueError(f"calibration setting result must be one of {', '.join(DROID_RESULTS)}, got {self.result!r}")
+        positive_int("average_iterates", self.average_iterates)
         positive_int("popsize", self.popsize, allow_none=True)
         if self.popsize is not None and self.popsize < 2:
             raise ValueError(f"calibration setting popsize must be >= 2, got {self.popsize}")

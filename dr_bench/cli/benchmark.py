@@ -152,6 +152,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_fields(p, Grid, skip=GRID_BY_HAND)
     p.add_argument("--rerun", action="store_true",
                    help="one Rerun recording per run: its final evaluation episodes in runs/<run>/eval.rrd")
+    p.add_argument("--tuned-in", action="append", default=[], metavar="TUNE_DIR",
+                   help="a dr-bench tune folder whose best settings this grid runs (repeatable): checked against the "
+                        "grid's, and the summary says whether the grid's seeds were held out from it")
     p.add_argument("--droid-params", action="append", default=[], metavar="BACKEND=FILE",
                    help="use these parameters (dr-bench calibrate's output) for droid on BACKEND instead of calibrating")
     _add_calibration(p)
@@ -182,6 +185,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_fields(p, TuneSpec, skip=TUNE_BY_HAND)
     p.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="search this instead of the built-in grids (repeatable; one stage; phi and eta allowed)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="fixed hyperparameter for every setting searched (repeatable), e.g. the learning rate a "
+                        "previous tuning chose")
     _add_calibration(p)
     _add_executor(p)
     add_many_env_arguments(p)
@@ -258,9 +264,9 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
     try:
         report = run_benchmark(grid, args.out, executor=args.executor, workers=args.workers,
                                ray_address=args.ray_address, progress=not args.quiet, droid_params=droid_params,
-                               rerun=args.rerun, threads=threads_arg(args.threads))
+                               rerun=args.rerun, threads=threads_arg(args.threads), tuned_in=args.tuned_in)
     except ValueError as exc:
-        raise CLIError(flagged(str(exc), {"droid_params": "--droid-params"})) from None
+        raise CLIError(flagged(str(exc), {"droid_params": "--droid-params", "tuned_in": "--tuned-in"})) from None
     _print_report(report)
     _report_failures(report.failed)
 
@@ -327,7 +333,8 @@ def cmd_tune(args: argparse.Namespace) -> None:
     stages = _stages(args.param)
     values = fields_from_args(TuneSpec, args, skip=TUNE_BY_HAND)
     tune = build(TuneSpec, {**values, "stages": stages, "calibration": _calibration(args),
-                            "algo_config": _algo_configs(values["algos"], {}, args)}, TUNE_BY_HAND)
+                            "algo_config": _algo_configs(values["algos"], parse_settings(args.set), args)},
+                 TUNE_BY_HAND)
     try:
         report = run_tune(tune, args.out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
                           progress=not args.quiet, threads=threads_arg(args.threads))

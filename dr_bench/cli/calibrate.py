@@ -7,6 +7,7 @@ from pathlib import Path
 
 from backends.base import BACKENDS
 from dr_bench.calibration import METHODS, MODES, CalibrationSettings, calibrate
+from dr_bench.calibration.settings import DROID_RESULTS
 from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg, output_file
 from dr_bench.domain.parameters import MASS_PARAMETERS
 from dr_bench.cli.perf import cmd_calibration
@@ -33,6 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--step", type=float, help="DROID finite-difference probe step (default 0.05)")
     p.add_argument("--lr", type=float, help="DROID learning rate (default 0.5)")
     p.add_argument("--difference", choices=("central", "forward"), help="DROID finite difference (default central)")
+    p.add_argument("--result", choices=DROID_RESULTS,
+                   help="DROID's result: best (the lowest distance among the iterates and the mean of the last 5; "
+                        "the default), last (the final iterate, the seed report's) or average (that mean)")
     p.add_argument("--sigma", type=float, help="CMA-ES initial step, relative to the start values (default 0.2)")
     p.add_argument("--popsize", type=int, help="CMA-ES population (default cma's, 8 for 4 parameters)")
     p.add_argument("--transitions", type=int, help="replay: real transitions used, a fixed random subset (default all)")
@@ -55,6 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _settings(args: argparse.Namespace) -> dict[str, object]:
     fields = {"iterations": args.iterations, "step": args.step, "lr": args.lr, "difference": args.difference,
+              "result": args.result,
               "sigma": args.sigma, "popsize": args.popsize, "transitions": args.transitions,
               "rollout_episodes": args.rollout_episodes, "stochastic": args.stochastic}
     return {k: v for k, v in fields.items() if v is not None}

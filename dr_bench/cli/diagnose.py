@@ -17,7 +17,7 @@ from dr_bench.diagnosis.cases import real_world_cases
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.suite import check_kinds, run_suite
 from dr_bench.cli.perf import cmd_diagnosis
-from dr_bench.io import atomic_write_json, check_output_folder
+from dr_bench.io import check_output_folder
 from dr_bench.rollout.datasets import load_transitions
 
 DIAGNOSIS_RESULTS = RESULTS_DIR / "diagnosis"

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from dr_bench.cli.common import CLIError
+from dr_bench.experiments.scores import PRIMARY_SCORE, SCORE_DESCRIPTIONS, SCORES
 from dr_bench.experiments.statistics import plot_intervals
 from dr_bench.experiments.tables import (
     add_improvements,
@@ -25,6 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--by", default="algo,backend,train_domain,eval_domain",
                    help="spec fields that define a group, comma-separated (dotted names reach into config)")
     p.add_argument("--panel", default="backend", help="spec field with one plot panel per value")
+    p.add_argument("--score", default=PRIMARY_SCORE, choices=SCORES,
+                   help="a run's score: " + "; ".join(f"{k}: {v}" for k, v in SCORE_DESCRIPTIONS.items()).replace("%", "%%"))
     p.add_argument("--x", default="timesteps", choices=("timesteps", "episodes", "wall_seconds"), help="plot x axis")
     p.add_argument("--title", default="", help="plot title")
     p.add_argument("--against", metavar="FIELD=VALUE",
@@ -39,7 +42,7 @@ def cmd_report(args: argparse.Namespace) -> None:
     if not records:
         raise CLIError(f"none of the {len(args.runs)} folders holds a finished run (metrics.json)")
     by = [k for k in args.by.split(",") if k]
-    rows = summarize(records, by)
+    rows = summarize(records, by, args.score)
     if args.against:
         field, sep, value = args.against.partition("=")
         if not sep:
@@ -49,9 +52,11 @@ def cmd_report(args: argparse.Namespace) -> None:
         except ValueError as exc:
             raise CLIError(f"--against: {exc}") from None
     prefix = Path(args.out)
-    table = table_markdown(rows, by, against=args.against)
+    table = (f"Score `{args.score}`: {SCORE_DESCRIPTIONS[args.score]}.\n\n"
+             + table_markdown(rows, by, label=f"{args.score} score", against=args.against))
     atomic_write_text(prefix.with_name(prefix.name + ".md"), table)
-    atomic_write_json(prefix.with_name(prefix.name + ".json"), {"runs": [str(r.path) for r in records], "rows": rows,
+    atomic_write_json(prefix.with_name(prefix.name + ".json"), {"runs": [str(r.path) for r in records],
+                                                                  "score": args.score, "rows": rows,
                                                                   PROVENANCE_KEY: provenance()})
     atomic_write_text(prefix.with_name(prefix.name + "_curves.csv"), tidy_curves_csv(records, by))
     line_by = [k for k in by if k != args.panel]
@@ -61,6 +66,6 @@ def cmd_report(args: argparse.Namespace) -> None:
         label = ", ".join(str(row[k]) for k in line_by) or "all"
         panels.setdefault(str(row.get(args.panel, "")), []).append({"label": label, "mean": row["mean"],
                                                                    **{k: row[k] for k in ("iqm", "iqm_ci_low", "iqm_ci_high")}})
-    plot_intervals(panels, prefix.with_name(prefix.name + "_intervals.png"), args.title or "final return")
+    plot_intervals(panels, prefix.with_name(prefix.name + "_intervals.png"), args.title or f"{args.score} score")
     print(table, end="")
     print(f"wrote {prefix}.md, .json, _curves.csv, .png, _intervals.png ({len(records)} runs)")

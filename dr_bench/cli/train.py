@@ -8,7 +8,7 @@ from pathlib import Path
 from backends.base import BACKENDS
 from dr_bench.agents import AGENTS
 from dr_bench.cli.common import (
-    RESULTS_DIR, CLIError, add_many_env_arguments, add_trust_model_argument, domain_arg, flagged, many_env_config,
+    CLIError, add_many_env_arguments, add_trust_model_argument, domain_arg, flagged, many_env_config,
     parse_settings, threads_arg,
 )
 from dr_bench.io import atomic_write_json, check_output_file

@@ -33,6 +33,8 @@ from dr_bench.domain.parameters import PARAMETERS, DomainParameters, is_finite_n
 
 #: the seed report's UDR: these masses are randomized, the torso is not
 UDR_PARAMETERS = ("thigh_mass", "leg_mass", "foot_mass")
+#: the same with the torso randomized too (the benchmark's ``udr-torso``: does UDR fail because it leaves the torso out?)
+UDR_TORSO_PARAMETERS = ("torso_mass", *UDR_PARAMETERS)
 #: keeps the randomizer's stream apart from the agent's own (both derive from the run seed)
 RANDOMIZER_STREAM = 0x0DA7
 
@@ -103,10 +105,11 @@ class UniformRandomizer(Randomizer):
         return f"UniformRandomizer(spreads={self.spreads}, base={self._base_arg!r})"
 
 
-def udr(phi: float = 0.5, base: DomainArg = "source") -> UniformRandomizer:
+def udr(phi: float = 0.5, base: DomainArg = "source", parameters: tuple[str, ...] = UDR_PARAMETERS) -> UniformRandomizer:
     """The seed report's uniform domain randomization: thigh, leg and foot masses within ±φ of the base's
-    values, the torso fixed at the base's (source) value. The report found φ = 0.5 best of 0.25, 0.5, 0.75."""
-    return UniformRandomizer({name: phi for name in UDR_PARAMETERS}, base=base)
+    values, the torso fixed at the base's (source) value. The report found φ = 0.5 best of 0.25, 0.5, 0.75.
+    ``parameters``: the masses randomized (:data:`UDR_TORSO_PARAMETERS`: the torso too)."""
+    return UniformRandomizer({name: phi for name in parameters}, base=base)
 
 
 RANDOMIZERS: dict[str, type[UniformRandomizer]] = {"uniform": UniformRandomizer}

@@ -8,7 +8,7 @@ what is missing or failed::
     benchmark.json            the grid, its settings and every run's status (updated as runs finish)
     calibration/<engine>.json DROID's identified parameters (the cache; <engine>_real.npz is its data)
     runs/<config>_<engine>_<algo>_s<seed>/   one training run (dr_bench.training) + cross.json
-    curves.csv, summary.csv, summary.md, curves_<algo>.png   (dr_bench.experiments.tables.write_reports)
+    curves.csv, summary.csv, summary.md, curves_<algo>.png   (dr_bench.experiments.benchmark_report.write_reports)
 
 A run is complete when its folder has ``metrics.json`` (written last by training) and ``cross.json``.
 Runs execute on :mod:`dr_bench.experiments.executors` (local process pool or Ray); a run that fails is recorded with
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,7 +41,7 @@ from dr_bench.experiments.grid import (
     read_domain_file,
     run_folder,
 )
-from dr_bench.experiments.tables import summary_rows, write_reports
+from dr_bench.experiments.benchmark_report import read_tuning, summary_rows, write_reports, write_tuning
 # the task targets of folders and scripts that name them here ("dr_bench.experiments.benchmark:execute_run")
 from dr_bench.experiments.tasks import CALIBRATION_TASK, RUN_TASK, execute_calibration, execute_run  # noqa: F401
 from dr_bench.io import atomic_write_json, atomic_write_text, locked_folder
@@ -71,17 +71,22 @@ def run_benchmark(
     echo: Callable[[str], None] | None = None,
     rerun: bool = False,
     threads: int | None = None,
+    tuned_in: Sequence[str | Path] = (),
 ) -> BenchmarkReport:
     """Run the grid's missing runs in ``out`` and write the tables and plots; see the module doc.
 
     ``droid_params``: engine -> parameters file to use for ``droid`` instead of calibrating (it becomes
     the cache, so it must agree with a cache already there). ``threads``: cores each many-env run may use
     (None: the machine's cores shared among the ``workers``), so that workers x threads fits the machine.
+    ``tuned_in``: the tuning folders that chose the grid's settings; their best settings must be the grid's,
+    and the summary says whether the grid's seeds were held out from them.
     """
     out = Path(out)
     started = time.perf_counter()
     settings = check_folder(out, "benchmark", grid.settings(), BENCHMARK_FILE, merge=True)
+    tunings = [read_tune_choice(path, grid) for path in tuned_in]
     with locked_folder(out):  # a second driver on this folder is refused, naming this one
+        _check_hyperparameters(out, grid)
         given = _given_droid_domains(out, droid_params or {})
         report = BenchmarkReport(out)
         keys = grid.runs()
@@ -96,6 +101,9 @@ def run_benchmark(
                                   {"backend": backend, "source": "file", "file": str(droid_params[backend]),
                                    "domain": domain})
         status.save()
+        if tunings:
+            known = {t["folder"]: t for t in read_tuning(out)}
+            write_tuning(out, list({**known, **{t["folder"]: t for t in tunings}}.values()))
         if executor_obj is not None:
             bar = tqdm(total=len(todo), unit="run", disable=not progress,
                        desc=f"benchmark ({executor_obj.describe()})")
@@ -110,6 +118,58 @@ def run_benchmark(
         report.files = write_reports(out, grid, report.summary)
         report.wall_seconds = time.perf_counter() - started
         return report
+
+
+def _check_hyperparameters(out: Path, grid: Grid) -> None:
+    """Refuse a folder whose complete runs trained with other resolved hyperparameters than this grid's (a
+    preset entry changed since they ran): their scores are not this grid's."""
+    resolved = grid.hyperparameters()
+    for key in grid.runs():
+        path = run_folder(out, key) / "metrics.json"
+        if not path.is_file():
+            continue
+        recorded = json.loads(path.read_text()).get("hyperparameters")
+        if recorded is not None and recorded != resolved[key.algo]:
+            diffs = sorted(k for k in set(recorded) | set(resolved[key.algo])
+                           if recorded.get(k) != resolved[key.algo].get(k))
+            raise ValueError(f"{path} records other {key.algo} hyperparameters than this grid resolves "
+                             f"({', '.join(diffs)} differ); choose another output folder")
+
+
+def _rate(value: Any) -> float | None:
+    """A learning rate or rl-zoo3 schedule (``lin_5e-4``) as its initial value."""
+    text = str(value).removeprefix("lin_")
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def read_tune_choice(path: str | Path, grid: Grid) -> dict[str, Any]:
+    """A tuning folder's seeds and best settings, checked against the grid: each best φ, η and learning rate
+    must be the grid's own (a benchmark names the tunings whose choices it runs)."""
+    tune_file = Path(path) / "tune.json"
+    try:
+        data = json.loads(tune_file.read_text())
+        seeds, best = list(data["tune"]["seeds"]), dict(data["best"])
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"tuned_in {path}: not a readable tuning folder ({exc})") from None
+    if not best:
+        raise ValueError(f"tuned_in {path}: the tuning has no best setting yet")
+    for algo, row in best.items():
+        setting = row["setting"]
+        if "phi" in setting and setting["phi"] != grid.phi:
+            raise ValueError(f"tuned_in {path} chose phi {setting['phi']}, but the grid's phi is {grid.phi}")
+        eta = grid.calibration.settings.get("lr")
+        if "eta" in setting and setting["eta"] != eta:
+            raise ValueError(f"tuned_in {path} chose eta {setting['eta']}, but the grid's calibration lr is {eta}")
+        if "learning_rate" in setting and algo in grid.algos:
+            mine = _rate(grid.hyperparameters()[algo].get("learning_rate"))
+            if mine != _rate(setting["learning_rate"]):
+                raise ValueError(f"tuned_in {path} chose {algo} learning rate {setting['learning_rate']}, but the grid "
+                                 f"trains with {grid.hyperparameters()[algo].get('learning_rate')}")
+    return {"folder": str(path), "backend": data["tune"].get("backend"), "seeds": seeds,
+            "best": {algo: {"setting": row["setting"]} for algo, row in best.items()}}
 
 
 def _given_droid_domains(out: Path, droid_params: Mapping[str, str | Path]) -> dict[str, dict[str, Any]]:
@@ -235,4 +295,4 @@ def _format_domain(domain: Mapping[str, Any]) -> str:
     return ", ".join(f"{k} {v:.3f}" for k, v in domain.items() if k != "preset")
 
 
-__all__ = ["BenchmarkReport", "run_benchmark"]
+__all__ = ["BenchmarkReport", "read_tune_choice", "run_benchmark"]

@@ -5,6 +5,7 @@ Configurations (every run is evaluated on the *target* domain of its engine):
 ``lower``  train in the source domain (the simulator as it is)
 ``upper``  train in the target domain (as if training on the real robot)
 ``udr``    train in the source domain with uniform domain randomization (:func:`dr_bench.domain.randomization.udr`)
+``udr-torso`` the same with the torso mass randomized too
 ``droid``  train in the source domain with the masses that DROID identified from data collected in that
            engine's target domain (:func:`dr_bench.calibration.calibrate`), optionally with UDR around them
 
@@ -24,20 +25,24 @@ from pathlib import Path
 from typing import Any
 
 from backends.base import BACKENDS
-from dr_bench.agents import AGENTS
+from dr_bench.agents import AGENTS, agent_class
 from dr_bench.calibration import METHODS, MODES, CalibrationSettings
 from dr_bench.domain.parameters import load_domain_file
-from dr_bench.domain.randomization import udr
+from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, udr
 from dr_bench.io import check_output_folder
 from dr_bench.training import RunSpec
 
 CONFIGS = ("lower", "upper", "udr", "droid")
-#: every configuration a grid may name: CONFIGS (the default grid) and the seed report's own DROID procedure
-ALL_CONFIGS = (*CONFIGS, "droid-rollout")
+#: every configuration a grid may name: CONFIGS (the default grid), UDR with the torso randomized too and
+#: the seed report's own DROID procedure
+ALL_CONFIGS = (*CONFIGS, "udr-torso", "droid-rollout")
+#: the configurations that randomize with UDR's spread phi
+UDR_CONFIGS = {"udr": None, "udr-torso": UDR_TORSO_PARAMETERS}  # None: the seed report's masses
 CONFIG_DESCRIPTIONS = {
     "lower": "train source",
     "upper": "train target",
     "udr": "train source + UDR",
+    "udr-torso": "train source + UDR of all four masses (the torso too)",
     "droid": "train source with DROID's masses (replay identification)",
     "droid-rollout": "train source with DROID's masses (rollout identification, the seed report's)",
 }
@@ -167,6 +172,8 @@ class Grid:
     timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
     episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
     eval_every: int = param(100, help="training episodes between evaluations (K)")
+    eval_every_timesteps: int | None = param(
+        None, help="evaluate every this many env steps instead of every K episodes (evenly spread points)")
     eval_episodes: int = param(50, help="deterministic episodes per evaluation (E)")
     phi: float = param(0.5, help="UDR's spread, in (0, 1)")
     droid_udr: bool = param(False, help="droid: also randomize (UDR with phi) around DROID's masses")
@@ -184,6 +191,7 @@ class Grid:
         check_budget(self.timesteps, self.episodes)
         check_positive_int("eval_every", self.eval_every)
         check_positive_int("eval_episodes", self.eval_episodes)
+        check_positive_int("eval_every_timesteps", self.eval_every_timesteps, allow_none=True)
         check_positive_int("cross_episodes", self.cross_episodes, allow_none=True)
         check_positive_int("final_episodes", self.final_episodes, allow_none=True)
         udr(self.phi)  # validates phi in (0, 1)
@@ -202,14 +210,24 @@ class Grid:
         droid = any(c in DROID_MODES for c in self.configs)
         data = {"timesteps": self.timesteps, "episodes": self.episodes, "eval_every": self.eval_every,
                 "eval_episodes": self.eval_episodes, "algo_config": self.algo_config,
-                "cross_episodes": self.cross_episodes or self.eval_episodes}
-        if "udr" in self.configs or (droid and self.droid_udr):
+                "cross_episodes": self.cross_episodes or self.eval_episodes,
+                # what each algorithm trains with, resolved: a preset whose entry changed is another grid
+                "hyperparameters": self.hyperparameters()}
+        if any(c in UDR_CONFIGS for c in self.configs) or (droid and self.droid_udr):
             data["phi"] = self.phi
         if droid:
-            data.update(droid_udr=self.droid_udr, calibration=asdict(self.calibration))
-        if self.final_episodes is not None:  # folders made before the setting existed keep their settings
+            data.update(droid_udr=self.droid_udr, calibration=asdict(self.calibration),
+                        calibration_settings=CalibrationSettings.of(self.calibration.settings).as_dict())
+        # settings added after folders were made: in the settings only when given, so those folders keep theirs
+        if self.final_episodes is not None:
             data["final_episodes"] = self.final_episodes
+        if self.eval_every_timesteps is not None:
+            data["eval_every_timesteps"] = self.eval_every_timesteps
         return json.loads(json.dumps(data))
+
+    def hyperparameters(self) -> dict[str, dict[str, Any]]:
+        """Per algorithm of the grid, every hyperparameter its runs train with (as their metrics.json records)."""
+        return {algo: agent_class(algo).hyperparameters(self.algo_config.get(algo, {})) for algo in self.algos}
 
     def describe(self) -> dict[str, Any]:
         return {"configs": list(self.configs), "backends": list(self.backends), "algos": list(self.algos),
@@ -221,9 +239,11 @@ class Grid:
             train_domain: str | dict[str, Any] = "source"
         elif key.config == "upper":
             train_domain = "target"
-        elif key.config == "udr":
+        elif key.config in UDR_CONFIGS:
             train_domain = "source"
-            randomizer = udr(self.phi, base="source").describe()
+            masses = UDR_CONFIGS[key.config]
+            randomizer = (udr(self.phi, base="source") if masses is None
+                          else udr(self.phi, base="source", parameters=masses)).describe()
         else:  # droid, droid-rollout
             if droid_domain is None:
                 raise ValueError(f"{key.name}: DROID's parameters for {key.backend} are not known yet")
@@ -232,8 +252,9 @@ class Grid:
                 randomizer = udr(self.phi, base=train_domain).describe()
         return RunSpec(algo=key.algo, backend=key.backend, train_domain=train_domain, eval_domain="target",
                        timesteps=self.timesteps, episodes=self.episodes, seed=key.seed, eval_every=self.eval_every,
-                       eval_episodes=self.eval_episodes, config=dict(self.algo_config.get(key.algo, {})),
-                       randomizer=randomizer, final_episodes=self.final_episodes)
+                       eval_every_timesteps=self.eval_every_timesteps, eval_episodes=self.eval_episodes,
+                       config=dict(self.algo_config.get(key.algo, {})), randomizer=randomizer,
+                       final_episodes=self.final_episodes)
 
 
 def calibration_of(grid: Grid, config: str) -> DroidSetup:
@@ -288,5 +309,5 @@ def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str, m
 
 
 __all__ = ["ALL_CONFIGS", "BENCHMARK_FILE", "CONFIGS", "CONFIG_DESCRIPTIONS", "DEFAULT_CALIBRATION_SETTINGS",
-           "DROID_MODES", "DroidSetup", "Grid", "RunKey", "calibration_of", "calibration_path", "check_folder",
+           "DROID_MODES", "UDR_CONFIGS", "DroidSetup", "Grid", "RunKey", "calibration_of", "calibration_path", "check_folder",
            "is_complete", "param", "read_domain_file", "run_folder"]

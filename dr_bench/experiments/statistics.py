@@ -7,7 +7,7 @@ reinforcement learning at the edge of the statistical precipice", NeurIPS; githu
   of Y (the Mann-Whitney U statistic over all pairs, ties counted half), with its bootstrap interval.
 - Performance profiles: the fraction of runs scoring above each threshold tau, with bootstrap bands.
 
-Scores are one number per run (a run's final return on the target domain); the kit's benchmark has one
+Scores are one number per run (:mod:`dr_bench.experiments.scores`); the kit's benchmark has one
 task, so a score matrix is [runs, 1]. Bootstraps are seeded, so the same runs give the same intervals.
 """
 
@@ -106,26 +106,30 @@ def performance_profiles(groups: Mapping[str, Sequence[float]], taus: np.ndarray
 
 def plot_intervals(panels: Mapping[str, Sequence[Mapping[str, float]]], path: str | Path, title: str) -> Path:
     """One panel per key (an engine), one row per entry: IQM (dot) with its 95 % interval (bar) and the mean
-    (cross). Entries are dicts with ``label``, ``iqm``, ``iqm_ci_low``, ``iqm_ci_high`` and ``mean``."""
+    (cross). Entries are dicts with ``label``, ``iqm``, ``iqm_ci_low``, ``iqm_ci_high``, ``mean`` and optionally
+    ``color`` (a row's colour; default tab:blue)."""
     figure = Figure(figsize=(4.2 * max(1, len(panels)), 1.6 + 0.45 * max(len(v) for v in panels.values())))
     axes = figure.subplots(1, len(panels), squeeze=False)[0]
     for ax, (panel, rows) in zip(axes, panels.items()):
         y = np.arange(len(rows))[::-1]
         for yi, row in zip(y, rows):
-            ax.plot([row["iqm_ci_low"], row["iqm_ci_high"]], [yi, yi], color="tab:blue", linewidth=4, alpha=0.5)
-            ax.plot(row["iqm"], yi, "o", color="tab:blue")
+            color = row.get("color") or "tab:blue"
+            ax.plot([row["iqm_ci_low"], row["iqm_ci_high"]], [yi, yi], color=color, linewidth=4, alpha=0.5)
+            ax.plot(row["iqm"], yi, "o", color=color)
             ax.plot(row["mean"], yi, "x", color="black")
         ax.set_yticks(y, [row["label"] for row in rows])
         ax.set_title(panel)
-        ax.set_xlabel("final return (IQM, 95 % CI; x = mean)")
+        ax.set_xlabel("return (IQM, 95 % CI; x = mean)")
         ax.grid(axis="x", alpha=0.3)
     figure.suptitle(title)
     figure.tight_layout()
     return atomic_write(path, lambda tmp: figure.savefig(tmp, format="png", dpi=120))
 
 
-def plot_profiles(panels: Mapping[str, Mapping[str, Sequence[float]]], path: str | Path, title: str) -> Path:
-    """One panel per key (an engine): each group's performance profile with its bootstrap band."""
+def plot_profiles(panels: Mapping[str, Mapping[str, Sequence[float]]], path: str | Path, title: str,
+                  colors: Mapping[str, str] | None = None) -> Path:
+    """One panel per key (an engine): each group's performance profile with its bootstrap band (``colors``: a
+    group's colour in every panel)."""
     figure = Figure(figsize=(4.6 * max(1, len(panels)), 3.6))
     axes = figure.subplots(1, len(panels), squeeze=False)[0]
     for ax, (panel, groups) in zip(axes, panels.items()):
@@ -133,10 +137,10 @@ def plot_profiles(panels: Mapping[str, Mapping[str, Sequence[float]]], path: str
         taus = np.linspace(0.0, max(top, 1.0) * 1.05, 101)
         profiles, bands = performance_profiles(groups, taus)
         for name, profile in profiles.items():
-            line, = ax.plot(taus, profile, label=name)
+            line, = ax.plot(taus, profile, label=name, color=(colors or {}).get(name))
             ax.fill_between(taus, bands[name][0], bands[name][1], color=line.get_color(), alpha=0.15)
         ax.set_title(panel)
-        ax.set_xlabel("final return threshold tau")
+        ax.set_xlabel("return threshold tau")
         ax.set_ylabel("fraction of runs with return > tau")
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)

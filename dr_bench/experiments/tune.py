@@ -2,8 +2,11 @@
 
 Each algorithm's grid is searched stage by stage (each stage's best setting kept for the next), or
 sampled by Optuna's TPE; every setting trains on every seed, and the best setting per algorithm is the
-one with the highest selection score of its seeds' final returns (:meth:`TuneSpec.score`). One results
-folder holds everything; re-running the same tuning resumes it::
+one with the highest selection score of its seeds' run scores (:meth:`TuneSpec.score`; a run's score is
+the primary ``late`` score of :mod:`dr_bench.experiments.scores` unless ``run_score`` says otherwise).
+Tuning seeds default to 100-102, which no benchmark reports (benchmarks default to 0, 1, 2, ...), so a
+benchmark's figures are held out from the choice of its settings. One results folder holds everything;
+re-running the same tuning resumes it::
 
     tune.json               the tuning, its settings, every trial row, the best row per algorithm
     tune.csv, tune.md       the trials and the best settings as tables
@@ -42,10 +45,12 @@ from dr_bench.experiments.grid import (
     engines,
     param,
 )
+from dr_bench.experiments.scores import PRIMARY_SCORE, SCORES, run_score
 from dr_bench.experiments.tables import interval, write_tune_tables
 from dr_bench.experiments.tasks import CALIBRATION_TASK, RUN_TASK
 from dr_bench.io import atomic_write_json, locked_folder
 from dr_bench.provenance import PROVENANCE_KEY, provenance
+from dr_bench.learning_curve import read_curve
 from dr_bench.training import RunSpec, default_threads
 
 #: The seed report's hyperparameter grids (its Tables II-VI; the value it chose first), as stages searched
@@ -58,9 +63,14 @@ TUNE_GRIDS: dict[str, list[dict[str, list[Any]]]] = {
             {"critic_coef": [0.5, 0.25, 0.75]}, {"entropy_coef": [0.25, 0.0, 0.5, 0.75]}],
     "ppo": [{"learning_rate": [2.5e-4, 1e-3, 7.5e-4, 5e-4, 1e-4]}],
 }
-#: grids of the sim-to-real methods (the seed report's): UDR's spread φ, DROID's learning rate η
+#: grids of the sim-to-real methods: UDR's spread φ (the seed report's) and DROID's learning rate η. The seed
+#: report's η grid (1e-4 ... 5e-3) is in the units of its own distance: on the kit's standardized distance
+#: such rates leave the torso at the source's mass after 15 iterations (results/archive), so η is searched
+#: on a log scale around the rate that moves it (0.5 parameter units per unit of distance gradient).
 METHOD_GRIDS: dict[str, dict[str, list[Any]]] = {"udr": {"phi": [0.5, 0.25, 0.75]},
-                                                 "droid": {"eta": [1e-4, 1e-3, 5e-3, 5e-4]}}
+                                                 "droid": {"eta": [0.5, 0.125, 0.25, 1.0]}}
+#: the seeds a tuning trains on unless told: none of them is among a benchmark's (0, 1, 2, ...)
+TUNE_SEEDS = (100, 101, 102)
 #: how a tuning picks the best setting from its seeds' final returns: the lower end of the 95 % t-interval
 #: of the mean (a setting must be good on every seed, not on one lucky one), the interquartile mean, or
 #: the plain mean
@@ -80,10 +90,13 @@ class TuneSpec:
     search: str = param("grid", help="grid (staged) or optuna", choices=SEARCHES)
     trials: int = param(20, help="optuna: trials per algorithm")
     backend: str = param("mujoco", help="the engine tuned on")
-    seeds: tuple[int, ...] = param((0, 1, 2), help="comma-separated training seeds of every setting")
+    seeds: tuple[int, ...] = param(TUNE_SEEDS, help="comma-separated training seeds of every setting (keep them "
+                                                    "apart from the benchmark's, which reports its own)")
     timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
     episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
     eval_every: int = param(100, help="training episodes between evaluations")
+    eval_every_timesteps: int | None = param(
+        None, help="evaluate every this many env steps instead of every eval_every episodes")
     eval_episodes: int = param(50, help="deterministic episodes per evaluation")
     train_domain: str = param("source", help="the domain trained in")
     eval_domain: str | None = param(None, help="default: target when phi or eta is searched, else source")
@@ -95,6 +108,8 @@ class TuneSpec:
                         help="how the best setting is chosen from its seeds' returns: lcb (lower end of the 95 % "
                              "t-interval), iqm (interquartile mean) or mean")
     final_episodes: int | None = param(None, help="episodes of each run's last point (default: eval_episodes)")
+    run_score: str = param(PRIMARY_SCORE, choices=SCORES,
+                           help="a run's score: late (mean of the evaluations in the last 20 % of training) or final")
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "algos", check_names("algorithm", self.algos, algorithms()))
@@ -112,6 +127,9 @@ class TuneSpec:
         check_budget(self.timesteps, self.episodes)
         check_positive_int("eval_every", self.eval_every)
         check_positive_int("eval_episodes", self.eval_episodes)
+        check_positive_int("eval_every_timesteps", self.eval_every_timesteps, allow_none=True)
+        if self.run_score not in SCORES:
+            raise ValueError(f"unknown run_score {self.run_score!r}; valid: {', '.join(SCORES)}")
         resolve_domain(self.train_domain)
         if self.eval_domain is not None:
             resolve_domain(self.eval_domain)
@@ -147,7 +165,9 @@ class TuneSpec:
             "eval_domain": self.eval_domain, "calibration": asdict(self.calibration),
             **({"algo_config": self.algo_config} if self.algo_config else {}),
             **({"select": self.select} if self.select != "lcb" else {}),
-            **({"final_episodes": self.final_episodes} if self.final_episodes is not None else {})}))
+            **({"final_episodes": self.final_episodes} if self.final_episodes is not None else {}),
+            **({"eval_every_timesteps": self.eval_every_timesteps} if self.eval_every_timesteps is not None else {}),
+            "run_score": self.run_score}))
 
     def score(self, row: Mapping[str, Any]) -> float:
         """The selection score of a trial row (higher is better)."""
@@ -175,13 +195,18 @@ def _checked_stages(stages: Iterable[Mapping[str, Iterable[Any]]]) -> tuple[dict
 
 
 def _algo_config(algo: str, setting: Mapping[str, Any], base: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """A trial's hyperparameters (PPO: zoo keys become overrides) on top of the tuning's fixed ones."""
+    """A trial's hyperparameters (PPO: zoo keys become overrides) on top of the tuning's fixed ones. A PPO
+    learning rate searched on a preset whose rate follows a schedule (``lin_5e-4``) is that schedule's initial
+    rate (``lin_<value>``): the search changes the rate, not the schedule."""
     hyper = {k: v for k, v in setting.items() if k not in METHOD_KEYS}
     config: dict[str, Any] = dict(base or {})
     if algo != "ppo":
         return {**config, **hyper}
     if "learning_rate" in hyper:
-        config["learning_rate"] = hyper.pop("learning_rate")
+        rate = hyper.pop("learning_rate")
+        preset_rate = agent_class(algo).hyperparameters(config).get("learning_rate")
+        scheduled = isinstance(preset_rate, str) and preset_rate.startswith("lin_") and not isinstance(rate, str)
+        config["learning_rate"] = f"lin_{rate:g}" if scheduled else rate
     if hyper:  # other zoo keys: gamma, batch_size, n_steps, ent_coef, ...
         config["overrides"] = {**dict(config.get("overrides") or {}), **hyper}
     return config
@@ -198,8 +223,8 @@ def trial_spec(tune: TuneSpec, algo: str, setting: Mapping[str, Any], seed: int,
     randomizer = udr(setting["phi"], base=train_domain).describe() if "phi" in setting else None
     return RunSpec(algo=algo, backend=tune.backend, train_domain=train_domain, eval_domain=tune.eval_domain_for(algo),
                    timesteps=tune.timesteps, episodes=tune.episodes, seed=seed, eval_every=tune.eval_every,
-                   eval_episodes=tune.eval_episodes, config=config, randomizer=randomizer,
-                   final_episodes=tune.final_episodes)
+                   eval_every_timesteps=tune.eval_every_timesteps, eval_episodes=tune.eval_episodes, config=config,
+                   randomizer=randomizer, final_episodes=tune.final_episodes)
 
 
 def _slug(setting: Mapping[str, Any]) -> str:
@@ -327,6 +352,11 @@ class _TuneRunner:
             done += len(trials)
             self.save()
 
+    def score_of(self, folder: Path, metrics: Mapping[str, Any]) -> float:
+        """A finished trial run's score (its curve is read only for runs whose metrics predate the late score)."""
+        curve = read_curve(folder / "curve.csv") if (folder / "curve.csv").is_file() else None
+        return run_score(metrics["spec"], metrics, curve, self.tune.run_score)
+
     def calibration_path(self, eta: float) -> Path:
         return self.out / "calibration" / f"{self.tune.backend}_eta{eta:g}.json"
 
@@ -365,7 +395,7 @@ class _TuneRunner:
                 if (folder / "metrics.json").is_file():
                     metrics = json.loads((folder / "metrics.json").read_text())
                     if metrics.get("spec") == spec.as_dict():
-                        scores[i][seed] = float(metrics["final_eval_mean"])
+                        scores[i][seed] = self.score_of(folder, metrics)
                         continue
                 self.ex.submit((i, seed), RUN_TASK, {"spec": spec.as_dict(), "folder": str(folder.resolve()),
                                                      "cross_backends": [], "cross_episodes": 1,
@@ -376,7 +406,8 @@ class _TuneRunner:
             self.bar.update(1)
             if outcome.ok:
                 self.report.ran += 1
-                scores[i][seed] = float(outcome.value["metrics"]["final_eval_mean"])
+                folder = self.out / "runs" / algo / f"{_slug(settings[i])}_s{seed}"
+                scores[i][seed] = self.score_of(folder, outcome.value["metrics"])
             else:
                 errors[i] = outcome.error
                 self.report.failed[f"{algo} {json.dumps(settings[i], sort_keys=True)} seed {seed}"] = outcome.error
@@ -394,4 +425,4 @@ class _TuneRunner:
                 **summary, "error": error or ""}
 
 
-__all__ = ["METHOD_GRIDS", "SELECTIONS", "TUNE_GRIDS", "TuneReport", "TuneSpec", "run_tune", "trial_spec"]
+__all__ = ["METHOD_GRIDS", "SELECTIONS", "TUNE_GRIDS", "TUNE_SEEDS", "TuneReport", "TuneSpec", "run_tune", "trial_spec"]

@@ -20,7 +20,7 @@ from dr_bench.cli import main
 from dr_bench.experiments.benchmark import _StatusFile, run_benchmark
 from dr_bench.experiments.executors import LocalExecutor, ray_available
 from dr_bench.experiments.grid import Grid, RunKey, calibration_of, calibration_path, read_domain_file, run_folder
-from dr_bench.experiments.tables import CURVE_COLUMNS, write_reports
+from dr_bench.experiments.benchmark_report import CURVE_COLUMNS, write_reports
 from dr_bench.experiments.tasks import SMALL_FILES
 from dr_bench.experiments.tune import TuneSpec, run_tune
 from dr_bench.perf.pool import bench_pool
@@ -59,7 +59,7 @@ def test_a_crashed_run_is_reported_and_the_others_finish(local_grid):
     status = json.loads((out / "benchmark.json").read_text())["runs"]
     assert status["lower_mujoco_reinforce_s0"]["status"] == "ok" and status["droid_mujoco_reinforce_s0"]["status"] == "failed"
     assert "corrupt" in (out / "runs" / "droid_mujoco_reinforce_s0" / "error.txt").read_text()
-    assert [r["config"] for r in first.summary] == ["lower"]  # the tables hold what finished
+    assert [r["config"] for r in first.summary if r["score"] == "late"] == ["lower"]  # the tables hold what finished
 
 
 def test_grid_writes_curves_table_plot_and_reruns_only_what_is_missing(local_grid):
@@ -170,7 +170,7 @@ def test_summary_is_mean_and_t_interval_over_seeds(tmp_path):
         (folder / "cross.json").write_text(json.dumps({"mujoco": {"return_mean": other}}))
     write_reports(tmp_path, grid)
     with open(tmp_path / "summary.csv") as handle:
-        (row,) = list(csv.DictReader(handle))
+        (row,) = [r for r in csv.DictReader(handle) if r["score"] == "final"]
     mean, sem = sum(finals) / 3, stats.sem(finals)
     half = stats.t.ppf(0.975, 2) * sem
     assert float(row["target_mean"]) == pytest.approx(mean, abs=1e-3)
@@ -194,13 +194,13 @@ def test_summary_gives_each_configurations_share_of_the_upper_bound(tmp_path):
         (folder / "cross.json").write_text(json.dumps({"pybullet": {"return_mean": 10.0}}))
     write_reports(tmp_path, grid)
     with open(tmp_path / "summary.csv") as handle:
-        rows = {r["config"]: r for r in csv.DictReader(handle)}
+        rows = {r["config"]: r for r in csv.DictReader(handle) if r["score"] == "final"}
     assert float(rows["lower"]["of_upper"]) == pytest.approx(0.5)
     assert float(rows["lower"]["of_upper_ci_low"]) <= 0.5 <= float(rows["lower"]["of_upper_ci_high"])
     assert rows["upper"]["of_upper"] == ""
     assert "| a2c | mujoco | lower | 0.50 |" in (tmp_path / "summary.md").read_text()
     with open(tmp_path / "improvement.csv") as handle:
-        pairs = {(r["config"], r["over"]): float(r["p"]) for r in csv.DictReader(handle)}
+        pairs = {(r["config"], r["over"]): float(r["p"]) for r in csv.DictReader(handle) if r["score"] == "final"}
     assert pairs == {("upper", "lower"): 1.0, ("lower", "upper"): 0.0}  # every upper run beats every lower run
 
 
@@ -356,3 +356,34 @@ def test_a_folder_gains_the_settings_of_configurations_that_join_it(tmp_path):
     grid = json.loads((tmp_path / "benchmark.json").read_text())["grid"]
     assert (grid["configs"], grid["backends"], grid["seeds"]) == (["lower", "upper", "udr"], ["mujoco", "pybullet"],
                                                                   [0, 1, 2, 3])
+
+
+def test_udr_torso_scores_tuning_record_and_resolved_hyperparameters(tmp_path):
+    """udr-torso randomizes all four masses; every score is in the tables; a named tuning is checked and its
+    seeds' overlap stated; a run trained with other resolved hyperparameters makes the folder refuse."""
+    tune_dir = tmp_path / "tune"
+    tune_dir.mkdir()
+    (tune_dir / "tune.json").write_text(json.dumps({"tune": {"seeds": [0, 100], "backend": "mujoco"},
+                                                    "best": {"reinforce": {"setting": {"phi": 0.25}}}}))
+    grid = Grid(configs=("udr-torso",), phi=0.25, eval_every_timesteps=20, **TINY)
+    out = tmp_path / "out"
+    report = run_benchmark(grid, out, executor="inline", progress=False, tuned_in=[tune_dir])
+    assert not report.failed
+    spec = json.loads((run_folder(out, RunKey("udr-torso", "mujoco", "reinforce", 0)) / "spec.json").read_text())
+    assert set(spec["randomizer"]["spreads"]) == {"torso_mass", "thigh_mass", "leg_mass", "foot_mass"}
+    assert spec["eval_every_timesteps"] == 20
+    with open(out / "summary.csv") as handle:
+        assert [r["score"] for r in csv.DictReader(handle)] == ["late", "final"]
+    summary = (out / "summary.md").read_text()
+    assert "## Primary score `late`" in summary and "its seeds [0] are also reported here" in summary
+    with pytest.raises(ValueError, match="chose phi 0.5, but the grid's phi is 0.25"):
+        (tune_dir / "tune.json").write_text(json.dumps({"tune": {"seeds": [100]},
+                                                        "best": {"reinforce": {"setting": {"phi": 0.5}}}}))
+        run_benchmark(grid, out, executor="inline", progress=False, tuned_in=[tune_dir])
+    metrics_path = run_folder(out, RunKey("udr-torso", "mujoco", "reinforce", 0)) / "metrics.json"
+    metrics = json.loads(metrics_path.read_text())
+    assert metrics["hyperparameters"] == grid.hyperparameters()["reinforce"]
+    metrics["hyperparameters"]["learning_rate"] = 0.5
+    metrics_path.write_text(json.dumps(metrics))
+    with pytest.raises(ValueError, match="records other reinforce hyperparameters .*learning_rate differ"):
+        run_benchmark(grid, out, executor="inline", progress=False)

@@ -147,16 +147,17 @@ def test_method_moves_the_torso_toward_the_truth(real, method, budget):
 
 def test_droid_counts_its_simulations(real):
     result = calibrate(real, method="droid", settings={"iterations": 2, "difference": "forward"})
-    # forward difference on 4 masses: nominal + 4 probes per iteration, plus the final evaluation
-    assert result.evaluations == 2 * 5 + 1 and result.sim_steps == result.evaluations * len(real) * 4
-    assert len(result.history) == 3 and len(result.trace) == 3
+    # forward difference on 4 masses: nominal + 4 probes per iteration, the final iterate and the mean of the last
+    # ones (the result "best" chooses among them all)
+    assert result.evaluations == 2 * 5 + 2 and result.sim_steps == result.evaluations * len(real) * 4
+    assert len(result.history) == 4 and len(result.trace) == 4 and result.distance == min(result.history)
     assert all(0.01 <= v <= 10 for v in result.parameters.values())
 
 
 def test_droid_rollout_mode_runs(real):
     result = calibrate(real, method="droid", mode="rollout", parameters=("torso_mass",),
                        settings={"iterations": 1, "rollout_episodes": 2, "step": 0.2, "lr": 0.05})
-    assert result.mode == "rollout" and len(result.history) == 2 and result.settings["policy"] == "smooth"
+    assert result.mode == "rollout" and len(result.history) == 3 and result.settings["policy"] == "smooth"
 
 
 @pytest.mark.parametrize(

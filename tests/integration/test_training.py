@@ -12,7 +12,8 @@ from conftest import train_killed_after
 
 from dr_bench import training
 from dr_bench.cli import main
-from dr_bench.training import CURVE_FIELDS, RunSpec, read_curve, train
+from dr_bench.learning_curve import CURVE_FIELDS, read_curve
+from dr_bench.training import RunSpec, train
 
 TINY = dict(episodes=6, eval_every=2, eval_episodes=2)
 

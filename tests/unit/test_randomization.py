@@ -19,7 +19,8 @@ from dr_bench.domain.randomization import (
     randomizer_generator,
     udr,
 )
-from dr_bench.training import RunSpec, read_curve, train
+from dr_bench.learning_curve import read_curve
+from dr_bench.training import RunSpec, train
 
 
 def test_udr_draws_within_bounds_with_the_torso_fixed():
