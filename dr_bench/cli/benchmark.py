@@ -26,18 +26,14 @@ from dr_bench.cli.common import (
     parse_value,
     threads_arg,
 )
-from dr_bench.diagnosis import diagnose
 from dr_bench.experiments.benchmark import BenchmarkReport, run_benchmark
 from dr_bench.experiments.executors import EXECUTORS, ray_available
-from dr_bench.experiments.grid import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetup, Grid
+from dr_bench.experiments.grid import DEFAULT_CALIBRATION_SETTINGS, DroidSetup, Grid, check_names, check_seeds, engines
+from dr_bench.experiments.quickstart import run_quickstart
 from dr_bench.experiments.tune import TuneSpec, run_tune
 from dr_bench.cli.perf import cmd_pool
-from dr_bench.io import atomic_write_json
-from dr_bench.rollout.collection import collect
-from dr_bench.rollout.transitions import read_transitions, write_transitions
 
 QUICKSTART_OUT = "results/quickstart"
-QUICKSTART_TIMESTEPS = 30_000
 #: options made by hand: fields read from several options (or none)
 GRID_BY_HAND = ("algo_config", "calibration")
 TUNE_BY_HAND = ("stages", "algo_config", "calibration")
@@ -171,14 +167,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bench-out", default="results/pool_speed.json")
     p.set_defaults(func=cmd_benchmark)
 
-    p = sub.add_parser("quickstart", help="a small benchmark on both engines (about 10 minutes on 2 cores) "
-                                          "and the diagnosis of the seed report's gap")
-    p.add_argument("--out", default=QUICKSTART_OUT)
-    p.add_argument("--timesteps", type=int, default=QUICKSTART_TIMESTEPS, help="PPO budget per run")
-    p.add_argument("--seeds", default="0")
-    p.add_argument("--no-diagnosis", action="store_true")
-    add_many_env_arguments(p)
-    _add_executor(p)
+    p = sub.add_parser("quickstart", help="a few minutes on 2 cores: DROID's calibration and the gap diagnosis of the "
+                                          "seed report's gap, with their uncertainty, and the committed benchmark's table")
+    p.add_argument("--out", default=QUICKSTART_OUT, help="folder for the data, reports and quickstart.md")
+    p.add_argument("--seeds", default="0,1,2", help="data seeds of the calibration (its spread over them)")
+    p.add_argument("--backends", default="mujoco,pybullet", help="engines calibrated, comma-separated")
+    p.add_argument("--no-diagnosis", action="store_true", help="leave out the gap diagnosis")
+    p.add_argument("--quiet", action="store_true", help="print only where the results went")
     p.set_defaults(func=cmd_quickstart)
 
     p = sub.add_parser("tune", help="the seed report's hyperparameter grids (staged) or an Optuna search")
@@ -272,52 +267,16 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
 
 
 def cmd_quickstart(args: argparse.Namespace) -> None:
-    _check_executor(args)
-    grid = build(Grid, dict(configs=CONFIGS, backends=("mujoco", "pybullet"), algos=("ppo",), seeds=_seeds(args.seeds),
-                            timesteps=args.timesteps, eval_every=100, eval_episodes=10,
-                            algo_config=_algo_configs(("ppo",), {}, args)), GRID_BY_HAND)
-    print(f"quickstart: PPO, {args.timesteps:,} timesteps per run, {len(grid.runs())} runs "
-          f"(lower, upper, udr, droid on MuJoCo and PyBullet), evaluated on the target domain; results in {args.out}",
-          flush=True)
-    report = run_benchmark(grid, args.out, executor=args.executor, workers=args.workers,
-                           ray_address=args.ray_address, progress=not args.quiet, threads=threads_arg(args.threads))
-    _print_report(report)
-    if not args.no_diagnosis:
-        _quickstart_diagnosis(Path(args.out))
-    _report_failures(report.failed)
-
-
-def _quickstart_diagnosis(out: Path) -> None:
-    """The seed report's gap: real = target domain, simulator = source domain (MuJoCo)."""
-    data = out / "diagnosis_real.npz"
-    if data.is_file():
-        real = read_transitions(data)
-    else:  # about 6,000 transitions of the smooth random policy in MuJoCo's target domain
-        real = write_transitions(data, collect("mujoco", "target", policy="smooth", episodes=400, seed=0))
-    report = diagnose(real, "mujoco", "source")
-    atomic_write_json(out / "diagnosis.json", report)
-    print(f"gap diagnosis (real = target domain, simulator = source domain, MuJoCo): "
-          f"{_verdict_text(report.get('verdict'))}; wrote {out / 'diagnosis.json'}")
-
-
-def _verdict_text(verdict: Any) -> str:
-    if not isinstance(verdict, dict):
-        return str(verdict)
-    text = str(verdict.get("status", "?"))
-    params = verdict.get("params") or {}
-    if verdict.get("effects"):
-        values = []
-        for name in verdict["effects"]:
-            value = params.get(name)
-            if isinstance(value, dict) and len(value) == 1:
-                value = next(iter(value.values()))
-            values.append(f"{name} = {value:.3f}" if isinstance(value, (int, float)) else str(name))
-        text += " by " + ", ".join(values)
-    if isinstance(verdict.get("explained"), (int, float)):
-        text += f" ({100 * verdict['explained']:.0f} % of the gap explained)"
-    if verdict.get("reason"):
-        text += f" - {verdict['reason']}"
-    return text
+    seeds = _seeds(args.seeds)
+    backends = tuple(_items(args.backends, "--backends"))
+    try:
+        check_seeds(seeds)
+        check_names("backend", backends, engines())
+        run_quickstart(args.out, backends, seeds, diagnosis=not args.no_diagnosis,
+                       echo=(lambda _: None) if args.quiet else _echo)
+    except ValueError as exc:
+        raise CLIError(flagged(str(exc), {"seeds": "--seeds", "unknown": "--backends", "a": "--backends"})) from None
+    print(f"wrote {args.out}: quickstart.md, quickstart.json" + ("" if args.no_diagnosis else ", diagnosis.json"))
 
 
 def _stages(params: list[str]) -> tuple[dict[str, tuple[Any, ...]], ...] | None:

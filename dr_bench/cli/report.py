@@ -7,6 +7,8 @@ from pathlib import Path
 
 from dr_bench.cli.common import CLIError
 from dr_bench.experiments.scores import PRIMARY_SCORE, SCORE_DESCRIPTIONS, SCORES
+from dr_bench.experiments.benchmark_report import write_reports
+from dr_bench.experiments.grid import folder_grid
 from dr_bench.experiments.statistics import plot_intervals
 from dr_bench.experiments.tables import (
     add_improvements,
@@ -21,8 +23,12 @@ from dr_bench.provenance import PROVENANCE_KEY, provenance
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("report", help="summarize finished runs over seeds: table (md, json), tidy curves (csv), plot (png)")
-    p.add_argument("runs", nargs="+", help="run folders (written by dr-bench train); unfinished ones are skipped")
+    p = sub.add_parser("report", help="summarize finished runs over seeds: table (md, json), tidy curves (csv), plot (png); "
+                                      "or write a benchmark folder's tables again (--benchmark)")
+    p.add_argument("runs", nargs="*", help="run folders (written by dr-bench train); unfinished ones are skipped")
+    p.add_argument("--benchmark", metavar="DIR",
+                   help="instead: write the tables and figures of this benchmark folder again from its runs (both "
+                        "scores, the primary first), training nothing")
     p.add_argument("--by", default="algo,backend,train_domain,eval_domain",
                    help="spec fields that define a group, comma-separated (dotted names reach into config)")
     p.add_argument("--panel", default="backend", help="spec field with one plot panel per value")
@@ -33,11 +39,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--against", metavar="FIELD=VALUE",
                    help="also give each group's probability of improvement over the group equal in the other --by "
                         "fields whose FIELD is VALUE (e.g. config.baseline=none)")
-    p.add_argument("--out", required=True, help="output prefix: writes PREFIX.md, PREFIX.json, PREFIX_curves.csv, PREFIX.png")
+    p.add_argument("--out", help="output prefix: writes PREFIX.md, PREFIX.json, PREFIX_curves.csv, PREFIX.png")
     p.set_defaults(func=cmd_report)
 
 
 def cmd_report(args: argparse.Namespace) -> None:
+    if args.benchmark is not None:
+        if args.runs or args.out:
+            raise CLIError("--benchmark writes into its own folder: give no run folders and no --out")
+        try:
+            files = write_reports(Path(args.benchmark), folder_grid(Path(args.benchmark)))
+        except ValueError as exc:
+            raise CLIError(f"--benchmark: {exc}") from None
+        print(Path(files["summary_md"]).read_text(), end="")
+        print(f"wrote {args.benchmark}: " + ", ".join(Path(p).name for p in files.values()))
+        return
+    if not args.runs or not args.out:
+        raise CLIError("give run folders and --out PREFIX (or --benchmark DIR)")
     records = load_runs(args.runs)
     if not records:
         raise CLIError(f"none of the {len(args.runs)} folders holds a finished run (metrics.json)")

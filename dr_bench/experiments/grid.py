@@ -286,6 +286,17 @@ def read_domain_file(path: str | Path) -> dict[str, Any]:
     return domain if "preset" in domain else {"preset": "source", **domain}
 
 
+def folder_grid(out: Path) -> Grid:
+    """The grid a benchmark folder holds, from its benchmark.json (what it ran, all commands together)."""
+    path = Path(out) / BENCHMARK_FILE
+    try:
+        described = json.loads(path.read_text())["grid"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{out} is not a benchmark folder ({path}: {exc})") from None
+    fields = {f for f in Grid.__dataclass_fields__}
+    return Grid(**{k: tuple(v) if isinstance(v, list) else v for k, v in described.items() if k in fields})
+
+
 def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str, merge: bool = False) -> dict[str, Any]:
     """Refuse a results folder that holds another ``kind`` of experiment: its settings must be these, or with
     ``merge``, every setting both fix must agree. Returns the folder's settings merged with these."""
@@ -310,4 +321,4 @@ def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str, m
 
 __all__ = ["ALL_CONFIGS", "BENCHMARK_FILE", "CONFIGS", "CONFIG_DESCRIPTIONS", "DEFAULT_CALIBRATION_SETTINGS",
            "DROID_MODES", "UDR_CONFIGS", "DroidSetup", "Grid", "RunKey", "calibration_of", "calibration_path", "check_folder",
-           "is_complete", "param", "read_domain_file", "run_folder"]
+           "folder_grid", "is_complete", "param", "read_domain_file", "run_folder"]

@@ -18,7 +18,7 @@ from dr_bench.learning_curve import LATE_SHARE, late_eval_mean
 PRIMARY_SCORE = "late"
 SCORES = ("late", "final")
 SCORE_DESCRIPTIONS = {
-    "late": f"mean return over the evaluations in the last {LATE_SHARE:.0%} of training",
+    "late": f"mean return over the evaluations in the last {100 * LATE_SHARE:.0f} % of training",
     "final": "return of the final evaluation",
 }
 

@@ -13,7 +13,6 @@ task, so a score matrix is [runs, 1]. Bootstraps are seeded, so the same runs gi
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from rliable import library as rly
 from rliable import metrics
+from scipy import stats
 
 from dr_bench.io import atomic_write
 
@@ -34,10 +34,6 @@ def _scores(values: Sequence[float]) -> np.ndarray:
     if scores.size == 0 or not np.all(np.isfinite(scores)):
         raise ValueError(f"scores must be finite numbers, at least one, got {list(values)}")
     return scores
-
-
-def _state(seed: int) -> np.random.RandomState:
-    return np.random.RandomState(seed)  # rliable (through arch) takes a legacy RandomState
 
 
 class _SeededGlobalRandom:
@@ -55,44 +51,64 @@ class _SeededGlobalRandom:
         np.random.set_state(self.saved)
 
 
-def _estimates(scores: Mapping[str, object], func: object, reps: int, seed: int) -> tuple[dict, dict]:
-    with warnings.catch_warnings(), _SeededGlobalRandom(seed):
-        warnings.simplefilter("ignore", FutureWarning)  # arch deprecates random_state; rliable cannot pass a Generator
-        return rly.get_interval_estimates(scores, func, reps=reps, confidence_interval_size=CONFIDENCE,
-                                          random_state=_state(seed))
+def _resampled(values: np.ndarray, reps: int, rng: np.random.Generator) -> np.ndarray:
+    """``reps`` bootstrap resamples of one configuration's runs, (reps, n): runs drawn with replacement."""
+    return values[rng.integers(0, values.size, size=(reps, values.size))]
 
 
+def _percentile_interval(estimates: np.ndarray) -> tuple[float, float]:
+    """The percentile bootstrap interval (rliable's default method)."""
+    tail = 100 * (1 - CONFIDENCE) / 2
+    low, high = np.nanpercentile(estimates, [tail, 100 - tail])
+    return float(low), float(high)
+
+
+def _iqm_rows(samples: np.ndarray) -> np.ndarray:
+    """The IQM of each row (rliable's aggregate_iqm: the 25 % trimmed mean)."""
+    return stats.trim_mean(samples, 0.25, axis=1)
+
+
+def _improvement_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) of each pair of rows: the Mann-Whitney U statistic over all pairs of runs, ties half, / (n m)."""
+    greater = (x[:, :, None] > y[:, None, :]).mean(axis=(1, 2))
+    return greater + 0.5 * (x[:, :, None] == y[:, None, :]).mean(axis=(1, 2))
+
+
+# The bootstraps below are rliable's (stratified over tasks, percentile intervals; with one task, runs are
+# resampled with replacement) computed for all resamples at once: rliable's loop calls scipy once per resample,
+# minutes for a benchmark's tables. The point estimates are rliable's own functions.
 def iqm(values: Sequence[float], reps: int = REPS, seed: int = BOOTSTRAP_SEED) -> dict[str, float]:
     """The IQM of one configuration's runs and its 95 % stratified-bootstrap interval."""
-    scores = {"x": _scores(values)}
-    point, interval = _estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps, seed)
-    low, high = interval["x"][:, 0]
-    return {"iqm": float(point["x"][0]), "iqm_ci_low": float(low), "iqm_ci_high": float(high)}
+    scores = _scores(values)
+    rng = np.random.default_rng(seed)
+    low, high = _percentile_interval(_iqm_rows(_resampled(scores[:, 0], reps, rng)))
+    return {"iqm": float(metrics.aggregate_iqm(scores)), "iqm_ci_low": low, "iqm_ci_high": high}
 
 
 def improvement_probability(x: Sequence[float], y: Sequence[float], reps: int = REPS,
                             seed: int = BOOTSTRAP_SEED) -> dict[str, float]:
-    """P(a run of X scores higher than a run of Y), with its 95 % bootstrap interval."""
-    pair = {"x,y": (_scores(x), _scores(y))}
-    point, interval = _estimates(pair, metrics.probability_of_improvement, reps, seed)
-    low, high = np.asarray(interval["x,y"]).reshape(-1)
-    return {"p": float(point["x,y"]), "p_ci_low": float(low), "p_ci_high": float(high)}
+    """P(a run of X scores higher than a run of Y), with its 95 % bootstrap interval (X's and Y's runs resampled
+    independently)."""
+    scores_x, scores_y = _scores(x), _scores(y)
+    rng = np.random.default_rng(seed)
+    estimates = _improvement_rows(_resampled(scores_x[:, 0], reps, rng), _resampled(scores_y[:, 0], reps, rng))
+    low, high = _percentile_interval(estimates)
+    return {"p": float(metrics.probability_of_improvement(scores_x, scores_y)), "p_ci_low": low, "p_ci_high": high}
 
 
 def iqm_ratio(x: Sequence[float], y: Sequence[float], reps: int = REPS, seed: int = BOOTSTRAP_SEED) -> dict[str, float]:
     """IQM(X) / IQM(Y) (X's share of Y, e.g. of the upper bound) with its 95 % stratified-bootstrap interval:
     the runs of X and of Y are resampled independently. NaN where Y's IQM is not above zero (no share)."""
     scores_x, scores_y = _scores(x), _scores(y)
-    if metrics.aggregate_iqm(scores_y) <= 0.0:
+    below = metrics.aggregate_iqm(scores_y)
+    if below <= 0.0:
         return {"ratio": float("nan"), "ratio_ci_low": float("nan"), "ratio_ci_high": float("nan")}
-
-    def ratio(a: np.ndarray, b: np.ndarray) -> float:
-        below = metrics.aggregate_iqm(b)
-        return metrics.aggregate_iqm(a) / below if below > 0.0 else np.nan
-
-    point, interval = _estimates({"x/y": (scores_x, scores_y)}, ratio, reps, seed)
-    low, high = np.asarray(interval["x/y"]).reshape(-1)
-    return {"ratio": float(point["x/y"]), "ratio_ci_low": float(low), "ratio_ci_high": float(high)}
+    rng = np.random.default_rng(seed)
+    above, under = _iqm_rows(_resampled(scores_x[:, 0], reps, rng)), _iqm_rows(_resampled(scores_y[:, 0], reps, rng))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = np.where(under > 0.0, above / np.where(under > 0.0, under, 1.0), np.nan)
+    low, high = _percentile_interval(ratios)
+    return {"ratio": float(metrics.aggregate_iqm(scores_x) / below), "ratio_ci_low": low, "ratio_ci_high": high}
 
 
 def performance_profiles(groups: Mapping[str, Sequence[float]], taus: np.ndarray, reps: int = 2_000,

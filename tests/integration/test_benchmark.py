@@ -22,6 +22,7 @@ from dr_bench.experiments.executors import LocalExecutor, ray_available
 from dr_bench.experiments.grid import Grid, RunKey, calibration_of, calibration_path, read_domain_file, run_folder
 from dr_bench.experiments.benchmark_report import CURVE_COLUMNS, write_reports
 from dr_bench.experiments.tasks import SMALL_FILES
+from dr_bench.experiments.quickstart import committed_benchmark
 from dr_bench.experiments.tune import TuneSpec, run_tune
 from dr_bench.perf.pool import bench_pool
 
@@ -247,7 +248,8 @@ def _one_error_line(capsys) -> str:
         (["tune", "--algos", "ppo", "--param", "phi=0.5,1.2", "--episodes", "2"], "must be a number in (0, 1)"),
         (["tune", "--param", "wingspan=1,2", "--episodes", "2"], "unknown a2c config key(s) wingspan"),
         (["tune", "--algos", "sac", "--episodes", "2"], "unknown algorithm 'sac'"),
-        (["quickstart", "--timesteps", "0"], "--timesteps must be a positive integer"),
+        (["quickstart", "--seeds", "0,-1"], "seeds must be non-negative integers"),
+        (["quickstart", "--backends", "mujoco,bullet"], "unknown backend 'bullet'"),
         (["benchmark", "--bench-pool", "--bench-rounds", "0", "--bench-out", "{tmp}/out/p.json"],
          "--bench-rounds must be a positive integer"),
     ],
@@ -387,3 +389,16 @@ def test_udr_torso_scores_tuning_record_and_resolved_hyperparameters(tmp_path):
     metrics_path.write_text(json.dumps(metrics))
     with pytest.raises(ValueError, match="records other reinforce hyperparameters .*learning_rate differ"):
         run_benchmark(grid, out, executor="inline", progress=False)
+
+
+def test_quickstart_calibrates_with_its_spread_and_shows_the_committed_table(tmp_path, capsys):
+    assert main(["quickstart", "--backends", "mujoco", "--seeds", "0,1", "--no-diagnosis", "--out",
+                 str(tmp_path / "qs")]) == 0
+    out = capsys.readouterr().out
+    assert "trains no policy" in out and "torso" in out and "over 2 data seeds" in out
+    record = json.loads((tmp_path / "qs" / "quickstart.json").read_text())
+    torso = record["calibration"]["mujoco"]["torso_mass"]
+    assert len(torso["per_seed"]) == 2 and torso["std"] > 0
+    assert abs(torso["mean"] / torso["truth"] - 1) < 0.05  # DROID finds the seed report's torso
+    table = committed_benchmark(REPO / "results")
+    assert table is not None and "IQM [95 % CI]" in table[1][0] and len(table[1]) > 2

@@ -4,11 +4,14 @@ improvement, performance profiles."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rliable import library as rly
+from rliable import metrics
 
 from dr_bench.experiments.statistics import improvement_probability, iqm, iqm_ratio, performance_profiles
 
@@ -59,3 +62,22 @@ def test_performance_profile_counts_runs_above_each_threshold():
 def test_scores_must_be_finite(bad):
     with pytest.raises(ValueError, match="finite"):
         iqm(bad)
+
+
+def test_the_vectorized_bootstraps_give_rliables_intervals():
+    """The kit's bootstraps resample as rliable's do (runs with replacement, percentile intervals): on the same
+    scores their interval ends agree within the resampling error of the two independent draws."""
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(1000, 300, 10), rng.normal(1200, 200, 8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        _, iqm_ref = rly.get_interval_estimates({"x": x.reshape(-1, 1)}, lambda s: np.array([metrics.aggregate_iqm(s)]),
+                                                reps=4000, random_state=np.random.RandomState(0))
+        _, poi_ref = rly.get_interval_estimates({"xy": (x.reshape(-1, 1), y.reshape(-1, 1))},
+                                                metrics.probability_of_improvement, reps=4000,
+                                                random_state=np.random.RandomState(0))
+    mine = iqm(x, reps=4000)
+    assert (mine["iqm_ci_low"], mine["iqm_ci_high"]) == pytest.approx(tuple(iqm_ref["x"][:, 0]), rel=0.03)
+    poi = improvement_probability(x, y, reps=4000)
+    assert (poi["p_ci_low"], poi["p_ci_high"]) == pytest.approx(tuple(np.ravel(poi_ref["xy"])), abs=0.04)
+    assert poi["p"] == pytest.approx(metrics.probability_of_improvement(x.reshape(-1, 1), y.reshape(-1, 1)))
