@@ -14,6 +14,7 @@ from dr_bench.cli.common import (
 )
 from dr_bench.diagnosis import candidate_names
 from dr_bench.diagnosis.cases import real_world_cases
+from dr_bench.diagnosis.fix import fix_line, write_simulator_fix
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.suite import check_kinds, run_suite
 from dr_bench.cli.perf import cmd_diagnosis
@@ -38,6 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="report JSON; plots go beside it (<stem>_where.png, <stem>_horizon.png)")
     p.add_argument("--rerun", metavar="FILE.rrd",
                    help="record held-out episodes: real, sim_before and sim_after (Rerun .rrd)")
+    p.add_argument("--write-domain", metavar="FIX.json",
+                   help="also write the simulator fix: the simulator's domain with the named effects at their fitted "
+                        "values and intervals (a stand-in where the verdict is unexplained), for train --train-domain")
     p.add_argument("--quiet", action="store_true", help="no progress bar (the replayed steps, on a terminal)")
     p.set_defaults(func=cmd_diagnose)
 
@@ -132,6 +136,9 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     for plot in plot_paths(out):  # written beside the report
         output_file(plot, "--out's plot")
     rerun = output_file(args.rerun, "--rerun", ".rrd") if args.rerun else None
+    fix_path = output_file(args.write_domain, "--write-domain", ".json") if args.write_domain else None
+    if fix_path is not None and fix_path.resolve() == out.resolve():
+        raise CLIError("--write-domain must name another file than --out")
     try:
         candidate_names(_names(args.effects), _names(args.exclude))
     except ValueError as exc:
@@ -154,6 +161,8 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     if rerun is not None:
         written.append(str(rerun))
     print("wrote " + ", ".join(written))
+    if fix_path is not None:
+        print(fix_line(write_simulator_fix(report, fix_path), fix_path))
 
 
 def _command(args: argparse.Namespace) -> str:
@@ -166,6 +175,8 @@ def _command(args: argparse.Namespace) -> str:
     if args.trust_model:
         parts.append("--trust-model")
     parts += ["--seed", str(args.seed), "--out", args.out]
+    if args.write_domain:
+        parts += ["--write-domain", args.write_domain]
     return " ".join(parts)
 
 

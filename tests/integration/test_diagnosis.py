@@ -11,10 +11,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 from dr_bench.cli import main
+from dr_bench.cli.common import domain_arg
 from dr_bench.rollout.collection import collect
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, prepare, split_episodes, validate_report
 from dr_bench.io import LOCK_FILE
@@ -844,3 +846,36 @@ def test_phase_is_the_simulator_s_own_contacts(backend):
         assert 0.1 < ctx.stance.mean() < 0.9 and np.array_equal(ctx.held_stance, ctx.stance[ctx.held])
     finally:
         sim.close()
+
+
+def test_diagnosis_writes_a_simulator_fix_that_train_and_envs_read(tmp_path, capsys, backend):
+    """report -> fix file -> an env whose parameters are the report's values, on both engines; a no-gap verdict
+    writes the simulator unchanged and says so."""
+    path = tmp_path / "real.npz"
+    write_transitions(path, data(backend, ["torso_mass=2.53429174", "action_delay=1"], episodes=20))
+    out, fix_path = tmp_path / "report.json", tmp_path / "fix.json"
+    assert main(["diagnose", str(path), "--backend", backend, "--effects", "torso_mass,action_delay,actuator_gain",
+                 "--out", str(out), "--write-domain", str(fix_path), "--quiet"]) == 0
+    report, fix = json.loads(out.read_text()), json.loads(fix_path.read_text())
+    assert fix["basis"] == report["verdict"]["status"] == "explained" and not fix["stand_in"]
+    assert "simulator fix: " in capsys.readouterr().out
+    params = report["verdict"]["params"]
+    assert fix["domain"]["torso_mass"] == params["torso_mass"]["mass"] and fix["domain"]["action_delay"] == 1
+    low, high = fix["intervals"]["torso_mass"]
+    assert low <= fix["domain"]["torso_mass"] <= high
+    env = gym.make("dr_bench/Hopper-v0", backend=backend, domain=domain_arg(str(fix_path)))
+    try:
+        env.reset(seed=0)
+        assert env.unwrapped.domain.torso_mass == params["torso_mass"]["mass"]
+        assert env.unwrapped.domain.action_delay == 1
+    finally:
+        env.close()
+    clean = tmp_path / "clean.npz"
+    write_transitions(clean, data(backend))
+    assert main(["diagnose", str(clean), "--backend", backend, "--effects", "torso_mass", "--out",
+                 str(tmp_path / "clean.json"), "--write-domain", str(tmp_path / "same.json"), "--quiet"]) == 0
+    same = json.loads((tmp_path / "same.json").read_text())
+    assert same["effects"] == [] and same["domain"] == json.loads((tmp_path / "clean.json").read_text())["simulator"]["domain"]
+    assert "simulator fix: none" in capsys.readouterr().out
+    assert main(["diagnose", str(clean), "--out", str(tmp_path / "r.json"), "--write-domain",
+                 str(tmp_path / "r.json")]) == 2  # one file cannot be both
