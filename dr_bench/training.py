@@ -25,9 +25,7 @@ between the two writes resumes from the pair that matches.
 from __future__ import annotations
 
 import contextlib
-import csv
 import hashlib
-import io
 import json
 import os
 import re
@@ -47,7 +45,7 @@ from dr_bench.agents.ppo import PPOAgent
 from dr_bench.agents.zoo_folder import write_zoo_folder, zoo_env_kwargs
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
-from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean, read_curve
+from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean
 from dr_bench.io import (
     LOCK_FILE, atomic_write_json, atomic_write_text, check_output_file, check_output_folder, locked_folder,
 )

@@ -112,7 +112,46 @@ def udr(phi: float = 0.5, base: DomainArg = "source", parameters: tuple[str, ...
     return UniformRandomizer({name: phi for name in parameters}, base=base)
 
 
-RANDOMIZERS: dict[str, type[UniformRandomizer]] = {"uniform": UniformRandomizer}
+class IntervalRandomizer(Randomizer):
+    """Each named parameter drawn independently and uniformly from its own interval [low, high] (e.g. the 95 %
+    interval of a fitted value, widened): the parameters it does not name keep the base domain's values."""
+
+    kind = "interval"
+
+    def __init__(self, bounds: Mapping[str, Any], base: DomainArg = "source") -> None:
+        if not isinstance(bounds, Mapping) or not bounds:
+            raise ValueError("an interval randomizer needs at least one parameter: bounds={name: [low, high]}")
+        checked: dict[str, tuple[float, float]] = {}
+        for name, pair in bounds.items():
+            if name not in PARAMETERS:
+                raise ValueError(f"unknown domain parameter {name!r} to randomize; "
+                                 f"valid parameters: {', '.join(PARAMETERS)}")
+            if (not isinstance(pair, (list, tuple)) or len(pair) != 2 or not all(map(is_finite_number, pair))
+                    or not pair[0] <= pair[1]):
+                raise ValueError(f"the interval of {name} must be [low, high] with low <= high, got {pair!r}")
+            parameter = PARAMETERS[name]
+            if not (parameter.contains(pair[0]) and parameter.contains(pair[1])):
+                raise ValueError(f"domain parameter {name} randomized in {list(pair)} leaves its bounds "
+                                 f"{parameter.interval()}")
+            checked[name] = (float(pair[0]), float(pair[1]))
+        self.bounds = checked
+        self._base_arg = _base_description(base)
+        self.base = resolve_domain(base)
+
+    def draw(self, rng: np.random.Generator) -> DomainParameters:
+        values: dict[str, float] = {}
+        for name in sorted(self.bounds):  # a fixed order, so a seed gives the same draws
+            low, high = self.bounds[name]
+            value = float(rng.uniform(low, high))
+            values[name] = round(value) if PARAMETERS[name].integer else value
+        return self.base.replace(**values)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": self.kind, "bounds": {k: list(v) for k, v in self.bounds.items()},
+                "base": copy.deepcopy(self._base_arg)}
+
+
+RANDOMIZERS: dict[str, type[Randomizer]] = {"uniform": UniformRandomizer, "interval": IntervalRandomizer}
 
 
 def make_randomizer(description: Mapping[str, Any] | Randomizer) -> Randomizer:
@@ -125,10 +164,11 @@ def make_randomizer(description: Mapping[str, Any] | Randomizer) -> Randomizer:
     kind = options.pop("kind", None)
     if kind not in RANDOMIZERS:
         raise ValueError(f"unknown randomizer kind {kind!r}; valid: {', '.join(RANDOMIZERS)}")
-    unknown = sorted(set(options) - {"spreads", "base"})
+    ranges = "spreads" if kind == "uniform" else "bounds"
+    unknown = sorted(set(options) - {ranges, "base"})
     if unknown:
-        raise ValueError(f"unknown {kind} randomizer setting(s) {', '.join(unknown)}; valid: spreads, base")
-    return RANDOMIZERS[kind](options.get("spreads", {}), base=options.get("base", "source"))
+        raise ValueError(f"unknown {kind} randomizer setting(s) {', '.join(unknown)}; valid: {ranges}, base")
+    return RANDOMIZERS[kind](options.get(ranges, {}), base=options.get("base", "source"))
 
 
 def randomizer_generator(seed: int) -> np.random.Generator:
@@ -201,6 +241,7 @@ class RandomizedDomain(gym.Wrapper):
 
 __all__ = [
     "RANDOMIZERS",
+    "IntervalRandomizer",
     "UDR_PARAMETERS",
     "DomainSampler",
     "RandomizedDomain",

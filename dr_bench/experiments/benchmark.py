@@ -30,12 +30,14 @@ from tqdm import tqdm
 from dr_bench.experiments.executors import Executor, Outcome, make_executor
 from dr_bench.experiments.grid import (
     BENCHMARK_FILE,
+    DIAGNOSED_CONFIGS,
     DROID_MODES,
     Grid,
     RunKey,
     calibration_of,
     calibration_path,
     check_folder,
+    diagnosis_path,
     engines,
     is_complete,
     read_domain_file,
@@ -43,7 +45,10 @@ from dr_bench.experiments.grid import (
 )
 from dr_bench.experiments.benchmark_report import read_tuning, summary_rows, write_reports, write_tuning
 # the task targets of folders and scripts that name them here ("dr_bench.experiments.benchmark:execute_run")
-from dr_bench.experiments.tasks import CALIBRATION_TASK, RUN_TASK, execute_calibration, execute_run  # noqa: F401
+from dr_bench.experiments.tasks import (  # noqa: F401
+    CALIBRATION_TASK, DIAGNOSIS_TASK, RUN_TASK, execute_calibration, execute_diagnosis, execute_run,
+)
+from dr_bench.domain.scenarios import get_scenario
 from dr_bench.io import atomic_write_json, atomic_write_text, locked_folder
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.training import default_threads
@@ -216,58 +221,83 @@ class _StatusFile:
 
 
 class _Driver:
-    """Submits the runs to do (and the DROID calibrations they wait for) and records each outcome."""
+    """Submits the runs to do (and the DROID calibrations and diagnoses they wait for) and records each outcome."""
 
     def __init__(self, grid: Grid, out: Path, report: BenchmarkReport, status: _StatusFile, bar: Any,
                  write: Callable[[str], None], rerun: bool, threads: int) -> None:
         self.grid, self.out, self.report, self.status, self.bar, self.write = grid, out, report, status, bar, write
         self.rerun, self.threads = rerun, threads
-        self.waiting: dict[tuple[str, str], list[RunKey]] = {}  # (engine, configuration) -> runs waiting for DROID
+        self.scenario = get_scenario(grid.scenario)
+        # (engine, what it learns: a DROID configuration or "diagnosis") -> runs waiting for it
+        self.waiting: dict[tuple[str, str], list[RunKey]] = {}
 
     def run(self, ex: Executor, todo: list[RunKey]) -> None:
         for key in todo:
-            domain = self.droid_domain(key)
-            if key.config in DROID_MODES and domain is None:
-                which = (key.backend, key.config)
+            which = self.prerequisite(key)
+            learned = self.learned(which) if which is not None else None
+            if which is not None and learned is None:
                 if which not in self.waiting:
-                    ex.submit(("calibration", *which), CALIBRATION_TASK,
-                              {"backend": key.backend,
-                               "path": str(calibration_path(self.out, key.backend, key.config).resolve()),
-                               "calibration": asdict(calibration_of(self.grid, key.config))})
+                    ex.submit(("learn", *which), *self.learning_task(which))
                 self.waiting.setdefault(which, []).append(key)
             else:
-                ex.submit(key, RUN_TASK, self.payload(key, domain))
+                ex.submit(key, RUN_TASK, self.payload(key, learned))
         for task, outcome in ex.results():
-            if isinstance(task, tuple):  # a calibration
-                self.calibrated(ex, task[1:], outcome)
+            if isinstance(task, tuple):  # a calibration or a diagnosis
+                self.learned_from_data(ex, task[1:], outcome)
             else:
                 self.finished(task, outcome)
 
-    def payload(self, key: RunKey, droid_domain: Mapping[str, Any] | None) -> dict[str, Any]:
-        spec = self.grid.run_spec(key, droid_domain)
+    def payload(self, key: RunKey, learned: Mapping[str, Any] | None) -> dict[str, Any]:
+        spec = self.grid.run_spec(key, learned)
         return {"spec": spec.as_dict(), "folder": str(run_folder(self.out, key).resolve()),
-                "cross_backends": [b for b in engines() if b != key.backend],
+                "cross_backends": [b for b in engines() if b != key.backend], "cross_domain": spec.eval_domain,
                 "cross_episodes": self.grid.cross_episodes or self.grid.eval_episodes, "rerun": self.rerun,
                 "threads": self.threads}
 
-    def droid_domain(self, key: RunKey) -> dict[str, Any] | None:
-        if key.config not in DROID_MODES:
-            return None
-        path = calibration_path(self.out, key.backend, key.config)
-        return json.loads(path.read_text())["domain"] if path.is_file() else None
+    @staticmethod
+    def prerequisite(key: RunKey) -> tuple[str, str] | None:
+        """What a run waits for: its engine's calibration (DROID configurations) or diagnosis, or nothing."""
+        if key.config in DROID_MODES:
+            return key.backend, key.config
+        if key.config in DIAGNOSED_CONFIGS:
+            return key.backend, "diagnosis"
+        return None
 
-    def calibrated(self, ex: Executor, which: tuple[str, str], outcome: Outcome) -> None:
-        """A calibration finished: submit the runs that waited for it, or fail them with it."""
+    def path_of(self, which: tuple[str, str]) -> Path:
+        backend, what = which
+        return diagnosis_path(self.out, backend) if what == "diagnosis" else calibration_path(self.out, backend, what)
+
+    def learned(self, which: tuple[str, str]) -> dict[str, Any] | None:
+        """The cached result: DROID's domain, or the diagnosis' whole fix (domain and intervals)."""
+        path = self.path_of(which)
+        if not path.is_file():
+            return None
+        record = json.loads(path.read_text())
+        return record if which[1] == "diagnosis" else record["domain"]
+
+    def learning_task(self, which: tuple[str, str]) -> tuple[str, dict[str, Any]]:
+        backend, what = which
+        payload = {"backend": backend, "path": str(self.path_of(which).resolve()),
+                   "target": self.scenario.target, "start": self.scenario.source}
+        if what == "diagnosis":
+            return DIAGNOSIS_TASK, {**payload, "calibration": asdict(self.grid.calibration)}
+        return CALIBRATION_TASK, {**payload, "calibration": asdict(calibration_of(self.grid, what))}
+
+    def learned_from_data(self, ex: Executor, which: tuple[str, str], outcome: Outcome) -> None:
+        """A calibration or diagnosis finished: submit the runs that waited for it, or fail them with it."""
         label = f"{which[1]} on {which[0]}"
         if outcome.ok:
-            self.write(f"DROID ({label}): {_format_domain(outcome.value['domain'])}")
+            learned = outcome.value if which[1] == "diagnosis" else outcome.value["domain"]
+            shown = learned["domain"] if which[1] == "diagnosis" else learned
+            self.write(f"{'diagnosis' if which[1] == 'diagnosis' else 'DROID'} ({label}): {_format_domain(shown)}")
             for key in self.waiting.pop(which, []):
-                ex.submit(key, RUN_TASK, self.payload(key, outcome.value["domain"]))
+                ex.submit(key, RUN_TASK, self.payload(key, learned))
             return
-        self.report.failed[f"calibration_{which[1]}_{which[0]}"] = outcome.error
-        self.write(f"calibration ({label}) failed: {outcome.error}")
+        kind = "diagnosis" if which[1] == "diagnosis" else "calibration"
+        self.report.failed[f"{kind}_{which[1]}_{which[0]}"] = outcome.error
+        self.write(f"{kind} ({label}) failed: {outcome.error}")
         for key in self.waiting.pop(which, []):
-            self.report.failed[key.name] = f"calibration failed: {outcome.error}"
+            self.report.failed[key.name] = f"{kind} failed: {outcome.error}"
             self.status.runs[key.name] = {"status": "failed", "error": self.report.failed[key.name]}
             self.bar.update(1)
         self.status.save()

@@ -8,6 +8,12 @@ Configurations (every run is evaluated on the *target* domain of its engine):
 ``udr-torso`` the same with the torso mass randomized too
 ``droid``  train in the source domain with the masses that DROID identified from data collected in that
            engine's target domain (:func:`dr_bench.calibration.calibrate`), optionally with UDR around them
+``diagnosed``    train on the simulator fix that the gap diagnosis names from the same data budget
+                 (:mod:`dr_bench.diagnosis.fix`: every effect of the library, not only masses)
+``diagnosed-dr`` the same, each fitted value drawn uniformly in its 95 % interval widened by ``dr_widen``
+
+The domains come from the grid's scenario (:mod:`dr_bench.domain.scenarios`): ``seed`` (the seed report's
+source and target, the default) or ``multi`` (a target that differs by effects masses cannot stand in for).
 
 Every field of :class:`Grid`, :class:`DroidSetup` (and :class:`dr_bench.experiments.tune.TuneSpec`)
 carries its help in its metadata (:func:`param`); the command line builds its options from them.
@@ -28,14 +34,16 @@ from backends.base import BACKENDS
 from dr_bench.agents import AGENTS, agent_class
 from dr_bench.calibration import METHODS, MODES, CalibrationSettings
 from dr_bench.domain.parameters import load_domain_file
-from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, udr
+from dr_bench.domain.parameters import PARAMETERS
+from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, IntervalRandomizer, udr
+from dr_bench.domain.scenarios import SCENARIOS, get_scenario
 from dr_bench.io import check_output_folder
 from dr_bench.training import RunSpec
 
 CONFIGS = ("lower", "upper", "udr", "droid")
 #: every configuration a grid may name: CONFIGS (the default grid), UDR with the torso randomized too and
 #: the seed report's own DROID procedure
-ALL_CONFIGS = (*CONFIGS, "udr-torso", "droid-rollout")
+ALL_CONFIGS = (*CONFIGS, "udr-torso", "droid-rollout", "diagnosed", "diagnosed-dr")
 #: the configurations that randomize with UDR's spread phi
 UDR_CONFIGS = {"udr": None, "udr-torso": UDR_TORSO_PARAMETERS}  # None: the seed report's masses
 CONFIG_DESCRIPTIONS = {
@@ -45,7 +53,11 @@ CONFIG_DESCRIPTIONS = {
     "udr-torso": "train source + UDR of all four masses (the torso too)",
     "droid": "train source with DROID's masses (replay identification)",
     "droid-rollout": "train source with DROID's masses (rollout identification, the seed report's)",
+    "diagnosed": "train on the simulator fix the gap diagnosis names",
+    "diagnosed-dr": "train on the diagnosis' fix, each fitted value randomized over its widened interval",
 }
+#: the configurations trained on the diagnosis' fix: False plain, True randomized over its intervals
+DIAGNOSED_CONFIGS = {"diagnosed": False, "diagnosed-dr": True}
 #: the calibration mode each DROID configuration identifies its masses with
 DROID_MODES = {"droid": None, "droid-rollout": "rollout"}  # None: the grid's DroidSetup.mode (replay)
 BENCHMARK_FILE = "benchmark.json"
@@ -176,6 +188,9 @@ class Grid:
         None, help="evaluate every this many env steps instead of every K episodes (evenly spread points)")
     eval_episodes: int = param(50, help="deterministic episodes per evaluation (E)")
     phi: float = param(0.5, help="UDR's spread, in (0, 1)")
+    scenario: str = param("seed", choices=tuple(SCENARIOS),
+                          help="the simulator and the real system: seed (the seed report's) or multi")
+    dr_widen: float = param(2.0, help="diagnosed-dr: factor on each side of a fitted value's 95 % interval")
     droid_udr: bool = param(False, help="droid: also randomize (UDR with phi) around DROID's masses")
     algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: hyperparameter overrides",
                                                    default_factory=dict)
@@ -195,6 +210,9 @@ class Grid:
         check_positive_int("cross_episodes", self.cross_episodes, allow_none=True)
         check_positive_int("final_episodes", self.final_episodes, allow_none=True)
         udr(self.phi)  # validates phi in (0, 1)
+        get_scenario(self.scenario)
+        if isinstance(self.dr_widen, bool) or not isinstance(self.dr_widen, (int, float)) or not self.dr_widen > 0:
+            raise ValueError(f"dr_widen must be a positive number, got {self.dr_widen!r}")
         check_algo_config(self.algo_config)
         if isinstance(self.calibration, Mapping):
             object.__setattr__(self, "calibration", DroidSetup(**self.calibration))
@@ -215,14 +233,21 @@ class Grid:
                 "hyperparameters": self.hyperparameters()}
         if any(c in UDR_CONFIGS for c in self.configs) or (droid and self.droid_udr):
             data["phi"] = self.phi
+        diagnosed = any(c in DIAGNOSED_CONFIGS for c in self.configs)
+        if droid or diagnosed:  # the data budget both identify from
+            data.update(calibration=asdict(self.calibration))
         if droid:
-            data.update(droid_udr=self.droid_udr, calibration=asdict(self.calibration),
+            data.update(droid_udr=self.droid_udr,
                         calibration_settings=CalibrationSettings.of(self.calibration.settings).as_dict())
+        if "diagnosed-dr" in self.configs:
+            data["dr_widen"] = self.dr_widen
         # settings added after folders were made: in the settings only when given, so those folders keep theirs
         if self.final_episodes is not None:
             data["final_episodes"] = self.final_episodes
         if self.eval_every_timesteps is not None:
             data["eval_every_timesteps"] = self.eval_every_timesteps
+        if self.scenario != "seed":
+            data["scenario"] = self.scenario
         return json.loads(json.dumps(data))
 
     def hyperparameters(self) -> dict[str, dict[str, Any]]:
@@ -233,28 +258,53 @@ class Grid:
         return {"configs": list(self.configs), "backends": list(self.backends), "algos": list(self.algos),
                 "seeds": list(self.seeds), **self.settings()}
 
-    def run_spec(self, key: RunKey, droid_domain: Mapping[str, Any] | None = None) -> RunSpec:
+    def run_spec(self, key: RunKey, learned: Mapping[str, Any] | None = None) -> RunSpec:
+        """The run of ``key``; ``learned``: what its configuration learned from target data first (DROID's
+        domain, or the diagnosis' fix with its ``domain`` and ``intervals``)."""
+        scenario = get_scenario(self.scenario)
+        source = scenario.source if isinstance(scenario.source, str) else dict(scenario.source)
         randomizer = None
         if key.config == "lower":
-            train_domain: str | dict[str, Any] = "source"
+            train_domain: str | dict[str, Any] = source
         elif key.config == "upper":
-            train_domain = "target"
+            train_domain = scenario.target if isinstance(scenario.target, str) else dict(scenario.target)
         elif key.config in UDR_CONFIGS:
-            train_domain = "source"
+            train_domain = source
             masses = UDR_CONFIGS[key.config]
-            randomizer = (udr(self.phi, base="source") if masses is None
-                          else udr(self.phi, base="source", parameters=masses)).describe()
+            randomizer = (udr(self.phi, base=source) if masses is None
+                          else udr(self.phi, base=source, parameters=masses)).describe()
+        elif learned is None:
+            raise ValueError(f"{key.name}: what {key.config} learns from {key.backend}'s target data is not known yet")
+        elif key.config in DIAGNOSED_CONFIGS:
+            train_domain = dict(learned["domain"])
+            if DIAGNOSED_CONFIGS[key.config] and learned.get("intervals"):
+                randomizer = IntervalRandomizer(widened(learned["domain"], learned["intervals"], self.dr_widen),
+                                                base=train_domain).describe()
         else:  # droid, droid-rollout
-            if droid_domain is None:
-                raise ValueError(f"{key.name}: DROID's parameters for {key.backend} are not known yet")
-            train_domain = dict(droid_domain)
+            train_domain = dict(learned)
             if self.droid_udr:
                 randomizer = udr(self.phi, base=train_domain).describe()
-        return RunSpec(algo=key.algo, backend=key.backend, train_domain=train_domain, eval_domain="target",
+        target = scenario.target if isinstance(scenario.target, str) else dict(scenario.target)
+        return RunSpec(algo=key.algo, backend=key.backend, train_domain=train_domain, eval_domain=target,
                        timesteps=self.timesteps, episodes=self.episodes, seed=key.seed, eval_every=self.eval_every,
                        eval_every_timesteps=self.eval_every_timesteps, eval_episodes=self.eval_episodes,
                        config=dict(self.algo_config.get(key.algo, {})), randomizer=randomizer,
                        final_episodes=self.final_episodes)
+
+
+def widened(domain: Mapping[str, Any], intervals: Mapping[str, Sequence[float]], factor: float) -> dict[str, list[float]]:
+    """Each fitted value's interval with both sides widened ``factor`` times around the value, kept inside the
+    parameter's bounds."""
+    bounds = {}
+    for name, (low, high) in intervals.items():
+        value = float(domain[name])
+        parameter = PARAMETERS[name]
+        floor, ceiling = parameter.bounds
+        wide = [value - factor * (value - low), value + factor * (high - value)]
+        if parameter.low_excluded:
+            floor = max(floor, 1e-3 * value)  # a mass stays positive
+        bounds[name] = [max(floor, wide[0]), min(ceiling, wide[1])]
+    return bounds
 
 
 def calibration_of(grid: Grid, config: str) -> DroidSetup:
@@ -271,6 +321,11 @@ def run_folder(out: Path, key: RunKey) -> Path:
 def is_complete(folder: Path) -> bool:
     """A run is complete when training wrote ``metrics.json`` (last) and the cross evaluation ``cross.json``."""
     return (folder / "metrics.json").is_file() and (folder / "cross.json").is_file()
+
+
+def diagnosis_path(out: Path, backend: str) -> Path:
+    """The simulator fix the diagnosed configurations train on (its report, data beside it)."""
+    return out / "diagnosis" / f"{backend}_fix.json"
 
 
 def calibration_path(out: Path, backend: str, config: str = "droid") -> Path:
@@ -320,5 +375,5 @@ def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str, m
 
 
 __all__ = ["ALL_CONFIGS", "BENCHMARK_FILE", "CONFIGS", "CONFIG_DESCRIPTIONS", "DEFAULT_CALIBRATION_SETTINGS",
-           "DROID_MODES", "UDR_CONFIGS", "DroidSetup", "Grid", "RunKey", "calibration_of", "calibration_path", "check_folder",
+           "DIAGNOSED_CONFIGS", "DROID_MODES", "UDR_CONFIGS", "diagnosis_path", "widened", "DroidSetup", "Grid", "RunKey", "calibration_of", "calibration_path", "check_folder",
            "folder_grid", "is_complete", "param", "read_domain_file", "run_folder"]

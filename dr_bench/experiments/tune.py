@@ -32,6 +32,7 @@ from tqdm import tqdm
 from dr_bench.agents import agent_class
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import udr
+from dr_bench.domain.scenarios import SCENARIOS, get_scenario
 from dr_bench.experiments.executors import Executor, make_executor
 from dr_bench.experiments.grid import (
     DroidSetup,
@@ -98,7 +99,9 @@ class TuneSpec:
     eval_every_timesteps: int | None = param(
         None, help="evaluate every this many env steps instead of every eval_every episodes")
     eval_episodes: int = param(50, help="deterministic episodes per evaluation")
-    train_domain: str = param("source", help="the domain trained in")
+    scenario: str = param("seed", choices=tuple(SCENARIOS),
+                          help="the simulator (source) and the real system (target): seed (the seed report's) or multi")
+    train_domain: str = param("source", help="the domain trained in (source and target: the scenario's)")
     eval_domain: str | None = param(None, help="default: target when phi or eta is searched, else source")
     calibration: DroidSetup = param(help="how DROID's masses are identified (per eta searched)",
                                     default_factory=DroidSetup)
@@ -130,6 +133,7 @@ class TuneSpec:
         check_positive_int("eval_every_timesteps", self.eval_every_timesteps, allow_none=True)
         if self.run_score not in SCORES:
             raise ValueError(f"unknown run_score {self.run_score!r}; valid: {', '.join(SCORES)}")
+        get_scenario(self.scenario)
         resolve_domain(self.train_domain)
         if self.eval_domain is not None:
             resolve_domain(self.eval_domain)
@@ -167,7 +171,14 @@ class TuneSpec:
             **({"select": self.select} if self.select != "lcb" else {}),
             **({"final_episodes": self.final_episodes} if self.final_episodes is not None else {}),
             **({"eval_every_timesteps": self.eval_every_timesteps} if self.eval_every_timesteps is not None else {}),
+            **({"scenario": self.scenario} if self.scenario != "seed" else {}),
             "run_score": self.run_score}))
+
+    def domain(self, name: str) -> str | dict[str, Any]:
+        """A domain by name: ``source`` and ``target`` are the scenario's simulator and real system."""
+        scenario = get_scenario(self.scenario)
+        chosen = {"source": scenario.source, "target": scenario.target}.get(name, name)
+        return chosen if isinstance(chosen, str) else dict(chosen)
 
     def score(self, row: Mapping[str, Any]) -> float:
         """The selection score of a trial row (higher is better)."""
@@ -217,11 +228,13 @@ def trial_spec(tune: TuneSpec, algo: str, setting: Mapping[str, Any], seed: int,
     """The run of one setting on one seed (``eta``: trained in DROID's domain for that η)."""
     config = _algo_config(algo, setting, tune.algo_config.get(algo))
     agent_class(algo)._coerce_config(config)  # unknown hyperparameter names: a clear error now
-    train_domain: str | dict[str, Any] = tune.train_domain
+    train_domain: str | dict[str, Any] = tune.domain(tune.train_domain)
     if "eta" in setting:
-        train_domain = dict(droid_domain) if droid_domain is not None else {"preset": tune.train_domain}
+        train_domain = dict(droid_domain) if droid_domain is not None else (
+            {"preset": train_domain} if isinstance(train_domain, str) else train_domain)
     randomizer = udr(setting["phi"], base=train_domain).describe() if "phi" in setting else None
-    return RunSpec(algo=algo, backend=tune.backend, train_domain=train_domain, eval_domain=tune.eval_domain_for(algo),
+    return RunSpec(algo=algo, backend=tune.backend, train_domain=train_domain,
+                   eval_domain=tune.domain(tune.eval_domain_for(algo)),
                    timesteps=tune.timesteps, episodes=tune.episodes, seed=seed, eval_every=tune.eval_every,
                    eval_every_timesteps=tune.eval_every_timesteps, eval_episodes=tune.eval_episodes, config=config,
                    randomizer=randomizer, final_episodes=tune.final_episodes)
@@ -371,7 +384,8 @@ class _TuneRunner:
             c = asdict(self.tune.calibration)
             c["settings"] = {**c["settings"], "lr": float(eta)}
             self.ex.submit(eta, CALIBRATION_TASK, {"backend": self.tune.backend, "path": str(path.resolve()),
-                                                   "calibration": c})
+                                                   "calibration": c, "target": self.tune.domain("target"),
+                                                   "start": self.tune.domain(self.tune.train_domain)})
         for eta, outcome in self.ex.results():
             if outcome.ok:
                 domains[eta] = outcome.value["domain"]

@@ -19,7 +19,12 @@ from scipy import stats
 from dr_bench.cli import main
 from dr_bench.experiments.benchmark import _StatusFile, run_benchmark
 from dr_bench.experiments.executors import LocalExecutor, ray_available
-from dr_bench.experiments.grid import Grid, RunKey, calibration_of, calibration_path, read_domain_file, run_folder
+from dr_bench.domain.effects import EFFECTS
+from dr_bench.domain.parameters import resolve_domain
+from dr_bench.domain.scenarios import SCENARIOS
+from dr_bench.experiments.grid import (
+    DroidSetup, Grid, RunKey, calibration_of, calibration_path, read_domain_file, run_folder,
+)
 from dr_bench.experiments.benchmark_report import CURVE_COLUMNS, write_reports
 from dr_bench.experiments.tasks import SMALL_FILES
 from dr_bench.experiments.quickstart import committed_benchmark
@@ -402,3 +407,28 @@ def test_quickstart_calibrates_with_its_spread_and_shows_the_committed_table(tmp
     assert abs(torso["mean"] / torso["truth"] - 1) < 0.05  # DROID finds the seed report's torso
     table = committed_benchmark(REPO / "results")
     assert table is not None and "IQM [95 % CI]" in table[1][0] and len(table[1]) > 2
+
+
+def test_multi_scenario_diagnosed_configurations_train_on_the_diagnosis_fix(tmp_path):
+    """On the multi scenario the diagnosed runs train on the fix the diagnosis wrote (beside its report and
+    data), diagnosed-dr randomizes over the widened intervals, and every run is evaluated on the scenario's
+    target."""
+    grid = Grid(configs=("lower", "diagnosed", "diagnosed-dr"), scenario="multi", dr_widen=2.0,
+                calibration=DroidSetup(episodes=40), **TINY)
+    out = tmp_path / "out"
+    report = run_benchmark(grid, out, executor="inline", progress=False)
+    assert not report.failed, report.failed
+    fix = json.loads((out / "diagnosis" / "mujoco_fix.json").read_text())
+    assert (out / "diagnosis" / "mujoco_report.json").is_file() and (out / "diagnosis" / "mujoco_real.npz").is_file()
+    target = resolve_domain(SCENARIOS["multi"].target)
+    spec = lambda config: json.loads((run_folder(out, RunKey(config, "mujoco", "reinforce", 0)) / "spec.json").read_text())  # noqa: E731
+    assert spec("lower")["eval_domain"] == SCENARIOS["multi"].target and spec("lower")["train_domain"] == "source"
+    assert spec("diagnosed")["train_domain"] == fix["domain"] and spec("diagnosed").get("randomizer") is None
+    named = {EFFECTS[n].domain_field for n in fix["effects"]}
+    assert {"actuator_gain", "action_delay"} <= named  # the diagnosis names effects no mass stands in for
+    assert abs(fix["domain"]["actuator_gain"] - target.actuator_gain) < 0.05 and fix["domain"]["action_delay"] == 1
+    bounds = spec("diagnosed-dr")["randomizer"]["bounds"]
+    for name, (low, high) in fix["intervals"].items():
+        value = fix["domain"][name]
+        assert bounds[name][0] <= low <= value <= high <= bounds[name][1]
+    assert json.loads((out / "benchmark.json").read_text())["settings"]["scenario"] == "multi"
