@@ -43,7 +43,7 @@ LIMITS = ("This quick start trains no policy: PPO needs about 1M steps to hop (5
 
 
 def _data(out: Path, backend: str, episodes: int, seed: int) -> Any:
-    path = out / f"{backend}_target_seed{seed}.npz"
+    path = out / f"{backend}_target_{episodes}ep_seed{seed}.npz"
     if path.is_file():
         return read_transitions(path)
     return write_transitions(path, collect(backend, "target", policy="smooth", episodes=episodes, seed=seed))
@@ -111,6 +111,10 @@ def committed_benchmark(results: Path) -> tuple[str, list[str]] | None:
         grid = json.loads((folder / "benchmark.json").read_text())["grid"]
         head = (f"results/{name}: {int(grid['timesteps']):,} steps per run, PPO; score: "
                 f"{SCORE_DESCRIPTIONS[PRIMARY_SCORE]} on the target domain; IQM [95 % CI] over seeds")
+        summary = (folder / "summary.md").read_text().splitlines() if (folder / "summary.md").is_file() else []
+        held_out = [line for line in summary if line.startswith("Settings")]  # whether its seeds chose its settings
+        if held_out:
+            head += ". " + held_out[0]
         lines = ["| engine | config | seeds | IQM [95 % CI] | P(> lower) [95 % CI] |", "|---|---|---|---|---|"]
         for r in rows:
             p = over_lower.get((r["backend"], r["config"]))
