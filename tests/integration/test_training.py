@@ -29,6 +29,28 @@ def test_run_writes_curve_metrics_and_model(backend, tmp_path):
     assert train(spec, tmp_path / "run", progress=False) == metrics  # complete: nothing is re-run
 
 
+#: curve.csv of a fixed-seed REINFORCE run (TINY, seed 1) with the clock stopped (wall_seconds 0.0): the
+#: bytes training writes; changes to how the run folder is handled must leave them as they are
+GOLDEN_CURVES = {
+    "mujoco": "episodes,timesteps,wall_seconds,eval_mean,eval_std\n"
+              "0,0,0.0,28.821421640678086,0.14837907486940694\n"
+              "2,24,0.0,21.189454107962646,0.15074417166389154\n"
+              "4,61,0.0,15.327199293311864,0.07432409967067688\n"
+              "6,94,0.0,15.960291330885504,0.005677024536370645\n",
+    "pybullet": "episodes,timesteps,wall_seconds,eval_mean,eval_std\n"
+                "0,0,0.0,27.996623692274788,0.13967427333408544\n"
+                "2,23,0.0,17.116157120252822,0.2622259508714162\n"
+                "4,60,0.0,11.949428401343951,0.008409796486207988\n"
+                "6,95,0.0,9.669266723745668,0.18680118629858544\n",
+}
+
+
+def test_a_fixed_seed_run_writes_the_same_curve_byte_for_byte(backend, tmp_path, monkeypatch):
+    monkeypatch.setattr(training.time, "perf_counter", lambda: 0.0)
+    train(RunSpec(algo="reinforce", backend=backend, seed=1, **TINY), tmp_path / "run", progress=False)
+    assert (tmp_path / "run" / "curve.csv").read_bytes() == GOLDEN_CURVES[backend].encode()
+
+
 @pytest.mark.parametrize("algo", ["reinforce", "a2c"])
 def test_killed_run_resumes_without_losing_or_repeating_points(backend, algo, tmp_path, monkeypatch):
     spec = RunSpec(algo=algo, backend=backend, seed=2, **TINY)
