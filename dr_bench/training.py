@@ -61,6 +61,8 @@ EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset see
 RESTART_HINT = "remove the run folder (or that file and checkpoint.zip) to start the run over"
 CHECKPOINT, PREVIOUS_CHECKPOINT, PROGRESS = "checkpoint.zip", "checkpoint.previous.zip", "progress.json"
 ZOO_FOLDER = "zoo"  # a PPO run's final agent as an rl-zoo3 experiment: zoo/ppo/dr_bench-Hopper-v0_1/
+#: what only a run writes in its folder: temporaries of theirs a killed write left are removed at the next start
+RUN_FILES = (CHECKPOINT, PROGRESS, "curve.csv", "spec.json", "metrics.json", "model.zip", ZOO_FOLDER)
 
 
 @dataclass(frozen=True)
@@ -249,7 +251,7 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
         check_output_file(rerun, "recording file")
         RerunRecorder(rerun)  # checks the path before any training
     before = set(out.iterdir()) if out.is_dir() else set()
-    with locked_folder(out):  # another process writing the folder: refused here, nothing touched
+    with locked_folder(out, own_files=RUN_FILES):  # another process writing it: refused, nothing touched
         try:
             done = _completed_run(spec, out, rerun, trust_model)
             return done if done is not None else _train(spec, out, progress, rerun, threads, trust_model)
@@ -264,9 +266,7 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
 def _remove_new_files(out: Path, before: set[Path]) -> None:
     """Remove what this command made in ``out`` (all but the lock, which its release removes): files, and
     folders such as logs/ and zoo/."""
-    for path in set(out.iterdir()) - before:
-        if path.name == LOCK_FILE:
-            continue
+    for path in set(out.iterdir()) - before - {out / LOCK_FILE}:
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path, ignore_errors=True)
         else:

@@ -1,0 +1,97 @@
+"""Output paths turned against the user, and disks that fill: a planted lock link, a FIFO or /dev/null as an
+output, a run killed in the middle of a checkpoint, a full disk. Each command gives one line naming the path,
+touches no file it was not asked to write, and leaves nothing behind."""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+from conftest import train_killed_after
+
+from dr_bench.cli import main
+from dr_bench.io import LOCK_FILE
+from dr_bench.training import RunSpec, train
+
+T = "reinforce"
+TINY = ["--eval-every", "1", "--eval-episodes", "1", "--quiet"]
+
+
+def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, list[str]]:
+    capsys.readouterr()
+    code = main(argv)
+    return code, capsys.readouterr().err.strip().splitlines()
+
+
+def test_a_lock_link_planted_in_a_run_folder_overwrites_nothing(tmp_path, capsys):
+    (tmp_path / "precious").write_text("precious")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / LOCK_FILE).symlink_to(tmp_path / "precious")
+    code, err = _run(["train", "--algo", T, "--episodes", "2", *TINY, "--out", str(tmp_path / "run")], capsys)
+    assert (code, len(err)) == (2, 1) and f"lock {tmp_path / 'run' / LOCK_FILE} is a symbolic link" in err[0], err
+    assert (tmp_path / "precious").read_text() == "precious"
+    assert [p.name for p in (tmp_path / "run").iterdir()] == [LOCK_FILE]
+
+
+@pytest.mark.parametrize("argv", [
+    ["collect", "--episodes", "1", "--quiet", "--out", "{out}.npz"],
+    ["train", "--algo", T, "--episodes", "2", *TINY, "--out", "run", "--rerun", "{out}.rrd"],
+])
+def test_a_fifo_or_a_link_to_dev_null_as_an_output_is_refused_before_any_work(tmp_path, capsys, monkeypatch, argv):
+    monkeypatch.chdir(tmp_path)
+    for name in ("pipe", "pipe.npz", "pipe.rrd"):
+        os.mkfifo(tmp_path / name)
+    (tmp_path / "null.npz").symlink_to(os.devnull)
+    (tmp_path / "null.rrd").symlink_to(os.devnull)
+    for out in ("pipe", "null"):
+        code, err = _run([a.replace("{out}", out) for a in argv], capsys)
+        assert (code, len(err)) == (2, 1) and f"{out}." in err[0] and "replaces only regular files" in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["null.npz", "null.rrd", "pipe", "pipe.npz", "pipe.rrd"]
+    assert Path(os.devnull).is_char_device()
+
+
+def test_a_checkpoint_temporary_left_by_a_kill_is_removed_at_the_next_run(tmp_path, monkeypatch, capsys):
+    spec = RunSpec(algo=T, seed=2, episodes=4, eval_every=2, eval_episodes=1)
+    train_killed_after(monkeypatch, spec, tmp_path / "run", points=2)
+    left = tmp_path / "run" / ".checkpoint.zip.k1ll3d_x.tmp"  # what SIGKILL in the middle of agent.save leaves
+    shutil.copy(tmp_path / "run" / "checkpoint.zip", left)
+    capsys.readouterr()
+    train(spec, tmp_path / "run", progress=False)
+    assert f"removed {left.name} from {tmp_path / 'run'}" in capsys.readouterr().err
+    assert not [p.name for p in (tmp_path / "run").iterdir() if p.name.endswith(".tmp")]
+
+
+@pytest.fixture
+def full_disk(tmp_path: Path):
+    """A folder on a 64 KiB tmpfs, filled up; skipped where this process cannot mount one (not root)."""
+    where = tmp_path / "full"
+    where.mkdir()
+    mounted = os.geteuid() == 0 and shutil.which("mount") and subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(where)], capture_output=True).returncode == 0
+    if not mounted:
+        pytest.skip("a full disk needs a small tmpfs, which only root can mount")
+    try:
+        with open(where / "fill", "wb", buffering=0) as handle:
+            try:
+                while True:
+                    handle.write(b"\0" * 4096)
+            except OSError as exc:
+                assert exc.errno == errno.ENOSPC
+        yield where
+    finally:
+        subprocess.run(["umount", str(where)], check=True)
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["train", "--algo", T, "--episodes", "2", *TINY, "--out", "{full}/run"], "{full}/run/" + LOCK_FILE),
+    (["collect", "--episodes", "1", "--quiet", "--out", "{full}/x.npz"], "{full}/x.npz"),
+])
+def test_a_full_disk_is_named_and_nothing_is_left_on_it(full_disk, capsys, argv, named):
+    code, err = _run([a.replace("{full}", str(full_disk)) for a in argv], capsys)
+    assert (code, len(err)) == (2, 1), err
+    assert err[0] == f"dr-bench: error: {named.replace('{full}', str(full_disk))}: no space left on device"
+    assert [p.name for p in full_disk.iterdir()] == ["fill"]
