@@ -30,8 +30,9 @@ from gymnasium.vector import VectorEnv
 
 from dr_bench.agents.budget import Budget, EpisodeCallback, TrainingProgress
 from dr_bench.agents.episode_log import LogsTraining
-from dr_bench.agents.sb3_files import UntrustedModelError, one_line, read_json_entry, untrusted
+from dr_bench.agents.sb3_files import UntrustedModelError, untrusted
 from dr_bench.agents.values import check_value_type
+from dr_bench.archives import ArchiveError, bounded_shape, checked_zip, one_line, read_json_member
 from dr_bench.io import atomic_write
 
 FORMAT = "dr-bench-model"
@@ -49,7 +50,7 @@ def _box_to_json(space: spaces.Box) -> dict[str, Any]:
 
 def _box_from_json(d: Mapping[str, Any]) -> spaces.Box:
     dtype = np.dtype(d["dtype"])
-    shape = tuple(int(s) for s in d["shape"])
+    shape = bounded_shape(d["shape"])
     low = np.asarray(d["low"], dtype=dtype).reshape(shape)
     high = np.asarray(d["high"], dtype=dtype).reshape(shape)
     return spaces.Box(low=low, high=high, shape=shape, dtype=dtype)
@@ -302,16 +303,18 @@ class Agent(LogsTraining, abc.ABC):
         if not os.path.isfile(path):
             raise ValueError(f"cannot load model: no such file '{path}'")
         try:
-            archive = zipfile.ZipFile(path)
+            archive = checked_zip(path, "model")  # its declared sizes, before anything is inflated
         except (zipfile.BadZipFile, OSError) as exc:
             raise ValueError(
                 f"cannot load model: '{path}' is not a dr-bench model file or is corrupt (not a readable zip archive)"
             ) from exc
+        except ArchiveError as exc:
+            raise ValueError(f"cannot load model: '{path}' {exc}") from None
         with archive:
             if META_FILE not in archive.namelist():
                 raise ValueError(f"cannot load model: '{path}' is not a dr-bench model file (no {META_FILE})")
             try:
-                meta = read_json_entry(archive, META_FILE)
+                meta = read_json_member(archive, META_FILE)
             except ValueError as exc:
                 raise ValueError(f"cannot load model: '{path}' {exc}") from None
             if not isinstance(meta, dict) or meta.get("format") != FORMAT:

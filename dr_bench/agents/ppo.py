@@ -55,10 +55,11 @@ from dr_bench.agents.base import RNG_FILE, Agent
 from dr_bench.agents.budget import Budget, EpisodeCallback
 from dr_bench.agents.sb3_files import (
     VECNORMALIZE_NPZ, VECNORMALIZE_PKL, UntrustedModelError, ZooLinearSchedule, load_sb3_zip, vecnormalize_from_npz,
-    vecnormalize_from_pickle, vecnormalize_to_npz, zip_bytes,
+    vecnormalize_from_pickle, vecnormalize_to_npz,
 )
 from dr_bench.agents.values import check_value_type
 from dr_bench.agents.vec_env import SB3VecEnv
+from dr_bench.archives import zip_bytes
 
 #: zoo keys handled here rather than passed to the PPO constructor
 _ZOO_KEYS = ("normalize", "n_envs", "n_timesteps", "policy", "policy_kwargs")

@@ -7,7 +7,9 @@ under ``":serialized:"`` keys, beside their first-level attributes in plain JSON
 every such entry from those plain attributes, so that ``PPO.load(..., custom_objects=...)`` unpickles
 nothing (``json_to_data`` uses a ``custom_objects`` entry in place of the pickle). SB3 2.9.2 reads the
 ``.pth`` files with ``torch.load(..., weights_only=True)`` (``save_util.load_from_zip_file``): tensors
-and plain containers only. An entry that cannot be rebuilt raises :class:`UntrustedModelError`.
+and plain containers only. An entry that cannot be rebuilt raises :class:`UntrustedModelError`. What a zip
+declares (its members' sizes, the .pth zips' inside it, its spaces' shapes) is checked before anything is
+inflated or built (:mod:`dr_bench.archives`).
 
 VecNormalize statistics are kept as arrays (:func:`vecnormalize_to_npz`, read back with
 ``allow_pickle=False``) instead of SB3's ``VecNormalize.save`` pickle. rl-zoo3's folders
@@ -20,7 +22,6 @@ from __future__ import annotations
 import collections
 import importlib
 import io
-import json
 import os
 import pickle
 import re
@@ -41,6 +42,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from dr_bench.archives import bounded_shape, checked_zip, one_line, read_json_member, read_member, read_npz
 
 SERIALIZED = ":serialized:"
 SB3_DATA = "data"  #: the JSON file of an SB3 zip's class parameters
@@ -182,6 +184,7 @@ def _box(item: Mapping[str, Any]) -> spaces.Box:
         shape = tuple(int(n) for n in item["_shape"])
     except (KeyError, TypeError, ValueError):
         raise _Unreadable from None
+    shape = bounded_shape(shape)
     return spaces.Box(_bounds(item.get("low"), shape, dtype), _bounds(item.get("high"), shape, dtype), shape, dtype)
 
 
@@ -227,24 +230,11 @@ def safe_custom_objects(data: Mapping[str, Any], given: Mapping[str, Any] | None
     return objects
 
 
-def one_line(exc: BaseException) -> str:
-    """An exception as one line: its type and its message with the whitespace collapsed."""
-    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-
-
-def read_json_entry(archive: zipfile.ZipFile, name: str) -> Any:
-    """A JSON file of a zip archive; a ValueError 'is corrupt (...)' when it cannot be read."""
-    try:
-        return json.loads(archive.read(name))
-    except Exception as exc:  # CRC error, bad JSON, ...
-        raise ValueError(f"is corrupt ({one_line(exc)})") from None
-
-
 def read_sb3_data(archive: zipfile.ZipFile) -> dict[str, Any]:
     """The parsed ``data`` JSON of an SB3 zip (plain JSON: nothing is unpickled)."""
     if SB3_DATA not in archive.namelist():
         raise ValueError(f"is neither a dr-bench nor a Stable-Baselines3 model (no {SB3_DATA} in the zip)")
-    data = read_json_entry(archive, SB3_DATA)
+    data = read_json_member(archive, SB3_DATA)
     if not isinstance(data, dict):
         raise ValueError(f"is corrupt ({SB3_DATA} is not a JSON object)")
     return data
@@ -256,27 +246,20 @@ def load_sb3_zip(klass: type[PPO], content: bytes, venv: VecEnv | None, trust_mo
     replaced (:func:`safe_custom_objects`), so nothing is unpickled (the .pth files: torch, weights only).
     Errors name what is wrong, not the file (the caller does)."""
     custom_objects = None
-    if not trust_model:
-        try:
-            archive = zipfile.ZipFile(io.BytesIO(content))
-        except zipfile.BadZipFile:
-            raise ValueError("is not a readable zip archive") from None
-        with archive:
-            data = read_sb3_data(archive)
-        custom_objects = safe_custom_objects(data, spaces, act_only)
+    try:
+        archive = checked_zip(content, "model")  # its declared sizes, before SB3 inflates anything
+    except zipfile.BadZipFile:
+        raise ValueError("is not a readable zip archive") from None
+    with archive:
+        for name in archive.namelist():  # torch's .pth files are zips too, whose records torch inflates
+            if name.endswith(".pth") and zipfile.is_zipfile(io.BytesIO(pth := read_member(archive, name))):
+                checked_zip(pth, "model").close()
+        if not trust_model:
+            custom_objects = safe_custom_objects(read_sb3_data(archive), spaces, act_only)
     try:
         return klass.load(io.BytesIO(content), env=venv, device="cpu", custom_objects=custom_objects)
     except Exception as exc:  # a .pth that is not weights only, a missing entry, mismatched shapes, ...
         raise ValueError(f"is not a usable SB3 PPO model ({one_line(exc)})") from None
-
-
-def zip_bytes(files: Mapping[str, bytes]) -> bytes:
-    """Files as an in-memory zip archive."""
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w") as archive:
-        for name, content in files.items():
-            archive.writestr(name, content)
-    return buffer.getvalue()
 
 
 # ----------------------------------------------------------------------------- VecNormalize
@@ -316,8 +299,7 @@ def vecnormalize_from_npz(content: bytes, observation_space: spaces.Box, action_
                           venv: VecEnv | None) -> VecNormalize:
     """The VecNormalize that :func:`vecnormalize_to_npz` wrote, rebuilt the way ``VecNormalize.load``
     rebuilds its pickle (the state, then ``set_venv`` when there is an env)."""
-    with np.load(io.BytesIO(content), allow_pickle=False) as npz:
-        arrays = {name: npz[name] for name in npz.files}
+    arrays = read_npz(content, "model")
     try:
         norm_obs = bool(arrays["norm_obs"])
         state = {

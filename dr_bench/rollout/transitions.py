@@ -15,14 +15,14 @@ whose ``terminals`` or ``timeouts`` is true):
 ``meta``                   0-d str      JSON: provenance (backend, domain, effects, policy, seed, ...)
 =========================  ===========  ====================================================
 
-Readers check all of it and name the first problem found. D4RL: Fu et al., "D4RL: Datasets for Deep
-Data-Driven Reinforcement Learning", 2020.
+Readers check all of it and name the first problem found; what a file declares is checked before it is
+inflated (:mod:`dr_bench.archives`: at most 2 GiB, and 32 times the file's size past 32 MiB). D4RL: Fu
+et al., "D4RL: Datasets for Deep Data-Driven Reinforcement Learning", 2020.
 """
 
 from __future__ import annotations
 
 import json
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from dr_bench.archives import ArchiveError, read_npz
 from dr_bench.io import atomic_write
 
 OBS_DIM, ACT_DIM, STATE_DIM = 11, 3, 6
@@ -183,10 +184,9 @@ def read_transitions(path: str | Path) -> Transitions:
         kind = "a single .npy array" if magic == b"\x93NUMPY" else "not a zip archive"
         raise ValueError(f"{path}: not a readable .npz transitions file ({kind}; dr-bench collect writes them)")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {key: data[key] for key in data.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise ValueError(f"{path}: not a readable .npz transitions file ({exc})") from None
+        arrays = read_npz(path, "transitions")  # sizes checked before anything is inflated
+    except ArchiveError as exc:
+        raise ValueError(f"{path}: not a readable .npz transitions file: it {exc}") from None
     return validate(arrays, source=str(path))
 
 

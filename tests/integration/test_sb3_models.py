@@ -23,7 +23,7 @@ from torch import nn
 
 from dr_bench.agents import UntrustedModelError, load_agent, make_agent
 from dr_bench.agents.ppo import HYPERPARAMS_FILE
-from dr_bench.agents.sb3_files import zip_bytes
+from dr_bench.archives import zip_bytes
 from dr_bench.cli import main
 from dr_bench.training import RunSpec, train
 
