@@ -127,7 +127,14 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
 
 
 # ------------------------------------------------------------------------------------ commands
+def _check_seed(args: argparse.Namespace) -> None:
+    """--seed as numpy takes it: numpy's own refusal names no option."""
+    if args.seed < 0:
+        raise CLIError(f"--seed must be a non-negative integer, got {args.seed}")
+
+
 def cmd_diagnose(args: argparse.Namespace) -> None:
+    _check_seed(args)
     out = output_file(args.out, "--out", ".json")
     for plot in plot_paths(out):  # written beside the report
         output_file(plot, "--out's plot")
@@ -172,6 +179,7 @@ def _command(args: argparse.Namespace) -> str:
 def cmd_suite(args: argparse.Namespace) -> None:
     if args.cases < 1:
         raise CLIError(f"--cases must be >= 1, got {args.cases}")
+    _check_seed(args)
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()] if args.kinds else None
     try:
         check_kinds(kinds)
@@ -193,6 +201,9 @@ def cmd_bench(args: argparse.Namespace) -> None:
 
 
 def cmd_cases(args: argparse.Namespace) -> None:
+    if args.transitions < 1:
+        raise CLIError(f"--transitions must be a positive integer, got {args.transitions}")
+    _check_seed(args)
     out = check_output_folder(args.out, "--out")
     for name, report in real_world_cases(out, args.transitions, args.seed):
         print(f"== {name}")

@@ -202,8 +202,8 @@ def load_domain_file(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise ValueError(f"domain file {path} does not exist")
     try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:  # bad JSON, bytes, deep nesting
         raise ValueError(f"domain file {path} is not valid JSON: {exc}") from None
     for key in ("parameters", "domain"):
         if isinstance(data, dict) and isinstance(data.get(key), dict):

@@ -37,6 +37,7 @@ def place(tmp_path: Path) -> Path:
         (tmp_path / folder).mkdir()
     (tmp_path / "heavy.json").write_text(json.dumps({"torso_mass": 1e308}))
     (tmp_path / "bool.json").write_text('{"torso_mass": true}')
+    (tmp_path / "binary.json").write_bytes(b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR")
     (tmp_path / "text.npz").write_text("observations,actions\n1,2\n")
     n = 5
     obs = np.zeros((n, 11))
@@ -73,6 +74,14 @@ CASES = {
                        "torso_mass must be at most 100 kg"),
     "true as a mass": (["train", "--algo", T, "--episodes", "2", "--eval-domain", "bool.json", "--out", "run"],
                        "torso_mass must be a number, got True"),
+    "binary domain file": (["train", "--algo", T, "--episodes", "2", "--train-domain", "binary.json", "--out", "run"],
+                           "domain file binary.json is not valid JSON: 'utf-8' codec can't decode byte 0x89"),
+    "diagnose: negative seed": (["diagnose", "short.npz", "--seed", "-1", "--out", "d.json"],
+                                "--seed must be a non-negative integer, got -1"),
+    "diagnose-suite: negative seed": (["diagnose-suite", "--cases", "1", "--seed", "-2", "--out", "suite"],
+                                      "--seed must be a non-negative integer, got -2"),
+    "diagnose-cases: no transitions": (["diagnose-cases", "--transitions", "0", "--out", "cases"],
+                                       "--transitions must be a positive integer, got 0"),
     # output paths, before any work
     "collect: parent is a file": (["collect", "--episodes", "1", "--out", "afile/x.npz"], "afile is a file, not a folder"),
     "collect: target is a folder": (["collect", "--episodes", "1", "--out", "adir.npz"], "adir.npz is a folder, not a file"),
