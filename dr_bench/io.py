@@ -83,8 +83,8 @@ def check_replaceable(path: str | Path, what: str = "output file") -> None:
     if stat.S_ISDIR(mode):
         raise ValueError(f"{what} {path} is a folder, not a file")
     if not stat.S_ISREG(mode):
-        raise ValueError(f"{what} {path} is {_kind(path)}; dr-bench replaces only regular files: remove it "
-                         "or choose another path")
+        raise ValueError(f"{what} {path} is {_kind(path)}; dr-bench replaces only regular files, so choose "
+                         "another path")
 
 
 def _kind(path: str | Path) -> str:
