@@ -1,7 +1,9 @@
 """Shared fixtures: every test that touches physics runs on both engines through ``backend``.
 
 ``tests/unit`` holds fast tests of one part; ``tests/integration`` trains, runs commands and pools, and is
-marked ``slow`` (``python -m pytest -m "not slow"`` runs the unit tests only; CI runs both)."""
+marked ``slow``, but for one fast test per feature (:data:`SMOKE`). ``python -m pytest -q`` runs the unit tests
+and those (the default tier: pyproject's ``-m "not slow"``); ``python -m pytest -q -m slow`` runs the rest; CI
+runs both."""
 
 from __future__ import annotations
 
@@ -93,7 +95,30 @@ def train_killed_between_writes(monkeypatch: pytest.MonkeyPatch, spec, out, poin
         monkeypatch.setattr(training, "atomic_write_json", original)
 
 
+#: integration file -> its fast test in the default tier (every other integration test is ``slow``)
+SMOKE = {
+    "test_agents.py": "test_train_save_load_act",
+    "test_benchmark.py": "test_summary_is_mean_and_t_interval_over_seeds",
+    "test_calibration.py": "test_droid_counts_its_simulations",
+    "test_cli.py": "test_command_line_values_read_numbers_as_numbers",
+    "test_collect.py": "test_collect_writes_a_valid_file",
+    "test_diagnosis.py": "test_split_keeps_whole_episodes_and_delays_actions",
+    "test_fit.py": "test_an_effect_held_at_the_base_value_is_the_same_replay",
+    "test_hostile_archives.py": "test_reading_a_hostile_file_costs_under_200_mb_and_names_it",
+    "test_hostile_inputs.py": "test_a_corrupt_progress_file_is_named",
+    "test_hostile_outputs.py": "test_a_lock_link_planted_in_a_run_folder_overwrites_nothing",
+    "test_many_env.py": "test_many_env_preset_asks_for_many_envs",
+    "test_minari.py": "test_round_trip_keeps_every_array_and_the_meta",
+    "test_recording.py": "test_write_then_read_gives_the_same_trajectories",
+    "test_run_logs.py": "test_kit_agents_log_sb3_scalars_and_every_episode",
+    "test_sb3_models.py": "test_the_kits_ppo_files_open_with_plain_sb3_load",
+    "test_training.py": "test_a_fixed_seed_run_writes_the_same_curve_byte_for_byte",
+    "test_video.py": "test_a_failed_evaluation_leaves_no_video",
+    "test_visibility.py": "test_each_effect_s_share_of_the_data",
+}
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
-        if "integration" in item.path.parts:
+        if "integration" in item.path.parts and SMOKE.get(item.path.name) != item.originalname:
             item.add_marker(pytest.mark.slow)
