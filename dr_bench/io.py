@@ -2,7 +2,8 @@
 before the work that fills them, and a lock on a folder while one process writes it.
 
 Files get the mode the umask gives (0644 under umask 022), as ``open`` would give them: ``mkstemp``
-alone makes them 0600.
+alone makes them 0600. Reading is safe too: a file that only unpickling reads is refused
+(:class:`UntrustedModelError`) unless the caller trusts it.
 """
 
 from __future__ import annotations
@@ -20,6 +21,11 @@ from pathlib import Path
 from typing import Any
 
 LOCK_FILE = ".dr-bench.lock"
+
+
+class UntrustedModelError(ValueError):
+    """A model that can be read only by unpickling, which runs code from the file; ``trust_model=True``
+    reads it (only for files from a trusted source)."""
 
 
 def _umask() -> int:

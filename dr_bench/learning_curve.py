@@ -11,12 +11,10 @@ import io
 from pathlib import Path
 
 from dr_bench.agents import Budget
+from dr_bench.names import LATE_SHARE
 
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
 
-
-#: the share of the budget at the end of training whose evaluations make a run's primary score
-LATE_SHARE = 0.2
 
 
 def late_window(rows: list[dict[str, float]], budget: Budget, share: float = LATE_SHARE) -> list[dict[str, float]]:

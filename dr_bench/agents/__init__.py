@@ -24,9 +24,10 @@ from dr_bench.agents.networks import GaussianMLPPolicy, seed_everything
 from dr_bench.agents.ppo import PPOAgent, PPOConfig
 from dr_bench.agents.reinforce import ReinforceAgent, ReinforceConfig, reinforce_weights
 from dr_bench.agents.sb3_policy import SB3PolicyAgent, load_sb3_policy
+from dr_bench.names import ALGORITHMS
 
-#: algorithm name -> Agent class, in name order
-AGENTS: dict[str, type[Agent]] = dict(sorted(Agent.registry.items()))
+#: algorithm name -> Agent class, in name order (the names the command line offers before it loads an agent)
+AGENTS: dict[str, type[Agent]] = {name: Agent.registry[name] for name in ALGORITHMS}
 
 
 def agent_class(name: str) -> type[Agent]:

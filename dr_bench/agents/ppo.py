@@ -11,7 +11,7 @@ Presets are entries of the kit's own rl-zoo3-style ``hyperparams/ppo.yml`` (ship
 ``zoo`` is rl-zoo3's Hopper entry unchanged, one env (the faithful default); ``many-env`` steps many
 Hoppers per policy call (:class:`dr_bench.envs.vector.HopperVectorEnv`) with few, large minibatches,
 as rl_games' EnvPool configs do; ``many-env-lin`` is that entry with rl-zoo3's linear learning-rate
-decay (what a run of many envs gets unless it names a preset: :data:`MANY_ENV_DEFAULT`), and
+decay (what a run of many envs gets unless it names a preset: :data:`dr_bench.names.MANY_ENV_DEFAULT`), and
 ``many-env-lin-64`` that one with 64 envs x 32 steps and 8 epochs: faster, less sure to hop (two PyBullet
 seeds of six never took off).
 ``zoo_env_id`` reads an entry of the installed rl_zoo3's own file instead. Entries are processed the way rl-zoo3's ``ExperimentManager`` does (``policy_kwargs``/``normalize`` strings evaluated with ``nn`` in
@@ -59,6 +59,7 @@ from dr_bench.agents.sb3_files import (
 )
 from dr_bench.agents.values import check_value_type
 from dr_bench.agents.vec_env import SB3VecEnv
+from dr_bench.names import PPO_PRESETS
 
 #: zoo keys handled here rather than passed to the PPO constructor
 _ZOO_KEYS = ("normalize", "n_envs", "n_timesteps", "policy", "policy_kwargs")
@@ -69,11 +70,7 @@ _UNSUPPORTED_ZOO_KEYS = (
 _SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
 #: the kit's rl-zoo3-style hyperparameter file and the entry of each preset in it
 HYPERPARAMS_FILE = os.path.join(os.path.dirname(__file__), "hyperparams", "ppo.yml")
-PRESETS = {"zoo": "dr_bench/Hopper-v0", "many-env": "dr_bench/Hopper-v0-many-env",
-           "many-env-lin": "dr_bench/Hopper-v0-many-env-lin", "many-env-lin-64": "dr_bench/Hopper-v0-many-env-lin-64"}
-#: the preset of a run with many envs that names none. A preset's name always means the same entry: a
-#: results folder records the name, so changing an entry would change what a resumed grid trains.
-MANY_ENV_DEFAULT = "many-env-lin"
+PRESETS = PPO_PRESETS
 
 
 @dataclass(frozen=True)

@@ -41,17 +41,14 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from dr_bench.io import UntrustedModelError
+
 
 SERIALIZED = ":serialized:"
 SB3_DATA = "data"  #: the JSON file of an SB3 zip's class parameters
 VECNORMALIZE_NPZ = "vecnormalize.npz"
 VECNORMALIZE_PKL = "vecnormalize.pkl"  #: SB3's and rl-zoo3's pickle of the statistics
 BEST_MODEL = "best_model.zip"  #: rl-zoo3's EvalCallback model
-
-
-class UntrustedModelError(ValueError):
-    """A model that can be read only by unpickling, which runs code from the file; ``trust_model=True``
-    reads it (only for files from a trusted source)."""
 
 
 def untrusted(path: str, what: str) -> UntrustedModelError:

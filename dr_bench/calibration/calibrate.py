@@ -16,10 +16,11 @@ from dr_bench.calibration.optimizers import cmaes, droid
 from dr_bench.calibration.settings import CalibrationSettings
 from dr_bench.domain.parameters import MASS_PARAMETERS, DomainParameters, resolve_domain
 from dr_bench.envs.hopper import FRAME_SKIP
+from dr_bench.names import CALIBRATION_METHODS, CALIBRATION_MODES
 from dr_bench.rollout.transitions import Transitions
 
-METHODS = ("droid", "cmaes")
-MODES = ("replay", "rollout")
+METHODS = CALIBRATION_METHODS
+MODES = CALIBRATION_MODES
 DEFAULT_PARAMETERS = tuple(MASS_PARAMETERS)  # torso, thigh, leg, foot mass
 
 

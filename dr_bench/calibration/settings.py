@@ -10,9 +10,7 @@ from typing import Any
 
 import numpy as np
 
-
-#: which of DROID's iterates is its result (CalibrationSettings.result)
-DROID_RESULTS = ("best", "last", "average")
+from dr_bench.names import DROID_RESULTS
 
 
 @dataclass(frozen=True)

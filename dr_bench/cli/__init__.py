@@ -1,7 +1,9 @@
 """The ``dr-bench`` command line. Only this package knows about argv, printing and exit codes.
 
-Each command lives in its own module with a ``register(subparsers)`` function that adds its parser
-and sets ``func``; adding a command means adding its module to ``COMMAND_MODULES``.
+Each command has a parser module in :mod:`dr_bench.cli.parsers` whose ``register(subparsers)`` adds its
+options and sets ``run``, the ``"module:function"`` that implements it; adding a command means adding its
+parser module to ``COMMAND_MODULES``. The parsers load nothing heavy; a command's implementation (torch,
+the engines, SciPy, ...) is imported only when that command runs, so that ``--help`` answers at once.
 """
 
 from __future__ import annotations
@@ -12,24 +14,24 @@ import importlib
 import signal
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import dr_bench.openmp  # noqa: F401  (first of the kit: sets OpenMP's spin count before torch loads)
 from dr_bench import __version__
-from dr_bench.agents import UntrustedModelError
-from dr_bench.cli.common import CLIError
+from dr_bench.cli.options import CLIError
+from dr_bench.io import UntrustedModelError
 
 COMMAND_MODULES = (
-    "dr_bench.cli.backends",
-    "dr_bench.cli.train",
-    "dr_bench.cli.collect",
-    "dr_bench.cli.calibrate",
-    "dr_bench.cli.benchmark",
-    "dr_bench.cli.agents",
-    "dr_bench.cli.report",
-    "dr_bench.cli.inspect",
-    "dr_bench.cli.diagnose",
-    "dr_bench.cli.perf",
+    "dr_bench.cli.parsers.backends",
+    "dr_bench.cli.parsers.train",
+    "dr_bench.cli.parsers.collect",
+    "dr_bench.cli.parsers.calibrate",
+    "dr_bench.cli.parsers.benchmark",
+    "dr_bench.cli.parsers.agents",
+    "dr_bench.cli.parsers.report",
+    "dr_bench.cli.parsers.inspect",
+    "dr_bench.cli.parsers.diagnose",
+    "dr_bench.cli.parsers.perf",
 )
 
 
@@ -80,6 +82,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def command(args: argparse.Namespace) -> Callable[[argparse.Namespace], object]:
+    """The function that runs the parsed command (``args.run``, ``"module:function"``), its module imported now."""
+    module, _, name = args.run.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def command_paths(parser: argparse.ArgumentParser | None = None, path: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    """Every command and nested subcommand (``("train",)``, ``("perf", "engines")``, ...) of the command line."""
+    found: list[tuple[str, ...]] = []
+    for action in (parser or build_parser())._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                found += [(*path, name), *command_paths(sub, (*path, name))]
+    return found
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where the command is, so that its ``finally`` blocks stop its workers. A kind of
     KeyboardInterrupt, which extensions that check signals (Ray's wait) pass on; ``received`` tells it
@@ -109,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     Terminated.received = False
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
-        args.func(args)
+        command(args)(args)
     except UntrustedModelError as exc:
         print(f"dr-bench: error: {exc}; pass --trust-model to read it (only for a file from a source you trust)",
               file=sys.stderr)
@@ -135,7 +153,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["CLIError", "build_parser", "main"]
+__all__ = ["CLIError", "build_parser", "command", "command_paths", "main"]
 
 if __name__ == "__main__":
     sys.exit(main())

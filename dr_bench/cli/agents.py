@@ -6,14 +6,7 @@ import argparse
 import dataclasses
 
 from dr_bench.agents import AGENTS
-from dr_bench.cli.perf import add_agent_arguments, cmd_agents as perf_agents
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("agents", help="list the algorithms and their settings")
-    p.add_argument("--bench", action="store_true", help="deprecated: dr-bench perf agents")
-    add_agent_arguments(p)
-    p.set_defaults(func=cmd_agents)
+from dr_bench.cli.perf import cmd_agents as perf_agents
 
 
 def cmd_agents(args: argparse.Namespace) -> None:

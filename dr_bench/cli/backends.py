@@ -6,20 +6,10 @@ import argparse
 from pathlib import Path
 
 from backends.base import BACKENDS, backend_class
-from dr_bench.cli.common import RESULTS_DIR, CLIError
-from dr_bench.cli.perf import add_engine_arguments, cmd_engines
+from dr_bench.cli.options import RESULTS_DIR, CLIError
+from dr_bench.cli.perf import cmd_engines
 from dr_bench.experiments.parity import compare_engines
 from dr_bench.io import atomic_write_json
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("backends", help="list the physics engines; measure their parity")
-    p.add_argument("--bench", action="store_true", help="deprecated: dr-bench perf engines")
-    add_engine_arguments(p)
-    p.add_argument("--parity", action="store_true", help="drive both engines with the same actions, write results/parity.json")
-    p.add_argument("--parity-steps", type=int, default=100, help="env steps per action sequence (parity)")
-    p.add_argument("--parity-out", help="parity output JSON (default results/parity.json)")
-    p.set_defaults(func=cmd_backends)
 
 
 def cmd_backends(args: argparse.Namespace) -> None:

@@ -3,32 +3,26 @@
 The options of a configuration object (:class:`~dr_bench.experiments.grid.Grid`,
 :class:`~dr_bench.experiments.tune.TuneSpec`, :class:`~dr_bench.experiments.grid.DroidSetup`) come
 from its fields: ``--eval-every`` is the field ``eval_every``, with the field's default and help
-(:func:`add_fields`); a library error that names a field is reported with its option (:func:`build`).
+(:func:`dr_bench.cli.fields.add_fields`); a library error that names a field is reported with its
+option (:func:`build`).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
-import types
 import typing
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from dr_bench.cli.common import (
-    CLIError,
-    add_many_env_arguments,
-    flagged,
-    many_env_config,
-    parse_settings,
-    parse_value,
-    threads_arg,
-)
+from dr_bench.cli.common import flagged, many_env_config, threads_arg
+from dr_bench.cli.fields import flag, option_fields
+from dr_bench.cli.options import CLIError, parse_settings, parse_value
+from dr_bench.cli.parsers.benchmark import CALIBRATION_BY_HAND, CALIBRATION_PREFIX, GRID_BY_HAND, TUNE_BY_HAND
 from dr_bench.diagnosis import diagnose
 from dr_bench.experiments.benchmark import BenchmarkReport, run_benchmark
-from dr_bench.experiments.executors import EXECUTORS, ray_available
+from dr_bench.experiments.executors import ray_available
 from dr_bench.experiments.grid import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetup, Grid
 from dr_bench.experiments.tune import TuneSpec, run_tune
 from dr_bench.cli.perf import cmd_pool
@@ -36,56 +30,8 @@ from dr_bench.io import atomic_write_json
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.transitions import read_transitions, write_transitions
 
-QUICKSTART_OUT = "results/quickstart"
-QUICKSTART_TIMESTEPS = 30_000
-#: options made by hand: fields read from several options (or none)
-GRID_BY_HAND = ("algo_config", "calibration")
-TUNE_BY_HAND = ("stages", "algo_config", "calibration")
-CALIBRATION_BY_HAND = ("seed", "settings")
-CALIBRATION_PREFIX = "calib-"
 POOL_FLAGS = {"runs": "--bench-runs", "timesteps": "--bench-timesteps", "rounds": "--bench-rounds",
               "workers": "--workers"}
-
-
-# ------------------------------------------------------------------------------------ options from fields
-def _flag(name: str, prefix: str = "") -> str:
-    return "--" + prefix + name.replace("_", "-")
-
-
-def _option_fields(cls: type, skip: Sequence[str]) -> list[tuple[dataclasses.Field, Any]]:
-    """(field, its type) of each field of ``cls`` that is one option."""
-    hints = typing.get_type_hints(cls)
-    return [(f, hints[f.name]) for f in dataclasses.fields(cls) if f.name not in skip]
-
-
-def _scalar(kind: Any) -> Any:
-    """``int | None`` -> ``int``; other types as they are."""
-    if isinstance(kind, types.UnionType) or typing.get_origin(kind) is typing.Union:
-        return next(a for a in typing.get_args(kind) if a is not type(None))
-    return kind
-
-
-def add_fields(parser: argparse.ArgumentParser, cls: type, skip: Sequence[str] = (), prefix: str = "") -> None:
-    """One option per field of ``cls``: its flag, default and help from the field (tuples: comma-separated;
-    the fields of a ``one_of`` group: mutually exclusive options)."""
-    groups: dict[str, Any] = {}
-    for f, kind in _option_fields(cls, skip):
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        kwargs: dict[str, Any] = {"help": f.metadata["help"].replace("%", "%%")}
-        if "choices" in f.metadata:
-            kwargs["choices"] = f.metadata["choices"]
-        if kind is bool:
-            kwargs["action"] = "store_true"
-        elif typing.get_origin(kind) is tuple:
-            kwargs["default"] = ",".join(map(str, default))
-        else:
-            kwargs["default"] = default
-            if _scalar(kind) is not str:
-                kwargs["type"] = _scalar(kind)
-        one_of = f.metadata.get("one_of")
-        if one_of and one_of not in groups:
-            groups[one_of] = parser.add_mutually_exclusive_group()
-        (groups[one_of] if one_of else parser).add_argument(_flag(f.name, prefix), **kwargs)
 
 
 def _items(text: str, flag: str) -> list[str]:
@@ -105,14 +51,14 @@ def _seeds(text: str, flag: str = "--seeds") -> tuple[int, ...]:
 def fields_from_args(cls: type, args: argparse.Namespace, skip: Sequence[str] = (), prefix: str = "") -> dict[str, Any]:
     """The values of :func:`add_fields`' options, as ``cls`` takes them."""
     values = {}
-    for f, kind in _option_fields(cls, skip):
-        flag = _flag(f.name, prefix)
-        value = getattr(args, flag[2:].replace("-", "_"))
+    for f, kind in option_fields(cls, skip):
+        option = flag(f.name, prefix)
+        value = getattr(args, option[2:].replace("-", "_"))
         if typing.get_origin(kind) is tuple:
             if typing.get_args(kind)[0] is int:
-                value = _seeds(value, flag)
+                value = _seeds(value, option)
             else:  # an empty list where the field's default is one
-                value = tuple(_items(value, flag)) if value.strip() or f.default else ()
+                value = tuple(_items(value, option)) if value.strip() or f.default else ()
         values[f.name] = value
     return values
 
@@ -122,77 +68,14 @@ def build(cls: type, values: Mapping[str, Any], skip: Sequence[str] = (), prefix
     try:
         return cls(**values)
     except ValueError as exc:
-        raise CLIError(flagged(str(exc), {f.name: _flag(f.name, prefix) for f, _ in _option_fields(cls, skip)})) \
+        raise CLIError(flagged(str(exc), {f.name: flag(f.name, prefix) for f, _ in option_fields(cls, skip)})) \
             from None
-
-
-# ------------------------------------------------------------------------------------ the commands' options
-def _add_executor(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--workers", type=int, default=2, help="runs at a time (local pool) or Ray CPUs (local Ray)")
-    p.add_argument("--executor", default="local", choices=EXECUTORS,
-                   help="local: a process pool on this machine; ray: each run a Ray task")
-    p.add_argument("--ray-address", help="an existing Ray cluster (default: start a local Ray for the run)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def _add_calibration(p: argparse.ArgumentParser) -> None:
-    add_fields(p, DroidSetup, skip=CALIBRATION_BY_HAND, prefix=CALIBRATION_PREFIX)
-    p.add_argument("--calib-set", action="append", default=[], metavar="KEY=VALUE",
-                   help="calibration setting (iterations, step, lr, transitions, ...; repeatable; default lr=0.5)")
 
 
 def _calibration(args: argparse.Namespace) -> DroidSetup:
     settings = {**DEFAULT_CALIBRATION_SETTINGS, **parse_settings(args.calib_set, "--calib-set")}
     values = fields_from_args(DroidSetup, args, skip=CALIBRATION_BY_HAND, prefix=CALIBRATION_PREFIX)
     return build(DroidSetup, {**values, "settings": settings}, CALIBRATION_BY_HAND, CALIBRATION_PREFIX)
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("benchmark", help="configurations x engines x algorithms x seeds, evaluated on the target domain")
-    add_fields(p, Grid, skip=GRID_BY_HAND)
-    p.add_argument("--rerun", action="store_true",
-                   help="one Rerun recording per run: its final evaluation episodes in runs/<run>/eval.rrd")
-    p.add_argument("--tuned-in", action="append", default=[], metavar="TUNE_DIR",
-                   help="a dr-bench tune folder whose best settings this grid runs (repeatable): checked against the "
-                        "grid's, and the summary says whether the grid's seeds were held out from it")
-    p.add_argument("--droid-params", action="append", default=[], metavar="BACKEND=FILE",
-                   help="use these parameters (dr-bench calibrate's output) for droid on BACKEND instead of calibrating")
-    _add_calibration(p)
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="hyperparameter override for every algorithm of --algos (repeatable)")
-    _add_executor(p)
-    add_many_env_arguments(p)
-    p.add_argument("--out", help="results folder (re-running the same command runs only missing or failed runs)")
-    p.add_argument("--bench-pool", action="store_true",
-                   help="measure instead: N equal short runs on the local pool and one after another")
-    p.add_argument("--bench-runs", type=int, default=4)
-    p.add_argument("--bench-timesteps", type=int, default=4000)
-    p.add_argument("--bench-rounds", type=int, default=3, help="pool and sequential alternate this many times; median ratio")
-    p.add_argument("--bench-out", default="results/pool_speed.json")
-    p.set_defaults(func=cmd_benchmark)
-
-    p = sub.add_parser("quickstart", help="a small benchmark on both engines (about 10 minutes on 2 cores) "
-                                          "and the diagnosis of the seed report's gap")
-    p.add_argument("--out", default=QUICKSTART_OUT)
-    p.add_argument("--timesteps", type=int, default=QUICKSTART_TIMESTEPS, help="PPO budget per run")
-    p.add_argument("--seeds", default="0")
-    p.add_argument("--no-diagnosis", action="store_true")
-    add_many_env_arguments(p)
-    _add_executor(p)
-    p.set_defaults(func=cmd_quickstart)
-
-    p = sub.add_parser("tune", help="the seed report's hyperparameter grids (staged) or an Optuna search")
-    add_fields(p, TuneSpec, skip=TUNE_BY_HAND)
-    p.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
-                   help="search this instead of the built-in grids (repeatable; one stage; phi and eta allowed)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="fixed hyperparameter for every setting searched (repeatable), e.g. the learning rate a "
-                        "previous tuning chose")
-    _add_calibration(p)
-    _add_executor(p)
-    add_many_env_arguments(p)
-    p.add_argument("--out", required=True, help="results folder (re-running resumes)")
-    p.set_defaults(func=cmd_tune)
 
 
 # ------------------------------------------------------------------------------------ the commands

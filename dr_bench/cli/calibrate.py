@@ -5,57 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from backends.base import BACKENDS
-from dr_bench.calibration import METHODS, MODES, CalibrationSettings, calibrate
-from dr_bench.calibration.settings import DROID_RESULTS
-from dr_bench.cli.common import CLIError, add_backend_option, backend_options_arg, domain_arg, output_file
-from dr_bench.domain.parameters import MASS_PARAMETERS
+from dr_bench.calibration import CalibrationSettings, calibrate
+from dr_bench.cli.common import backend_options_arg, domain_arg, output_file
+from dr_bench.cli.options import CLIError
+from dr_bench.cli.parsers.calibrate import DEFAULT_PARAMETERS
 from dr_bench.cli.perf import cmd_calibration
 from dr_bench.io import atomic_write_json
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.rollout.collection import BUILTIN_POLICIES
 from dr_bench.rollout.datasets import load_transitions
-
-DEFAULT_PARAMETERS = ",".join(MASS_PARAMETERS)  # the four link masses, as the seed report identifies
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("calibrate", help="identify domain parameters from real transitions (DROID or CMA-ES)")
-    p.add_argument("--real", help="transitions (a .npz file or a Minari dataset folder or id) recorded on the real system (or the target domain); with --bench, the data replayed")
-    p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
-    add_backend_option(p)
-    p.add_argument("--method", default="droid", choices=METHODS)
-    p.add_argument("--mode", default="replay", choices=MODES,
-                   help="replay: one step from each real state; rollout: run the policy in the simulator")
-    p.add_argument("--parameters", default=DEFAULT_PARAMETERS,
-                   help="comma-separated domain parameters to identify")
-    p.add_argument("--start", default="source", help="start domain: preset or a parameters JSON file")
-    p.add_argument("--iterations", type=int, help="DROID iterations M / CMA-ES generations (default 15)")
-    p.add_argument("--step", type=float, help="DROID finite-difference probe step (default 0.05)")
-    p.add_argument("--lr", type=float, help="DROID learning rate (default 0.5)")
-    p.add_argument("--difference", choices=("central", "forward"), help="DROID finite difference (default central)")
-    p.add_argument("--result", choices=DROID_RESULTS,
-                   help="DROID's result: best (the lowest distance among the iterates and the mean of the last 5; "
-                        "the default), last (the final iterate, the seed report's) or average (that mean)")
-    p.add_argument("--sigma", type=float, help="CMA-ES initial step, relative to the start values (default 0.2)")
-    p.add_argument("--popsize", type=int, help="CMA-ES population (default cma's, 8 for 4 parameters)")
-    p.add_argument("--transitions", type=int, help="replay: real transitions used, a fixed random subset (default all)")
-    p.add_argument("--rollout-episodes", type=int, help="rollout: simulated episodes per candidate (default as real)")
-    p.add_argument("--policy", help="rollout: model file, random or smooth (default: the real file's meta)")
-    p.add_argument("--stochastic", action="store_true", default=None,
-                   help="rollout: sample the model policy's actions (default: as the real file was recorded)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", help="output JSON: identified parameters (train --train-domain reads it), history, cost")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--bench", action="store_true",
-                   help="measure replay's physics steps/s, batched vs a plain Python loop; writes results/calibration_speed.json")
-    p.add_argument("--bench-transitions", type=int, default=2000,
-                   help="bench without --real: transitions collected (target domain, smooth policy, seed 0)")
-    p.add_argument("--bench-repeats", type=int, default=3, help="bench: interleaved rounds (medians)")
-    p.add_argument("--bench-threads", type=int, help="bench: mujoco.rollout threads (default one per CPU, at most 8)")
-    p.add_argument("--bench-out", help="bench output JSON (default results/calibration_speed.json)")
-    p.set_defaults(func=cmd_calibrate)
-
 
 def _settings(args: argparse.Namespace) -> dict[str, object]:
     fields = {"iterations": args.iterations, "step": args.step, "lr": args.lr, "difference": args.difference,

@@ -10,88 +10,19 @@ import sys
 import tempfile
 from pathlib import Path
 
-from dr_bench.cli.common import RESULTS_DIR, CLIError, domain_arg, flagged, report_ratios_and_write, threads_arg
-from dr_bench.io import atomic_write_json
+from dr_bench.cli import command_paths
+from dr_bench.cli.common import domain_arg, flagged, report_ratios_and_write, threads_arg
+from dr_bench.cli.options import RESULTS_DIR, CLIError
+from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.perf.agents import run_agent_benchmark
 from dr_bench.perf.calibration import RATIO_TARGET, bench_transitions, replay_speed
 from dr_bench.perf.diagnosis import GOALS, run_bench
 from dr_bench.perf.engines import run_engine_benchmark
 from dr_bench.perf.pool import bench_pool
 from dr_bench.perf.recording import benchmark_overhead
+from dr_bench.perf.startup import run_cli_benchmark
 from dr_bench.rollout.transitions import read_transitions
 from dr_bench.perf.vector import run_vector_benchmark
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("perf", help="speed and memory measurements, side by side in interleaved rounds")
-    what = p.add_subparsers(dest="what", required=True, parser_class=type(p))
-
-    q = what.add_parser("engines", help="env and engine step rates (the kit on each engine, Gymnasium's Hopper-v5)")
-    add_engine_arguments(q)
-    q.set_defaults(func=cmd_engines)
-
-    q = what.add_parser("agents", help="training steps/s of the one-env agents against plain SB3")
-    add_agent_arguments(q)
-    q.set_defaults(func=cmd_agents)
-
-    q = what.add_parser("vector", help="vector env steps/s against Gymnasium's and SB3's vector envs; many-env PPO")
-    q.add_argument("--n-envs", default="16,64", help="comma-separated env counts")
-    q.add_argument("--env-steps", type=int, default=20_000, help="env steps per env candidate and round")
-    q.add_argument("--ppo-timesteps", type=int, default=40_960, help="training steps of the many-env PPOs per round")
-    q.add_argument("--zoo-timesteps", type=int, default=10_240, help="training steps of the one-env zoo preset per round")
-    q.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
-    q.add_argument("--threads", type=int, help="cores of the kit's vector env and PPO (default: all)")
-    q.add_argument("--no-processes", action="store_true", help="leave out the one-process-per-env candidates")
-    q.add_argument("--out", default=str(RESULTS_DIR / "vector_speed.json"), help="output JSON")
-    q.set_defaults(func=cmd_vector)
-
-    q = what.add_parser("recording", help="evaluation with and without a Rerun recording: time ratio and file size")
-    q.add_argument("model", help="a saved model to evaluate")
-    q.add_argument("--backend", default="mujoco")
-    q.add_argument("--domain", default="target", help="preset or a parameters JSON file")
-    q.add_argument("--episodes", type=int, default=50)
-    q.add_argument("--seed", type=int, default=0)
-    q.add_argument("--repeats", type=int, default=5, help="timed runs of each kind")
-    q.add_argument("--out", default=str(RESULTS_DIR / "recording.json"), help="output JSON")
-    q.set_defaults(func=cmd_recording)
-
-    q = what.add_parser("pool", help="the local process pool against running the same runs one after another")
-    q.add_argument("--runs", type=int, default=4, help="equal training runs per measurement")
-    q.add_argument("--timesteps", type=int, default=4000, help="training steps per run")
-    q.add_argument("--rounds", type=int, default=3, help="pool and sequential alternate this many times")
-    q.add_argument("--workers", type=int, default=2, help="runs at a time in the pool")
-    q.add_argument("--algo", default="ppo", help="the runs' algorithm")
-    q.add_argument("--quiet", action="store_true", help="no progress bar")
-    q.add_argument("--out", default=str(RESULTS_DIR / "pool_speed.json"), help="output JSON")
-    q.set_defaults(func=cmd_pool)
-
-    q = what.add_parser("calibration", help="calibration's replay: batched against the engine seam's plain loop")
-    q.add_argument("--real", help="a transitions file to replay (default: collected, target domain, smooth policy)")
-    q.add_argument("--backend", default="mujoco")
-    q.add_argument("--transitions", type=int, default=2000, help="transitions to collect when --real is not given")
-    q.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
-    q.add_argument("--threads", type=int, help="rollout threads (default: the engine's)")
-    q.add_argument("--out", default=str(RESULTS_DIR / "calibration_speed.json"), help="output JSON")
-    q.set_defaults(func=cmd_calibration)
-
-    q = what.add_parser("diagnosis", help="time and memory of diagnosing N transitions over the full effect library")
-    q.add_argument("--transitions", type=int, default=10_000)
-    q.add_argument("--backend", default="mujoco")
-    q.add_argument("--seed", type=int, default=0)
-    q.add_argument("--out", default=str(RESULTS_DIR / "diagnosis" / "speed.json"), help="output JSON")
-    q.set_defaults(func=cmd_diagnosis)
-
-
-def add_engine_arguments(parser: argparse.ArgumentParser, out: str = "--out") -> None:
-    parser.add_argument("--steps", type=int, default=5000, help="env steps per candidate and round")
-    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
-    parser.add_argument(out, dest="out", default=str(RESULTS_DIR / "backends.json"), help="output JSON")
-
-
-def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--timesteps", type=int, default=4096, help="training steps per candidate and round")
-    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
-    parser.add_argument("--out", default=str(RESULTS_DIR / "agents_speed.json"), help="output JSON")
 
 
 def deprecated(old: str, new: str) -> None:
@@ -231,3 +162,21 @@ def cmd_diagnosis(args: argparse.Namespace, old: str | None = None) -> None:
           f"{result['load_average'][0]:.1f}, MuJoCo {result['mujoco_physics_steps_per_s_single_thread']:,.0f} steps/s)")
     atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
+
+
+def cmd_cli(args: argparse.Namespace) -> None:
+    if args.repeats < 1:
+        raise CLIError(f"--repeats must be >= 1, got {args.repeats}")
+    out = check_output_file(args.out, "--out")
+    result = run_cli_benchmark(command_paths(), args.repeats, progress=not args.quiet)
+    print(f"{'dr-bench ...':36s} {'CPU s':>7s} {'wall s':>7s}  heavy imports")
+    for label, cpu in result["cpu_seconds"].items():
+        heavy = ", ".join(result["heavy_imports"][label]) or "none"
+        print(f"{label:36s} {cpu:7.3f} {result['wall_seconds'][label]:7.3f}  {heavy}"
+              + ("" if result["met"][label] else "  (goal NOT met)"))
+    goals = result["goals"]
+    print(f"goals: --help and every CMD --help <= {goals['help_cpu_s_max']} s CPU, --version <= "
+          f"{goals['version_cpu_s_max']} s: {'met' if result['all_met'] else 'NOT met'} (slowest: "
+          f"{result['slowest']}, {result['cpu_seconds'][result['slowest']]:.3f} s)")
+    atomic_write_json(out, result)
+    print(f"wrote {out}")

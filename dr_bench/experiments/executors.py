@@ -34,8 +34,8 @@ from multiprocessing.connection import wait
 from typing import Any
 
 from backends.parallel import die_with_parent
+from dr_bench.names import EXECUTORS
 
-EXECUTORS = ("local", "ray")
 _PROBE_SECONDS = 5.0  # to open a connection to a Ray cluster's address
 _STOP_SECONDS = 5.0
 _RAY_WAIT_SECONDS = 0.5  # a stopped worker's time to unwind before it is killed

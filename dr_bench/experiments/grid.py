@@ -10,7 +10,8 @@ Configurations (every run is evaluated on the *target* domain of its engine):
            engine's target domain (:func:`dr_bench.calibration.calibrate`), optionally with UDR around them
 
 Every field of :class:`Grid`, :class:`DroidSetup` (and :class:`dr_bench.experiments.tune.TuneSpec`)
-carries its help in its metadata (:func:`param`); the command line builds its options from them.
+carries its help in its metadata (:func:`~dr_bench.experiment_fields.param`); the fields are declared in
+:mod:`dr_bench.experiment_fields`, which the command line reads without loading the experiments.
 A results folder keeps one set of settings (:meth:`Grid.settings`); its run folders are named by
 :attr:`RunKey.name`.
 """
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import MISSING, asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from dataclasses import replace as dataclasses_replace
 from pathlib import Path
 from typing import Any
@@ -29,10 +30,10 @@ from dr_bench.agents import AGENTS, agent_class
 from dr_bench.calibration import METHODS, MODES, CalibrationSettings
 from dr_bench.domain.parameters import load_domain_file
 from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, udr
+from dr_bench.experiment_fields import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetupFields, GridFields
 from dr_bench.io import check_output_folder
 from dr_bench.training import RunSpec
 
-CONFIGS = ("lower", "upper", "udr", "droid")
 #: every configuration a grid may name: CONFIGS (the default grid), UDR with the torso randomized too and
 #: the seed report's own DROID procedure
 ALL_CONFIGS = (*CONFIGS, "udr-torso", "droid-rollout")
@@ -49,18 +50,6 @@ CONFIG_DESCRIPTIONS = {
 #: the calibration mode each DROID configuration identifies its masses with
 DROID_MODES = {"droid": None, "droid-rollout": "rollout"}  # None: the grid's DroidSetup.mode (replay)
 BENCHMARK_FILE = "benchmark.json"
-
-
-def param(default: Any = MISSING, *, help: str, default_factory: Any = MISSING, choices: Sequence[str] = (),
-          one_of: str = "") -> Any:
-    """A dataclass field that says what it is (``help``), where it is one of a few names which (``choices``),
-    and the group of fields of which exactly one is given (``one_of``: the budget, timesteps or episodes)."""
-    metadata: dict[str, Any] = {"help": help}
-    if choices:
-        metadata["choices"] = tuple(choices)
-    if one_of:
-        metadata["one_of"] = one_of
-    return field(default=default, default_factory=default_factory, metadata=metadata)
 
 
 # ------------------------------------------------------------------------------------ checks
@@ -114,24 +103,10 @@ def check_algo_config(algo_config: Mapping[str, Any]) -> None:
 
 
 # ------------------------------------------------------------------------------------ DROID's setup
-DEFAULT_CALIBRATION_SETTINGS: dict[str, Any] = {"lr": 0.5}
-
-
 @dataclass(frozen=True)
-class DroidSetup:
-    """How DROID's parameters are obtained for the ``droid`` configurations (per engine)."""
-
-    # "droid": the report's Algorithm 3; "replay" resets to each real state, "rollout" is the report's way
-    method: str = param("droid", help="DROID's calibration method: droid or cmaes")
-    mode: str = param("replay", help="replay or rollout")
-    policy: str = param("smooth", help="policy collecting the target data: random, smooth, MODEL")
-    episodes: int = param(100, help="episodes of target-domain data")  # smooth policy: about 1,800 transitions
-    seed: int = param(0, help="seed of the collection and of the calibration")
-    # CalibrationSettings fields (iterations, step, lr, ...). DROID's lr 0.5: with calibrate()'s default (0.02)
-    # 30 iterations move the torso only from 2.53 to 2.77 kg (truth 3.53); with 0.5 it reaches 3.48 kg.
-    settings: dict[str, Any] = param(
-        help="calibration settings (iterations, step, lr, transitions, ...; default lr=0.5)",
-        default_factory=lambda: dict(DEFAULT_CALIBRATION_SETTINGS))
+class DroidSetup(DroidSetupFields):
+    """How DROID's parameters are obtained for the ``droid`` configurations (per engine; the fields:
+    :class:`~dr_bench.experiment_fields.DroidSetupFields`)."""
 
     def __post_init__(self) -> None:
         check_positive_int("calibration episodes", self.episodes)
@@ -162,26 +137,9 @@ class RunKey:
 
 
 @dataclass(frozen=True)
-class Grid:
-    """A benchmark grid. Lists name what to run; the other fields define every run (see :meth:`settings`)."""
-
-    configs: tuple[str, ...] = param(CONFIGS, help=f"comma-separated, of {', '.join(CONFIGS)}")
-    backends: tuple[str, ...] = param(("mujoco", "pybullet"), help="comma-separated engines")
-    algos: tuple[str, ...] = param(("ppo",), help="comma-separated, of reinforce, a2c, ppo")
-    seeds: tuple[int, ...] = param((0, 1, 2), help="comma-separated training seeds")
-    timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
-    episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
-    eval_every: int = param(100, help="training episodes between evaluations (K)")
-    eval_every_timesteps: int | None = param(
-        None, help="evaluate every this many env steps instead of every K episodes (evenly spread points)")
-    eval_episodes: int = param(50, help="deterministic episodes per evaluation (E)")
-    phi: float = param(0.5, help="UDR's spread, in (0, 1)")
-    droid_udr: bool = param(False, help="droid: also randomize (UDR with phi) around DROID's masses")
-    algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: hyperparameter overrides",
-                                                   default_factory=dict)
-    calibration: DroidSetup = param(help="how DROID's masses are identified", default_factory=DroidSetup)
-    cross_episodes: int | None = param(None, help="episodes on the other engine's target (default: E)")
-    final_episodes: int | None = param(None, help="episodes of each run's last point, after training (default: E)")
+class Grid(GridFields):
+    """A benchmark grid. Lists name what to run; the other fields (:class:`~dr_bench.experiment_fields.GridFields`)
+    define every run (see :meth:`settings`)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "configs", check_names("configuration", self.configs, ALL_CONFIGS))
@@ -310,4 +268,4 @@ def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str, m
 
 __all__ = ["ALL_CONFIGS", "BENCHMARK_FILE", "CONFIGS", "CONFIG_DESCRIPTIONS", "DEFAULT_CALIBRATION_SETTINGS",
            "DROID_MODES", "UDR_CONFIGS", "DroidSetup", "Grid", "RunKey", "calibration_of", "calibration_path", "check_folder",
-           "is_complete", "param", "read_domain_file", "run_folder"]
+           "is_complete", "read_domain_file", "run_folder"]

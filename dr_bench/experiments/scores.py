@@ -13,14 +13,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from dr_bench.agents import Budget
-from dr_bench.learning_curve import LATE_SHARE, late_eval_mean
-
-PRIMARY_SCORE = "late"
-SCORES = ("late", "final")
-SCORE_DESCRIPTIONS = {
-    "late": f"mean return over the evaluations in the last {LATE_SHARE:.0%} of training",
-    "final": "return of the final evaluation",
-}
+from dr_bench.learning_curve import late_eval_mean
+from dr_bench.names import PRIMARY_SCORE, SCORE_DESCRIPTIONS, SCORES
 
 
 def check_score(score: str) -> str:

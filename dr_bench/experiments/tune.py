@@ -32,6 +32,7 @@ from tqdm import tqdm
 from dr_bench.agents import agent_class
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import udr
+from dr_bench.experiment_fields import SEARCHES, SELECTIONS, TUNE_SEEDS, TuneSpecFields
 from dr_bench.experiments.executors import Executor, make_executor
 from dr_bench.experiments.grid import (
     DroidSetup,
@@ -43,9 +44,8 @@ from dr_bench.experiments.grid import (
     check_positive_int,
     check_seeds,
     engines,
-    param,
 )
-from dr_bench.experiments.scores import PRIMARY_SCORE, SCORES, run_score
+from dr_bench.experiments.scores import SCORES, run_score
 from dr_bench.experiments.tables import interval, write_tune_tables
 from dr_bench.experiments.tasks import CALIBRATION_TASK, RUN_TASK
 from dr_bench.io import atomic_write_json, locked_folder
@@ -69,47 +69,13 @@ TUNE_GRIDS: dict[str, list[dict[str, list[Any]]]] = {
 #: on a log scale around the rate that moves it (0.5 parameter units per unit of distance gradient).
 METHOD_GRIDS: dict[str, dict[str, list[Any]]] = {"udr": {"phi": [0.5, 0.25, 0.75]},
                                                  "droid": {"eta": [0.5, 0.125, 0.25, 1.0]}}
-#: the seeds a tuning trains on unless told: none of them is among a benchmark's (0, 1, 2, ...)
-TUNE_SEEDS = (100, 101, 102)
-#: how a tuning picks the best setting from its seeds' final returns: the lower end of the 95 % t-interval
-#: of the mean (a setting must be good on every seed, not on one lucky one), the interquartile mean, or
-#: the plain mean
-SELECTIONS = ("lcb", "iqm", "mean")
-SEARCHES = ("grid", "optuna")
 METHOD_KEYS = ("phi", "eta")
 TUNE_FILE = "tune.json"
 
 
 @dataclass(frozen=True)
-class TuneSpec:
-    algos: tuple[str, ...] = param(("a2c",), help="comma-separated; each gets its own grid "
-                                                   "(dr_bench.experiments.tune.TUNE_GRIDS)")
-    stages: tuple[dict[str, tuple[Any, ...]], ...] | None = param(
-        None, help="stages to search (parameter -> values) instead of TUNE_GRIDS[algo] per algorithm")
-    methods: tuple[str, ...] = param((), help="also search UDR's phi and/or DROID's eta: udr, droid, udr,droid")
-    search: str = param("grid", help="grid (staged) or optuna", choices=SEARCHES)
-    trials: int = param(20, help="optuna: trials per algorithm")
-    backend: str = param("mujoco", help="the engine tuned on")
-    seeds: tuple[int, ...] = param(TUNE_SEEDS, help="comma-separated training seeds of every setting (keep them "
-                                                    "apart from the benchmark's, which reports its own)")
-    timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
-    episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
-    eval_every: int = param(100, help="training episodes between evaluations")
-    eval_every_timesteps: int | None = param(
-        None, help="evaluate every this many env steps instead of every eval_every episodes")
-    eval_episodes: int = param(50, help="deterministic episodes per evaluation")
-    train_domain: str = param("source", help="the domain trained in")
-    eval_domain: str | None = param(None, help="default: target when phi or eta is searched, else source")
-    calibration: DroidSetup = param(help="how DROID's masses are identified (per eta searched)",
-                                    default_factory=DroidSetup)
-    algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: fixed hyperparameter overrides",
-                                                   default_factory=dict)
-    select: str = param("lcb", choices=SELECTIONS,
-                        help="how the best setting is chosen from its seeds' returns: lcb (lower end of the 95 % "
-                             "t-interval), iqm (interquartile mean) or mean")
-    final_episodes: int | None = param(None, help="episodes of each run's last point (default: eval_episodes)")
-    run_score: str = param(PRIMARY_SCORE, choices=SCORES,
-                           help="a run's score: late (mean of the evaluations in the last 20 % of training) or final")
+class TuneSpec(TuneSpecFields):
+    """A tuning (its fields: :class:`~dr_bench.experiment_fields.TuneSpecFields`)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "algos", check_names("algorithm", self.algos, algorithms()))

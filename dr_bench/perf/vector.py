@@ -13,7 +13,7 @@ autoreset on), for:
   physics step), times the cores, divided by the frame skip.
 
 PPO training steps per second (``learn`` only, fresh agents) for the kit's many-env preset (the one
-``--n-envs N > 1`` selects, :data:`~dr_bench.agents.ppo.MANY_ENV_DEFAULT`), the faster ``many-env-lin-64``
+``--n-envs N > 1`` selects, :data:`~dr_bench.names.MANY_ENV_DEFAULT`), the faster ``many-env-lin-64``
 (64 envs x 32 steps, 8 epochs), today's zoo preset (one env), and plain SB3 PPO on ``Hopper-v5`` with the
 many-env preset's hyperparameters (``DummyVecEnv``, VecNormalize, the same torch threads).
 """
@@ -36,8 +36,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNorm
 from backends import HOPPER_ASSET, backend_class
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Budget, make_agent
-from dr_bench.agents.ppo import MANY_ENV_DEFAULT, PRESETS, kit_hyperparams, process_zoo_hyperparams
+from dr_bench.agents.ppo import PRESETS, kit_hyperparams, process_zoo_hyperparams
 from dr_bench.envs.hopper import FRAME_SKIP
+from dr_bench.names import MANY_ENV_DEFAULT
 from dr_bench.perf.timer import interleaved_rounds, machine, medians, ratio_table
 
 

@@ -46,7 +46,7 @@ def test_bad_arguments_give_one_line_and_nonzero_exit(tmp_path):
 
 def test_command_line_values_read_numbers_as_numbers():
     """YAML 1.1 reads "3e-4" as a string; a learning rate given on the command line must be a float."""
-    from dr_bench.cli.common import parse_settings
+    from dr_bench.cli.options import parse_settings
 
     assert parse_settings(["learning_rate=3e-4", "hidden_size=32", "baseline=whitened", "flag=true"]) == {
         "learning_rate": 3e-4, "hidden_size": 32, "baseline": "whitened", "flag": True}

@@ -1,5 +1,5 @@
 """The command line's own surface: every subcommand's --help runs and states its defaults, --version,
-and ``python -m dr_bench``."""
+and ``python -m dr_bench``; neither --help nor --version loads a heavy package."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import sys
 import pytest
 
 from dr_bench import __version__
-from dr_bench.cli import build_parser, main, shows_default
+from dr_bench.cli import build_parser, command, main, shows_default
+from dr_bench.names import ALGORITHMS
 
 
 def subcommands(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
@@ -63,3 +64,44 @@ def test_python_m_dr_bench_runs_the_command_line():
     result = subprocess.run([sys.executable, "-m", "dr_bench", "no-such-command"], capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 2 and result.stderr.count("\n") == 1
+
+
+#: what no --help or --version needs: each costs a large share of a second to import
+HEAVY = ("torch", "scipy", "rerun", "pandas", "stable_baselines3", "mujoco")
+PROBE = """
+import contextlib, io, sys
+from dr_bench.cli import command_paths, main
+{imports}
+for argv in [["--help"], ["--version"], *([*path, "--help"] for path in command_paths())]:
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+        main(argv)
+print(" ".join(sorted({{name.split(".")[0] for name in sys.modules}})))
+"""
+
+
+def _loaded_by_every_help(imports: str = "") -> set[str]:
+    """The top-level packages a fresh process holds after every --help and --version (and ``imports``)."""
+    result = subprocess.run([sys.executable, "-c", PROBE.format(imports=imports)], capture_output=True, text=True,
+                            timeout=300)
+    assert result.returncode == 0, result.stderr
+    return set(result.stdout.split())
+
+
+def test_help_and_version_import_no_heavy_package():
+    assert not _loaded_by_every_help() & set(HEAVY)
+    # the same probe sees them once the commands' implementations are imported
+    implementations = "import dr_bench.cli.train"
+    assert set(HEAVY) <= _loaded_by_every_help(implementations)
+
+
+def test_every_command_names_a_function_that_runs_it():
+    for path, parser in COMMANDS.items():
+        if parser.get_default("run") is not None:
+            args = argparse.Namespace(run=parser.get_default("run"))
+            assert callable(command(args)), path
+
+
+def test_the_algorithms_the_command_line_offers_are_the_registered_agents():
+    from dr_bench.agents import AGENTS, Agent
+
+    assert tuple(AGENTS) == ALGORITHMS and set(Agent.registry) == set(ALGORITHMS)

@@ -1,0 +1,50 @@
+"""``dr-bench train``'s and ``dr-bench evaluate``'s options."""
+
+from __future__ import annotations
+
+import argparse
+
+from backends.base import BACKENDS
+from dr_bench.cli.options import add_many_env_arguments, add_trust_model_argument
+from dr_bench.names import ALGORITHMS
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train an agent in one domain, evaluating it in another")
+    p.add_argument("--algo", required=True, choices=ALGORITHMS)
+    p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
+    p.add_argument("--train-domain", default="source", help="preset (source, target) or a parameters JSON file")
+    p.add_argument("--eval-domain", default="target", help="preset or a parameters JSON file")
+    budget = p.add_mutually_exclusive_group()
+    budget.add_argument("--timesteps", type=int, help="total env steps")
+    budget.add_argument("--episodes", type=int, help="total training episodes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--eval-every", type=int, default=100, help="training episodes between evaluations (K)")
+    p.add_argument("--eval-episodes", type=int, default=50, help="deterministic episodes per evaluation (E)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="hyperparameter override, e.g. baseline=whitened or learning_rate=3e-4 (repeatable)")
+    add_many_env_arguments(p)
+    p.add_argument("--out", required=True, help="run folder (re-running the same command resumes it)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--rerun", metavar="FILE.rrd",
+                   help="record the final agent's evaluation episodes (root 'eval') to a Rerun file")
+    add_trust_model_argument(p)
+    p.set_defaults(run="dr_bench.cli.train:cmd_train")
+
+    p = sub.add_parser("evaluate", help="evaluate a saved model deterministically")
+    p.add_argument("model", help="a dr-bench model, a Stable-Baselines3 PPO zip or an rl-zoo3 model folder")
+    add_trust_model_argument(p)
+    p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
+    p.add_argument("--domain", default="target", help="preset or a parameters JSON file")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="output JSON (default: beside the model)")
+    p.add_argument("--rerun", metavar="FILE.rrd", help="record every episode (root 'eval') to a Rerun file")
+    p.add_argument("--video", metavar="FILE.mp4", help="write a video of the first episode(s) (MuJoCo needs "
+                                                     "an OpenGL backend: MUJOCO_GL=egl or osmesa, see README)")
+    p.add_argument("--video-episodes", type=int, default=1, help="--video: how many episodes, one after the other")
+    p.add_argument("--bench-rerun", action="store_true",
+                   help="instead of one evaluation, time it with and without --rerun (interleaved, medians) and "
+                        "write the ratio and the recording size to --out (default results/recording.json)")
+    p.add_argument("--repeats", type=int, default=5, help="--bench-rerun: timed runs of each kind")
+    p.set_defaults(run="dr_bench.cli.train:cmd_evaluate")

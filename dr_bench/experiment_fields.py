@@ -1,0 +1,117 @@
+"""The fields of the experiments' settings, as pure data: each field's type, default and help.
+
+:class:`dr_bench.experiments.grid.Grid`, :class:`~dr_bench.experiments.grid.DroidSetup` and
+:class:`dr_bench.experiments.tune.TuneSpec` are these classes with their checks and behaviour added. The
+fields live here, apart from the experiments (which load torch, the engines and SciPy), so that the command
+line builds an option from each field, with its default and help, before a command runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import MISSING, dataclass, field
+from typing import Any
+
+from dr_bench.names import PRIMARY_SCORE, SCORES
+
+CONFIGS = ("lower", "upper", "udr", "droid")
+#: DROID's calibration settings unless told: with calibrate()'s default learning rate (0.02) 30 iterations move
+#: the torso only from 2.53 to 2.77 kg (truth 3.53); with 0.5 it reaches 3.48 kg
+DEFAULT_CALIBRATION_SETTINGS: dict[str, Any] = {"lr": 0.5}
+#: the seeds a tuning trains on unless told: none of them is among a benchmark's (0, 1, 2, ...)
+TUNE_SEEDS = (100, 101, 102)
+#: how a tuning picks the best setting from its seeds' final returns: the lower end of the 95 % t-interval
+#: of the mean (a setting must be good on every seed, not on one lucky one), the interquartile mean, or
+#: the plain mean
+SELECTIONS = ("lcb", "iqm", "mean")
+SEARCHES = ("grid", "optuna")
+
+
+def param(default: Any = MISSING, *, help: str, default_factory: Any = MISSING, choices: Sequence[str] = (),
+          one_of: str = "") -> Any:
+    """A dataclass field that says what it is (``help``), where it is one of a few names which (``choices``),
+    and the group of fields of which exactly one is given (``one_of``: the budget, timesteps or episodes)."""
+    metadata: dict[str, Any] = {"help": help}
+    if choices:
+        metadata["choices"] = tuple(choices)
+    if one_of:
+        metadata["one_of"] = one_of
+    return field(default=default, default_factory=default_factory, metadata=metadata)
+
+
+@dataclass(frozen=True)
+class DroidSetupFields:
+    """How DROID's parameters are obtained for the ``droid`` configurations (per engine)."""
+
+    # "droid": the report's Algorithm 3; "replay" resets to each real state, "rollout" is the report's way
+    method: str = param("droid", help="DROID's calibration method: droid or cmaes")
+    mode: str = param("replay", help="replay or rollout")
+    policy: str = param("smooth", help="policy collecting the target data: random, smooth, MODEL")
+    episodes: int = param(100, help="episodes of target-domain data")  # smooth policy: about 1,800 transitions
+    seed: int = param(0, help="seed of the collection and of the calibration")
+    settings: dict[str, Any] = param(
+        help="calibration settings (iterations, step, lr, transitions, ...; default lr=0.5)",
+        default_factory=lambda: dict(DEFAULT_CALIBRATION_SETTINGS))
+
+
+# the experiments' classes turn a mapping given for ``calibration`` (here: none, the defaults) into a DroidSetup
+@dataclass(frozen=True)
+class GridFields:
+    """A benchmark grid. Lists name what to run; the other fields define every run."""
+
+    configs: tuple[str, ...] = param(CONFIGS, help=f"comma-separated, of {', '.join(CONFIGS)}")
+    backends: tuple[str, ...] = param(("mujoco", "pybullet"), help="comma-separated engines")
+    algos: tuple[str, ...] = param(("ppo",), help="comma-separated, of reinforce, a2c, ppo")
+    seeds: tuple[int, ...] = param((0, 1, 2), help="comma-separated training seeds")
+    timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
+    episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
+    eval_every: int = param(100, help="training episodes between evaluations (K)")
+    eval_every_timesteps: int | None = param(
+        None, help="evaluate every this many env steps instead of every K episodes (evenly spread points)")
+    eval_episodes: int = param(50, help="deterministic episodes per evaluation (E)")
+    phi: float = param(0.5, help="UDR's spread, in (0, 1)")
+    droid_udr: bool = param(False, help="droid: also randomize (UDR with phi) around DROID's masses")
+    algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: hyperparameter overrides",
+                                                   default_factory=dict)
+    calibration: DroidSetupFields | Mapping[str, Any] = param(help="how DROID's masses are identified",
+                                                              default_factory=dict)
+    cross_episodes: int | None = param(None, help="episodes on the other engine's target (default: E)")
+    final_episodes: int | None = param(None, help="episodes of each run's last point, after training (default: E)")
+
+
+@dataclass(frozen=True)
+class TuneSpecFields:
+    """A tuning: what is searched, on which seeds and budget, and how the best setting is chosen."""
+
+    algos: tuple[str, ...] = param(("a2c",), help="comma-separated; each gets its own grid "
+                                                   "(dr_bench.experiments.tune.TUNE_GRIDS)")
+    stages: tuple[dict[str, tuple[Any, ...]], ...] | None = param(
+        None, help="stages to search (parameter -> values) instead of TUNE_GRIDS[algo] per algorithm")
+    methods: tuple[str, ...] = param((), help="also search UDR's phi and/or DROID's eta: udr, droid, udr,droid")
+    search: str = param("grid", help="grid (staged) or optuna", choices=SEARCHES)
+    trials: int = param(20, help="optuna: trials per algorithm")
+    backend: str = param("mujoco", help="the engine tuned on")
+    seeds: tuple[int, ...] = param(TUNE_SEEDS, help="comma-separated training seeds of every setting (keep them "
+                                                    "apart from the benchmark's, which reports its own)")
+    timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
+    episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
+    eval_every: int = param(100, help="training episodes between evaluations")
+    eval_every_timesteps: int | None = param(
+        None, help="evaluate every this many env steps instead of every eval_every episodes")
+    eval_episodes: int = param(50, help="deterministic episodes per evaluation")
+    train_domain: str = param("source", help="the domain trained in")
+    eval_domain: str | None = param(None, help="default: target when phi or eta is searched, else source")
+    calibration: DroidSetupFields | Mapping[str, Any] = param(
+        help="how DROID's masses are identified (per eta searched)", default_factory=dict)
+    algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: fixed hyperparameter overrides",
+                                                   default_factory=dict)
+    select: str = param("lcb", choices=SELECTIONS,
+                        help="how the best setting is chosen from its seeds' returns: lcb (lower end of the 95 % "
+                             "t-interval), iqm (interquartile mean) or mean")
+    final_episodes: int | None = param(None, help="episodes of each run's last point (default: eval_episodes)")
+    run_score: str = param(PRIMARY_SCORE, choices=SCORES,
+                           help="a run's score: late (mean of the evaluations in the last 20 % of training) or final")
+
+
+__all__ = ["CONFIGS", "DEFAULT_CALIBRATION_SETTINGS", "SEARCHES", "SELECTIONS", "TUNE_SEEDS", "DroidSetupFields",
+           "GridFields", "TuneSpecFields", "param"]
