@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from backends.settings import check_values
+
 ASSET_DIR = Path(__file__).resolve().parent / "assets"
 HOPPER_ASSET = ASSET_DIR / "hopper.xml"
 MAX_RENDER_SIZE = 4096  # pixels a side
@@ -402,16 +404,19 @@ def backend_settings(name: str) -> tuple[str, ...]:
     return tuple(n for n in inspect.signature(backend_class(name)).parameters if n != "asset")
 
 
-def _check_settings(name: str, options: Mapping[str, object]) -> None:
+def check_settings(name: str, options: Mapping[str, object]) -> None:
+    """ValueError for a setting the engine called ``name`` does not take, or a value that does not fit its
+    constructor's annotation (:mod:`backends.settings`)."""
     valid = backend_settings(name)
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise ValueError(f"unknown setting(s) {', '.join(unknown)} for backend {name}; valid: {', '.join(valid)}")
+    check_values(backend_class(name), options)
 
 
 def make_backend(name: str, asset: str | Path = HOPPER_ASSET, **options: object) -> PhysicsBackend:
     """Build the robot in the engine called ``name``; ``options`` are the engine's own settings."""
-    _check_settings(name, options)
+    check_settings(name, options)
     return backend_class(name)(asset, **options)
 
 
@@ -419,7 +424,7 @@ def make_batch(name: str, n: int, asset: str | Path = HOPPER_ASSET, threads: int
                **options: object) -> RobotBatch:
     """``n`` copies of the robot in the engine called ``name``, on up to ``threads`` cores (an engine
     setting named ``threads``, as MuJoCo's, counts as the same thing when ``threads`` is not given)."""
-    _check_settings(name, options)
+    check_settings(name, options)
     options = dict(options)
     if "threads" in options:
         engine_threads = options.pop("threads")

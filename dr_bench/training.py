@@ -56,6 +56,7 @@ from dr_bench.recording import RecordingObserver, RerunRecorder
 from dr_bench.rollout.evaluation import EpisodeObserver, Evaluator, Observers, Policy
 from dr_bench.rollout.video import VideoObserver
 from dr_bench.run_logs import LOGS_FOLDER, RunLogs
+from dr_bench.seeds import check_seed
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
 RESTART_HINT = "remove the run folder (or that file and checkpoint.zip) to start the run over"
@@ -87,8 +88,7 @@ class RunSpec:
     randomizer: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        check_seed(self.seed)
         self.budget()  # validates
         if self.eval_every < 1 or self.eval_episodes < 1:
             raise ValueError(f"eval_every and eval_episodes must be >= 1, got {self.eval_every}, {self.eval_episodes}")

@@ -8,8 +8,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from backends.base import backend_class
 from dr_bench.calibration.objectives import Objective, ReplayObjective, RolloutObjective
 from dr_bench.calibration.optimizers import cmaes, droid
@@ -18,6 +16,7 @@ from dr_bench.domain.parameters import MASS_PARAMETERS, DomainParameters, resolv
 from dr_bench.envs.hopper import FRAME_SKIP
 from dr_bench.names import CALIBRATION_METHODS, CALIBRATION_MODES
 from dr_bench.rollout.transitions import Transitions
+from dr_bench.seeds import check_seed
 
 METHODS = CALIBRATION_METHODS
 MODES = CALIBRATION_MODES
@@ -112,8 +111,7 @@ def calibrate(
     settings = CalibrationSettings.of(settings)
     names = _checked_names(parameters)
     start_domain = resolve_domain(start)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
+    check_seed(seed)
     t0 = time.perf_counter()
     if mode == "replay":
         objective: Objective = ReplayObjective(real, backend, settings, seed, backend_options)

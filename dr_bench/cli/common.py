@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from backends.base import backend_settings
+from backends.base import backend_settings, check_settings
 from dr_bench.agents import AGENTS, agent_class
 from dr_bench.cli.options import CLIError, parse_settings
 from dr_bench.domain.parameters import load_domain_file
@@ -64,6 +64,10 @@ def backend_options_arg(backend: str, pairs: Sequence[str]) -> dict[str, object]
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise CLIError(f"unknown --backend-option {', '.join(unknown)} for {backend}; valid: {', '.join(valid)}")
+    try:
+        check_settings(backend, options)  # each value against the type the engine's constructor declares
+    except ValueError as exc:
+        raise CLIError(f"--backend-option {exc}") from None
     return options
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import yaml
 
 from dr_bench.names import MANY_ENV_DEFAULT
+from dr_bench.seeds import MAX_SEED, seed_error
 
 RESULTS_DIR = Path("results")
 TRANSITIONS_FORMATS = ("npz", "minari")
@@ -39,6 +40,19 @@ def parse_settings(pairs: Sequence[str], flag: str = "--set") -> dict[str, objec
             raise CLIError(f"{flag} takes KEY=VALUE, got {pair!r}")
         settings[key] = parse_value(value)
     return settings
+
+
+def seed(text: str) -> int:
+    """An argparse type: a seed (:mod:`dr_bench.seeds`), so that a bad one is refused as the command line is
+    read, before any work, with the option's name."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer from 0 to {MAX_SEED}, got {text!r}") from None
+    error = seed_error(value)
+    if error is not None:
+        raise argparse.ArgumentTypeError(error)
+    return value
 
 
 def add_format_option(parser: argparse.ArgumentParser, flag: str) -> None:
@@ -89,4 +103,4 @@ def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
 
 __all__ = ["CLIError", "RESULTS_DIR", "TRANSITIONS_FORMATS", "add_agent_arguments", "add_backend_option",
            "add_engine_arguments", "add_format_option", "add_many_env_arguments", "add_trust_model_argument",
-           "parse_settings", "parse_value"]
+           "parse_settings", "parse_value", "seed"]

@@ -32,6 +32,7 @@ from dr_bench.domain.parameters import load_domain_file
 from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, udr
 from dr_bench.experiment_fields import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetupFields, GridFields
 from dr_bench.io import check_output_folder
+from dr_bench.seeds import MAX_SEED, check_seed, seed_error
 from dr_bench.training import RunSpec
 
 #: every configuration a grid may name: CONFIGS (the default grid), UDR with the torso randomized too and
@@ -82,8 +83,8 @@ def check_names(kind: str, values: Sequence[str], valid: Sequence[str]) -> tuple
 
 def check_seeds(seeds: Sequence[int], unique: bool = True) -> tuple[int, ...]:
     seeds = tuple(seeds)
-    if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
-        raise ValueError(f"seeds must be non-negative integers, got {list(seeds)}")
+    if not seeds or any(seed_error(s) for s in seeds):
+        raise ValueError(f"seeds must be integers from 0 to {MAX_SEED}, got {list(seeds)}")
     if unique and len(set(seeds)) != len(seeds):
         raise ValueError(f"a seed is named twice: {list(seeds)}")
     return seeds
@@ -110,8 +111,7 @@ class DroidSetup(DroidSetupFields):
 
     def __post_init__(self) -> None:
         check_positive_int("calibration episodes", self.episodes)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
-            raise ValueError(f"calibration seed must be an integer, got {self.seed!r}")
+        check_seed(self.seed, "calibration seed")
         if self.method not in METHODS:
             raise ValueError(f"unknown calibration method {self.method!r}; methods: {', '.join(METHODS)}")
         if self.mode not in MODES:

@@ -24,6 +24,7 @@ from dr_bench.agents import load_agent
 from dr_bench.domain.effects import EffectsArg, apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.rollout.transitions import Transitions, validate
+from dr_bench.seeds import check_seed
 
 Policy = Callable[[np.ndarray], np.ndarray]
 BUILTIN_POLICIES = ("random", "smooth")
@@ -83,6 +84,7 @@ def collect(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    check_seed(seed)
     effect_values = normalize_effects(effects)
     params = apply_effects(resolve_domain(domain), effect_values)
     env = gym.make(HOPPER_ENV_ID, backend=backend, domain=params, backend_options=dict(backend_options or {}),
@@ -145,6 +147,7 @@ def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if policy not in BUILTIN_POLICIES:
         raise ValueError(f"policy for a Gymnasium env must be one of {', '.join(BUILTIN_POLICIES)}, got {policy!r}")
+    check_seed(seed)
     try:
         env = gym.make(env_id, max_episode_steps=max_episode_steps, **dict(env_kwargs or {}))
     except (gym.error.Error, TypeError, ValueError, OSError) as exc:  # unknown id, bad keyword, missing file

@@ -51,14 +51,30 @@ def _tree(root: Path) -> dict[str, int]:
 
 def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, list[str]]:
     capsys.readouterr()
-    code = main(argv)
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse refuses a bad value as it reads the command line
+        code = exc.code
     return code, capsys.readouterr().err.strip().splitlines()
 
 
 T = "reinforce"
+BIG = str(2**64)  # past every seed: NumPy's legacy seeding stops at 2**32 - 1, torch overflows here
+SEED_WORDS = "argument --seed: must be an integer from 0 to 4294967295, got"
 CASES = {
     # everything checked before anything is written
-    "seed -1": (["train", "--algo", T, "--episodes", "2", "--seed", "-1", "--out", "run"], "--seed must be a non-negative integer"),
+    "seed -1": (["train", "--algo", T, "--episodes", "2", "--seed", "-1", "--out", "run"], f"{SEED_WORDS} -1"),
+    "train: seed 2**64": (["train", "--algo", T, "--episodes", "2", "--seed", BIG, "--out", "run"], SEED_WORDS),
+    "evaluate: seed -1": (["evaluate", "model.zip", "--seed", "-1"], f"{SEED_WORDS} -1"),
+    "evaluate: seed 2**64": (["evaluate", "model.zip", "--seed", BIG], f"{SEED_WORDS} {BIG}"),
+    "collect: seed 2**64": (["collect", "--episodes", "1", "--seed", BIG, "--out", "x.npz"], SEED_WORDS),
+    "calibrate: seed -1": (["calibrate", "--real", "short.npz", "--seed", "-1", "--out", "p.json"], SEED_WORDS),
+    "calibrate cmaes: seed -1": (["calibrate", "--real", "short.npz", "--method", "cmaes", "--seed", "-1", "--out",
+                                  "p.json"], SEED_WORDS),
+    "diagnose: seed -1": (["diagnose", "short.npz", "--seed", "-1", "--out", "d.json"], SEED_WORDS),
+    "perf recording: seed -1": (["perf", "recording", "model.zip", "--seed", "-1"], SEED_WORDS),
+    "benchmark: seed 2**32": (["benchmark", "--algos", T, "--episodes", "2", "--seeds", str(2**32), "--out", "b"],
+                              "--seeds must be integers from 0 to 4294967295"),
     "int field refuses 2.5": (["train", "--algo", T, "--episodes", "2", "--set", "hidden_size=2.5", "--out", "run"],
                               "hidden_size has the wrong type: it must be an integer, got 2.5"),
     "NaN learning rate": (["train", "--algo", T, "--episodes", "2", "--set", "learning_rate=nan", "--out", "run"],
@@ -109,6 +125,45 @@ def test_a_hostile_input_gets_one_line_exit_2_and_leaves_nothing(name, place, ca
     code, err = _run(argv, capsys)
     assert (code, len(err)) == (2, 1), err
     assert err[0].startswith("dr-bench: error: ") and words in err[0], err
+    assert _tree(place) == before
+
+
+@pytest.mark.parametrize("seed", [-1, 2**32, 2**64, 1.5, True])
+def test_the_library_refuses_the_seeds_the_command_line_refuses(seed):
+    from dr_bench.experiments.grid import DroidSetup, Grid
+    from dr_bench.rollout.collection import collect, collect_gym
+    from dr_bench.training import RunSpec
+
+    for make in (lambda: RunSpec(algo=T, episodes=2, seed=seed), lambda: collect(episodes=1, seed=seed),
+                 lambda: collect_gym("Hopper-v5", episodes=1, seed=seed), lambda: DroidSetup(seed=seed),
+                 lambda: Grid(episodes=2, seeds=(0, seed))):
+        with pytest.raises(ValueError, match="must be (an integer|integers) from 0 to 4294967295"):
+            make()
+    assert RunSpec(algo=T, episodes=2, seed=2**32 - 1).seed == 2**32 - 1
+
+
+#: per engine: settings its constructor's types refuse, and the words of the refusal
+BAD_SETTINGS = {
+    "pybullet": [("solver_iterations=abc", "solver_iterations must be a positive integer, got 'abc'"),
+                 ("solver_iterations=2.5", "solver_iterations must be a positive integer, got 2.5"),
+                 ("solver_iterations=-5", "solver_iterations must be a positive integer, got -5"),
+                 ("emulate_armature=maybe", "emulate_armature must be true or false, got 'maybe'"),
+                 ("emulate_armature=2", "emulate_armature must be true or false, got 2")],
+    "mujoco": [("threads=0", "threads must be a positive integer or null, got 0"),
+               ("threads=abc", "threads must be a positive integer or null, got 'abc'")],
+}
+TAKE_BACKEND_OPTIONS = {"collect": ["collect", "--episodes", "1", "--out", "x.npz"],
+                        "calibrate": ["calibrate", "--real", "short.npz", "--out", "p.json"],
+                        "diagnose": ["diagnose", "short.npz", "--out", "d.json"]}
+
+
+@pytest.mark.parametrize("command", TAKE_BACKEND_OPTIONS)
+def test_a_backend_option_of_the_wrong_type_is_refused_before_any_work(backend, command, place, capsys, monkeypatch):
+    monkeypatch.chdir(place)
+    before = _tree(place)
+    for option, words in BAD_SETTINGS[backend]:
+        code, err = _run([*TAKE_BACKEND_OPTIONS[command], "--backend", backend, "--backend-option", option], capsys)
+        assert (code, len(err)) == (2, 1) and err[0] == f"dr-bench: error: --backend-option {words}", err
     assert _tree(place) == before
 
 

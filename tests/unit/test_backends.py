@@ -239,6 +239,23 @@ def test_contact_is_that_of_the_state_just_set(backend):
     sim.close()
 
 
+def test_every_engine_setting_refuses_a_value_of_the_wrong_type(backend):
+    """Each setting is checked against its constructor annotation before the engine is built; the engine's
+    defaults pass the same check."""
+    import inspect
+
+    from backends.base import backend_settings, check_settings
+
+    defaults = {n: p.default for n, p in inspect.signature(backend_class(backend)).parameters.items() if n != "asset"}
+    check_settings(backend, defaults)
+    for name in backend_settings(backend):
+        with pytest.raises(ValueError, match=f"^{name} must be .*, got 'abc'$"):
+            make_backend(backend, **{name: "abc"})
+    count = {"mujoco": "threads", "pybullet": "solver_iterations"}[backend]  # an integer setting: a count
+    with pytest.raises(ValueError, match=f"^{count} must be a positive integer"):
+        make_backend(backend, **{count: 0})
+
+
 def test_an_unknown_engine_setting_is_a_value_error_naming_the_valid_ones(backend):
     from backends.base import backend_settings
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from backends.base import BACKENDS
-from dr_bench.cli.options import add_backend_option
+from dr_bench.cli.options import add_backend_option, seed
 from dr_bench.domain.parameters import MASS_PARAMETERS
 from dr_bench.names import CALIBRATION_METHODS, CALIBRATION_MODES, DROID_RESULTS
 
@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policy", help="rollout: model file, random or smooth (default: the real file's meta)")
     p.add_argument("--stochastic", action="store_true", default=None,
                    help="rollout: sample the model policy's actions (default: as the real file was recorded)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", help="output JSON: identified parameters (train --train-domain reads it), history, cost")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--bench", action="store_true",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from backends.base import BACKENDS
-from dr_bench.cli.options import add_backend_option, add_format_option, add_trust_model_argument
+from dr_bench.cli.options import add_backend_option, add_format_option, add_trust_model_argument, seed
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "'smooth' (AR(1) noise)")
     add_trust_model_argument(p)
     p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0, help="episode k resets with seed + k")
+    p.add_argument("--seed", type=seed, default=0, help="episode k resets with seed + k")
     p.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
                    help="an unmodelled effect added to the domain, e.g. armature=2.0 (repeatable)")
     p.add_argument("--stochastic", action="store_true", help="sample a model policy's actions (default: its mean)")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from backends.base import BACKENDS
-from dr_bench.cli.options import RESULTS_DIR, add_backend_option, add_trust_model_argument
+from dr_bench.cli.options import RESULTS_DIR, add_backend_option, add_trust_model_argument, seed
 
 DIAGNOSIS_RESULTS = RESULTS_DIR / "diagnosis"
 
@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policy", metavar="MODEL",
                    help="a saved model (dr-bench, SB3 PPO zip or rl-zoo3 folder): also measure the return gap")
     add_trust_model_argument(p)
-    p.add_argument("--seed", type=int, default=0, help="split and subsampling seed")
+    p.add_argument("--seed", type=seed, default=0, help="split and subsampling seed")
     p.add_argument("--out", required=True, help="report JSON; plots go beside it (<stem>_where.png, <stem>_horizon.png)")
     p.add_argument("--rerun", metavar="FILE.rrd",
                    help="record held-out episodes: real, sim_before and sim_after (Rerun .rrd)")
@@ -30,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("diagnose-suite", help="blind validation of the diagnosis on generated cases")
     p.add_argument("--cases", type=int, required=True, help="number of cases")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", required=True, help="folder for the cases and tables (re-running resumes)")
     p.add_argument("--results-dir", default=str(DIAGNOSIS_RESULTS),
                    help="also write the tables here (default results/diagnosis; '' for none)")
@@ -42,12 +42,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("diagnose-bench", help="time a diagnosis of N transitions over the full library")
     p.add_argument("--transitions", type=int, default=10_000)
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", default=str(DIAGNOSIS_RESULTS / "speed.json"))
     p.set_defaults(run="dr_bench.cli.diagnose:cmd_bench")
 
     p = sub.add_parser("diagnose-cases", help="the two real-world-shaped cases: seed-report gap and engine gap")
     p.add_argument("--transitions", type=int, default=5000, help="transitions per real dataset (about)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", default=str(DIAGNOSIS_RESULTS), help="folder for the reports and plots")
     p.set_defaults(run="dr_bench.cli.diagnose:cmd_cases")

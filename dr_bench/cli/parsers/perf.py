@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from dr_bench.cli.options import RESULTS_DIR, add_agent_arguments, add_engine_arguments
+from dr_bench.cli.options import RESULTS_DIR, add_agent_arguments, add_engine_arguments, seed
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--backend", default="mujoco")
     q.add_argument("--domain", default="target", help="preset or a parameters JSON file")
     q.add_argument("--episodes", type=int, default=50)
-    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--seed", type=seed, default=0)
     q.add_argument("--repeats", type=int, default=5, help="timed runs of each kind")
     q.add_argument("--out", default=str(RESULTS_DIR / "recording.json"), help="output JSON")
     q.set_defaults(run="dr_bench.cli.perf:cmd_recording")
@@ -62,7 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     q = what.add_parser("diagnosis", help="time and memory of diagnosing N transitions over the full effect library")
     q.add_argument("--transitions", type=int, default=10_000)
     q.add_argument("--backend", default="mujoco")
-    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--seed", type=seed, default=0)
     q.add_argument("--out", default=str(RESULTS_DIR / "diagnosis" / "speed.json"), help="output JSON")
     q.set_defaults(run="dr_bench.cli.perf:cmd_diagnosis")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from backends.base import BACKENDS
-from dr_bench.cli.options import add_many_env_arguments, add_trust_model_argument
+from dr_bench.cli.options import add_many_env_arguments, add_trust_model_argument, seed
 from dr_bench.names import ALGORITHMS
 
 
@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     budget = p.add_mutually_exclusive_group()
     budget.add_argument("--timesteps", type=int, help="total env steps")
     budget.add_argument("--episodes", type=int, help="total training episodes")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--eval-every", type=int, default=100, help="training episodes between evaluations (K)")
     p.add_argument("--eval-episodes", type=int, default=50, help="deterministic episodes per evaluation (E)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
     p.add_argument("--domain", default="target", help="preset or a parameters JSON file")
     p.add_argument("--episodes", type=int, default=50)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", help="output JSON (default: beside the model)")
     p.add_argument("--rerun", metavar="FILE.rrd", help="record every episode (root 'eval') to a Rerun file")
     p.add_argument("--video", metavar="FILE.mp4", help="write a video of the first episode(s) (MuJoCo needs "
