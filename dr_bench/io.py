@@ -115,10 +115,17 @@ def _check_writable_folder(folder: Path, label: str) -> None:
         raise ValueError(f"{label}: folder {existing} is read-only")
 
 
+def _not_empty(path: str | Path, what: str, kind: str) -> Path:
+    """``path`` as a Path; ValueError for an empty name, which Path would read as the working directory."""
+    if str(path) == "":
+        raise ValueError(f"{what} is an empty name; name a {kind} (. for the working directory)")
+    return Path(path)
+
+
 def check_output_file(path: str | Path, what: str = "output file") -> Path:
     """``path`` can be written as a file: not a folder, in a folder that is (or can be made) writable.
     Raises ValueError naming the path and the reason; writes nothing."""
-    path = Path(path)
+    path = _not_empty(path, what, "file")
     if path.is_dir():
         raise ValueError(f"{what} {path} is a folder, not a file")
     _check_writable_folder(path.parent, f"{what} {path}")
@@ -128,7 +135,7 @@ def check_output_file(path: str | Path, what: str = "output file") -> Path:
 def check_output_folder(folder: str | Path, what: str = "output folder") -> Path:
     """``folder`` can hold outputs: a writable folder, or one that can be made. Raises ValueError naming
     the path and the reason; writes nothing."""
-    folder = Path(folder)
+    folder = _not_empty(folder, what, "folder")
     if folder.exists() and not folder.is_dir():
         raise ValueError(f"{what} {folder} is a file, not a folder")
     _check_writable_folder(folder, f"{what} {folder}")

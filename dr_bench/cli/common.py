@@ -9,7 +9,7 @@ from pathlib import Path
 from backends.base import backend_settings, check_settings
 from dr_bench.agents import AGENTS, agent_class
 from dr_bench.cli.options import CLIError, parse_settings
-from dr_bench.domain.parameters import load_domain_file
+from dr_bench.domain.parameters import PRESETS as DOMAIN_PRESETS, load_domain_file
 from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.names import MANY_ENV_DEFAULT, PPO_PRESETS
 from dr_bench.rollout.datasets import minari_target, write_minari
@@ -72,8 +72,9 @@ def backend_options_arg(backend: str, pairs: Sequence[str]) -> dict[str, object]
 
 
 def domain_arg(text: str) -> str | dict[str, float]:
-    """A preset name, or a JSON file of parameters (see :func:`dr_bench.domain.load_domain_file`)."""
-    if text.endswith(".json"):
+    """A preset name, or a JSON file of parameters (see :func:`dr_bench.domain.load_domain_file`): a name
+    ending in .json, or any file there is (a preset's name stays the preset)."""
+    if text not in DOMAIN_PRESETS and (text.endswith(".json") or Path(text).is_file()):
         try:
             return load_domain_file(text)
         except ValueError as exc:

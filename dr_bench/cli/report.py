@@ -10,6 +10,7 @@ from dr_bench.names import SCORE_DESCRIPTIONS
 from dr_bench.experiments.statistics import plot_intervals
 from dr_bench.experiments.tables import (
     add_improvements,
+    check_fields,
     load_runs,
     plot_curves,
     summarize,
@@ -25,6 +26,11 @@ def cmd_report(args: argparse.Namespace) -> None:
     if not records:
         raise CLIError(f"none of the {len(args.runs)} folders holds a finished run (metrics.json)")
     by = [k for k in args.by.split(",") if k]
+    for flag, names in (("--by", by), ("--panel", [args.panel] if args.panel else [])):
+        try:
+            check_fields(records, names)
+        except ValueError as exc:
+            raise CLIError(f"{flag}: {exc}") from None
     rows = summarize(records, by, args.score)
     if args.against:
         field, sep, value = args.against.partition("=")

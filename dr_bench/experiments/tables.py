@@ -72,6 +72,24 @@ class RunRecord:
             return json.dumps(value, sort_keys=True)
         return value
 
+    def has(self, name: str) -> bool:
+        """Whether the spec holds the (dotted) field ``name``, whatever its value."""
+        value: Any = self.spec
+        for part in name.split("."):
+            if not isinstance(value, dict) or part not in value:
+                return False
+            value = value[part]
+        return True
+
+
+def check_fields(records: Sequence[RunRecord], names: Sequence[str]) -> None:
+    """ValueError naming the first of ``names`` that none of the runs' specs holds (a typo groups nothing)."""
+    for name in names:
+        if not any(record.has(name) for record in records):
+            fields = sorted({key for record in records for key in record.spec})
+            raise ValueError(f"no run has the field {name!r}; fields: {', '.join(fields)} (dotted names reach "
+                             "into config, e.g. config.baseline)")
+
 
 def load_runs(paths: Iterable[str | Path]) -> list[RunRecord]:
     """The finished runs among ``paths`` (run folders); unfinished ones are skipped, bad ones refused."""
@@ -234,5 +252,5 @@ def write_tune_tables(out: Path, trials: Sequence[Mapping[str, Any]], best: Mapp
     return files
 
 
-__all__ = ["RunRecord", "csv_cell", "csv_text", "fmt", "interval", "load_runs", "plot_curves", "summarize",
+__all__ = ["RunRecord", "check_fields", "csv_cell", "csv_text", "fmt", "interval", "load_runs", "plot_curves", "summarize",
            "table_markdown", "tidy_curves_csv", "write_tune_tables"]

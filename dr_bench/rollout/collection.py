@@ -11,6 +11,8 @@ i.i.d. noise and excites the dynamics at lower frequencies, which calibration ne
 from __future__ import annotations
 
 import json
+import os
+import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -137,6 +139,25 @@ def _xml_file_hint(env_kwargs: Mapping[str, Any] | None) -> str:
     return ""
 
 
+#: the render modes that draw offscreen: any other (``human``) opens a window, and without a display GLFW aborts
+#: the process (SIGABRT) rather than raise
+OFFSCREEN_RENDER_MODES = (None, "rgb_array")
+
+
+def _check_render_mode(env_kwargs: Mapping[str, Any] | None) -> None:
+    mode = dict(env_kwargs or {}).get("render_mode")
+    headless = sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if mode not in OFFSCREEN_RENDER_MODES and headless:
+        raise ValueError(f"render_mode {mode!r} needs a display, and this machine has none (no DISPLAY); collect "
+                         "draws nothing, so leave render_mode out (or use rgb_array)")
+
+
+def _one_line(exc: BaseException) -> str:
+    """An error of the user's env as one line; Gymnasium's own say what they are, others are named by type."""
+    text = " ".join(str(exc).split())
+    return text if isinstance(exc, (gym.error.Error, ImportError)) else f"{type(exc).__name__}: {text}"
+
+
 def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy: str = "smooth", episodes: int = 10,
                 seed: int = 0, max_episode_steps: int = 1000, progress: bool = False) -> Transitions:
     """Run a built-in policy for ``episodes`` episodes in the Gymnasium env ``env_id`` (made with
@@ -148,10 +169,12 @@ def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy
     if policy not in BUILTIN_POLICIES:
         raise ValueError(f"policy for a Gymnasium env must be one of {', '.join(BUILTIN_POLICIES)}, got {policy!r}")
     check_seed(seed)
+    _check_render_mode(env_kwargs)
     try:
         env = gym.make(env_id, max_episode_steps=max_episode_steps, **dict(env_kwargs or {}))
-    except (gym.error.Error, TypeError, ValueError, OSError) as exc:  # unknown id, bad keyword, missing file
-        raise ValueError(f"cannot make Gymnasium env {env_id!r}: {exc}{_xml_file_hint(env_kwargs)}") from None
+    except Exception as exc:  # the user's env and keywords: unknown id or module, bad keyword or value, missing file
+        raise ValueError(f"cannot make Gymnasium env {env_id!r}: {_one_line(exc)}{_xml_file_hint(env_kwargs)}") \
+            from None
     try:
         obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
         if obs_shape != (HOPPER_OBSERVATIONS,) or act_shape != (HOPPER_ACTIONS,):
@@ -165,8 +188,11 @@ def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy
 
         rows: dict[str, list[np.ndarray]] = {k: [] for k in ROW_KEYS}
         has_state = _mujoco_state(env) is not None
-        returns = [_episode(env, act, actor.reset, seed, episode, rows, _mujoco_state if has_state else None)
-                   for episode in tqdm(range(episodes), disable=not progress, desc=f"collect {env_id}", unit="ep")]
+        try:
+            returns = [_episode(env, act, actor.reset, seed, episode, rows, _mujoco_state if has_state else None)
+                       for episode in tqdm(range(episodes), disable=not progress, desc=f"collect {env_id}", unit="ep")]
+        except (TypeError, ValueError, ArithmeticError) as exc:  # keywords the env took but cannot step with
+            raise ValueError(f"Gymnasium env {env_id!r} failed to run: {_one_line(exc)}") from None
     finally:
         env.close()
     arrays = {k: np.stack(v) for k, v in rows.items() if v}

@@ -102,7 +102,10 @@ def validate(arrays: Mapping[str, np.ndarray], source: str = "transitions") -> T
     for key in REQUIRED:
         if key not in arrays:
             raise ValueError(f"{source}: missing key {key!r} (a transitions file has {', '.join(REQUIRED)})")
-    n = len(np.asarray(arrays["observations"]))
+    observations = np.asarray(arrays["observations"])
+    if observations.ndim == 0:  # len() of a 0-d array is a TypeError
+        raise ValueError(f"{source}: 'observations' is a single value (shape ()), expected (N, {OBS_DIM})")
+    n = len(observations)
     if n == 0:
         raise ValueError(f"{source}: no transitions")
     shapes = {"observations": (n, OBS_DIM), "actions": (n, ACT_DIM), "next_observations": (n, OBS_DIM),

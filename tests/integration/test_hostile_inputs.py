@@ -42,6 +42,10 @@ def place(tmp_path: Path) -> Path:
     obs = np.zeros((n, 11))
     np.savez(tmp_path / "short.npz", observations=obs, actions=np.zeros((n - 1, 3)), next_observations=obs,
              rewards=np.zeros(n), terminals=np.ones(n, bool), timeouts=np.zeros(n, bool))
+    np.savez(tmp_path / "scalar.npz", observations=np.array(1.0), actions=np.zeros((n, 3)), next_observations=obs,
+             rewards=np.zeros(n), terminals=np.ones(n, bool), timeouts=np.zeros(n, bool))
+    for name in ("string.json", "stringdomain"):  # a JSON string where a mapping of parameters belongs
+        (tmp_path / name).write_text('"target"')
     return tmp_path
 
 
@@ -61,6 +65,7 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, list
 T = "reinforce"
 BIG = str(2**64)  # past every seed: NumPy's legacy seeding stops at 2**32 - 1, torch overflows here
 SEED_WORDS = "argument --seed: must be an integer from 0 to 4294967295, got"
+GYM = ["collect", "--gym-env", "Hopper-v5", "--episodes", "1", "--quiet", "--out", "g.npz"]
 CASES = {
     # everything checked before anything is written
     "seed -1": (["train", "--algo", T, "--episodes", "2", "--seed", "-1", "--out", "run"], f"{SEED_WORDS} -1"),
@@ -75,6 +80,16 @@ CASES = {
     "perf recording: seed -1": (["perf", "recording", "model.zip", "--seed", "-1"], SEED_WORDS),
     "benchmark: seed 2**32": (["benchmark", "--algos", T, "--episodes", "2", "--seeds", str(2**32), "--out", "b"],
                               "--seeds must be integers from 0 to 4294967295"),
+    "train: domain file holds a string": (["train", "--algo", T, "--episodes", "2", "--train-domain", "string.json",
+                                           "--out", "run"], "domain file string.json holds no mapping"),
+    "train: domain file without .json": (["train", "--algo", T, "--episodes", "2", "--train-domain", "stringdomain",
+                                          "--out", "run"], "domain file stringdomain holds no mapping"),
+    "train: empty --out": (["train", "--algo", T, "--episodes", "2", "--out", ""], "run folder is an empty name"),
+    "diagnose: 0-d observations": (["diagnose", "scalar.npz", "--out", "d.json"],
+                                   "'observations' is a single value (shape ())"),
+    "collect: gym module not there": ([*GYM[:2], "nosuchmodule:Foo-v0", *GYM[3:]], "No module named 'nosuchmodule'"),
+    "collect: gym frame_skip 0": ([*GYM, "--gym-kwargs", '{"frame_skip": 0}'],
+                                  "cannot make Gymnasium env 'Hopper-v5': ZeroDivisionError"),
     "int field refuses 2.5": (["train", "--algo", T, "--episodes", "2", "--set", "hidden_size=2.5", "--out", "run"],
                               "hidden_size has the wrong type: it must be an integer, got 2.5"),
     "NaN learning rate": (["train", "--algo", T, "--episodes", "2", "--set", "learning_rate=nan", "--out", "run"],
@@ -165,6 +180,19 @@ def test_a_backend_option_of_the_wrong_type_is_refused_before_any_work(backend, 
         code, err = _run([*TAKE_BACKEND_OPTIONS[command], "--backend", backend, "--backend-option", option], capsys)
         assert (code, len(err)) == (2, 1) and err[0] == f"dr-bench: error: --backend-option {words}", err
     assert _tree(place) == before
+
+
+def test_a_render_mode_that_needs_a_display_is_refused_without_one(place, capsys, monkeypatch):
+    monkeypatch.chdir(place)
+    for name in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    before = _tree(place)
+    code, err = _run([*GYM, "--gym-kwargs", '{"render_mode": "human"}'], capsys)
+    assert (code, len(err)) == (2, 1) and "render_mode 'human' needs a display" in err[0], err
+    assert _tree(place) == before
+    code, err = _run([*GYM, "--max-episode-steps", "3", "--gym-kwargs", '{"render_mode": "rgb_array"}'], capsys)
+    assert code == 0, err  # offscreen drawing needs no display
 
 
 def test_a_read_only_folder_is_named_before_any_work(place, capsys, monkeypatch):

@@ -46,6 +46,18 @@ def test_report_groups_seeds_and_writes_every_output(two_runs, tmp_path, capsys)
     assert json.loads(prefix.with_name("t.json").read_text())["rows"][0]["n"] == 2
 
 
+@pytest.mark.parametrize("option, value", [("--by", "algo,bogus_field"), ("--panel", "bogus"),
+                                           ("--by", "config.bogus")])
+def test_report_refuses_a_field_no_run_has_and_writes_nothing(two_runs, tmp_path, capsys, option, value):
+    runs = [str(p) for p in sorted(two_runs.iterdir())]
+    assert main(["report", *runs, option, value, "--out", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"dr-bench: error: {option}: no run has the field {value.split(',')[-1]!r}")
+    assert not list(tmp_path.iterdir())
+    # a field some runs hold, even where it is null for all (an episode budget's timesteps), groups them
+    assert main(["report", *runs, "--by", "algo,timesteps", "--panel", "seed", "--out", str(tmp_path / "t")]) == 0
+
+
 def test_report_without_finished_runs_is_one_clear_error(tmp_path, capsys):
     assert main(["report", str(tmp_path), "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
