@@ -13,7 +13,6 @@ import pytest
 import dr_bench  # noqa: F401  (registers the env)
 from dr_bench.agents import Budget, load_agent, make_agent
 from dr_bench.agents.ppo import (
-    MANY_ENV_DEFAULT,
     PRESETS,
     PPOAgent,
     kit_hyperparams,
@@ -22,6 +21,7 @@ from dr_bench.agents.ppo import (
 )
 from dr_bench.cli.common import many_env_config
 from dr_bench.domain.randomization import DomainSampler, udr
+from dr_bench.names import MANY_ENV_DEFAULT
 from dr_bench.training import RunSpec, train
 
 TINY = {"preset": "many-env", "n_envs": 4, "n_steps": 16, "batch_size": 32, "n_epochs": 1}
