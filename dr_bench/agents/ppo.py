@@ -48,7 +48,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from gymnasium.vector import VectorEnv
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 from torch import nn
 
 from dr_bench.agents.base import RNG_FILE, Agent
@@ -333,7 +333,7 @@ class PPOAgent(Agent):
         assert self.env is not None
         env = self.env
         if isinstance(env, VectorEnv):
-            return VecMonitor(SB3VecEnv(env))
+            return SB3VecEnv(env)  # it records episodes as VecMonitor would
         return DummyVecEnv([lambda: Monitor(env)])
 
     def _build(self) -> None:

@@ -8,6 +8,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import dr_bench  # noqa: F401  (registers the env)
+from conftest import no_gl_for
 from dr_bench.agents.vec_env import SB3VecEnv
 from dr_bench.envs.vector import HopperVectorEnv
 
@@ -151,6 +152,60 @@ def test_sb3_adapter_gives_terminal_observation_and_time_limit(backend):
         assert not np.array_equal(infos[i]["terminal_observation"], obs[i])  # obs is the new episode's
         assert "reward_forward" in infos[i]
     venv.close()
+
+
+def test_sb3_adapter_env_method_reaches_only_the_sub_envs_named(backend):
+    venv = SB3VecEnv(make_vec(backend, 3, domain="source", autoreset_mode="same_step"))
+    assert venv.env_method("set_domain", {"torso_mass": 5.0}, indices=[2]) == [None]
+    venv.reset()
+    assert [d.torso_mass for d in venv.get_attr("domains")[0]] == pytest.approx([2.53429174, 2.53429174, 5.0])
+    assert venv.env_method("set_domain", "target") == [None, None, None]  # every sub-env, one call
+    venv.reset()
+    assert [d.torso_mass for d in venv.env.domains] == pytest.approx([3.53429174] * 3)
+    with pytest.raises(ValueError, match="cannot be called on sub-envs \\[1\\] alone"):
+        venv.env_method("state", indices=[1])  # a method of the whole vector: not for one sub-env
+    venv.close()
+
+
+def test_sb3_evaluate_policy_scores_the_adapters_episodes_without_a_warning(backend, recwarn):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    venv = SB3VecEnv(make_vec(backend, 2, autoreset_mode="same_step", max_episode_steps=7,
+                              terminate_when_unhealthy=False))
+    assert venv.env_is_wrapped(Monitor) == [True, True] and venv.env_is_wrapped(gym.wrappers.TimeLimit, 1) == [False]
+    venv.seed(0)
+    venv.reset()
+    returns = np.zeros(2)
+    for _ in range(7):
+        _, rewards, dones, infos = venv.step(np.zeros((2, 3)))
+        returns += rewards
+    assert dones.all() and [info["episode"]["l"] for info in infos] == [7, 7]
+    assert [info["episode"]["r"] for info in infos] == pytest.approx(returns, abs=1e-5)
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=8, seed=0)
+    rewards, lengths = evaluate_policy(model, venv, n_eval_episodes=2, return_episode_rewards=True)
+    assert lengths == [7, 7] and not [w for w in recwarn if "Monitor" in str(w.message)]
+    venv.close()
+
+
+def test_sb3_adapter_images_come_from_the_vector_env(backend):
+    from gymnasium.vector import SyncVectorEnv
+
+    if no_gl_for(backend):
+        pytest.skip("MuJoCo draws with EGL or OSMesa, and neither library is installed")
+
+    envs = SyncVectorEnv([lambda: gym.make(ENV_ID, backend=backend, render_mode="rgb_array", width=32, height=24)] * 2,
+                         autoreset_mode=AutoresetMode.SAME_STEP)
+    venv = SB3VecEnv(envs)
+    venv.reset()
+    images = venv.get_images()
+    assert len(images) == 2 and all(image.shape == (24, 32, 3) and image.dtype == np.uint8 for image in images)
+    venv.close()
+    plain = SB3VecEnv(make_vec(backend, 2, autoreset_mode="same_step"))
+    with pytest.warns(UserWarning, match="rgb_array"):
+        assert plain.get_images() == [None, None]  # the kit's vector env draws nothing (yet)
+    plain.close()
 
 
 def test_sb3_adapter_needs_same_step_autoreset(backend):
