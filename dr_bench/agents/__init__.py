@@ -6,6 +6,11 @@
     agent.save("model.drb")
     agent = load_agent("model.drb", env)   # continues training exactly where it stopped
 
+A PPO model in plain Stable-Baselines3, with the observation normalization it was trained with
+(:func:`load_sb3_model`; plain ``PPO.load`` alone would score it on raw observations)::
+
+    model, venv = load_sb3_model("RUN/model.zip", gymnasium.make("dr_bench/Hopper-v0", domain="target"))
+    mean, std = stable_baselines3.common.evaluation.evaluate_policy(model, venv, n_eval_episodes=10)
 """
 
 from __future__ import annotations
@@ -16,6 +21,9 @@ from typing import Any
 
 import gymnasium as gym
 from gymnasium.vector import VectorEnv
+from stable_baselines3 import PPO
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
 from dr_bench.agents.a2c import A2CAgent, A2CConfig
 from dr_bench.agents.base import META_FILE, Agent, UntrustedModelError
@@ -24,6 +32,7 @@ from dr_bench.agents.networks import GaussianMLPPolicy, seed_everything
 from dr_bench.agents.ppo import PPOAgent, PPOConfig
 from dr_bench.agents.reinforce import ReinforceAgent, ReinforceConfig, reinforce_weights
 from dr_bench.agents.sb3_policy import SB3PolicyAgent, load_sb3_policy
+from dr_bench.agents.vec_env import SB3VecEnv
 from dr_bench.names import ALGORITHMS
 
 #: algorithm name -> Agent class, in name order (the names the command line offers before it loads an agent)
@@ -56,6 +65,28 @@ def load_agent(path: str | os.PathLike[str], env: gym.Env | VectorEnv | None = N
     return Agent.load(path, env, threads, trust_model)
 
 
+def load_sb3_model(path: str | os.PathLike[str], env: gym.Env | VectorEnv | None = None,
+                   trust_model: bool = False) -> tuple[PPO, VecEnv | None]:
+    """A PPO model (the kit's ``model.zip`` or ``checkpoint.zip``, a plain SB3 zip or an rl-zoo3 folder) as
+    plain Stable-Baselines3 objects: the ``PPO`` model, and for ``env`` (a Gymnasium env, or a vector env
+    with same-step autoreset) an SB3 ``VecEnv`` over it that normalizes observations with the model's own
+    VecNormalize statistics, frozen (not updated, rewards left as they are), as the kit evaluates. Hand both
+    to ``evaluate_policy`` or ``model.predict``. A model that does not normalize gets the env as it is
+    (Monitor-wrapped); without ``env``, the VecEnv is None. Read as :func:`load_agent` reads it."""
+    agent = load_agent(path, trust_model=trust_model)
+    if not isinstance(agent, PPOAgent):
+        raise ValueError(f"'{os.fspath(path)}' is a {agent.algo} model; only PPO models are Stable-Baselines3 models")
+    if env is None:
+        return agent.model, None
+    venv: VecEnv = SB3VecEnv(env) if isinstance(env, VectorEnv) else DummyVecEnv([lambda: Monitor(env)])
+    if agent.vec_normalize is not None:
+        normalize: VecNormalize = agent.vec_normalize  # read without an env: this call's own
+        normalize.set_venv(venv)
+        normalize.training, normalize.norm_reward = False, False
+        venv = normalize
+    return agent.model, venv
+
+
 def _is_plain_sb3_zip(path: str | os.PathLike[str]) -> bool:
     """A readable zip with SB3's ``data`` and without the kit's meta.json."""
     try:
@@ -83,6 +114,7 @@ __all__ = [
     "UntrustedModelError",
     "agent_class",
     "load_agent",
+    "load_sb3_model",
     "make_agent",
     "reinforce_weights",
     "seed_everything",

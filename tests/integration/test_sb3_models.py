@@ -96,6 +96,38 @@ def test_the_kits_ppo_files_open_with_plain_sb3_load(tmp_path):
         assert not any(n.endswith(".pkl") for n in names)
 
 
+def test_load_sb3_model_gives_plain_sb3_the_models_observation_normalization(backend, tmp_path, recwarn):
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from dr_bench.agents import load_sb3_model
+
+    spec = RunSpec(algo="ppo", backend=backend, timesteps=128, eval_every=1000, eval_episodes=1, config=TINY_PPO)
+    train(spec, tmp_path / "run", progress=False)
+    path = tmp_path / "run" / "model.zip"
+    agent = load_agent(path)
+    env = gymnasium.make("dr_bench/Hopper-v0", backend=backend, domain="target")
+    model, venv = load_sb3_model(path, env)
+    assert isinstance(model, PPO) and isinstance(venv, VecNormalize) and not venv.training and not venv.norm_reward
+    assert np.array_equal(venv.obs_rms.mean, agent.vec_normalize.obs_rms.mean)
+    venv.seed(3)
+    normalized = venv.reset()
+    raw = venv.get_original_obs()
+    assert np.array_equal(model.predict(normalized, deterministic=True)[0][0], agent.act(raw[0]))
+    rewards, lengths = evaluate_policy(model, venv, n_eval_episodes=2, return_episode_rewards=True)
+    assert len(rewards) == 2 and not [w for w in recwarn if "Monitor" in str(w.message)]
+    assert np.array_equal(venv.obs_rms.mean, agent.vec_normalize.obs_rms.mean)  # frozen while evaluating
+    # plain PPO.load alone acts on raw observations: another action than the trained policy's
+    plain = PPO.load(path, device="cpu")
+    assert not np.allclose(plain.predict(raw, deterministic=True)[0][0], agent.act(raw[0]))
+    alone, no_env = load_sb3_model(path)
+    assert isinstance(alone, PPO) and no_env is None
+    reinforce = make_agent("reinforce", env)
+    reinforce.save(tmp_path / "r.drb")
+    with pytest.raises(ValueError, match="is a reinforce model; only PPO models"):
+        load_sb3_model(tmp_path / "r.drb", env)
+    venv.close()
+
+
 def test_linear_schedules_come_back_without_unpickling(tmp_path):
     env = gymnasium.make("dr_bench/Hopper-v0")
     agent = make_agent("ppo", env, {"overrides": {**TINY_PPO, "clip_range": "lin_0.4"}})
