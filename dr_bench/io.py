@@ -5,7 +5,8 @@ A rename replaces only a regular file: a target that is a symbolic link, a FIFO,
 or a socket is refused in one line naming it, and the lock file is opened without following links.
 
 Files get the mode the umask gives (0644 under umask 022), as ``open`` would give them: ``mkstemp``
-alone makes them 0600.
+alone makes them 0600. Reading is safe too: a file that only unpickling reads is refused
+(:class:`UntrustedModelError`) unless the caller trusts it.
 """
 
 from __future__ import annotations
@@ -27,6 +28,11 @@ from typing import Any
 LOCK_FILE = ".dr-bench.lock"
 #: all a lock file holds: its holder's PID (or nothing, between a take-over's truncate and write)
 _LOCK_TEXT = re.compile(rb"\d{0,20}\n?")
+
+
+class UntrustedModelError(ValueError):
+    """A model that can be read only by unpickling, which runs code from the file; ``trust_model=True``
+    reads it (only for files from a trusted source)."""
 
 
 def _umask() -> int:
@@ -165,10 +171,17 @@ def _check_writable_folder(folder: Path, label: str) -> None:
         raise ValueError(f"{label}: folder {existing} is read-only")
 
 
+def _not_empty(path: str | Path, what: str, kind: str) -> Path:
+    """``path`` as a Path; ValueError for an empty name, which Path would read as the working directory."""
+    if str(path) == "":
+        raise ValueError(f"{what} is an empty name; name a {kind} (. for the working directory)")
+    return Path(path)
+
+
 def check_output_file(path: str | Path, what: str = "output file") -> Path:
     """``path`` can be written as a file: missing or a regular file (:func:`check_replaceable`), in a
     folder that is (or can be made) writable. Raises ValueError naming the path and the reason; writes nothing."""
-    path = Path(path)
+    path = _not_empty(path, what, "file")
     check_replaceable(path, what)
     _check_writable_folder(path.parent, f"{what} {path}")
     return path
@@ -177,7 +190,7 @@ def check_output_file(path: str | Path, what: str = "output file") -> Path:
 def check_output_folder(folder: str | Path, what: str = "output folder") -> Path:
     """``folder`` can hold outputs: a writable folder, or one that can be made. Raises ValueError naming
     the path and the reason; writes nothing."""
-    folder = Path(folder)
+    folder = _not_empty(folder, what, "folder")
     if folder.exists() and not folder.is_dir():
         raise ValueError(f"{what} {folder} is {_kind(folder)}, not a folder")
     _check_writable_folder(folder, f"{what} {folder}")

@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dr_bench.cli.common import CLIError
-from dr_bench.experiments.scores import PRIMARY_SCORE, SCORE_DESCRIPTIONS, SCORES
+from dr_bench.cli.options import CLIError
 from dr_bench.experiments.benchmark_report import write_reports
 from dr_bench.experiments.grid import folder_grid
+from dr_bench.names import SCORE_DESCRIPTIONS
 from dr_bench.experiments.statistics import plot_intervals
 from dr_bench.experiments.tables import (
     add_improvements,
+    check_fields,
     load_runs,
     plot_curves,
     summarize,
@@ -20,27 +21,6 @@ from dr_bench.experiments.tables import (
 )
 from dr_bench.io import atomic_write_json, atomic_write_text
 from dr_bench.provenance import PROVENANCE_KEY, provenance
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("report", help="summarize finished runs over seeds: table (md, json), tidy curves (csv), plot (png); "
-                                      "or write a benchmark folder's tables again (--benchmark)")
-    p.add_argument("runs", nargs="*", help="run folders (written by dr-bench train); unfinished ones are skipped")
-    p.add_argument("--benchmark", metavar="DIR",
-                   help="instead: write the tables and figures of this benchmark folder again from its runs (both "
-                        "scores, the primary first), training nothing")
-    p.add_argument("--by", default="algo,backend,train_domain,eval_domain",
-                   help="spec fields that define a group, comma-separated (dotted names reach into config)")
-    p.add_argument("--panel", default="backend", help="spec field with one plot panel per value")
-    p.add_argument("--score", default=PRIMARY_SCORE, choices=SCORES,
-                   help="a run's score: " + "; ".join(f"{k}: {v}" for k, v in SCORE_DESCRIPTIONS.items()).replace("%", "%%"))
-    p.add_argument("--x", default="timesteps", choices=("timesteps", "episodes", "wall_seconds"), help="plot x axis")
-    p.add_argument("--title", default="", help="plot title")
-    p.add_argument("--against", metavar="FIELD=VALUE",
-                   help="also give each group's probability of improvement over the group equal in the other --by "
-                        "fields whose FIELD is VALUE (e.g. config.baseline=none)")
-    p.add_argument("--out", help="output prefix: writes PREFIX.md, PREFIX.json, PREFIX_curves.csv, PREFIX.png")
-    p.set_defaults(func=cmd_report)
 
 
 def cmd_report(args: argparse.Namespace) -> None:
@@ -60,6 +40,11 @@ def cmd_report(args: argparse.Namespace) -> None:
     if not records:
         raise CLIError(f"none of the {len(args.runs)} folders holds a finished run (metrics.json)")
     by = [k for k in args.by.split(",") if k]
+    for flag, names in (("--by", by), ("--panel", [args.panel] if args.panel else [])):
+        try:
+            check_fields(records, names)
+        except ValueError as exc:
+            raise CLIError(f"{flag}: {exc}") from None
     rows = summarize(records, by, args.score)
     if args.against:
         field, sep, value = args.against.partition("=")

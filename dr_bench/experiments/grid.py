@@ -16,7 +16,8 @@ The domains come from the grid's scenario (:mod:`dr_bench.domain.scenarios`): ``
 source and target, the default) or ``multi`` (a target that differs by effects masses cannot stand in for).
 
 Every field of :class:`Grid`, :class:`DroidSetup` (and :class:`dr_bench.experiments.tune.TuneSpec`)
-carries its help in its metadata (:func:`param`); the command line builds its options from them.
+carries its help in its metadata (:func:`~dr_bench.experiment_fields.param`); the fields are declared in
+:mod:`dr_bench.experiment_fields`, which the command line reads without loading the experiments.
 A results folder keeps one set of settings (:meth:`Grid.settings`); its run folders are named by
 :attr:`RunKey.name`.
 """
@@ -25,7 +26,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import MISSING, asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from dataclasses import replace as dataclasses_replace
 from pathlib import Path
 from typing import Any
@@ -33,14 +34,14 @@ from typing import Any
 from backends.base import BACKENDS
 from dr_bench.agents import AGENTS, agent_class
 from dr_bench.calibration import METHODS, MODES, CalibrationSettings
-from dr_bench.domain.parameters import load_domain_file
-from dr_bench.domain.parameters import PARAMETERS
+from dr_bench.domain.parameters import PARAMETERS, load_domain_file
 from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, IntervalRandomizer, udr
-from dr_bench.domain.scenarios import SCENARIOS, get_scenario
+from dr_bench.domain.scenarios import get_scenario
+from dr_bench.experiment_fields import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetupFields, GridFields
 from dr_bench.io import check_output_folder
+from dr_bench.seeds import MAX_SEED, check_seed, seed_error
 from dr_bench.training import RunSpec
 
-CONFIGS = ("lower", "upper", "udr", "droid")
 #: every configuration a grid may name: CONFIGS (the default grid), UDR with the torso randomized too and
 #: the seed report's own DROID procedure
 ALL_CONFIGS = (*CONFIGS, "udr-torso", "droid-rollout", "diagnosed", "diagnosed-dr")
@@ -61,18 +62,6 @@ DIAGNOSED_CONFIGS = {"diagnosed": False, "diagnosed-dr": True}
 #: the calibration mode each DROID configuration identifies its masses with
 DROID_MODES = {"droid": None, "droid-rollout": "rollout"}  # None: the grid's DroidSetup.mode (replay)
 BENCHMARK_FILE = "benchmark.json"
-
-
-def param(default: Any = MISSING, *, help: str, default_factory: Any = MISSING, choices: Sequence[str] = (),
-          one_of: str = "") -> Any:
-    """A dataclass field that says what it is (``help``), where it is one of a few names which (``choices``),
-    and the group of fields of which exactly one is given (``one_of``: the budget, timesteps or episodes)."""
-    metadata: dict[str, Any] = {"help": help}
-    if choices:
-        metadata["choices"] = tuple(choices)
-    if one_of:
-        metadata["one_of"] = one_of
-    return field(default=default, default_factory=default_factory, metadata=metadata)
 
 
 # ------------------------------------------------------------------------------------ checks
@@ -105,8 +94,8 @@ def check_names(kind: str, values: Sequence[str], valid: Sequence[str]) -> tuple
 
 def check_seeds(seeds: Sequence[int], unique: bool = True) -> tuple[int, ...]:
     seeds = tuple(seeds)
-    if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
-        raise ValueError(f"seeds must be non-negative integers, got {list(seeds)}")
+    if not seeds or any(seed_error(s) for s in seeds):
+        raise ValueError(f"seeds must be integers from 0 to {MAX_SEED}, got {list(seeds)}")
     if unique and len(set(seeds)) != len(seeds):
         raise ValueError(f"a seed is named twice: {list(seeds)}")
     return seeds
@@ -126,29 +115,14 @@ def check_algo_config(algo_config: Mapping[str, Any]) -> None:
 
 
 # ------------------------------------------------------------------------------------ DROID's setup
-DEFAULT_CALIBRATION_SETTINGS: dict[str, Any] = {"lr": 0.5}
-
-
 @dataclass(frozen=True)
-class DroidSetup:
-    """How DROID's parameters are obtained for the ``droid`` configurations (per engine)."""
-
-    # "droid": the report's Algorithm 3; "replay" resets to each real state, "rollout" is the report's way
-    method: str = param("droid", help="DROID's calibration method: droid or cmaes")
-    mode: str = param("replay", help="replay or rollout")
-    policy: str = param("smooth", help="policy collecting the target data: random, smooth, MODEL")
-    episodes: int = param(100, help="episodes of target-domain data")  # smooth policy: about 1,800 transitions
-    seed: int = param(0, help="seed of the collection and of the calibration")
-    # CalibrationSettings fields (iterations, step, lr, ...). DROID's lr 0.5: with calibrate()'s default (0.02)
-    # 30 iterations move the torso only from 2.53 to 2.77 kg (truth 3.53); with 0.5 it reaches 3.48 kg.
-    settings: dict[str, Any] = param(
-        help="calibration settings (iterations, step, lr, transitions, ...; default lr=0.5)",
-        default_factory=lambda: dict(DEFAULT_CALIBRATION_SETTINGS))
+class DroidSetup(DroidSetupFields):
+    """How DROID's parameters are obtained for the ``droid`` configurations (per engine; the fields:
+    :class:`~dr_bench.experiment_fields.DroidSetupFields`)."""
 
     def __post_init__(self) -> None:
         check_positive_int("calibration episodes", self.episodes)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
-            raise ValueError(f"calibration seed must be an integer, got {self.seed!r}")
+        check_seed(self.seed, "calibration seed")
         if self.method not in METHODS:
             raise ValueError(f"unknown calibration method {self.method!r}; methods: {', '.join(METHODS)}")
         if self.mode not in MODES:
@@ -174,29 +148,9 @@ class RunKey:
 
 
 @dataclass(frozen=True)
-class Grid:
-    """A benchmark grid. Lists name what to run; the other fields define every run (see :meth:`settings`)."""
-
-    configs: tuple[str, ...] = param(CONFIGS, help=f"comma-separated, of {', '.join(CONFIGS)}")
-    backends: tuple[str, ...] = param(("mujoco", "pybullet"), help="comma-separated engines")
-    algos: tuple[str, ...] = param(("ppo",), help="comma-separated, of reinforce, a2c, ppo")
-    seeds: tuple[int, ...] = param((0, 1, 2), help="comma-separated training seeds")
-    timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
-    episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
-    eval_every: int = param(100, help="training episodes between evaluations (K)")
-    eval_every_timesteps: int | None = param(
-        None, help="evaluate every this many env steps instead of every K episodes (evenly spread points)")
-    eval_episodes: int = param(50, help="deterministic episodes per evaluation (E)")
-    phi: float = param(0.5, help="UDR's spread, in (0, 1)")
-    scenario: str = param("seed", choices=tuple(SCENARIOS),
-                          help="the simulator and the real system: seed (the seed report's) or multi")
-    dr_widen: float = param(2.0, help="diagnosed-dr: factor on each side of a fitted value's 95 % interval")
-    droid_udr: bool = param(False, help="droid: also randomize (UDR with phi) around DROID's masses")
-    algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: hyperparameter overrides",
-                                                   default_factory=dict)
-    calibration: DroidSetup = param(help="how DROID's masses are identified", default_factory=DroidSetup)
-    cross_episodes: int | None = param(None, help="episodes on the other engine's target (default: E)")
-    final_episodes: int | None = param(None, help="episodes of each run's last point, after training (default: E)")
+class Grid(GridFields):
+    """A benchmark grid. Lists name what to run; the other fields (:class:`~dr_bench.experiment_fields.GridFields`)
+    define every run (see :meth:`settings`)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "configs", check_names("configuration", self.configs, ALL_CONFIGS))
@@ -375,5 +329,6 @@ def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str, m
 
 
 __all__ = ["ALL_CONFIGS", "BENCHMARK_FILE", "CONFIGS", "CONFIG_DESCRIPTIONS", "DEFAULT_CALIBRATION_SETTINGS",
-           "DIAGNOSED_CONFIGS", "DROID_MODES", "UDR_CONFIGS", "diagnosis_path", "widened", "DroidSetup", "Grid", "RunKey", "calibration_of", "calibration_path", "check_folder",
-           "folder_grid", "is_complete", "param", "read_domain_file", "run_folder"]
+           "DIAGNOSED_CONFIGS", "DROID_MODES", "UDR_CONFIGS", "DroidSetup", "Grid", "RunKey", "calibration_of",
+           "calibration_path", "check_folder", "diagnosis_path", "folder_grid", "is_complete", "read_domain_file",
+           "run_folder", "widened"]

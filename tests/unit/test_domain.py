@@ -176,3 +176,10 @@ def test_an_effect_s_search_range_must_lie_within_its_parameter():
         assert all(effect.parameter.contains(end) for end in effect.bounds)
     with pytest.raises(ValueError, match=r"effect heavy: its bounds .* leave torso_mass's \(0, 100\] kg"):
         Effect("heavy", "mass", PARAMETERS["torso_mass"], (1.0, 500.0))
+
+
+def test_the_command_line_s_scenario_names_are_the_scenarios():
+    from dr_bench.domain.scenarios import SCENARIOS
+    from dr_bench.names import SCENARIO_NAMES
+
+    assert tuple(SCENARIOS) == SCENARIO_NAMES
