@@ -15,7 +15,8 @@ GAP_METRIC = (
 
 @dataclass
 class DiagnosisConfig:
-    """Settings of a diagnosis (the defaults are what the published results use)."""
+    """Settings of a diagnosis (the defaults are what the published results use). Why each threshold has
+    its value, and the evidence for it: results/diagnosis/thresholds.md."""
 
     heldout_fraction: float = 0.3
     heldout_rows_max: int = 20_000  # held-out transitions scored: a larger file's held-out episodes are sampled
@@ -25,8 +26,8 @@ class DiagnosisConfig:
     set_rows_fraction: float = 0.6  # sets of effects are fitted on this share of the fitting subsample
     set_top: int = 3  # while the set fails, forward selection also tries the best this many single effects
     partners: int = 2  # ... and the additions a linearized step screens best
-    set_reduction: float = 0.1  # an addition is kept when it removes this share of what the set leaves (0.3
-    #                               refused additions at 3.5-8 SE: suite cases 110, 178, 185)
+    set_reduction: float = 0.1  # an addition is kept when it removes this share of what the set leaves (a
+    #                               larger share refuses true additions that are significant, paired)
     detect_min: float = 0.01  # a fitted effect that improves held-out predictions by this share of the floor
     #                            (and significantly) shows a gap even when the floor's uncertainty hides it
     tail_cut: float = 20.0  # paired comparisons leave out rows where the baseline errs beyond this many
@@ -39,26 +40,24 @@ class DiagnosisConfig:
     multistep_candidates: int = 3  # best candidates it tries before the verdict gives up
     multistep_fit_steps: int = 4  # a tried candidate is refitted on the error after 2 to this many steps
     multistep_floor_tolerance: float = 0.35  # a cause's multi-step error may exceed its floor by this share
-    #                                          (suite at 2668464: true causes needed up to 0.30, at 1-5 % noise)
+    #                                          (the floor is simulated from the estimated noise, itself uncertain)
     multistep_fit_share: float = 1e-4  # ... and leave this share of the simulator's excess at each horizon (a
-    #                                    fitted value is never exact: at zero noise, where the floor is nil,
-    #                                    true causes needed up to 7e-6; two stand-ins the earlier 0.02 let
-    #                                    through needed 3e-4 and 1e-3)
+    #                                    fitted value is never exact; where the floor is nil, at zero noise,
+    #                                    this is all a cause may leave, and a stand-in leaves more)
     multistep_detect_tolerance: float = 0.5  # ... the simulator's must exceed it by more to show a gap
     multistep_leave: float = 0.25  # share of the simulator's multi-step excess a cause may leave
     multistep_name_z: float = 6.0  # a cause only the multi-step test sees is named when it gains there by this
-    #                                 many SE, paired (suite at 609fc1e: true causes 4.6-8.8, a withheld
-    #                                 gain's stand-in on PyBullet 4.8; at the config's z it was named)
+    #                                 many SE, paired: stricter than z, as with the one-step test blind a
+    #                                 withheld effect's stand-in gains there almost as much as a cause
     multistep_extend_share: float = 3e-4  # an addition to a set that passes must remove this share of the
-    #                                     simulator's multi-step excess (suite at da2b734: true additions
-    #                                     4e-4 to 8e-2 but one at 1e-5, spurious ones 1e-15 to 1.1e-4)
+    #                                     simulator's multi-step excess (at zero noise a spurious addition's
+    #                                     tiny gain is still many SE)
     multistep_grow: int = 2  # effects a candidate that fails it may gain by selection on the multi-step error
     floor_tolerance: float = 0.15  # relative uncertainty of the estimated noise floor
     signal_tolerance: float = 0.02  # share of a signal's gap a cause may leave (beyond the floor's uncertainty)
     explained_min: float = 0.9999  # share of the total gap a cause must remove (beyond the floor's uncertainty)
     misfit_floors: float = 10.0  # ... and the sampling error it may claim for what it leaves is at most this many
-    #                              noise floors (suite at 4378ff5: true causes at most 2.5 floors, two stand-ins
-    #                              on zero-noise PyBullet data 97 and 119, passed on their own wide SE)
+    #                              noise floors (a stand-in's own wide SE must not excuse a large misfit)
     share_min: float = 0.05  # a signal carries the gap when it holds this share of it
     return_episodes: int = 10
     threads: int | None = None  # an engine that takes a thread count (MuJoCo's mujoco.rollout)

@@ -23,12 +23,11 @@ HELDOUT_FRACTION = 0.3
 N_SIGNALS = len(OBSERVATION_NAMES)
 #: rows per block of a long episode, the second clustering of the gap's detection (:func:`blocks`). Under
 #: the simulator as given, when it is right, a row's residual is sensor noise on its own start and on the
-#: next rows of its horizon (at most 16 in the multi-step test), so blocks this long are nearly independent;
-#: an episode of a trained policy (about 400 rows) as one cluster left 4 clusters in a 10-episode file and
-#: a false multi-step gap at 3.2 SE (results/README.md, "Data from a trained policy"). Candidates keep
-#: whole episodes: where a policy repeats one trajectory, a stand-in's error is alike in every episode but
-#: not along it, and blocks let such stand-ins pass (measured there too). A file of too few episodes to split
-#: by episode is split, and clustered, by blocks (:func:`split_units`).
+#: next rows of its horizon (at most 16 in the multi-step test), so blocks this long are nearly independent,
+#: and a file of a few long episodes still gives enough clusters for its SE. Candidates keep whole
+#: episodes: where a policy repeats one trajectory, a stand-in's error is alike in every episode but not
+#: along it, and blocks would let such stand-ins pass. A file of too few episodes to split by episode is
+#: split, and clustered, by blocks (:func:`split_units`).
 BLOCK_ROWS = 64
 
 
@@ -136,7 +135,7 @@ def sample_units(data: Dataset, rows: np.ndarray, limit: int, seed: int = 0) -> 
 
 
 #: a file whose positions move as if its control step differed from the simulator's by more than this share
-#: gets a caution (the kit's and Gymnasium's MuJoCo data give 0.008 s within 0.3 %, PyBullet's within 2 %)
+#: gets a caution (well above the estimate's own error on data recorded at the simulator's step)
 STEP_TOLERANCE = 0.1
 
 

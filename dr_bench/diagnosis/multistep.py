@@ -158,7 +158,7 @@ def passes(points: list[MultiStep], z: float, floor_tolerance: float, reference:
     and at some horizon where the reference's excess is significant (the most significant one when none
     is), at most ``leave`` of it is left: a stand-in that removes a little of a weakly seen gap does not pass
     for want of power, while a cause may leave more at one horizon where the floor's own error is of that
-    size (suite case 196: a foot mass removed 97 % at 16 steps, 65 % at 8)."""
+    size."""
     allowed = [share * max(r.excess, 0.0) for r in reference] if reference else [0.0] * len(points)
     if not all(p.excess <= z * p.se + floor_tolerance * p.floor + a for p, a in zip(points, allowed)):
         return False

@@ -20,16 +20,14 @@ and E r_t^2 = s^2 + E (J e)^2 + E m^2 for each signal. Three pieces are estimate
    A remaining smooth model error biases s low (a stricter floor), never high. So does the noise itself
    where the dynamics are nonlinear in the start state (contacts): it shifts the mean prediction by
    b(x) = E f(x + e) - f(x), which on joint velocities at 5 % noise is as large as the noise and alike
-   from row to row, so E b_t b_{t+1} enters the lag covariance (it took s^2 to 0.35-0.45 of the truth on
-   vrooty, vthigh and vleg in a torso-and-thigh case). A replay from starts perturbed by the estimated
-   noise has the same mean shift, at the noisy state, and no noise shared between rows: the lag
-   covariance of its change estimates that term, which is removed (two rounds, each re-estimating s;
-   this took the three to 0.5-0.75 of the truth, the rest being b's smoothing at noisy states).
+   from row to row, so E b_t b_{t+1} enters the lag covariance and biases s^2 low. A replay from starts
+   perturbed by the estimated noise has the same mean shift, at the noisy state, and no noise shared
+   between rows: the lag covariance of its change estimates that term, which is removed (two rounds, each
+   re-estimating s; what remains is b's smoothing at noisy states).
 2. **Noise carried through the start state, E (J e)^2,** by simulation: replaying the rows once more
    from starts perturbed by N(0, s^2) gives it per signal and phase, contact nonlinearity included.
-3. **The simulator's own replay floor:** an engine whose state is more than (qpos, qvel) (PyBullet's
-   armature rotors were, until the backend re-synced them each control step) does not reproduce a
-   continuous run when replayed from a recorded state. Stepping the simulator twice without reset and comparing the
+3. **The simulator's own replay floor:** an engine whose state is more than (qpos, qvel) (hidden solver
+   or constraint state) does not reproduce a continuous run when replayed from a recorded state. Stepping the simulator twice without reset and comparing the
    second step with a replay from the first step's result measures it.
 
 The floor of a signal and phase is the sum of the three, in the gap's units (standardized MS).

@@ -37,9 +37,9 @@ def scale_equivalent(values: dict[str, float], base: DomainParameters, centre: s
 
 
 #: A common factor at least this far from 1 makes a set's shared scaling a possible stand-in (smaller
-#: ones, every link 2.5-4.4 % heavier as in Gymnasium's Hopper-v5, are read as what they are). The reading
-#: only acts when it needs an effect the library excludes. 1.5 let a withheld gain of 1.20 or 1.29 pass as
-#: torso, thigh and foot mass with the armature, all x0.79 or x0.77 (suite cases 121 and 57).
+#: ones, such as every link a few per cent heavier in Gymnasium's Hopper-v5, are read as what they are). The
+#: reading only acts when it needs an effect the library excludes; a larger threshold lets a moderately
+#: changed withheld effect (the motors' gain) pass as the others' common scaling.
 STAND_IN_SCALING = 1.15
 
 
@@ -87,9 +87,9 @@ def partial_readings(values: dict[str, float], base: DomainParameters, library: 
     :data:`SCALE_TOLERANCE`, k at least :data:`STAND_IN_SCALING` from 1) and the data could not see it:
     the cluster and those members drop out, the set's other members keep their factor over k, and at most
     one left member of the library, the carrier, stays where it was (so moves by 1/k). Not the same
-    dynamics as ``values``: each is a hypothesis for the data to test (a torso mass, the armature and the
-    gain fitted as torso, thigh and foot masses and the armature, the leg and damping unseen at 2 % noise:
-    suite case 90)."""
+    dynamics as ``values``: each is a hypothesis for the data to test (for example, under sensor noise, a
+    torso mass, the armature and the gain fitted as three masses and the armature, the leg and the damping
+    unseen)."""
     names, logs = _log_factors(values, base)
     carriers = [None, *(n for n in names if n not in values and n in library)]
     readings: list[dict[str, float]] = []

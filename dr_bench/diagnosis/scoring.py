@@ -64,11 +64,9 @@ def ordinary_rows(baseline: np.ndarray, cut: float) -> np.ndarray:
     """[n] bool: the rows whose ``baseline`` error is at most ``cut`` times its median.
 
     PyBullet replays a contact from (qpos, qvel) inexactly (its solver's warm start is not in the
-    recorded state), so a few rows carry most of its error: the top 1 % of rows hold 39-59 % of the
-    one-step error at 0.5 % sensor noise, against 5 % on MuJoCo (results/README.md). Those rows'
-    differences between two models are replay noise, and leaving them out doubled the true effect's
-    paired t on such cases. The rows are chosen by the baseline alone, so the rule cannot favour the
-    model compared with it."""
+    recorded state), so a few rows carry most of its error. Those rows' differences between two models
+    are replay noise, which leaving them out removes from a paired test. The rows are chosen by the
+    baseline alone, so the rule cannot favour the model compared with it."""
     median = float(np.median(baseline))
     if not np.isfinite(cut) or median <= 0:
         return np.ones(len(baseline), dtype=bool)
@@ -204,8 +202,8 @@ class Judge:
                 if gain > self.detection["gain"]:
                     self.detection = {"gain": gain, "se": se, "effects": list(key)}
                 # Significant on every row too: this improvement alone then shows the gap and lets
-                # the multi-step test name a cause, and a gap seen only without the extreme rows let
-                # a stand-in through (suite case 27: a withheld thigh mass read as the leg's, PyBullet)
+                # the multi-step test name a cause, and a gap seen only without the extreme rows (PyBullet's
+                # inexactly replayed contacts) lets a stand-in through
                 if (gain > best_gain and significant(gain, se)
                         and significant(*self.paired(nominal, m, every_row=True, either=True))):
                     best_gain, best = gain, m

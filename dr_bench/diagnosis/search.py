@@ -124,8 +124,7 @@ class Search(ForwardSelection):
     def _selected_first(self, models: list[Scored]) -> list[Scored]:
         """``models`` with forward selection's set first. Each of its additions was significant, paired,
         which the ranking cannot show once two nested sets both reach the floor (explained is then 100 %
-        for both and the smaller ranks first: suite case 190 named a delay and the noise without the
-        damping selection had added at 9 SE)."""
+        for both, and the smaller, which lacks a significant addition, would rank first)."""
         return sorted(models, key=lambda m: m.effects != self.selected)
 
     def _improves(self, nominal: Scored, model: Scored) -> bool:
@@ -200,7 +199,8 @@ class Search(ForwardSelection):
                          scored: dict[tuple[str, ...], Scored]) -> Scored | None:
         """The smallest of :func:`.scaling.smaller_readings` (of one size, the best held out first; at most
         ``multistep_candidates`` refitted on the multi-step error) that passes the tests ``model`` passed and
-        predicts no worse (paired), in ``scored``. Suite cases 105 and 138 named five effects for two and four."""
+        predicts no worse (paired), in ``scored``: a common scaling can make a larger set fit as well as the
+        true, smaller one."""
         nominal, judge, base, chosen, cap = scored[()], self.judge, self.ctx.domain, None, self.cfg.multistep_candidates
         detection = judge.detected, judge.detected_by  # settled before the verdict: re-scoring must not reset it
         readings = {effect_key(list(v)): v for v in smaller_readings(model.fit.values, exact, base, self.ctx.names)}

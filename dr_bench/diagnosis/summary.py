@@ -217,9 +217,7 @@ def _cautions(*texts: str | None) -> str | None:
 def _few_episodes_caution(heldout_episodes: int, episodes: int) -> str | None:
     """A caution where the held-out episodes are too few for the episode-clustered standard errors: with
     G clusters such an SE has about G - 1 degrees of freedom, so "z standard errors" overstates the
-    evidence when G is small. Measured on 10 episodes of a trained policy at 2 % sensor noise: the exact
-    simulator failed the multi-step test (3.2 SE) on 4 held-out episodes and passed it on 13 (40 episodes;
-    results/README.md, "Data from a trained policy")."""
+    evidence when G is small (results/diagnosis/thresholds.md, "FEW_HELDOUT_EPISODES")."""
     if heldout_episodes >= FEW_HELDOUT_EPISODES:
         return None
     return (f"only {heldout_episodes} held-out episodes (of {episodes}): the standard errors are clustered by episode "

@@ -1,12 +1,9 @@
 """How much of a case's data each of its true effects moves: the measure of a case's difficulty that the
 suite's tables need beside the effect's size.
 
-The same effect size is not equally visible on both engines. At a ground friction of 0.4, on 40 clean
-target episodes (seed 1, the "smooth" policy), :func:`one_step_visibility` is 2.3e-5 on PyBullet and
-3.8e-2 on MuJoCo. Bullet's friction acts only while the foot slides, MuJoCo's soft contact on every
-contact row. At 0.5-5 % sensor noise the suite's PyBullet friction
-cases (42, 93, 126, 159 at 4378ff5) moved the data by 0.06-0.8 % of their noise floor, its MuJoCo ones
-(11, 100, 156) by 1.4-22 times theirs (:func:`floor_shares`).
+The same effect size is not equally visible on both engines: a change of ground friction, for one,
+moves PyBullet's data far less than MuJoCo's, since Bullet's friction acts only while the foot slides and
+MuJoCo's soft contact on every contact row (figures: results/diagnosis/thresholds.md).
 """
 
 from __future__ import annotations

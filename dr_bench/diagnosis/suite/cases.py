@@ -28,8 +28,7 @@ EPISODES, SHORT_EPISODES = 120, 30
 #: (:mod:`dr_bench.diagnosis.visibility`); the tables count such cases apart
 WEAK = 0.1
 #: the engines cases are made in: engine -> (share of the cases, its settings). Both at their defaults:
-#: PyBullet replays exactly from (qpos, qvel) since its armature rotors are synced at each control step
-#: (before, the suite ran it at 100 solver iterations to cut a replay floor 40x higher).
+#: PyBullet replays exactly from (qpos, qvel), as its armature rotors are synced at each control step.
 CASE_ENGINES: dict[str, tuple[float, dict[str, Any]]] = {
     "mujoco": (0.7, {}),
     "pybullet": (0.3, {}),
