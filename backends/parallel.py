@@ -3,11 +3,9 @@
 The calling process computes the first contiguous share of the rows itself and each of ``cores - 1``
 worker processes one of the others, each share a :class:`backends.base.LoopBatch`, so every robot is
 computed exactly as the reference loop computes it. The caller would otherwise sleep while the workers
-step: on 2 cores, one worker and the caller measured 1.11x the robot steps/s of two workers (6 interleaved
-rounds, 64 robots). States and controls travel through one shared-memory block; commands and errors
-through a pipe per worker. A worker exits when its pipe
-closes, and on Linux also when the process that made it dies (``PR_SET_PDEATHSIG``), so no worker
-outlives its batch.
+step. States and controls travel through one shared-memory block; commands and errors through a pipe per
+worker. A worker exits when its pipe closes, and on Linux also when the process that made it dies
+(``PR_SET_PDEATHSIG``), so no worker outlives its batch.
 """
 
 from __future__ import annotations

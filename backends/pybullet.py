@@ -6,8 +6,8 @@ Engine quirks handled here and nowhere else:
   link on its parent, tied to the hinge by a JOINT_GEAR constraint of ratio -1/N and given inertia
   armature/N^2, so the inertia it reflects onto the hinge is the armature (as a geared motor's rotor
   does). Without it the joints respond about ten times faster than MuJoCo's. The constraint holds a rotor
-  only to the solver's tolerance (drift up to 1.2 rad from N x hinge in 300 random steps): hidden state that
-  made a replay from (qpos, qvel) inexact (8.7e-4, now 2e-28), so each control step re-syncs the rotors.
+  only to the solver's tolerance, so the rotors' drift from N x hinge is hidden state that a replay from
+  (qpos, qvel) would miss: each control step re-syncs the rotors, which makes such a replay exact.
 - Bullet's default motors are disabled (VELOCITY_CONTROL, force 0), TORQUE_CONTROL is re-applied before
   every ``stepSimulation`` (it lasts one call), and the multibody's default linear/angular damping
   (0.04) and joint velocity cap (100) are removed.
@@ -55,7 +55,7 @@ class PyBulletBackend(PhysicsBackend):
         solver_iterations: int = 20,
     ) -> None:
         # 20 solver iterations instead of Bullet's 50: the same agreement with MuJoCo over the first 10 steps
-        # (within 0.01 rad) at 1.6x the speed, measured with rotor ratios 30, 50 and 100 (README, "Parity").
+        # at a lower cost per step (results/README.md, "Do the engines agree?").
         if rotor_gear_ratio <= 1.0:
             raise ValueError(f"rotor_gear_ratio must be > 1, got {rotor_gear_ratio}")
         self.model = mjcf.load(asset)

@@ -5,10 +5,9 @@ module is imported before torch. By default a thread that reaches a barrier spin
 sleeps. When another process's threads share the cores (two ``dr-bench`` commands side by side, each sized to
 all cores), the spinning thread holds the core its partner needs to reach that barrier, and every small
 parallel op of a gradient step waits out a scheduler slice. ``GOMP_SPINCOUNT`` 1,000 keeps the short spin
-that the gaps between one process's ops need and gives the core up soon after. Measured (results/README.md, "Two
-commands side by side"): two many-env ``dr-bench train`` commands side by side ran 68–709 train steps/s each at
-the default and 1,092–1,369 with 1,000 spins, with no cost alone; ``OMP_WAIT_POLICY=PASSIVE`` (no spin) shared
-the cores better but cost a training alone about 6 %. A wait policy or spin count the user set is kept.
+that the gaps between one process's ops need and gives the core up soon after; ``OMP_WAIT_POLICY=PASSIVE``
+(no spin) would slow a command that runs alone. The measurements: results/openmp_spincount/README.md. A wait
+policy or spin count the user set is kept.
 """
 
 from __future__ import annotations

@@ -66,7 +66,7 @@ TUNE_GRIDS: dict[str, list[dict[str, list[Any]]]] = {
 }
 #: grids of the sim-to-real methods: UDR's spread φ (the seed report's) and DROID's learning rate η. The seed
 #: report's η grid (1e-4 ... 5e-3) is in the units of its own distance: on the kit's standardized distance
-#: such rates leave the torso at the source's mass after 15 iterations (results/archive), so η is searched
+#: such rates leave the torso at the source's mass after 15 iterations (results/tune_droid_1m/), so η is searched
 #: on a log scale around the rate that moves it (0.5 parameter units per unit of distance gradient).
 METHOD_GRIDS: dict[str, dict[str, list[Any]]] = {"udr": {"phi": [0.5, 0.25, 0.75]},
                                                  "droid": {"eta": [0.5, 0.125, 0.25, 1.0]}}

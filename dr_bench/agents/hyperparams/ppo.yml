@@ -31,9 +31,8 @@ dr_bench/Hopper-v0:
 
 # Many envs per policy call (rl_games' EnvPool configs), for a CPU: 32 envs x 64 steps = 2,048 samples per
 # update in minibatches of 256, 10 epochs, 256x256 networks with log_std_init -1 (the settings plain SB3 PPO
-# learns Hopper-v5 with in 16 envs), and a fused Adam (the same algorithm, one kernel: 15 % less update time).
-# The learning rate is what dr-bench tune chose over the seed report's PPO grid (1M steps x 3 seeds, MuJoCo).
-# Measured: results/README.md, "Many-env PPO".
+# learns Hopper-v5 with in 16 envs), and a fused Adam (the same algorithm in one kernel, for a shorter update).
+# The learning rate is what dr-bench tune chose over the seed report's PPO grid: results/tune_ppo_1m/.
 dr_bench/Hopper-v0-many-env: &many_env
   normalize: true
   n_envs: 32
@@ -54,20 +53,16 @@ dr_bench/Hopper-v0-many-env: &many_env
                   )"
 
 # The many-env entry with rl-zoo3's linear decay of the learning rate, from 5e-4 to 0 at the end of the budget
-# (a timestep budget: with an episode budget the schedule stays at 5e-4). On the targets, median at 500k steps and
-# 1M: MuJoCo 2,213 and 2,803, PyBullet 2,392 and 3,558 (6 seeds; no seed standing at 1M); the constant rate (3 seeds:
-# MuJoCo 1,910 and 2,172, PyBullet 2,563 and 2,990) reaches the same peaks and falls back from them. Measured:
-# results/README.md, "PPO's learning-rate schedule" and "Six seeds of each preset". The constant-rate entry stays
-# under its own name: the 1M-step benchmark and tunes were trained with it.
+# (a timestep budget: with an episode budget the schedule stays at 5e-4). The constant rate reaches the same peaks
+# and falls back from them: results/ppo_lr_linear_1m/. The constant-rate entry stays under its own name: the 1M-step
+# benchmark and tunes were trained with it.
 dr_bench/Hopper-v0-many-env-lin:
   <<: *many_env
   learning_rate: lin_5e-4
 
 # The many-env-lin entry with 64 envs x 32 steps (the same 2,048 samples per update from half the policy calls)
-# and 8 epochs (64 gradient steps per update, not 80): 1.33-1.35x faster than many-env-lin in training steps/s.
-# On the targets, 6 seeds, medians at 500k steps and 1M: MuJoCo 2,005 and 3,016, PyBullet 2,262 and 3,289, but two
-# PyBullet seeds of six never take off (many-env-lin: none of six). Measured: results/README.md, "Shorter rollouts
-# and fewer epochs" and "Six seeds of each preset".
+# and 8 epochs (64 gradient steps per update, not 80): faster in training steps/s than many-env-lin, but some
+# PyBullet seeds never take off: results/ppo_many_env_64x32_e8_1m/.
 # With --n-envs N the entry's n_steps stays 32 (N x 32 samples per update).
 dr_bench/Hopper-v0-many-env-lin-64:
   <<: *many_env
