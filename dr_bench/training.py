@@ -234,7 +234,7 @@ def train(spec: RunSpec, out: str | Path, progress: bool = True, rerun: str | Pa
 
     ``rerun``: also record the final agent's evaluation episodes to this ``.rrd`` file. ``threads``: cores
     a many-env run may use (torch and the engine batch; None: all of this machine's); a one-env run
-    always uses one, as it always has, so its results do not change. ``trust_model``: read the run's
+    always uses one, so its results do not depend on the machine. ``trust_model``: read the run's
     checkpoint even where only unpickling reads it (PPO files of the kit before SB3-native ones hold their
     VecNormalize statistics pickled; the next checkpoint is written without).
 

@@ -120,7 +120,7 @@ class Agent(LogsTraining, abc.ABC):
             raise ValueError(f"seed must be an integer, got {seed!r}")
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
             raise ValueError(f"threads must be a positive integer, got {threads!r}")
-        # One thread suits small MLPs on one env (and keeps single-env results as they were); the
+        # One thread suits small MLPs on one env (and keeps single-env results reproducible); the
         # many-env presets' large minibatches use the run's threads.
         torch.set_num_threads(int(threads))
         self.threads = int(threads)

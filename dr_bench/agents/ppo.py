@@ -12,8 +12,8 @@ Presets are entries of the kit's own rl-zoo3-style ``hyperparams/ppo.yml`` (ship
 Hoppers per policy call (:class:`dr_bench.envs.vector.HopperVectorEnv`) with few, large minibatches,
 as rl_games' EnvPool configs do; ``many-env-lin`` is that entry with rl-zoo3's linear learning-rate
 decay (what a run of many envs gets unless it names a preset: :data:`MANY_ENV_DEFAULT`), and
-``many-env-lin-64`` that one with 64 envs x 32 steps and 8 epochs: faster, less sure to hop (two PyBullet
-seeds of six never took off).
+``many-env-lin-64`` that one with 64 envs x 32 steps and 8 epochs: faster, less sure to hop
+(results/ppo_many_env_64x32_e8_1m/).
 ``zoo_env_id`` reads an entry of the installed rl_zoo3's own file instead. Entries are processed the way rl-zoo3's ``ExperimentManager`` does (``policy_kwargs``/``normalize`` strings evaluated with ``nn`` in
 scope, ``lin_<x>`` schedules, ``normalize`` -> ``VecNormalize`` with the algorithm's gamma).
 ``rl_zoo3`` itself is not imported: importing it monkeypatches ``gymnasium.wrappers.TimeLimit``

@@ -25,8 +25,8 @@ Two ways to get the simulated data for a candidate parameter set (``mode``):
     (or one CMA-ES generation) go to one :meth:`dr_bench.rollout.replay.Replayer.predict_many` call
     (on MuJoCo a single ``mujoco.rollout`` call over a list of models). A file without the
     full state is replayed from :func:`dr_bench.envs.hopper.observation_to_state`. Both engines replay
-    their own data exactly (PyBullet since the backend re-syncs its armature rotors at each control step,
-    so (qpos, qvel) is the whole state).
+    their own data exactly (PyBullet's backend re-syncs its armature rotors at each control step, so
+    (qpos, qvel) is the whole state).
 
 Two optimisers behind :func:`calibrate` (``method``):
 
