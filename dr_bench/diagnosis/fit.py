@@ -344,8 +344,7 @@ class HorizonFitter(Fitter):
 
     Why: sensor noise on the recorded start state biases a one-step fit (errors in variables: the
     noise enters the prediction and the target alike). Over a few steps the effect's own error grows
-    while the start's noise does not, so the bias fades: a 5 % weaker motor under 2 % sensor noise fitted
-    0.942 from one step and 0.9495 from steps 2 to 4 (truth 0.95)."""
+    while the start's noise does not, so the bias fades (results/diagnosis/thresholds.md)."""
 
     def __init__(self, replayer: Replayer, data: Dataset, base: DomainParameters, rows: np.ndarray, steps: int) -> None:
         super().__init__(replayer, data, base, rows)
@@ -402,8 +401,7 @@ def confidence_intervals(fitter: Fitter, values: dict[str, float], groups: np.nd
     effect's bounds. An integer delay and the observation noise get none. k replays for k effects.
 
     They cover the fit's sampling error, not a bias: sensor noise on the recorded start states biases the
-    fit itself (errors in variables; at 2 % noise a gain of 0.8 came out 0.792 [0.787, 0.798]), and so
-    would an engine that replays a recorded state inexactly."""
+    fit itself (errors in variables), and so would an engine that replays a recorded state inexactly."""
     names = [n for n in values if n not in ("action_delay", "observation_noise")]
     if not names or len(np.unique(groups)) < 2:
         return {}
