@@ -11,6 +11,7 @@ from matplotlib.figure import Figure
 from dr_bench.diagnosis.core import Diagnosis
 from dr_bench.diagnosis.fit import with_values
 from dr_bench.domain.effects import EFFECTS
+from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import CONTROL_DT, OBSERVATION_NAMES, observation_to_state, state_to_observation
 from dr_bench.recording import EpisodeLog, RerunRecorder
 
@@ -73,7 +74,7 @@ def record_rerun(path: str | Path, diagnosis: Diagnosis, episodes: int = 5) -> i
     chosen effect (``sim_before``, ``sim_after``). Returns the number of episodes logged. The
     diagnosis must still hold its simulator (``run_diagnosis(..., keep_simulator=True)``)."""
     ctx, report = diagnosis.context, diagnosis.report
-    data, replayer, domain = ctx.data, ctx.replayer, ctx.domain
+    data, domain = ctx.data, ctx.domain
     after_values = {k: v for k, v in diagnosis.after_values.items() if k != "observation_noise"}
     after = with_values(domain, after_values)
     held_episodes = sorted(set(int(e) for e in data.episode[ctx.held]))[:episodes]
@@ -81,30 +82,45 @@ def record_rerun(path: str | Path, diagnosis: Diagnosis, episodes: int = 5) -> i
     with RerunRecorder(path) as recorder:
         for k in held_episodes:
             a, b = data.bounds[k]
-            qpos = np.vstack([data.qpos[a:b], data.qpos[b - 1:b]])
-            qvel = np.vstack([data.qvel[a:b], data.qvel[b - 1:b]])
-            if data.has_state:
-                real = ctx.real
-                qpos[-1], qvel[-1] = real.next_qpos[b - 1], real.next_qvel[b - 1]
-            else:  # rootx is not observed: integrate vx for display
-                qpos[-1], qvel[-1] = observation_to_state(data.target[b - 1])
-                qpos[:, 0] = np.concatenate([[0.0], np.cumsum(qvel[:-1, 0] * CONTROL_DT)])
+            qpos, qvel = _recorded_states(diagnosis, a, b)
             obs = np.vstack([data.observations[a:b], data.target[b - 1:b]])
-            actions = data.actions[a:b]
-            recorder.log_episode(EpisodeLog(qpos, qvel, actions, data.rewards[a:b], observations=obs,
+            recorder.log_episode(EpisodeLog(qpos, qvel, data.actions[a:b], data.rewards[a:b], observations=obs,
                                             domain={}, episode=k, dt=CONTROL_DT, meta=meta), root="real")
             for root, dom in (("sim_before", domain), ("sim_after", after)):
-                ctrl = replayer.applied_actions(dom.action_delay)[a:b][None]
-                sq, sv = replayer.rollout(dom, qpos[:1], qvel[:1], ctrl)
-                sim_q = np.vstack([qpos[:1], sq[0]])
-                sim_v = np.vstack([qvel[:1], sv[0]])
-                forward = np.diff(sim_q[:, 0]) / CONTROL_DT
-                rewards = 1.0 + forward - 1e-3 * (actions**2).sum(axis=1)
-                recorder.log_episode(EpisodeLog(sim_q, sim_v, actions, rewards,
-                                                observations=state_to_observation(sim_q, sim_v),
-                                                domain=dom.as_dict(), episode=k, dt=CONTROL_DT,
-                                                effects={} if root == "sim_before" else
-                                                {n: {EFFECTS[n].key: v} for n, v in after_values.items()},
-                                                meta={**meta, "rewards": "healthy + forward - ctrl, healthy assumed"}),
+                effects = {} if root == "sim_before" else {n: {EFFECTS[n].key: v} for n, v in after_values.items()}
+                recorder.log_episode(_replayed_episode(diagnosis, dom, a, b, qpos[:1], qvel[:1], k, effects, meta),
                                      root=root)
     return len(held_episodes)
+
+
+def _recorded_states(diagnosis: Diagnosis, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, qvel) of the recorded rows ``a..b-1`` and the state after the last one (rootx integrated from
+    vx for display where the data hold observations only)."""
+    ctx = diagnosis.context
+    data = ctx.data
+    qpos = np.vstack([data.qpos[a:b], data.qpos[b - 1:b]])
+    qvel = np.vstack([data.qvel[a:b], data.qvel[b - 1:b]])
+    if data.has_state:
+        real = ctx.real
+        qpos[-1], qvel[-1] = real.next_qpos[b - 1], real.next_qvel[b - 1]
+    else:  # rootx is not observed: integrate vx for display
+        qpos[-1], qvel[-1] = observation_to_state(data.target[b - 1])
+        qpos[:, 0] = np.concatenate([[0.0], np.cumsum(qvel[:-1, 0] * CONTROL_DT)])
+    return qpos, qvel
+
+
+def _replayed_episode(diagnosis: Diagnosis, dom: DomainParameters, a: int, b: int, qpos0: np.ndarray,
+                      qvel0: np.ndarray, episode: int, effects: dict[str, Any], meta: dict[str, Any]) -> EpisodeLog:
+    """The simulator in ``dom`` replaying the recorded actions of rows ``a..b-1`` open loop from (``qpos0``,
+    ``qvel0``), as an episode log (rewards: healthy + forward - ctrl, healthy assumed)."""
+    data, replayer = diagnosis.context.data, diagnosis.context.replayer
+    actions = data.actions[a:b]
+    ctrl = replayer.applied_actions(dom.action_delay)[a:b][None]
+    sq, sv = replayer.rollout(dom, qpos0, qvel0, ctrl)
+    sim_q = np.vstack([qpos0, sq[0]])
+    sim_v = np.vstack([qvel0, sv[0]])
+    forward = np.diff(sim_q[:, 0]) / CONTROL_DT
+    rewards = 1.0 + forward - 1e-3 * (actions**2).sum(axis=1)
+    return EpisodeLog(sim_q, sim_v, actions, rewards, observations=state_to_observation(sim_q, sim_v),
+                      domain=dom.as_dict(), episode=episode, dt=CONTROL_DT, effects=effects,
+                      meta={**meta, "rewards": "healthy + forward - ctrl, healthy assumed"})

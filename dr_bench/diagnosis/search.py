@@ -133,67 +133,94 @@ class Search(ForwardSelection):
 
     def _verdict(self, scored: dict[tuple[str, ...], Scored], fit_subsample: int,
                  selection: list[SearchStep]) -> Outcome:
-        cfg, judge = self.cfg, self.judge
-        nominal = scored[()]
-        candidates = rank([m for k, m in scored.items() if k])
+        """Step 7: the cause the tests accept in the regime the gap's detection left (no gap seen one step
+        ahead, a gap within the floor's uncertainty, or one above it), then how the report reads it."""
         status, chosen = "unexplained", None
-        if not judge.detected:
-            # The one-step test sees no gap. The multi-step test may: an effect refitted on the
-            # multi-step error that predicts the horizon significantly better (paired, so it does not
-            # lean on the estimated floor) shows one (set after the refits, which re-score). A cause is
-            # named only on strong evidence (``multistep_name_z``): with the one-step test blind, a
-            # withheld effect's stand-in passes the horizon as well as a cause does.
-            screened = self.horizon.screen(scored, self._rescore)
-            if self.horizon.any_gain(screened):
-                judge.detected, judge.detected_by = True, MULTISTEP_DETECTION
-                chosen = self.horizon.first_cause(screened, cfg.multistep_name_z)
-            else:
-                status = "no_gap"
-        elif judge.regime == "paired":
-            # The one-step gap is within the floor's uncertainty, but a candidate improves the held-out
-            # predictions significantly. The multi-step test has the power the one-step floor lacks: a
-            # cause predicts the horizon better than the simulator as given and leaves nothing there
-            # that noise does not.
-            improving = self._selected_first(
-                [m for m in candidates if not (m.fit and m.fit.at_bound) and self._improves(nominal, m)])
-            tried = [self.horizon.polish(m, scored, self._rescore) for m in improving[: cfg.multistep_candidates]]
-            chosen = self.horizon.first_cause(tried) or self.horizon.first_cause(self.horizon.screen(scored, self._rescore))
-            if chosen is None and tried:
-                chosen = self._grow(tried[0], scored, selection, lambda m: self.horizon.first_cause([m]) is not None)
+        if not self.judge.detected:
+            status, chosen = self._cause_seen_multistep(scored)
+        elif self.judge.regime == "paired":
+            chosen = self._cause_paired(scored, selection)
         else:
-            passing = self._selected_first([m for m in candidates if judge.passes(m, nominal)[0]])
-            # a cause also passes the multi-step test (a test that cannot run does not veto)
-            tried = [self.horizon.polish(m, scored, self._rescore) for m in passing[: cfg.multistep_candidates]]
+            chosen = self._cause_at_floor(scored, selection)
+        return self._outcome(scored, chosen, status, fit_subsample, selection)
 
-            def is_cause(m: Scored) -> bool:
-                return bool(self.horizon.ok(m)) and judge.passes(m, nominal)[0]
+    def _cause_seen_multistep(self, scored: dict[tuple[str, ...], Scored]) -> tuple[str, Scored | None]:
+        """The one-step test sees no gap. The multi-step test may: an effect refitted on the multi-step error
+        that predicts the horizon significantly better (paired, so it does not lean on the estimated floor)
+        shows one (set after the refits, which re-score). A cause is named only on strong evidence
+        (``multistep_name_z``): with the one-step test blind, a withheld effect's stand-in passes the horizon
+        as well as a cause does. (status, cause): ``no_gap`` when neither test shows one."""
+        screened = self.horizon.screen(scored, self._rescore)
+        if not self.horizon.any_gain(screened):
+            return "no_gap", None
+        self.judge.detected, self.judge.detected_by = True, MULTISTEP_DETECTION
+        return "unexplained", self.horizon.first_cause(screened, self.cfg.multistep_name_z)
 
-            chosen = next((m for m in tried if self.horizon.ok(m) is not False), None)
-            if chosen is None and tried:
-                chosen = self._grow(tried[0], scored, selection, is_cause)
-            if chosen is not None:  # a set that reaches the floor may still lack an effect the horizon shows
-                chosen = self._grow(chosen, scored, selection, is_cause, past_pass=True) or chosen
+    def _cause_paired(self, scored: dict[tuple[str, ...], Scored], selection: list[SearchStep]) -> Scored | None:
+        """The one-step gap is within the floor's uncertainty, but a candidate improves the held-out predictions
+        significantly. The multi-step test has the power the one-step floor lacks: a cause predicts the horizon
+        better than the simulator as given and leaves nothing there that noise does not."""
+        nominal, candidates = scored[()], rank([m for k, m in scored.items() if k])
+        improving = self._selected_first(
+            [m for m in candidates if not (m.fit and m.fit.at_bound) and self._improves(nominal, m)])
+        tried = [self.horizon.polish(m, scored, self._rescore) for m in improving[: self.cfg.multistep_candidates]]
+        chosen = self.horizon.first_cause(tried) or self.horizon.first_cause(self.horizon.screen(scored, self._rescore))
+        if chosen is None and tried:
+            chosen = self._grow(tried[0], scored, selection, lambda m: self.horizon.first_cause([m]) is not None)
+        return chosen
+
+    def _cause_at_floor(self, scored: dict[tuple[str, ...], Scored], selection: list[SearchStep]) -> Scored | None:
+        """The gap lies above the floor's uncertainty: a cause reaches the floor and also passes the multi-step
+        test (a test that cannot run does not veto); the best that fails it may grow on the multi-step error,
+        and one that passes may still gain an effect the horizon shows."""
+        judge, nominal = self.judge, scored[()]
+        passing = self._selected_first([m for m in rank([m for k, m in scored.items() if k])
+                                        if judge.passes(m, nominal)[0]])
+        tried = [self.horizon.polish(m, scored, self._rescore) for m in passing[: self.cfg.multistep_candidates]]
+
+        def is_cause(m: Scored) -> bool:
+            return bool(self.horizon.ok(m)) and judge.passes(m, nominal)[0]
+
+        chosen = next((m for m in tried if self.horizon.ok(m) is not False), None)
+        if chosen is None and tried:
+            chosen = self._grow(tried[0], scored, selection, is_cause)
+        if chosen is not None:  # a set that reaches the floor may still lack an effect the horizon shows
+            chosen = self._grow(chosen, scored, selection, is_cause, past_pass=True) or chosen
+        return chosen
+
+    def _outcome(self, scored: dict[tuple[str, ...], Scored], chosen: Scored | None, status: str,
+                 fit_subsample: int, selection: list[SearchStep]) -> Outcome:
+        """The search's outcome: the candidates ranked (the cause first), the cause as the report reads it, and
+        the best candidate as the stand-in where none is named."""
         candidates = rank([m for k, m in scored.items() if k])
         status = "explained" if chosen is not None else status
         if status != "no_gap":
             self.horizon.ok(None)
         equivalent, larger = None, None
         if chosen is not None:
-            chosen = scored[chosen.effects]
-            alike = self._scaling_alike(chosen, scored)
-            equivalent = {alike[0]: alike[1]} if alike else scaled_stand_in(chosen.fit.values, self.ctx.domain)
-            excluded = equivalent is not None and not set(equivalent) <= set(self.ctx.names)
-            simpler = None if excluded else self._simpler_reading(chosen, equivalent, scored)
-            larger, first = (chosen.effects, simpler) if simpler is not None else (None, chosen)
-            candidates = [first] + [m for m in candidates if m.effects != first.effects]  # the cause first
-            # a common scaling that stands in for an excluded effect: not a cause the data can name
-            status, chosen, equivalent = ("unexplained", None, equivalent) if excluded else (status, first, None)
+            status, chosen, candidates, equivalent, larger = self._read_cause(chosen, candidates, scored)
         stand_in = None if (status != "unexplained" or not candidates) else candidates[0]
         if stand_in is not None:
             self.horizon.ok(stand_in)
-        return Outcome(scored, candidates, status, chosen, stand_in, judge, fit_subsample, self.sets_fitted,
+        return Outcome(scored, candidates, status, chosen, stand_in, self.judge, fit_subsample, self.sets_fitted,
                        selection, self.obs_noise, self.obs_noise_how, equivalent, multistep=self.horizon.tests,
                        larger_reading=larger)
+
+    def _read_cause(self, chosen: Scored, candidates: list[Scored], scored: dict[tuple[str, ...], Scored]
+                    ) -> tuple[str, Scored | None, list[Scored], dict[str, float] | None, tuple[str, ...] | None]:
+        """How the report reads the accepted ``chosen``: (status, cause, candidates with the cause first, the
+        excluded effect its common scaling stands in for, the larger set a simpler reading replaced). A common
+        scaling that stands in for an excluded effect is not a cause the data can name: ``unexplained``."""
+        chosen = scored[chosen.effects]
+        alike = self._scaling_alike(chosen, scored)
+        equivalent = {alike[0]: alike[1]} if alike else scaled_stand_in(chosen.fit.values, self.ctx.domain)
+        excluded = equivalent is not None and not set(equivalent) <= set(self.ctx.names)
+        simpler = None if excluded else self._simpler_reading(chosen, equivalent, scored)
+        larger, first = (chosen.effects, simpler) if simpler is not None else (None, chosen)
+        candidates = [first] + [m for m in candidates if m.effects != first.effects]  # the cause first
+        if excluded:
+            return "unexplained", None, candidates, equivalent, larger
+        return "explained", first, candidates, None, larger
 
     def _simpler_reading(self, model: Scored, exact: dict[str, float] | None,
                          scored: dict[tuple[str, ...], Scored]) -> Scored | None:

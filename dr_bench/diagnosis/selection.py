@@ -157,7 +157,7 @@ class ForwardSelection(ScoredModels):
             costs = [(name, m, *self._cost(m, current, scored, share=False)) for name, m in without]
             # A set that accounts for the gap down to the floor keeps every member it cannot lose without
             # failing that test: with few held-out episodes the paired SE alone can call a real share
-            # (7 % of the gap, a foot mass seen mostly in stance) not significant.
+            # (a foot mass seen mostly in stance) not significant.
             if self.judge.passes(current, nominal)[0]:
                 costs = [c for c in costs if self.judge.passes(c[1], nominal)[0]]
                 # ... and the multi-step test, which sees what the one-step SE can hide
@@ -190,7 +190,7 @@ class ForwardSelection(ScoredModels):
         if not share and judge.floor.total <= NOISE_FREE * max(scored[()].stats.raw_total, 0.0):
             # noise-free data, where every change is significant and a right set fits exactly: a member
             # stays when dropping it more than doubles what the set leaves, however small a share of the
-            # gap that is (Hopper-v5 with its gear at 160: a leg mass 3.4 % off removed 7e-6 of the gap)
+            # gap that is (a weakly seen mass beside a large change of another effect)
             named = min(named, max(larger.stats.raw_total, 0.0))
         needed = max(cfg.z * se, cfg.detect_min * judge.floor.total, named,
                      cfg.set_reduction * max(smaller.stats.total, 0.0) if share else 0.0)
@@ -204,9 +204,23 @@ class ForwardSelection(ScoredModels):
         """Fit the additions worth trying to ``current``: the effects a linearized step screens best
         (an effect can hide behind a large first one and rank low on its own), the best few single
         candidates while the set fails, every group, and observation noise."""
-        cfg, judge, nominal = self.cfg, self.judge, scored[()]
+        nominal = scored[()]
         has_noise = "observation_noise" in current.effects
         base = None if current.effects == OBSERVATION_NOISE else current
+        names = self._addition_names(scored, current, physical, set_fitter, base)
+        tried = [scored[self._fit_addition(scored, current, added, base, set_fitter, has_noise)]
+                 for added in dict.fromkeys(names)]
+        if not has_noise and self.obs_noise > 0 and self.ctx.data.has_state and "observation_noise" in self.ctx.names:
+            key = effect_key(current.effects + OBSERVATION_NOISE)
+            scored.setdefault(key, self._with_noise(current, nominal))
+            tried.append(scored[key])
+        return [m for m in tried if m.effects != current.effects]
+
+    def _addition_names(self, scored: dict[tuple[str, ...], Scored], current: Scored, physical: list[str],
+                        set_fitter: Fitter, base: Scored | None) -> list[tuple[str, ...]]:
+        """The effects (and groups) :meth:`_additions` tries adding to ``current`` (``base``: None where
+        ``current`` is observation noise alone), best first; an addition may repeat."""
+        cfg, judge, nominal = self.cfg, self.judge, scored[()]
         in_set = set(current.effects)
         singles = [scored[(n,)] for n in physical if n not in in_set and (n,) in scored]
         names: list[tuple[str, ...]] = []
@@ -220,33 +234,34 @@ class ForwardSelection(ScoredModels):
                 names += [m.effects for m in rank(singles)[: cfg.set_top] if m.stats.explained > 0]
         names += [members for members in self._groups(physical).values()
                   if effect_key(members) in scored and not set(members) <= in_set]
-        tried: list[Scored] = []
-        for added in dict.fromkeys(names):
-            key = effect_key(current.effects + added)
-            if key not in scored:
-                if base is None:
-                    physical_model = scored[effect_key(added)]
-                else:
-                    fit = set_fitter.fit_set(base.fit, added)
-                    self.sets_fitted += 1
-                    # A group's members the data leave at the simulator's value: the others are the
-                    # addition (a thigh and a foot mass, not all four link masses), refitted until all move.
-                    still = [n for n in added if not moved(n, fit.values[n], self.ctx.domain)]
-                    while fit is not None and still and len(still) < len(added):
-                        added = tuple(n for n in added if n not in still)
-                        key = effect_key(current.effects + added)
-                        fit = set_fitter.fit_set(base.fit, added) if key not in scored else None
-                        self.sets_fitted += fit is not None
-                        still = [n for n in added if fit is not None and not moved(n, fit.values[n], self.ctx.domain)]
-                    physical_model = self._score_model(fit) if fit is not None else None
-                if physical_model is not None:
-                    scored[key] = self._with_noise(physical_model, nominal) if has_noise else physical_model
-            tried.append(scored[key])
-        if not has_noise and self.obs_noise > 0 and self.ctx.data.has_state and "observation_noise" in self.ctx.names:
-            key = effect_key(current.effects + OBSERVATION_NOISE)
-            scored.setdefault(key, self._with_noise(current, nominal))
-            tried.append(scored[key])
-        return [m for m in tried if m.effects != current.effects]
+        return names
+
+    def _fit_addition(self, scored: dict[tuple[str, ...], Scored], current: Scored, added: tuple[str, ...],
+                      base: Scored | None, set_fitter: Fitter, has_noise: bool) -> tuple[str, ...]:
+        """``current`` with ``added`` fitted and scored into ``scored`` unless it is there; returns its key
+        (that of a smaller addition where some of ``added`` did not move)."""
+        nominal = scored[()]
+        key = effect_key(current.effects + added)
+        if key in scored:
+            return key
+        if base is None:
+            physical_model = scored[effect_key(added)]
+        else:
+            fit = set_fitter.fit_set(base.fit, added)
+            self.sets_fitted += 1
+            # A group's members the data leave at the simulator's value: the others are the
+            # addition (a thigh and a foot mass, not all four link masses), refitted until all move.
+            still = [n for n in added if not moved(n, fit.values[n], self.ctx.domain)]
+            while fit is not None and still and len(still) < len(added):
+                added = tuple(n for n in added if n not in still)
+                key = effect_key(current.effects + added)
+                fit = set_fitter.fit_set(base.fit, added) if key not in scored else None
+                self.sets_fitted += fit is not None
+                still = [n for n in added if fit is not None and not moved(n, fit.values[n], self.ctx.domain)]
+            physical_model = self._score_model(fit) if fit is not None else None
+        if physical_model is not None:
+            scored[key] = self._with_noise(physical_model, nominal) if has_noise else physical_model
+        return key
 
     def _step(self, current: Scored, best: Scored, tried: list[Scored],
               scored: dict[tuple[str, ...], Scored]) -> SearchStep:
