@@ -3,11 +3,7 @@
 # eta from its own tuning in results/tune_1m_lin (run results/tune_1m_lin/run.sh first). One folder per engine: a
 # folder holds one phi and one eta. Run from the repository root; re-running resumes (finished runs are skipped).
 set -euo pipefail
-TUNE=results/tune_1m_lin
-best() { python -c "import json; print(json.load(open('$1/tune.json'))['best']['ppo']['setting']['$2'])"; }
-LR=$(best "$TUNE/ppo_lr_mujoco" learning_rate)
-SET=()
-python -c "import sys; sys.exit(0 if abs(float('$LR') - 5e-4) < 1e-12 else 1)" || SET=(--set "learning_rate=lin_$LR")
+source results/tune_1m_lin/choices.sh
 COMMON=(--algos ppo --timesteps 1000000 --eval-every-timesteps 25000 --eval-episodes 10 --final-episodes 50
         --cross-episodes 50 --n-envs 32 --preset many-env-lin --workers 2 --quiet)
 

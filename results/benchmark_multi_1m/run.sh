@@ -4,11 +4,7 @@
 # engines, 5 held-out seeds each, with the settings the seed scenario's tunings chose (results/tune_1m_lin: run
 # results/tune_1m_lin/run.sh first). One folder per engine, as results/benchmark_1m_lin. Re-running resumes.
 set -euo pipefail
-TUNE=results/tune_1m_lin
-best() { python -c "import json; print(json.load(open('$1/tune.json'))['best']['ppo']['setting']['$2'])"; }
-LR=$(best "$TUNE/ppo_lr_mujoco" learning_rate)
-SET=()
-python -c "import sys; sys.exit(0 if abs(float('$LR') - 5e-4) < 1e-12 else 1)" || SET=(--set "learning_rate=lin_$LR")
+source results/tune_1m_lin/choices.sh
 for ENGINE in mujoco pybullet; do
   dr-bench benchmark --scenario multi --algos ppo --timesteps 1000000 --eval-every-timesteps 25000 --eval-episodes 10 \
     --final-episodes 50 --cross-episodes 50 --n-envs 32 --preset many-env-lin --workers 2 --quiet "${SET[@]}" \
