@@ -14,7 +14,7 @@ from dr_bench.training import RunSpec, evaluate_model, train
 
 
 #: RunSpec fields whose errors name them, and the option that sets each
-SPEC_FLAGS = {"seed": "--seed"}
+SPEC_FLAGS = {"seed": "--seed", "eval_every_timesteps": "--eval-every-timesteps"}
 
 
 def cmd_train(args: argparse.Namespace) -> None:
@@ -26,7 +26,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         spec = RunSpec(
             algo=args.algo, backend=args.backend, train_domain=domain_arg(args.train_domain),
             eval_domain=domain_arg(args.eval_domain), timesteps=args.timesteps, episodes=args.episodes,
-            seed=args.seed, eval_every=args.eval_every, eval_episodes=args.eval_episodes, config=config,
+            seed=args.seed, eval_every=args.eval_every, eval_every_timesteps=args.eval_every_timesteps,
+            eval_episodes=args.eval_episodes, config=config,
         )
     except ValueError as exc:
         raise CLIError(flagged(str(exc), SPEC_FLAGS)) from None

@@ -20,6 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     budget.add_argument("--episodes", type=int, help="total training episodes")
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--eval-every", type=int, default=100, help="training episodes between evaluations (K)")
+    p.add_argument("--eval-every-timesteps", type=int, metavar="N",
+                   help="evaluate every N env steps instead of every K episodes (evenly spread points)")
     p.add_argument("--eval-episodes", type=int, default=50, help="deterministic episodes per evaluation (E)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="hyperparameter override, e.g. baseline=whitened or learning_rate=3e-4 (repeatable)")
