@@ -154,13 +154,17 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
 def cmd_quickstart(args: argparse.Namespace) -> None:
     seeds = _seeds(args.seeds)
     backends = tuple(_items(args.backends, "--backends"))
+    for flag_name, check in (("--seeds", lambda: check_seeds(seeds)),
+                             ("--backends", lambda: check_names("backend", backends, engines()))):
+        try:
+            check()
+        except ValueError as exc:
+            raise CLIError(f"{flag_name}: {exc}") from None
     try:
-        check_seeds(seeds)
-        check_names("backend", backends, engines())
         run_quickstart(args.out, backends, seeds, diagnosis=not args.no_diagnosis,
                        echo=(lambda _: None) if args.quiet else _echo)
     except ValueError as exc:
-        raise CLIError(flagged(str(exc), {"seeds": "--seeds", "unknown": "--backends", "a": "--backends"})) from None
+        raise CLIError(str(exc)) from None
     print(f"wrote {args.out}: quickstart.md, quickstart.json" + ("" if args.no_diagnosis else ", diagnosis.json"))
 
 

@@ -253,7 +253,7 @@ def _one_error_line(capsys) -> str:
         (["tune", "--algos", "ppo", "--param", "phi=0.5,1.2", "--episodes", "2"], "must be a number in (0, 1)"),
         (["tune", "--param", "wingspan=1,2", "--episodes", "2"], "unknown a2c config key(s) wingspan"),
         (["tune", "--algos", "sac", "--episodes", "2"], "unknown algorithm 'sac'"),
-        (["quickstart", "--seeds", "0,-1"], "seeds must be non-negative integers"),
+        (["quickstart", "--seeds", "0,-1"], "--seeds: seeds must be integers from 0"),
         (["quickstart", "--backends", "mujoco,bullet"], "unknown backend 'bullet'"),
         (["benchmark", "--bench-pool", "--bench-rounds", "0", "--bench-out", "{tmp}/out/p.json"],
          "--bench-rounds must be a positive integer"),
