@@ -108,9 +108,9 @@ CASES = {
     "binary domain file": (["train", "--algo", T, "--episodes", "2", "--train-domain", "binary.json", "--out", "run"],
                            "domain file binary.json is not valid JSON: 'utf-8' codec can't decode byte 0x89"),
     "diagnose: negative seed": (["diagnose", "short.npz", "--seed", "-1", "--out", "d.json"],
-                                "--seed must be a non-negative integer, got -1"),
+                                "argument --seed: must be an integer from 0 to 4294967295, got -1"),
     "diagnose-suite: negative seed": (["diagnose-suite", "--cases", "1", "--seed", "-2", "--out", "suite"],
-                                      "--seed must be a non-negative integer, got -2"),
+                                      "argument --seed: must be an integer from 0 to 4294967295, got -2"),
     "diagnose-cases: no transitions": (["diagnose-cases", "--transitions", "0", "--out", "cases"],
                                        "--transitions must be a positive integer, got 0"),
     # output paths, before any work
