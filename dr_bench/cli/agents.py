@@ -1,4 +1,4 @@
-"""``dr-bench agents``: list the algorithms and their hyperparameters (``--bench``: see ``dr-bench perf agents``)."""
+"""``dr-bench agents``: list the algorithms and their hyperparameters."""
 
 from __future__ import annotations
 
@@ -6,12 +6,9 @@ import argparse
 import dataclasses
 
 from dr_bench.agents import AGENTS
-from dr_bench.cli.perf import cmd_agents as perf_agents
 
 
 def cmd_agents(args: argparse.Namespace) -> None:
-    if args.bench:
-        return perf_agents(args, old="dr-bench agents --bench")
     for name in AGENTS:
         config_class = AGENTS[name].config_class
         print(f"{name}  ({config_class.__name__}; set with --set KEY=VALUE)")

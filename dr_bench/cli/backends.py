@@ -1,4 +1,4 @@
-"""``dr-bench backends``: list the engines, benchmark them, measure their parity."""
+"""``dr-bench backends``: list the engines, measure their parity (their speed: ``dr-bench perf engines``)."""
 
 from __future__ import annotations
 
@@ -7,21 +7,17 @@ from pathlib import Path
 
 from backends.base import BACKENDS, backend_class
 from dr_bench.cli.options import RESULTS_DIR, CLIError
-from dr_bench.cli.perf import cmd_engines
 from dr_bench.experiments.parity import compare_engines
 from dr_bench.io import atomic_write_json
 
 
 def cmd_backends(args: argparse.Namespace) -> None:
-    if not (args.bench or args.parity):
+    if not args.parity:
         for name in sorted(BACKENDS):
             cls = backend_class(name)
             print(f"{name:10s} {cls.version():10s} {BACKENDS[name]}")
         return
-    if args.bench:
-        cmd_engines(args, old="dr-bench backends --bench")
-    if args.parity:
-        _backends_parity(args)
+    _backends_parity(args)
 
 
 def _backends_parity(args: argparse.Namespace) -> None:

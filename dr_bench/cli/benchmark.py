@@ -25,10 +25,7 @@ from dr_bench.experiments.executors import ray_available
 from dr_bench.experiments.grid import DEFAULT_CALIBRATION_SETTINGS, DroidSetup, Grid, check_names, check_seeds, engines
 from dr_bench.experiments.quickstart import run_quickstart
 from dr_bench.experiments.tune import TuneSpec, run_tune
-from dr_bench.cli.perf import cmd_pool
 
-POOL_FLAGS = {"runs": "--bench-runs", "timesteps": "--bench-timesteps", "rounds": "--bench-rounds",
-              "workers": "--workers"}
 
 
 def _items(text: str, flag: str) -> list[str]:
@@ -128,13 +125,6 @@ def _print_report(report: BenchmarkReport) -> None:
 
 def cmd_benchmark(args: argparse.Namespace) -> None:
     _check_executor(args)
-    if args.bench_pool:
-        if args.executor != "local":
-            raise CLIError("--bench-pool measures the local pool; leave out --executor ray")
-        args.runs, args.timesteps, args.rounds, args.out = (args.bench_runs, args.bench_timesteps, args.bench_rounds,
-                                                            args.bench_out)
-        args.algo = _items(args.algos, "--algos")[0]
-        return cmd_pool(args, old="dr-bench benchmark --bench-pool", flags=POOL_FLAGS)
     if not args.out:
         raise CLIError("--out DIR is required")
     values = fields_from_args(Grid, args, skip=GRID_BY_HAND)

@@ -9,7 +9,6 @@ from dr_bench.calibration import CalibrationSettings, calibrate
 from dr_bench.cli.common import backend_options_arg, domain_arg, output_file
 from dr_bench.cli.options import CLIError
 from dr_bench.cli.parsers.calibrate import DEFAULT_PARAMETERS
-from dr_bench.cli.perf import cmd_calibration
 from dr_bench.io import atomic_write_json
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.rollout.collection import BUILTIN_POLICIES
@@ -24,11 +23,8 @@ def _settings(args: argparse.Namespace) -> dict[str, object]:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> None:
-    if args.bench:
-        _bench(args)
-        return
     if args.real is None:
-        raise CLIError("--real is required (a transitions file), unless --bench")
+        raise CLIError("--real is required (a transitions file)")
     if args.out is None:
         raise CLIError("--out is required (the parameters JSON to write)")
     out = output_file(args.out, "--out", ".json")
@@ -52,12 +48,6 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
     values = ", ".join(f"{k} {v:.4f}" for k, v in result.parameters.items())
     print(f"{args.method} ({args.mode}) on {args.backend}: {values}; distance {result.history[0]:.4f} -> "
           f"{result.distance:.4f}; {result.sim_steps:,} physics steps in {result.seconds:.1f} s; wrote {out}")
-
-
-def _bench(args: argparse.Namespace) -> None:
-    args.transitions, args.repeats, args.threads, args.out = (args.bench_transitions, args.bench_repeats,
-                                                              args.bench_threads, args.bench_out)
-    cmd_calibration(args, old="dr-bench calibrate --bench")
 
 
 def _command(args: argparse.Namespace) -> str:

@@ -15,7 +15,6 @@ from dr_bench.diagnosis.cases import real_world_cases
 from dr_bench.diagnosis.fix import fix_line, write_simulator_fix
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.suite import check_kinds, run_suite
-from dr_bench.cli.perf import cmd_diagnosis
 from dr_bench.io import check_output_folder
 from dr_bench.rollout.datasets import load_transitions
 
@@ -154,10 +153,6 @@ def cmd_suite(args: argparse.Namespace) -> None:
           f"{o['seconds_mean']:.1f} s per case")
     print(f"wrote {out / 'suite.md'}, {out / 'suite_cases.csv'}, {out / 'suite_summary.csv'}"
           + (f" (and in {args.results_dir})" if args.results_dir else ""))
-
-
-def cmd_bench(args: argparse.Namespace) -> None:
-    cmd_diagnosis(args, old="dr-bench diagnose-bench")
 
 
 def cmd_cases(args: argparse.Namespace) -> None:

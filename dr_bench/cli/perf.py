@@ -4,9 +4,7 @@ with medians (:mod:`dr_bench.perf.timer`); each writes its JSON under results/ a
 from __future__ import annotations
 
 import argparse
-from collections.abc import Mapping
 import shlex
-import sys
 import tempfile
 from pathlib import Path
 
@@ -25,34 +23,25 @@ from dr_bench.rollout.transitions import read_transitions
 from dr_bench.perf.vector import run_vector_benchmark
 
 
-def deprecated(old: str, new: str) -> None:
-    print(f"dr-bench: note: '{old}' is now '{new}'; the old form will go away", file=sys.stderr)
-
-
 def _table(title: str, rates: dict[str, float], width: int = 40) -> None:
     print(f"{'candidate':{width}s} {title:>14s}")
     for label, rate in rates.items():
         print(f"{label:{width}s} {rate:14,.0f}")
 
 
-def cmd_engines(args: argparse.Namespace, old: str | None = None) -> None:
-    """``old``: the deprecated form the user typed, noted once the arguments are known to be good."""
+def cmd_engines(args: argparse.Namespace) -> None:
     if args.steps < 100 or args.repeats < 1:
         raise CLIError("--steps must be >= 100 and --repeats >= 1")
-    if old:
-        deprecated(old, "dr-bench perf engines")
     result = run_engine_benchmark(env_steps=args.steps, repeats=args.repeats)
     _table("env steps/s", result["env_steps_per_s"])
     _table("physics steps/s", result["physics_steps_per_s"])
     report_ratios_and_write(result, RESULTS_DIR / "backends.json", args.out)
 
 
-def cmd_agents(args: argparse.Namespace, old: str | None = None) -> None:
+def cmd_agents(args: argparse.Namespace) -> None:
     if args.timesteps < 512 or args.repeats < 1:
         raise CLIError(f"--timesteps must be >= 512 (one PPO rollout) and --repeats >= 1, got {args.timesteps}, "
                        f"{args.repeats}")
-    if old:
-        deprecated(old, "dr-bench perf agents")
     result = run_agent_benchmark(timesteps=args.timesteps, repeats=args.repeats)
     print(f"{'candidate':32s} {'steps/CPU s':>12s} {'steps/wall s':>13s}")
     for label, rate in result["train_steps_per_cpu_s"].items():
@@ -75,15 +64,13 @@ def cmd_vector(args: argparse.Namespace) -> None:
     report_ratios_and_write(result, RESULTS_DIR / "vector_speed.json", args.out)
 
 
-def cmd_recording(args: argparse.Namespace, old: str | None = None) -> None:
+def cmd_recording(args: argparse.Namespace) -> None:
     if args.repeats < 1:
         raise CLIError(f"--repeats must be >= 1, got {args.repeats}")
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
     if not Path(args.model).is_file():
         raise CLIError(f"model {args.model} does not exist")
-    if old:
-        deprecated(old, "dr-bench perf recording MODEL")
     with tempfile.TemporaryDirectory(prefix="dr-bench-bench-") as work:
         result = benchmark_overhead(args.model, args.backend, domain_arg(args.domain), args.episodes,
                                     args.repeats, args.seed, workdir=work)
@@ -99,13 +86,11 @@ def cmd_recording(args: argparse.Namespace, old: str | None = None) -> None:
           f"{result['bytes_per_1000_steps'] / 1e6:.2f} MB per 1,000 steps; wrote {out}")
 
 
-def cmd_pool(args: argparse.Namespace, old: str | None = None, flags: Mapping[str, str] | None = None) -> None:
-    flags = flags or {"runs": "--runs", "timesteps": "--timesteps", "rounds": "--rounds", "workers": "--workers"}
+def cmd_pool(args: argparse.Namespace) -> None:
+    flags = {"runs": "--runs", "timesteps": "--timesteps", "rounds": "--rounds", "workers": "--workers"}
     for name in ("runs", "timesteps", "rounds", "workers"):
         if getattr(args, name) < 1:
             raise CLIError(f"{flags[name]} must be a positive integer, got {getattr(args, name)}")
-    if old:
-        deprecated(old, "dr-bench perf pool")
     try:
         bench_pool(args.runs, args.timesteps, algo=args.algo, workers=args.workers, rounds=args.rounds, out=args.out,
                    echo=lambda text: print(text, flush=True), progress=not args.quiet)
@@ -114,14 +99,11 @@ def cmd_pool(args: argparse.Namespace, old: str | None = None, flags: Mapping[st
     print(f"wrote {args.out}")
 
 
-def cmd_calibration(args: argparse.Namespace, old: str | None = None) -> None:
+def cmd_calibration(args: argparse.Namespace) -> None:
     if args.repeats < 1 or args.transitions < 10:
-        raise CLIError("--repeats must be >= 1 and --transitions >= 10" if not old else
-                       "--bench-repeats must be >= 1 and --bench-transitions >= 10")
+        raise CLIError("--repeats must be >= 1 and --transitions >= 10")
     if args.threads is not None and args.threads < 1:
-        raise CLIError("--threads must be >= 1" if not old else "--bench-threads must be >= 1")
-    if old:
-        deprecated(old, "dr-bench perf calibration")
+        raise CLIError("--threads must be >= 1")
     if args.real is not None:
         real, source = read_transitions(args.real), str(args.real)
     else:
@@ -145,11 +127,9 @@ def cmd_calibration(args: argparse.Namespace, old: str | None = None) -> None:
     print(f"wrote {out}")
 
 
-def cmd_diagnosis(args: argparse.Namespace, old: str | None = None) -> None:
+def cmd_diagnosis(args: argparse.Namespace) -> None:
     if args.transitions < 500:
         raise CLIError(f"--transitions must be >= 500, got {args.transitions}")
-    if old:
-        deprecated(old, "dr-bench perf diagnosis")
     result = run_bench(args.transitions, args.backend, args.seed)
     for run in result["runs"]:
         t = run["timing"]

@@ -9,7 +9,6 @@ from dr_bench.cli.common import domain_arg, flagged, many_env_config, threads_ar
 from dr_bench.cli.options import CLIError, parse_settings
 from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.rollout.video import check_video_path
-from dr_bench.cli.perf import cmd_recording
 from dr_bench.training import RunSpec, evaluate_model, train
 
 
@@ -39,8 +38,6 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
-    if args.bench_rerun:
-        return _bench_rerun(args)
     _check_episodes(args)
     out = Path(args.out) if args.out else Path(args.model).with_name(f"eval_{args.backend}_{Path(args.domain).stem}.json")
     check_output_file(out, "--out" if args.out else "output file (beside the model; choose another with --out)")
@@ -63,9 +60,3 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 def _check_episodes(args: argparse.Namespace) -> None:
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
-
-
-def _bench_rerun(args: argparse.Namespace) -> None:
-    if args.rerun or args.video:
-        raise CLIError("--bench-rerun makes its own recordings; leave out --rerun and --video")
-    cmd_recording(args, old="dr-bench evaluate MODEL --bench-rerun")

@@ -255,8 +255,6 @@ def _one_error_line(capsys) -> str:
         (["tune", "--algos", "sac", "--episodes", "2"], "unknown algorithm 'sac'"),
         (["quickstart", "--seeds", "0,-1"], "--seeds: seeds must be integers from 0"),
         (["quickstart", "--backends", "mujoco,bullet"], "unknown backend 'bullet'"),
-        (["benchmark", "--bench-pool", "--bench-rounds", "0", "--bench-out", "{tmp}/out/p.json"],
-         "--bench-rounds must be a positive integer"),
     ],
 )
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, args, message):

@@ -270,6 +270,5 @@ def test_bench(real, real_file, tmp_path, capsys):
     assert result["steps_per_s"]["batched"] > 0 and result["steps_per_s"]["loop"] > 0
     assert result["max_abs_difference"] < 1e-9 and result["ratio"] > 0
     out = tmp_path / "speed.json"
-    assert run_cli(["calibrate", "--bench", "--real", str(real_file), "--bench-repeats", "1",
-                    "--bench-out", str(out)]) == 0
+    assert run_cli(["perf", "calibration", "--real", str(real_file), "--repeats", "1", "--out", str(out)]) == 0
     assert "ratio" in capsys.readouterr().out and json.loads(out.read_text())["ratio"] > 0

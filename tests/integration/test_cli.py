@@ -17,7 +17,7 @@ def test_backends_lists_engines_with_versions(capsys):
 
 def test_bench_writes_ratios(tmp_path, capsys):
     out = tmp_path / "backends.json"
-    assert main(["backends", "--bench", "--steps", "200", "--repeats", "1", "--out", str(out)]) == 0
+    assert main(["perf", "engines", "--steps", "200", "--repeats", "1", "--out", str(out)]) == 0
     result = json.loads(out.read_text())
     assert set(result["env_steps_per_s"]) == {
         "gymnasium_hopper_v5", "kit_mujoco", "kit_pybullet", "kit_pybullet_no_armature",
@@ -36,7 +36,7 @@ def test_parity_writes_report(tmp_path):
 def test_bad_arguments_give_one_line_and_nonzero_exit(tmp_path):
     out = tmp_path / "b.json"
     result = subprocess.run(
-        [sys.executable, "-m", "dr_bench.cli", "backends", "--bench", "--steps", "5", "--out", str(out)],
+        [sys.executable, "-m", "dr_bench.cli", "perf", "engines", "--steps", "5", "--out", str(out)],
         capture_output=True, text=True,
     )
     assert result.returncode == 2

@@ -295,9 +295,9 @@ def test_export_of_several_roots_needs_a_root(tmp_path):
     assert meta["root"] == "real" and read_transitions(tmp_path / "x.npz").terminals.tolist() == [False, True]
 
 
-def test_bench_rerun_writes_its_figures(tiny_run, tmp_path):
+def test_perf_recording_writes_its_figures(tiny_run, tmp_path):
     out = tmp_path / "recording.json"
-    assert main(["evaluate", str(tiny_run / "model.zip"), "--episodes", "2", "--bench-rerun", "--repeats", "1",
+    assert main(["perf", "recording", str(tiny_run / "model.zip"), "--episodes", "2", "--repeats", "1",
                  "--out", str(out)]) == 0
     result = json.loads(out.read_text())
     assert result["ratio"] > 0 and result["bytes_per_1000_steps"] > 0 and "perf recording" in result["command"]

@@ -90,7 +90,7 @@ def _loaded_by_every_help(imports: str = "") -> set[str]:
 def test_help_and_version_import_no_heavy_package():
     assert not _loaded_by_every_help() & set(HEAVY)
     # the same probe sees them once the commands' implementations are imported
-    implementations = "import dr_bench.cli.train"
+    implementations = "import dr_bench.cli.train, dr_bench.cli.perf"
     assert set(HEAVY) <= _loaded_by_every_help(implementations)
 
 

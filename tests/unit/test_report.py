@@ -73,5 +73,5 @@ def test_agents_lists_every_algorithm_with_its_settings(capsys):
 
 
 def test_agents_bench_refuses_a_budget_below_one_rollout(capsys):
-    assert main(["agents", "--bench", "--timesteps", "10"]) == 2
+    assert main(["perf", "agents", "--timesteps", "10"]) == 2
     assert "timesteps must be >= 512" in capsys.readouterr().err

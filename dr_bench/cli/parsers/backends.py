@@ -4,13 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from dr_bench.cli.options import add_engine_arguments
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("backends", help="list the physics engines; measure their parity")
-    p.add_argument("--bench", action="store_true", help="deprecated: dr-bench perf engines")
-    add_engine_arguments(p)
     p.add_argument("--parity", action="store_true", help="drive both engines with the same actions, write results/parity.json")
     p.add_argument("--parity-steps", type=int, default=100, help="env steps per action sequence (parity)")
     p.add_argument("--parity-out", help="parity output JSON (default results/parity.json)")

@@ -48,12 +48,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_executor(p)
     add_many_env_arguments(p)
     p.add_argument("--out", help="results folder (re-running the same command runs only missing or failed runs)")
-    p.add_argument("--bench-pool", action="store_true",
-                   help="measure instead: N equal short runs on the local pool and one after another")
-    p.add_argument("--bench-runs", type=int, default=4)
-    p.add_argument("--bench-timesteps", type=int, default=4000)
-    p.add_argument("--bench-rounds", type=int, default=3, help="pool and sequential alternate this many times; median ratio")
-    p.add_argument("--bench-out", default="results/pool_speed.json")
     p.set_defaults(run="dr_bench.cli.benchmark:cmd_benchmark")
 
     p = sub.add_parser("quickstart", help="a few minutes on 2 cores: DROID's calibration and the gap diagnosis of the "

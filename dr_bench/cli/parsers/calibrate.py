@@ -14,7 +14,7 @@ DEFAULT_PARAMETERS = ",".join(MASS_PARAMETERS)  # the four link masses, as the s
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="identify domain parameters from real transitions (DROID or CMA-ES)")
-    p.add_argument("--real", help="transitions (a .npz file or a Minari dataset folder or id) recorded on the real system (or the target domain); with --bench, the data replayed")
+    p.add_argument("--real", help="transitions (a .npz file or a Minari dataset folder or id) recorded on the real system (or the target domain)")
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
     add_backend_option(p)
     p.add_argument("--method", default="droid", choices=CALIBRATION_METHODS)
@@ -40,11 +40,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", help="output JSON: identified parameters (train --train-domain reads it), history, cost")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--bench", action="store_true",
-                   help="measure replay's physics steps/s, batched vs a plain Python loop; writes results/calibration_speed.json")
-    p.add_argument("--bench-transitions", type=int, default=2000,
-                   help="bench without --real: transitions collected (target domain, smooth policy, seed 0)")
-    p.add_argument("--bench-repeats", type=int, default=3, help="bench: interleaved rounds (medians)")
-    p.add_argument("--bench-threads", type=int, help="bench: mujoco.rollout threads (default one per CPU, at most 8)")
-    p.add_argument("--bench-out", help="bench output JSON (default results/calibration_speed.json)")
     p.set_defaults(run="dr_bench.cli.calibrate:cmd_calibrate")

@@ -1,4 +1,4 @@
-"""``dr-bench diagnose``', ``diagnose-suite``', ``diagnose-bench``' and ``diagnose-cases``' options."""
+"""``dr-bench diagnose``', ``diagnose-suite``', ``diagnose-cases``' options."""
 
 from __future__ import annotations
 
@@ -41,13 +41,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                                   "multi, multi_withheld), numbered as in the whole suite")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run="dr_bench.cli.diagnose:cmd_suite")
-
-    p = sub.add_parser("diagnose-bench", help="time a diagnosis of N transitions over the full library")
-    p.add_argument("--transitions", type=int, default=10_000)
-    p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
-    p.add_argument("--seed", type=seed, default=0)
-    p.add_argument("--out", default=str(DIAGNOSIS_RESULTS / "speed.json"))
-    p.set_defaults(run="dr_bench.cli.diagnose:cmd_bench")
 
     p = sub.add_parser("diagnose-cases", help="the two real-world-shaped cases: seed-report gap and engine gap")
     p.add_argument("--transitions", type=int, default=5000, help="transitions per real dataset (about)")

@@ -45,8 +45,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--video", metavar="FILE.mp4", help="write a video of the first episode(s) (MuJoCo needs "
                                                      "an OpenGL backend: MUJOCO_GL=egl or osmesa, see README)")
     p.add_argument("--video-episodes", type=int, default=1, help="--video: how many episodes, one after the other")
-    p.add_argument("--bench-rerun", action="store_true",
-                   help="instead of one evaluation, time it with and without --rerun (interleaved, medians) and "
-                        "write the ratio and the recording size to --out (default results/recording.json)")
-    p.add_argument("--repeats", type=int, default=5, help="--bench-rerun: timed runs of each kind")
     p.set_defaults(run="dr_bench.cli.train:cmd_evaluate")
