@@ -1,0 +1,51 @@
+"""lambda, the oracle's paired test and its power (:mod:`dr_bench.diagnosis.power`), on synthetic rows: no
+simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dr_bench.diagnosis.power import PairedLine, oracle_power, paired_lambda, report_alpha
+from dr_bench.diagnosis.scoring import detection_se
+
+
+def _rows(n: int = 600, episodes: int = 20, noise: float = 0.1, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    groups = np.repeat(np.arange(episodes), n // episodes)
+    blocks = groups * 3 + np.tile(np.repeat(np.arange(3), n // episodes // 3 + 1)[: n // episodes], episodes)
+    change = rng.normal(size=(n, 11)) * (1 + 0.3 * rng.normal(size=(episodes, 1)))[groups]
+    return change, noise * rng.normal(size=(n, 11)), groups, blocks
+
+
+def test_oracle_power_is_phi_of_sqrt_lambda_less_z():
+    alpha = report_alpha(3.0)
+    assert alpha == pytest.approx(0.0013499, rel=1e-4)
+    assert oracle_power(9.0, alpha) == pytest.approx(0.5, abs=1e-12)  # sqrt(9) = z: half the time
+    assert oracle_power(10.0, 0.005) == pytest.approx(0.72, abs=0.005)  # the 1 % two-sided level
+    assert oracle_power(30.0, 0.005) == pytest.approx(0.998, abs=0.001)
+    assert oracle_power(0.0, alpha) == pytest.approx(alpha)
+
+
+def test_lambda_is_the_squared_expected_t_of_the_paired_test_with_the_diagnosis_se():
+    change, noise, groups, blocks = _rows()
+    d = (change**2).sum(axis=1) + 2 * (change * noise).sum(axis=1)  # |r_M|^2 - |r_T|^2, r_M = r_T + D
+    se = detection_se(d[:, None], groups, blocks)
+    expected = ((change**2).sum(axis=1).mean() / se) ** 2
+    line = PairedLine.of(change, noise, groups, blocks)
+    assert line.lam(1.0) == pytest.approx(expected, rel=1e-12)
+    target = np.zeros_like(change)  # the rows' targets: T predicts target + noise, M target + noise + D
+    assert paired_lambda(noise + change, noise, target, np.ones(11), groups, blocks, np.inf) == pytest.approx(expected)
+    for s in (-0.3, 0.01, 2.0):  # the closed form along the line is the direct computation at s D
+        direct = PairedLine.of(s * change, noise, groups, blocks).lam(1.0)
+        assert line.lam(s) == pytest.approx(direct, rel=1e-9)
+
+
+def test_lambda_grows_as_the_square_of_a_small_change_and_levels_off():
+    change, noise, groups, blocks = _rows(noise=1.0)
+    line = PairedLine.of(change, noise, groups, blocks)
+    small = [line.lam(s) for s in (1e-4, 2e-4)]
+    assert small[1] / small[0] == pytest.approx(4.0, rel=1e-3)
+    clean = PairedLine.of(change, np.zeros_like(noise), groups, blocks)  # no noise: the change's own spread
+    assert clean.lam(1e-6) == pytest.approx(clean.lam(10.0), rel=1e-9)
+    assert line.lam(1e3) == pytest.approx(clean.lam(1.0), rel=1e-3)
