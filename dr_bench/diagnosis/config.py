@@ -61,4 +61,9 @@ class DiagnosisConfig:
     #                              on zero-noise PyBullet data 97 and 119, passed on their own wide SE)
     share_min: float = 0.05  # a signal carries the gap when it holds this share of it
     return_episodes: int = 10
+    detection_lambda: float = 10.0  # a report's detection limits are the changes at which an oracle's paired
+    #                                 test has this lambda (:mod:`.power`). Why 10: at the config's z = 3 that
+    #                                 test's power is Phi(sqrt(10) - 3) = 0.56, about even odds, where what the
+    #                                 data show ends (below lambda 9 it misses more often than not); a change
+    #                                 3 times as large (lambda 90) it sees with power 1 - 4e-11
     threads: int | None = None  # an engine that takes a thread count (MuJoCo's mujoco.rollout)

@@ -46,6 +46,7 @@ from backends.base import PhysicsBackend
 from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.horizon import horizon
+from dr_bench.diagnosis.limits import detection_limits
 from dr_bench.diagnosis.report import Report, Timing
 from dr_bench.diagnosis.returns import load_policy, return_gap
 from dr_bench.diagnosis.search import Search
@@ -141,6 +142,9 @@ def _diagnose(sim: PhysicsBackend, real: Transitions, domain: DomainParameters, 
                     replayed_transitions=int(ctx.replayer.control_steps), batched_engine=bool(ctx.replayer.batched))
     report = build_report(ctx, outcome, points, timing, METHOD,
                           {k: v for k, v in options.items() if k != "threads"})
+    t_limits = time.perf_counter()
+    report.detection_limits, timing.detection_limits_transitions = detection_limits(ctx, outcome)
+    timing.detection_limits_s = time.perf_counter() - t_limits
     after_values: dict[str, float] = {}
     for cand in report.candidates:
         if cand.effects == report.gap.after_effects:

@@ -244,6 +244,23 @@ class Timing(_ReportPart):
     replayed_transitions: int = _field()
     batched_engine: bool = _field()
     return_gap_s: float | None = _field(omit_none=True)
+    detection_limits_s: float | None = _field(omit_none=True)  # besides total_s, as return_gap_s
+    detection_limits_transitions: int | None = _field(omit_none=True)  # besides replayed_transitions
+
+
+@dataclass
+class DetectionLimit(_ReportPart):
+    """The smallest change of an effect's parameter these data would have shown: the change at which the
+    oracle's paired test has lambda = ``DiagnosisConfig.detection_lambda`` (:mod:`.limits`)."""
+
+    parameter: str = _field()  # the effect's parameter key, e.g. "mass"
+    unit: str = _field()
+    reference: float = _field()  # its value in the model the change is from (the verdict's, or the simulator's)
+    # [down, up] in the parameter's unit (down negative); None: no change within the effect's bounds shows
+    change: list[float | None] = _field({"minItems": 2, "maxItems": 2})
+    lambda_at_change: list[float | None] = _field({"minItems": 2, "maxItems": 2})
+    # each way's lambda: replayed at its change, or on the secant through the other way's replay
+    replayed: list[bool] = _field({"minItems": 2, "maxItems": 2})
 
 
 @dataclass
@@ -278,6 +295,10 @@ class Report(_ReportPart):
     seed: int = _field()
     timing: Timing = _field()
     multistep: list[MultiStepModel] | None = _field(omit_none=True)  # the multi-step test, nominal first
+    # for each effect of the library the verdict does not name (but observation noise, which moves no
+    # prediction): the smallest change these data would have shown (absent in reports before it)
+    detection_limits: dict[str, DetectionLimit] | None = _field({"propertyNames": {"enum": list(EFFECTS)}},
+                                                                omit_none=True)
     command: str | None = _field(omit_none=True)
     plots: Plots | None = _field(omit_none=True)
     rerun: str | None = _field(omit_none=True)

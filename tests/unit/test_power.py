@@ -1,12 +1,15 @@
-"""lambda, the oracle's paired test and its power (:mod:`dr_bench.diagnosis.power`), on synthetic rows: no
-simulator."""
+"""lambda, the oracle's paired test and its power (:mod:`dr_bench.diagnosis.power`), and the detection
+limits' line search (:mod:`dr_bench.diagnosis.limits`): synthetic rows, no simulator."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
 
-from dr_bench.diagnosis.power import PairedLine, oracle_power, paired_lambda, report_alpha
+from dr_bench.diagnosis.limits import smallest_change
+from dr_bench.diagnosis.power import PairedLine, line_lambda, oracle_power, paired_lambda, report_alpha
 from dr_bench.diagnosis.scoring import detection_se
 
 
@@ -49,3 +52,17 @@ def test_lambda_grows_as_the_square_of_a_small_change_and_levels_off():
     clean = PairedLine.of(change, np.zeros_like(noise), groups, blocks)  # no noise: the change's own spread
     assert clean.lam(1e-6) == pytest.approx(clean.lam(10.0), rel=1e-9)
     assert line.lam(1e3) == pytest.approx(clean.lam(1.0), rel=1e-3)
+
+
+def test_the_smallest_change_reaches_the_target_on_each_side():
+    change, noise, groups, blocks = _rows(noise=1.0)
+    lines = [PairedLine.of(change, noise, groups, blocks)]
+    up, down = smallest_change(lines, 10.0, 5.0), smallest_change(lines, 10.0, -5.0)
+    assert 0 < up < 5 and -5 < down < 0
+    assert line_lambda(lines, up) == pytest.approx(10.0, rel=1e-6)
+    assert line_lambda(lines, down) == pytest.approx(10.0, rel=1e-6)
+    assert line_lambda(lines, 0.9 * up) < 10.0
+    assert up == pytest.approx(math.sqrt(10.0 / line_lambda(lines, 1e-3)) * 1e-3, rel=0.05)  # noise-limited
+    assert smallest_change(lines, 10.0, 1e-3) is None  # the bound comes first
+    assert smallest_change(lines, 1e9, 5.0) is None  # beyond what the change's spread allows
+
