@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from dr_bench.diagnosis.cases import real_world_cases
 from dr_bench.diagnosis.fix import fix_line, write_simulator_fix
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.suite import check_kinds, run_suite
+from dr_bench.domain.effects import EFFECTS
 from dr_bench.cli.perf import cmd_diagnosis
 from dr_bench.io import check_output_folder
 from dr_bench.rollout.datasets import load_transitions
@@ -87,6 +89,44 @@ def _params_text(part: dict[str, Any]) -> str:
     return ", ".join(one(n, k, val) for n, p in part["params"].items() for k, val in p.items())
 
 
+def _ways(name: str, limit: dict[str, Any]) -> list[tuple[str, float | None]]:
+    """A detection limit's ("decrease", change) and ("increase", change), each where the parameter has room."""
+    low, high = EFFECTS[name].bounds
+    return [(word, c) for word, c, room in (("decrease", limit["change"][0], limit["reference"] > low),
+                                            ("increase", limit["change"][1], limit["reference"] < high)) if room]
+
+
+def _change_text(name: str, limit: dict[str, Any]) -> str:
+    """``an armature change within -0.055/+0.066 kg m^2``: a detection limit each way the parameter can move
+    from its reference (a way where no change up to the effect's bound shows: "of any size")."""
+    ways, unit = _ways(name, limit), limit["unit"]
+    article = "an" if name[0] in "aeiou" else "a"
+    if all(c is not None for _, c in ways):
+        return f"{article} {name} change within {'/'.join(f'{c:+.2g}' for _, c in ways)} {unit}"
+    return f"{article} {name} " + " or ".join(f"{word} of any size" if c is None else f"{word} below {abs(c):.2g} {unit}"
+                                              for word, c in ways)
+
+
+def _relative(name: str, limit: dict[str, Any]) -> float:
+    """A detection limit's size against its reference value, the larger way (infinite where none shows); for
+    the delay the steps beyond one (one step is the smallest change there is)."""
+    sizes = [math.inf if c is None else abs(c) for _, c in _ways(name, limit)]
+    if not sizes:
+        return 0.0
+    if EFFECTS[name].integer:
+        return max(sizes) - 1.0
+    return max(sizes) / abs(limit["reference"]) if limit["reference"] else max(sizes)
+
+
+def limits_line(report: dict[str, Any], count: int = 3) -> str | None:
+    """The ``count`` detection limits largest against their reference values, in one line (None: none)."""
+    limits = report.get("detection_limits") or {}
+    largest = sorted((n for n in limits if _relative(n, limits[n]) > 0), key=lambda n: -_relative(n, limits[n]))[:count]
+    if not largest:
+        return None
+    return "these data would not show: " + ", ".join(_change_text(n, limits[n]) for n in largest)
+
+
 def summary_lines(report: dict[str, Any]) -> list[str]:
     v, gap = report["verdict"], report["gap"]
     lines = []
@@ -123,6 +163,9 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
     if report["return_gap"] is not None:
         rg = report["return_gap"]
         lines.append(f"return gap: {rg['before']:.1f} -> {rg['after']:.1f} (real {rg['real']:.1f})")
+    limits = limits_line(report)
+    if limits:
+        lines.append(limits)
     if report["data"].get("caution"):
         lines.append(f"caution: {report['data']['caution']}")
     t = report["timing"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dr_bench.cli.diagnose import summary_lines
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, validate_report
 from dr_bench.diagnosis.power import case_lambdas, oracle_power, report_alpha
 from dr_bench.domain.parameters import TARGET
@@ -38,6 +39,8 @@ def test_limits_grow_with_noise_and_bound_what_is_named(backend):
         for side, sign in ((0, -1), (1, 1)):
             assert sign * loud["change"][side] > sign * quiet["change"][side] > 0
             assert 5 < loud["lambda_at_change"][side] < 20  # the replay checks the linearized solve
+    line = next(line for line in summary_lines(noisy) if line.startswith("these data would not show: "))
+    assert "a torso_mass change within -" in line and "an actuator_gain change within -" in line
 
     limit = noisy["detection_limits"]["torso_mass"]
     for factor, named in ((3.0, True), (0.3, False)):

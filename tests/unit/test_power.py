@@ -1,5 +1,5 @@
-"""lambda, the oracle's paired test and its power (:mod:`dr_bench.diagnosis.power`), and the detection
-limits' line search (:mod:`dr_bench.diagnosis.limits`): synthetic rows, no simulator."""
+"""lambda, the oracle's paired test and its power (:mod:`dr_bench.diagnosis.power`), the detection limits'
+line search (:mod:`dr_bench.diagnosis.limits`) and the line the command prints: synthetic rows, no simulator."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from dr_bench.cli.diagnose import limits_line
 from dr_bench.diagnosis.limits import smallest_change
 from dr_bench.diagnosis.power import PairedLine, line_lambda, oracle_power, paired_lambda, report_alpha
 from dr_bench.diagnosis.scoring import detection_se
@@ -66,3 +67,19 @@ def test_the_smallest_change_reaches_the_target_on_each_side():
     assert smallest_change(lines, 10.0, 1e-3) is None  # the bound comes first
     assert smallest_change(lines, 1e9, 5.0) is None  # beyond what the change's spread allows
 
+
+def test_the_command_names_the_three_largest_limits_against_their_values():
+    def limit(unit, reference, change):
+        return {"parameter": "x", "unit": unit, "reference": reference, "change": change,
+                "lambda_at_change": [10.0, 10.0], "replayed": [False, True]}
+
+    report = {"detection_limits": {
+        "torso_mass": limit("kg", 3.5, [-0.47, 0.71]), "leg_mass": limit("kg", 2.7, [-0.69, 1.66]),
+        "joint_damping": limit("N m s/rad", 1.0, [None, 2.16]), "armature": limit("kg m^2", 1.0, [-0.055, 0.066]),
+        "ground_friction": limit("factor", 1.0, [-0.0035, 0.0039]),
+        "action_delay": limit("control steps", 0.0, [None, 1.0])}}  # one step shows: nothing to say
+    assert limits_line(report) == (
+        "these data would not show: a joint_damping decrease of any size or increase below 2.2 N m s/rad, "
+        "a leg_mass change within -0.69/+1.7 kg, a torso_mass change within -0.47/+0.71 kg")
+    assert limits_line({"detection_limits": {"action_delay": limit("control steps", 0.0, [None, 1.0])}}) is None
+    assert limits_line({}) is None  # a report from before the limits
