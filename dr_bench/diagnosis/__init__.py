@@ -12,7 +12,8 @@ against the floor), :mod:`.search` (singles, forward selection, verdict), :mod:`
 :mod:`.summary` and :mod:`.report` (the typed report and its generated schema), :mod:`.schema`
 (checking a report), :mod:`.core` (the diagnosis), :mod:`.outputs` (plots, Rerun recording),
 :mod:`.pipeline` (a diagnosis with its files), :mod:`.cases` (two real-world-shaped cases),
-:mod:`.suite` (blind validation). Speed and memory: :mod:`dr_bench.perf.diagnosis`.
+:mod:`.suite` (blind validation), :mod:`.power` (lambda: how strongly data show a change, and an oracle's
+power), :mod:`.limits` (the report's detection limits). Speed and memory: :mod:`dr_bench.perf.diagnosis`.
 """
 
 from dr_bench.diagnosis.config import GAP_METRIC, DiagnosisConfig
