@@ -8,8 +8,10 @@ given (``no_gap``, ``unexplained``: no model is accepted then). R's held-out res
 data's noise.
 
 A continuous effect, at x_0 in R, is moved in the fit's search coordinate u (:mod:`.fit`: log for masses,
-gain and friction, linear for damping and armature). One probe replay of the held-out rows at u_0 + h
-(h: the fit's finite-difference step) gives the change of the predictions per unit of u, D_1. The
+gain and friction, linear for damping and armature). A probe gives the change of the predictions per unit
+of u, D_1: the search's fit of that effect alone, already scored on the held-out rows (the secant from
+the simulator as given to it), where it moved the value by 1e-3 to 0.7 in u; else one replay of the
+held-out rows at u_0 + h (h: the fit's finite-difference step). The
 predictions are linear in a small change, so a change xi in u has D = xi D_1, and lambda(xi) is the
 closed form of :class:`.power.PairedLine` (no replay): it grows as xi^2 while noise sets the SE, so
 xi_10 = h sqrt(10 / lambda(h)) there, and levels off where the change's own spread over episodes does.
@@ -29,8 +31,8 @@ The action delay changes by whole steps: R's delay minus and plus 1, 2 and 3 ste
 reaches 10 (none beyond). The observation noise gets no limit: it changes no prediction (it is part of
 the noise floor).
 
-Cost: 2 replays of the held-out rows per continuous effect (up to 2 more where refined) and one per
-delay step tried, batched into one engine call per stage where the engine batches.
+Cost: 1 or 2 replays of the held-out rows per continuous effect (up to 2 more where refined) and one
+per delay step tried, batched into one engine call per stage where the engine batches.
 """
 
 from __future__ import annotations
@@ -54,6 +56,9 @@ BISECTIONS = 40
 #: a replayed change whose lambda is off the target by more than this factor is solved again from the
 #: secant through it, at most REFINE_ROUNDS times
 LAMBDA_TOLERANCE, REFINE_ROUNDS = 1.5, 2
+#: the search's single fits serve as probes where they moved the value by this much in u (less: the change
+#: is rounding; more: far from linear)
+FREE_PROBE = (1e-3, 0.7)
 #: delays tried each way: a one-step delay moves every row's command, so more is rarely needed
 DELAY_STEPS_MAX = 3
 
@@ -142,6 +147,7 @@ class Limits:
         data, held = ctx.data, ctx.held
         self.groups, self.blocks = data.unit[held], data.block[held]
         self.before = (self.ref.resid**2).sum(axis=1)  # R's error: which rows are ordinary
+        self.scored = outcome.scored
         self.transitions = 0
 
     def _predict(self, domains: list[DomainParameters]) -> list[np.ndarray]:
@@ -150,10 +156,11 @@ class Limits:
         self.transitions += self.ctx.replayer.control_steps - start
         return out
 
-    def _lines(self, pred: np.ndarray, per: float = 1.0) -> list[PairedLine]:
+    def _lines(self, pred: np.ndarray, per: float = 1.0, base: np.ndarray | None = None) -> list[PairedLine]:
         """The paired lines of R against a truth that predicts ``pred``: R's change of the predictions
-        from that truth's, divided by ``per`` (per unit of u of the change that made ``pred``)."""
-        change = (self.ref.pred - pred) / self.ctx.data.scale / per
+        from that truth's (or that of ``base``'s predictions), divided by ``per`` (per unit of u of the
+        change that made ``pred``)."""
+        change = ((self.ref.pred if base is None else base) - pred) / self.ctx.data.scale / per
         return paired_lines(change, self.ref.resid, self.before, self.groups, self.blocks, self.cfg.tail_cut)
 
     def _with(self, name: str, x: float) -> DomainParameters:
@@ -184,13 +191,27 @@ class Limits:
             out["action_delay"] = self._delay(target)
         return {n: out[n] for n in EFFECTS if n in out}
 
+    def _free_probe(self, c: _Line) -> list[PairedLine] | None:
+        """The paired lines of the search's own fit of effect ``c`` alone, scored on the held-out rows: the
+        secant from the simulator as given to that fit, when it moved the value by FREE_PROBE in u (a
+        replay saved; around the simulator's values, not the verdict's: the check replay is around R's)."""
+        single, nominal = self.scored.get((c.name,)), self.scored.get(())
+        if single is None or nominal is None or single.fit is None or single.fit.at_bound:
+            return None
+        du = c.u(single.fit.values[c.name]) - c.u0
+        if not FREE_PROBE[0] <= abs(du) <= FREE_PROBE[1]:
+            return None
+        return self._lines(single.pred, du, nominal.pred)
+
     def _first_changes(self, continuous: list[_Line], target: float) -> dict[int, tuple[int, float]]:
-        """effect -> (side, change in u) that the linearization from one probe replay per effect solves: up
-        (side 1), or down (side 0) where no change up to the bound shows."""
-        probes = self._predict([self._with(c.name, c.x(c.u0 + c.probe())) for c in continuous])
+        """effect -> (side, change in u) that the linearization from a probe (:meth:`_free_probe`, else one
+        replay) solves: up (side 1), or down (side 0) where no change up to the bound shows."""
+        free = [self._free_probe(c) for c in continuous]
+        replays = iter(self._predict([self._with(c.name, c.x(c.u0 + c.probe()))
+                                      for c, lines in zip(continuous, free) if lines is None]))
         first = {}
-        for i, (c, pred) in enumerate(zip(continuous, probes)):
-            lines = self._lines(pred, c.probe())
+        for i, c in enumerate(continuous):
+            lines = free[i] or self._lines(next(replays), c.probe())
             for side in (1, 0):
                 xi = smallest_change(lines, target, c.reaches()[side])
                 if xi is not None:
