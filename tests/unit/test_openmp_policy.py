@@ -19,8 +19,9 @@ def _environment(**variables: str) -> dict[str, str]:
 
 
 def _spin_count(**variables: str) -> str:
-    """libgomp's spin count in a fresh ``dr-bench --version`` process, as its OMP_DISPLAY_ENV prints it."""
-    done = subprocess.run([sys.executable, "-m", "dr_bench", "--version"], env=_environment(**variables),
+    """libgomp's spin count in a fresh ``dr-bench agents`` process (a command that loads torch; ``--version``
+    no longer does), as its OMP_DISPLAY_ENV prints it."""
+    done = subprocess.run([sys.executable, "-m", "dr_bench", "agents"], env=_environment(**variables),
                           capture_output=True, text=True, check=True, timeout=120)
     for line in (done.stderr + done.stdout).splitlines():
         if "GOMP_SPINCOUNT" in line:
