@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import MISSING, dataclass, field
 from typing import Any
 
-from dr_bench.names import PRIMARY_SCORE, SCENARIO_NAMES, SCORES
+from dr_bench.names import EVAL_EVERY_EPISODES, PRIMARY_SCORE, SCENARIO_NAMES, SCORES
 
 CONFIGS = ("lower", "upper", "udr", "droid")
 #: DROID's calibration settings unless told: with calibrate()'s default learning rate (0.02) 30 iterations move
@@ -65,7 +65,7 @@ class GridFields:
     seeds: tuple[int, ...] = param((0, 1, 2), help="comma-separated training seeds")
     timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
     episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
-    eval_every: int = param(100, help="training episodes between evaluations (K)")
+    eval_every: int = param(EVAL_EVERY_EPISODES, help="training episodes between evaluations (K)")
     eval_every_timesteps: int | None = param(
         None, help="evaluate every this many env steps instead of every K episodes (evenly spread points)")
     eval_episodes: int = param(50, help="deterministic episodes per evaluation (E)")
@@ -98,7 +98,7 @@ class TuneSpecFields:
                                                     "apart from the benchmark's, which reports its own)")
     timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
     episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
-    eval_every: int = param(100, help="training episodes between evaluations")
+    eval_every: int = param(EVAL_EVERY_EPISODES, help="training episodes between evaluations")
     eval_every_timesteps: int | None = param(
         None, help="evaluate every this many env steps instead of every eval_every episodes")
     eval_episodes: int = param(50, help="deterministic episodes per evaluation")

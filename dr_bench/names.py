@@ -18,6 +18,9 @@ PPO_PRESETS = {"zoo": "dr_bench/Hopper-v0", "many-env": "dr_bench/Hopper-v0-many
 #: results folder records the name, so changing an entry would change what a resumed grid trains.
 MANY_ENV_DEFAULT = "many-env-lin"
 
+#: training episodes between two evaluations of a run unless told (the seed report's K)
+EVAL_EVERY_EPISODES = 100
+
 #: calibration methods and modes (:func:`dr_bench.calibration.calibrate`)
 CALIBRATION_METHODS = ("droid", "cmaes")
 CALIBRATION_MODES = ("replay", "rollout")
@@ -40,5 +43,5 @@ SCENARIO_NAMES = ("seed", "multi")
 #: where an experiment's runs execute (:mod:`dr_bench.experiments.executors`)
 EXECUTORS = ("local", "ray")
 
-__all__ = ["ALGORITHMS", "CALIBRATION_METHODS", "CALIBRATION_MODES", "DROID_RESULTS", "EXECUTORS", "LATE_SHARE",
+__all__ = ["ALGORITHMS", "CALIBRATION_METHODS", "CALIBRATION_MODES", "DROID_RESULTS", "EVAL_EVERY_EPISODES", "EXECUTORS", "LATE_SHARE",
            "MANY_ENV_DEFAULT", "PPO_PRESETS", "PRIMARY_SCORE", "SCENARIO_NAMES", "SCORES", "SCORE_DESCRIPTIONS"]

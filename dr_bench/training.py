@@ -46,6 +46,7 @@ from dr_bench.agents.zoo_folder import write_zoo_folder, zoo_env_kwargs
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
 from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean
+from dr_bench.names import EVAL_EVERY_EPISODES
 from dr_bench.io import (
     LOCK_FILE, atomic_write_json, atomic_write_text, check_output_file, check_output_folder, locked_folder,
 )
@@ -75,7 +76,7 @@ class RunSpec:
     timesteps: int | None = None  # budget: total env steps ...
     episodes: int | None = None  # ... or total training episodes (exactly one)
     seed: int = 0
-    eval_every: int = 100  # training episodes between evaluations (the seed report's K)
+    eval_every: int = EVAL_EVERY_EPISODES  # training episodes between evaluations (the seed report's K)
     # Evaluate at the first episode end past every this many env steps instead (None: every eval_every episodes):
     # points evenly spread in steps, so the last 20 % of training holds a fixed number of them.
     eval_every_timesteps: int | None = None

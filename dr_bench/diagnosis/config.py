@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dr_bench.diagnosis.data import HELDOUT_FRACTION
+
 PHASES = ("stance", "flight")
 GAP_METRIC = (
     "held-out one-step prediction error: mean over transitions and the 11 observation signals of the "
@@ -18,7 +20,7 @@ class DiagnosisConfig:
     """Settings of a diagnosis (the defaults are what the published results use). Why each threshold has
     its value, and the evidence for it: results/diagnosis/thresholds.md."""
 
-    heldout_fraction: float = 0.3
+    heldout_fraction: float = HELDOUT_FRACTION  # the share of the episodes (or blocks) held out from the fits
     heldout_rows_max: int = 20_000  # held-out transitions scored: a larger file's held-out episodes are sampled
     #                                 (seeded, whole ones) to about this many (every candidate replays them all)
     fit_rows: int = 1200  # fitting subsample, engines that batch rollouts

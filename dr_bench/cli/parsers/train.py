@@ -6,7 +6,7 @@ import argparse
 
 from backends.base import BACKENDS
 from dr_bench.cli.options import add_many_env_arguments, add_trust_model_argument, seed
-from dr_bench.names import ALGORITHMS
+from dr_bench.names import ALGORITHMS, EVAL_EVERY_EPISODES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,7 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     budget.add_argument("--timesteps", type=int, help="total env steps")
     budget.add_argument("--episodes", type=int, help="total training episodes")
     p.add_argument("--seed", type=seed, default=0)
-    p.add_argument("--eval-every", type=int, default=100, help="training episodes between evaluations (K)")
+    p.add_argument("--eval-every", type=int, default=EVAL_EVERY_EPISODES, help="training episodes between evaluations (K)")
     p.add_argument("--eval-every-timesteps", type=int, metavar="N",
                    help="evaluate every N env steps instead of every K episodes (evenly spread points)")
     p.add_argument("--eval-episodes", type=int, default=50, help="deterministic episodes per evaluation (E)")
