@@ -18,6 +18,21 @@ import dr_bench  # noqa: F401  (registers dr_bench/Hopper-v0)
 from backends.base import BACKENDS
 
 ENGINES = sorted(BACKENDS)
+#: Gymnasium's TimeLimit, which every test's single env truncates with (importing rl_zoo3 replaces it)
+GYM_TIME_LIMIT = gym.wrappers.common.TimeLimit
+
+
+@pytest.fixture(autouse=True)
+def gymnasium_time_limit_kept():
+    """Fail the test that replaced Gymnasium's TimeLimit and put it back: rl_zoo3's import swaps in one that
+    does not truncate an episode terminating on its last step (rl_zoo3/gym_patches.py), which would change
+    every later test's single env in this process."""
+    yield
+    used = (gym.wrappers.TimeLimit, gym.wrappers.common.TimeLimit)  # gym.make wraps with the first
+    if any(cls is not GYM_TIME_LIMIT for cls in used):
+        gym.wrappers.TimeLimit = gym.wrappers.common.TimeLimit = GYM_TIME_LIMIT
+        names = sorted({f"{cls.__module__}.{cls.__qualname__}" for cls in used if cls is not GYM_TIME_LIMIT})
+        pytest.fail(f"the test replaced gymnasium's TimeLimit with {', '.join(names)}")
 
 
 @pytest.fixture(params=ENGINES)

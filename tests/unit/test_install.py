@@ -1,6 +1,10 @@
 """The core install (``pip install -e .``, no extra) holds what the interop the README promises imports:
 rl-zoo3's ``enjoy`` (``python -m rl_zoo3.enjoy ... -f RUN/zoo``) imports ``requests`` in
-``rl_zoo3/load_from_hub.py``, which neither rl-zoo3 nor anything it requires declares."""
+``rl_zoo3/load_from_hub.py``, which neither rl-zoo3 nor anything it requires declares.
+
+rl-zoo3 is read, never imported: importing it replaces Gymnasium's TimeLimit process-wide with one that does
+not truncate an episode that terminates on its last step (``rl_zoo3/gym_patches.py``), which changes every
+later test's single env in this process."""
 
 from __future__ import annotations
 
@@ -43,9 +47,17 @@ def _core_closure() -> set[str]:
     return seen
 
 
+def _source(module: str) -> Path:
+    """The file of ``module``, a submodule of an installed package, found without importing the package
+    (``find_spec`` of a submodule imports its parent)."""
+    package, *parts = module.split(".")
+    folder = Path(importlib.util.find_spec(package).submodule_search_locations[0])
+    return folder.joinpath(*parts).with_suffix(".py")
+
+
 def _third_party_imports(module: str) -> set[str]:
     """Top-level names ``module``'s source imports at its top level (not the standard library)."""
-    tree = ast.parse(Path(importlib.util.find_spec(module).origin).read_text())
+    tree = ast.parse(_source(module).read_text())
     names = {alias.name.split(".")[0] for node in tree.body if isinstance(node, ast.Import) for alias in node.names}
     names |= {node.module.split(".")[0] for node in tree.body
               if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module}
@@ -53,7 +65,8 @@ def _third_party_imports(module: str) -> set[str]:
 
 
 def test_the_core_install_holds_every_package_rl_zoo3_enjoy_imports():
-    pytest.importorskip("rl_zoo3")
+    if importlib.util.find_spec("rl_zoo3") is None:
+        pytest.skip("rl_zoo3 is not installed")
     distributions = metadata.packages_distributions()
     closure = _core_closure()
     assert "rl-zoo3" in closure
