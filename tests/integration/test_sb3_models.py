@@ -22,7 +22,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from torch import nn
 
 from dr_bench.agents import UntrustedModelError, load_agent, make_agent
-from dr_bench.agents.ppo import HYPERPARAMS_FILE
+from dr_bench.agents.ppo import HYPERPARAMS_FILE, PRESETS, PPOAgent
 from dr_bench.archives import zip_bytes
 from dr_bench.cli import main
 from dr_bench.training import RunSpec, train
@@ -305,6 +305,34 @@ def test_a_ppo_run_leaves_an_rl_zoo3_experiment_that_rl_zoo3_runs(tmp_path):
 
 
 # ----------------------------------------------------------------------------- rl-zoo3's own trainer
+
+#: rl-zoo3's train, for each entry of a hyperparameter file: its check that the env id is registered
+#: (rl_zoo3/train.py), then ExperimentManager.setup_experiment, which reads the entry, preprocesses it and
+#: builds the entry's envs and PPO model. In a subprocess: importing rl_zoo3 patches Gymnasium's TimeLimit.
+_ZOO_SETUP = """
+import argparse, sys
+import gymnasium, yaml
+import dr_bench
+from rl_zoo3.exp_manager import ExperimentManager
+conf, out = sys.argv[1:]
+for env_id in yaml.safe_load(open(conf)):
+    if env_id not in gymnasium.envs.registry:
+        sys.exit(f"{env_id} not found in gym registry")
+    manager = ExperimentManager(argparse.Namespace(), "ppo", env_id, out, config=conf, eval_freq=-1, device="cpu")
+    model, _ = manager.setup_experiment()
+    print(env_id, model.n_envs, model.n_steps, model.n_epochs)
+    model.env.close()
+"""
+
+
+def test_rl_zoo3_sets_up_every_entry_of_the_kits_hyperparameter_file(tmp_path):
+    result = subprocess.run([sys.executable, "-c", _ZOO_SETUP, HYPERPARAMS_FILE, str(tmp_path)],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    made = [line.split() for line in result.stdout.splitlines() if line.startswith("dr_bench/")]
+    assert made == [[PRESETS[p], str(e["n_envs"]), str(e["n_steps"]), str(e["n_epochs"])]
+                    for p, e in ((p, PPOAgent.hyperparameters({"preset": p})) for p in PRESETS)]
+
 
 
 def test_rl_zoo3_trains_with_the_kits_hyperparameter_file(tmp_path, capsys):

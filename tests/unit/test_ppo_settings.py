@@ -41,3 +41,27 @@ def test_a_learning_rate_schedule_is_the_zoos_linear_one():
 def test_a_bad_learning_rate_schedule_is_refused(value, wanted):
     with pytest.raises(ValueError, match=wanted):
         PPOAgent._coerce_config({"learning_rate": value})
+
+
+#: every preset's entry as the kit's ppo.yml gave it when the presets were named; a results folder records the
+#: preset's name only, so a name must keep meaning these hyperparameters
+_POLICY_KWARGS = "dict( log_std_init=-1, net_arch=dict(pi=[256, 256], vf=[256, 256]), optimizer_kwargs=dict(fused=True) )"
+_MANY_ENV = {"normalize": True, "n_envs": 32, "policy": "MlpPolicy", "n_timesteps": 1000000.0, "batch_size": 256,
+             "n_steps": 64, "gamma": 0.99, "learning_rate": 0.0005, "ent_coef": 0.0, "clip_range": 0.2, "n_epochs": 10,
+             "gae_lambda": 0.95, "policy_kwargs": _POLICY_KWARGS}
+FROZEN_PRESETS = {
+    "zoo": {"normalize": True, "n_envs": 1, "policy": "MlpPolicy", "n_timesteps": 1000000.0, "batch_size": 32,
+            "n_steps": 512, "gamma": 0.999, "learning_rate": 9.80828e-05, "ent_coef": 0.00229519, "clip_range": 0.2,
+            "n_epochs": 5, "gae_lambda": 0.99, "max_grad_norm": 0.7, "vf_coef": 0.835671,
+            "policy_kwargs": "dict( log_std_init=-2, ortho_init=False, activation_fn=nn.ReLU, "
+                             "net_arch=dict(pi=[256, 256], vf=[256, 256]) )"},
+    "many-env": _MANY_ENV,
+    "many-env-lin": {**_MANY_ENV, "learning_rate": "lin_5e-4"},
+    "many-env-lin-64": {**_MANY_ENV, "n_envs": 64, "n_steps": 32, "n_epochs": 8, "learning_rate": "lin_5e-4"},
+}
+
+
+def test_every_preset_name_keeps_its_hyperparameters():
+    assert sorted(PRESETS) == sorted(FROZEN_PRESETS)
+    for preset, frozen in FROZEN_PRESETS.items():
+        assert PPOAgent.hyperparameters({"preset": preset}) == frozen, preset

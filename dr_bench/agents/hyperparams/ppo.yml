@@ -2,6 +2,8 @@
 # Use with rl-zoo3:  python -m rl_zoo3.train --algo ppo --env dr_bench/Hopper-v0 --gym-packages dr_bench \
 #                      --conf-file <this file>
 #                      [-params n_steps:256 ...]  (rl-zoo3 picks the entry named by --env, the zoo preset)
+# Each entry's id is registered by `import dr_bench` as the same Hopper, so --env dr_bench/Hopper-v0-many-env
+# (or any other entry's id) trains with that entry.
 # dr-bench train --algo ppo reads it: --preset zoo is the first entry, --preset many-env the second,
 # --preset many-env-lin the third (what --n-envs N > 1 selects), --preset many-env-lin-64 the fourth;
 # --set KEY=VALUE overrides a key of the entry (--set n_steps=256, as rl-zoo3's -params n_steps:256).
