@@ -18,6 +18,10 @@ from dr_bench.rollout.collection import BUILTIN_POLICIES, collect, collect_gym
 from dr_bench.rollout.sensor_noise import add_sensor_noise, check_sensor_noise
 from dr_bench.rollout.transitions import Transitions
 
+#: the collection's meta its recording keeps, beside domain and effects: what an export of the recording
+#: needs to name the env that made it (``inspect --export --format minari``, its ``recover_environment``)
+_RECORDED_META = ("policy", "backend", "backend_options", "max_episode_steps", "terminate_when_unhealthy")
+
 
 def cmd_collect(args: argparse.Namespace) -> None:
     if args.gym_env:
@@ -148,5 +152,5 @@ def _record(data: Transitions, reward_terms: list[dict[str, float]], path: Path)
                 observations=np.vstack([data.observations[a:b], data.next_observations[b - 1]]),
                 domain=data.meta["domain"], effects=data.meta["effects"], episode=episode,
                 terminated=bool(data.terminals[b - 1]), truncated=bool(data.timeouts[b - 1]),
-                meta={"policy": data.meta["policy"], "backend": data.meta["backend"]},
+                meta={k: data.meta[k] for k in _RECORDED_META},
             ), root="collect")

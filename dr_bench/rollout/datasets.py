@@ -45,6 +45,8 @@ from dr_bench.rollout.transitions import ACT_DIM, OBS_DIM, STATE_DIM, Transition
 META_KEY = "dr_bench"
 #: Minari's default storage (minari/dataset/minari_storage.py, MinariStorage.new)
 DATA_FORMAT = "hdf5"
+#: the meta sources of the kit's own Hopper data (collection.collect, recording.reader.recorded_transitions)
+_KIT_SOURCES = ("dr-bench collect", "dr-bench inspect --export")
 INSTALL_HINT = "reading or writing Minari datasets needs the minari extra: pip install 'dr-bench[minari]'"
 #: a dataset id with its version, as minari/dataset/minari_dataset.py's DATASET_ID_RE reads it (kept here
 #: so that telling an id from a path needs no Minari)
@@ -246,13 +248,16 @@ def _box(dim: int, bound: float) -> spaces.Box:
 
 def _env_spec(meta: Mapping[str, Any]) -> EnvSpec | None:
     """The env that made the data, so that Minari's ``recover_environment`` makes it again: the kit's Hopper
-    with the collection's backend and domain (effects included), or the Gymnasium env collected; None
-    for other sources."""
+    with the backend, backend options, domain (effects included: the kit's domains hold them) and
+    termination of a collection or of an exported recording, or the Gymnasium env collected; None for other
+    sources, and for a recording whose engine is not recorded or whose episodes ran in different domains."""
     source = str(meta.get("source", ""))
-    if source == "dr-bench collect" and isinstance(meta.get("domain"), Mapping):
+    if source in _KIT_SOURCES and meta.get("backend") and isinstance(meta.get("domain"), Mapping) and meta["domain"]:
         env_id = HOPPER_ENV_ID
-        kwargs = {"backend": meta.get("backend", "mujoco"), "domain": dict(meta["domain"]),
+        kwargs = {"backend": meta["backend"], "domain": dict(meta["domain"]),
                   "backend_options": dict(meta.get("backend_options") or {})}
+        if "terminate_when_unhealthy" in meta:
+            kwargs["terminate_when_unhealthy"] = bool(meta["terminate_when_unhealthy"])
     elif source.startswith("gymnasium:"):
         env_id, kwargs = source.partition(":")[2], dict(meta.get("env_kwargs") or {})
     else:

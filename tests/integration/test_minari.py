@@ -125,6 +125,29 @@ def test_collect_and_inspect_export_write_minari_datasets_that_calibrate_reads(t
     assert report["real"]["path"] == "real/collect-v1" and report["real"]["transitions"] == len(collected)
 
 
+#: a backend option of each engine, other than its default, that the recovered env must have too
+_OPTION = {"mujoco": "threads=1", "pybullet": "solver_iterations=30"}
+
+
+def test_an_exported_recording_recovers_the_env_of_the_collection(backend, tmp_path, datasets_root):
+    rrd = tmp_path / "real.rrd"
+    assert run_cli(["collect", "--backend", backend, "--policy", "smooth", "--episodes", "2", "--seed", "4",
+                    "--effect", "armature=2.0", "--backend-option", _OPTION[backend], "--max-episode-steps", "40",
+                    "--no-termination", "--rerun", str(rrd), "--format", "minari", "--out", "real/collect-v0",
+                    "--quiet"]) == 0
+    assert run_cli(["inspect", str(rrd), "--export", "real/exported-v0", "--format", "minari"]) == 0
+    collected, exported = minari.load_dataset("real/collect-v0"), minari.load_dataset("real/exported-v0")
+    assert exported.env_spec is not None and exported.env_spec == collected.env_spec
+    env = exported.recover_environment()
+    assert env.spec.max_episode_steps == 40 and env.unwrapped.backend_name == backend
+    assert env.unwrapped.domain.joint_armature == 2.0 and not env.unwrapped.task.terminate_when_unhealthy
+    first = next(collected.iterate_episodes())
+    obs, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(obs, first.observations[0])
+    np.testing.assert_array_equal(env.step(first.actions[0])[0], first.observations[1])
+    env.close()
+
+
 def _foreign_dataset(dataset_id: str) -> None:
     """A dataset whose spaces are not Hopper's (CartPole's shapes), written with Minari's buffer API."""
     buffer = minari.data_collector.EpisodeBuffer(
