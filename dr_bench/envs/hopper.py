@@ -31,6 +31,7 @@ FRAME_SKIP = 4  # physics steps per control step, Gymnasium's Hopper
 CONTROL_DT = 0.008  # s per control step: the asset's 0.002 s timestep times FRAME_SKIP
 INIT_QPOS = np.array([0.0, 1.25, 0.0, 0.0, 0.0, 0.0])  # Hopper-v5's init_qpos (rootz = torso height)
 VELOCITY_CLIP = 10.0  # Hopper-v5 clips qvel to +-10 in the observation
+RENDER_MODES = ("rgb_array",)  # frames as arrays; no window
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,7 @@ class HopperEnv(gym.Env):
     following the torso); MuJoCo needs an OpenGL backend for it (MUJOCO_GL, see README), PyBullet none.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": round(1.0 / CONTROL_DT)}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": round(1.0 / CONTROL_DT)}
 
     def __init__(
         self,
@@ -111,11 +112,7 @@ class HopperEnv(gym.Env):
         height: int = 480,
         camera: Camera | Mapping[str, Any] | None = None,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unknown render_mode {render_mode!r}; valid: {', '.join(self.metadata['render_modes'])}")
-        self.render_mode = render_mode
-        self.render_size = check_render_size(width, height)
-        self.camera = _camera(camera)
+        self.render_mode, self.render_size, self.camera = render_settings(render_mode, width, height, camera)
         self.task = HopperTask(frame_skip, forward_reward_weight, ctrl_cost_weight, healthy_reward,
                                terminate_when_unhealthy, healthy_state_range, healthy_z_range, healthy_angle_range,
                                reset_noise_scale)
@@ -224,6 +221,14 @@ class HopperEnv(gym.Env):
 
     def close(self) -> None:
         self.sim.close()
+
+
+def render_settings(render_mode: str | None, width: int, height: int,
+                    camera: Camera | Mapping[str, Any] | None) -> tuple[str | None, tuple[int, int], Camera]:
+    """The render keywords of the single and the vector env, checked: the mode, the frame size, the camera."""
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(f"unknown render_mode {render_mode!r}; valid: {', '.join(RENDER_MODES)}")
+    return render_mode, check_render_size(width, height), _camera(camera)
 
 
 def _camera(camera: Camera | Mapping[str, Any] | None) -> Camera:

@@ -29,15 +29,15 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
+from gymnasium import logger, spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from backends.base import HOPPER_ASSET, RobotBatch, make_batch
+from backends.base import HOPPER_ASSET, Camera, PhysicsBackend, RobotBatch, make_backend, make_batch
 from dr_bench.domain.effects import apply_effects
 from dr_bench.domain.parameters import DomainParameters, resolve_domain
-from dr_bench.envs.hopper import FRAME_SKIP, INIT_QPOS, HopperTask, state_to_observation
+from dr_bench.envs.hopper import FRAME_SKIP, INIT_QPOS, RENDER_MODES, HopperTask, render_settings, state_to_observation
 
 DomainArg = str | Mapping[str, float] | DomainParameters
 _MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
@@ -75,13 +75,15 @@ class HopperVectorEnv(VectorEnv):
     autoreset_mode          "next_step" (default), "same_step" or "disabled"
     domain_sampler          callable () -> domain, called before every sub-env reset; None: none
     frame_skip ... reset_noise_scale  the single env's task settings
+    render_mode             None or "rgb_array": :meth:`render` returns one frame per sub-env
+    width, height, camera   the frames' size and view, as the single env's
     ======================  ============================================================================
 
     ``info`` holds the single env's keys as arrays over sub-envs (``x_position``, ``x_velocity``,
     ``reward_forward``, ``reward_ctrl``, ``reward_survive``, ...), each with its ``_key`` mask.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": list(RENDER_MODES)}
 
     def __init__(
         self,
@@ -103,7 +105,15 @@ class HopperVectorEnv(VectorEnv):
         healthy_z_range: tuple[float, float] = (0.7, float("inf")),
         healthy_angle_range: tuple[float, float] = (-0.2, 0.2),
         reset_noise_scale: float = 5e-3,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 480,
+        camera: Camera | Mapping[str, Any] | None = None,
     ) -> None:
+        self.render_mode, self.render_size, self.camera = render_settings(render_mode, width, height, camera)
+        # the batch does not draw: one lone robot, made at the first render, is posed as each sub-env in turn
+        self._renderer: PhysicsBackend | None = None
+        self._backend_options = dict(backend_options or {})
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if max_episode_steps is not None and max_episode_steps < 1:
@@ -124,6 +134,7 @@ class HopperVectorEnv(VectorEnv):
         self.max_episode_steps = max_episode_steps
         self.domain_sampler = domain_sampler
         self.dt = self.sim.dt * self.task.frame_skip
+        self.metadata["render_fps"] = round(1.0 / self.dt)  # one frame per control step, as the single env
 
         n, nq, nu = self.num_envs, len(self.sim.joint_names), len(self.sim.actuated_joints)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(nu,), dtype=np.float32)
@@ -331,8 +342,24 @@ class HopperVectorEnv(VectorEnv):
         """Copies of every sub-env's simulator state (qpos, qvel) [num_envs, 6], MuJoCo's convention."""
         return self._qpos.copy(), self._qvel.copy()
 
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """Every sub-env's robot now, one (height, width, 3) uint8 RGB frame each, as the single env in the same
+        state draws it (render_mode ``rgb_array``; as Gymnasium's vector envs, a tuple)."""
+        if self.render_mode is None:
+            logger.warn("render() called without a render_mode; make the env with render_mode='rgb_array'")
+            return None
+        if self._renderer is None:
+            self._renderer = make_backend(self.backend_name, HOPPER_ASSET, **self._backend_options)
+        frames = []
+        for i in range(self.num_envs):
+            self._renderer.set_state(self._qpos[i], self._qvel[i])
+            frames.append(self._renderer.render(*self.render_size, camera=self.camera))
+        return tuple(frames)
+
     def close_extras(self, **kwargs: Any) -> None:
         self.sim.close()
+        if self._renderer is not None:
+            self._renderer.close()
 
 
 def make_vector_env(num_envs: int = 1, max_episode_steps: int | None = 1000, **kwargs: Any) -> HopperVectorEnv:

@@ -12,6 +12,8 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from backends.base import Camera, RenderError, make_backend
 from dr_bench import HOPPER_ENV_ID
+from dr_bench.agents.vec_env import SB3VecEnv
+from dr_bench.envs.vector import HopperVectorEnv
 
 KICK = np.array([1.0, -1.0, 1.0])
 
@@ -64,6 +66,49 @@ def test_env_renders_rgb_array_with_its_camera(backend):
         assert env.metadata["render_fps"] == 125  # one frame per 0.008 s control step
     finally:
         env.close()
+
+
+def test_vector_env_renders_one_frame_per_sub_env_as_its_single_env(backend):
+    size = {"render_mode": "rgb_array", "width": 40, "height": 30, "camera": {"distance": 3.0}}
+    venv = gym.make_vec(HOPPER_ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", backend=backend,
+                        autoreset_mode="same_step", **size)
+    singles = [gym.make(HOPPER_ENV_ID, backend=backend, **size) for _ in range(2)]
+    try:
+        assert venv.render_mode == "rgb_array" and venv.metadata["render_fps"] == 125
+        venv.reset(seed=3)
+        for i, env in enumerate(singles):
+            env.reset(seed=3 + i)
+        for _ in range(10):  # gentle enough that no episode ends (an ended sub-env restarts, its single env not)
+            ended = venv.step(np.tile(0.3 * KICK, (2, 1)))[2]
+            assert not ended.any()
+            for env in singles:
+                env.step(0.3 * KICK)
+        try:
+            frames = venv.render()
+        except RenderError:
+            if no_gl_for(backend):
+                pytest.skip("MuJoCo draws with EGL or OSMesa, and neither library is installed")
+            raise
+        assert isinstance(frames, tuple) and len(frames) == 2
+        for frame, env in zip(frames, singles):
+            assert frame.shape == (30, 40, 3) and frame.dtype == np.uint8 and np.array_equal(frame, env.render())
+        images = SB3VecEnv(venv).get_images()
+        assert len(images) == 2 and all(np.array_equal(a, b) for a, b in zip(images, frames))
+    finally:
+        venv.close()
+        for env in singles:
+            env.close()
+
+
+def test_a_vector_env_without_render_mode_draws_nothing():
+    venv = HopperVectorEnv(num_envs=2, backend="pybullet")
+    try:
+        with pytest.warns(UserWarning, match="without a render_mode"):
+            assert venv.render_mode is None and venv.render() is None
+    finally:
+        venv.close()
+    with pytest.raises(ValueError, match="unknown render_mode 'human'"):
+        HopperVectorEnv(num_envs=2, backend="pybullet", render_mode="human")
 
 
 @pytest.mark.parametrize("kwargs, message", [

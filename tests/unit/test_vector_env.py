@@ -204,7 +204,7 @@ def test_sb3_adapter_images_come_from_the_vector_env(backend):
     venv.close()
     plain = SB3VecEnv(make_vec(backend, 2, autoreset_mode="same_step"))
     with pytest.warns(UserWarning, match="rgb_array"):
-        assert plain.get_images() == [None, None]  # the kit's vector env draws nothing (yet)
+        assert plain.get_images() == [None, None]  # made without render_mode, the vector env draws nothing
     plain.close()
 
 
