@@ -1,6 +1,6 @@
 # dr-bench's PPO hyperparameters, in rl-zoo3's format (hyperparams/ppo.yml): one entry per env id.
-# Use with rl-zoo3:  python -m rl_zoo3.train --algo ppo --env dr_bench/Hopper-v0 --gym-packages dr_bench \
-#                      --conf-file <this file>
+# Use with rl-zoo3:  OMP_NUM_THREADS=1 python -m rl_zoo3.train --algo ppo --env dr_bench/Hopper-v0 --gym-packages dr_bench \
+#                      --conf-file <this file>     (one torch thread: results/rl_zoo3_omp_threads/)
 #                      [-params n_steps:256 ...]  (rl-zoo3 picks the entry named by --env, the zoo preset)
 # Each entry's id is registered by `import dr_bench` as the same Hopper, so --env dr_bench/Hopper-v0-many-env
 # (or any other entry's id) trains with that entry.
