@@ -75,7 +75,8 @@ def load_sb3_model(path: str | os.PathLike[str], env: gym.Env | VectorEnv | None
     (Monitor-wrapped); without ``env``, the VecEnv is None. Read as :func:`load_agent` reads it."""
     agent = load_agent(path, trust_model=trust_model)
     if not isinstance(agent, PPOAgent):
-        raise ValueError(f"'{os.fspath(path)}' is a {agent.algo} model; only PPO models are Stable-Baselines3 models")
+        raise ValueError(f"'{os.fspath(path)}' is a {agent.algo} model; only PPO models are Stable-Baselines3 models "
+                         "(dr_bench.agents.load_agent loads it)")
     if env is None:
         return agent.model, None
     venv: VecEnv = SB3VecEnv(env) if isinstance(env, VectorEnv) else DummyVecEnv([lambda: Monitor(env)])

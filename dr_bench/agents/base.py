@@ -93,6 +93,9 @@ class Agent(LogsTraining, abc.ABC):
 
     algo: ClassVar[str]
     config_class: ClassVar[type]
+    #: what the model file is to other tools, said in its zip comment (``unzip -l`` prints it): SB3's
+    #: ``load`` reads only SB3's own entries, which REINFORCE's and A2C's files do not have
+    file_kind: ClassVar[str] = "not a Stable-Baselines3 file (SB3's load says 'No data found in the saved file')"
     #: algorithm name -> class, filled as each algorithm's module defines its class (load() finds it here)
     registry: ClassVar[dict[str, type[Agent]]] = {}
 
@@ -273,6 +276,10 @@ class Agent(LogsTraining, abc.ABC):
             "numpy_rng": self._rng.bit_generator.state,
         }
 
+    def file_comment(self) -> str:
+        """The model file's zip comment: its format, algorithm, what it is to SB3 and what loads it."""
+        return f"{FORMAT} v{FORMAT_VERSION}, {self.algo}: {self.file_kind}; dr_bench.agents.load_agent loads it"
+
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the whole agent state to one file, atomically (temp file + ``os.replace``)."""
         files = {RNG_FILE: tensor_to_bytes(self._generator.get_state()), **self._payload()}
@@ -284,6 +291,7 @@ class Agent(LogsTraining, abc.ABC):
                     archive.writestr(META_FILE, meta)
                     for name, data in files.items():
                         archive.writestr(name, data)
+                    archive.comment = self.file_comment().encode()
                 handle.flush()
                 os.fsync(handle.fileno())
 

@@ -17,7 +17,7 @@ import gymnasium
 import numpy as np
 import pytest
 import torch
-from stable_baselines3 import PPO, SAC
+from stable_baselines3 import A2C, PPO, SAC
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from torch import nn
 
@@ -94,6 +94,23 @@ def test_the_kits_ppo_files_open_with_plain_sb3_load(tmp_path):
             assert np.array_equal(stats["obs_rms_mean"], agent.vec_normalize.obs_rms.mean)
         assert {"data", "policy.pth", "meta.json", "vecnormalize.npz"} <= names
         assert not any(n.endswith(".pkl") for n in names)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "a2c", "reinforce"])
+def test_every_kit_model_file_names_its_format_and_how_to_load_it(algo, tmp_path):
+    path = tmp_path / "model.zip"
+    make_agent(algo, gymnasium.make("dr_bench/Hopper-v0"), {"n_steps": 64} if algo == "ppo" else None).save(path)
+    with zipfile.ZipFile(path) as archive:  # the archive's comment: what `unzip -l` and `zipinfo` print first
+        comment = archive.comment.decode()
+        assert json.loads(archive.read("meta.json"))["format"] == "dr-bench-model"
+    assert comment.startswith(f"dr-bench-model v1, {algo}:") and "dr_bench.agents.load_agent" in comment
+    assert load_agent(path).algo == algo
+    if algo == "ppo":
+        assert "a Stable-Baselines3 PPO file" in comment and PPO.load(path, device="cpu").n_steps == 64
+        return
+    assert "not a Stable-Baselines3 file" in comment
+    with pytest.raises(AssertionError, match="No data found in the saved file"):  # SB3's, as docs/formats.md says
+        A2C.load(path, device="cpu")
 
 
 def test_load_sb3_model_gives_plain_sb3_the_models_observation_normalization(backend, tmp_path, recwarn):
