@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 import dr_bench.openmp  # noqa: F401  (first of the kit: sets OpenMP's spin count before torch loads)
 from dr_bench import __version__
 from dr_bench.cli.options import CLIError
+from dr_bench.extras import has_extra, needs_extra
 from dr_bench.io import UntrustedModelError
 
 COMMAND_MODULES = (
@@ -88,6 +89,15 @@ def command(args: argparse.Namespace) -> Callable[[argparse.Namespace], object]:
     return getattr(importlib.import_module(module), name)
 
 
+def missing_extra(args: argparse.Namespace) -> str | None:
+    """The line that says which extra the parsed command needs and lacks, else None. A parser lists what its
+    command needs as ``needs``: (option's dest, or None for the whole command; the feature's name; the extra)."""
+    for dest, feature, extra in getattr(args, "needs", ()):
+        if (dest is None or getattr(args, dest, None)) and not has_extra(extra):
+            return needs_extra(feature, extra)
+    return None
+
+
 def command_paths(parser: argparse.ArgumentParser | None = None, path: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
     """Every command and nested subcommand (``("train",)``, ``("perf", "engines")``, ...) of the command line."""
     found: list[tuple[str, ...]] = []
@@ -127,6 +137,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     Terminated.received = False
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
+        missing = missing_extra(args)  # before the command is imported: nothing written, no work lost
+        if missing is not None:
+            raise CLIError(missing)
         command(args)(args)
     except UntrustedModelError as exc:
         print(f"dr-bench: error: {exc}; pass --trust-model to read it (only for a file from a source you trust)",

@@ -11,12 +11,13 @@ import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rerun
 
+from dr_bench.extras import has_extra, needs_extra
 from dr_bench.perf.timer import interleaved_rounds, machine
 from dr_bench.training import evaluate_model
 
@@ -75,6 +76,8 @@ def benchmark_overhead(model: str | Path, backend: str = "mujoco", domain: Any =
     Wall-clock and process CPU time (all threads, so Rerun's writer threads count) are both
     measured: on a shared machine the CPU ratio is the steadier one. Returns medians, ratios and the
     recording's size."""
+    if not has_extra("rerun"):
+        raise ValueError(needs_extra("timing a Rerun recording", "rerun"))
     import_seconds = _rerun_import_seconds()
     work = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix="dr-bench-bench-"))
     timer = _EvaluationTimer(model, backend, domain, episodes, seed, work)
@@ -83,7 +86,7 @@ def benchmark_overhead(model: str | Path, backend: str = "mujoco", domain: Any =
                                 for name, record in CANDIDATES.items()}, repeats, desc="--bench-rerun rounds",
                                progress=progress)
     return {"model": str(model), "backend": backend, "episodes": episodes, "repeats": repeats,
-            **_figures(timer, episodes, import_seconds), "rerun_sdk": str(rerun.__version__),
+            **_figures(timer, episodes, import_seconds), "rerun_sdk": metadata.version("rerun-sdk"),
             "steps_per_wall_second": {name: float(np.median(r)) for name, r in rates.items()},
             "method": (f"{repeats} interleaved rounds of one evaluation without and one with --rerun "
                        f"({episodes} episodes each, after one untimed recorded evaluation); medians"),

@@ -11,14 +11,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.compute as pc
-from rerun.chunk import RrdReader
 
 from dr_bench.envs.hopper import VELOCITY_CLIP
+from dr_bench.extras import needs_extra
 from dr_bench.recording.episode import ACTION_NAMES, OBSERVATION_NAMES, QPOS_NAMES, RecordedEpisode
 from dr_bench.recording.writer import FORMAT
 from dr_bench.rollout.transitions import Transitions, validate, write_transitions
+
+try:  # the rerun extra (rerun-sdk, which brings pyarrow)
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    from rerun.chunk import RrdReader
+except ImportError:  # not installed: reading a recording says so
+    pa = pc = RrdReader = None
 
 _INFO_ENTITY = re.compile(r"^/?(?P<root>.+)/episode_info$")
 _FORMAT_FAMILY = FORMAT.rsplit("/", 1)[0] + "/"  # any version of the format is read
@@ -27,6 +32,8 @@ _FORMAT_FAMILY = FORMAT.rsplit("/", 1)[0] + "/"  # any version of the format is 
 # --------------------------------------------------------------------------------------- reading
 def _open_reader(path: Path):
     """Rerun's reader for ``path``, or a one-line ValueError naming the file and the problem."""
+    if RrdReader is None:
+        raise ValueError(needs_extra("reading a Rerun recording (.rrd)", "rerun"))
     if not path.exists():
         raise ValueError(f"recording {path} does not exist")
     if not path.is_file():

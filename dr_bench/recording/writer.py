@@ -13,12 +13,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rerun as rr
 
 from backends import mjcf
 from backends.base import HOPPER_ASSET
+from dr_bench.extras import needs_extra
 from dr_bench.io import temp_file_beside
 from dr_bench.recording.episode import ACTION_NAMES, OBSERVATION_NAMES, QPOS_NAMES, QVEL_NAMES, EpisodeLog
+
+try:
+    import rerun as rr
+except ImportError:  # the rerun extra is not installed: a recorder says so when it is made
+    rr = None
 
 APP_ID = "dr-bench"
 FORMAT = "dr-bench-recording/1"
@@ -130,6 +135,8 @@ class RerunRecorder:
     """
 
     def __init__(self, path: str | Path, app_id: str = APP_ID, recording_id: str | None = None) -> None:
+        if rr is None:
+            raise ValueError(needs_extra("writing a Rerun recording (.rrd)", "rerun"))
         self.path = Path(path)
         if self.path.suffix != ".rrd":
             raise ValueError(f"recording file {self.path} must end in .rrd")

@@ -1,6 +1,8 @@
 """The core install (``pip install -e .``, no extra) holds what the interop the README promises imports:
 rl-zoo3's ``enjoy`` (``python -m rl_zoo3.enjoy ... -f RUN/zoo``) imports ``requests`` in
-``rl_zoo3/load_from_hub.py``, which neither rl-zoo3 nor anything it requires declares."""
+``rl_zoo3/load_from_hub.py``, which neither rl-zoo3 nor anything it requires declares. What only an optional
+feature needs is an extra the core leaves out, the ``test`` extra installs them all, and a feature whose extra
+is missing says so in one line, having written nothing."""
 
 from __future__ import annotations
 
@@ -15,6 +17,9 @@ from pathlib import Path
 import pytest
 from packaging.requirements import Requirement
 
+from dr_bench.cli import main
+from dr_bench.recording import RerunRecorder, read_recording, reader, writer
+
 ROOT = Path(__file__).resolve().parents[2]
 #: the modules of rl-zoo3 that ``python -m rl_zoo3.enjoy`` imports at their top
 ENJOY_MODULES = ("rl_zoo3.enjoy", "rl_zoo3.load_from_hub")
@@ -24,10 +29,16 @@ def _name(text: str) -> str:
     return re.sub(r"[-_.]+", "-", text).lower()
 
 
+PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+
+
+def _extra(name: str) -> set[str]:
+    return {_name(Requirement(text).name) for text in PROJECT["optional-dependencies"][name]}
+
+
 def _core_closure() -> set[str]:
     """Every distribution the core dependencies bring, following each one's own (non-extra) requirements."""
-    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
-    todo, seen = [Requirement(text) for text in declared], set()
+    todo, seen = [Requirement(text) for text in PROJECT["dependencies"]], set()
     while todo:
         requirement = todo.pop()
         if requirement.marker is not None and not requirement.marker.evaluate({"extra": ""}):
@@ -60,3 +71,46 @@ def test_the_core_install_holds_every_package_rl_zoo3_enjoy_imports():
     missing = sorted(f"{name} ({module})" for module in ENJOY_MODULES for name in _third_party_imports(module)
                      if not {_name(d) for d in distributions.get(name, [name])} & closure)
     assert not missing, f"imported by rl-zoo3's enjoy, brought by no core dependency: {missing}"
+
+
+def test_the_core_install_leaves_the_recordings_sdk_to_its_extra():
+    closure = _core_closure()
+    assert not {"rerun-sdk", "pyarrow"} & closure, "the Rerun SDK (and the pyarrow it brings) is the rerun extra's"
+    assert _extra("rerun") == {"rerun-sdk"}
+
+
+def test_the_test_extra_installs_every_other_extra_but_ray():
+    """CI installs ``.[test,ray]``: with ``test`` alone every other extra's feature is tested."""
+    others = set(PROJECT["optional-dependencies"]) - {"test", "ray"}
+    missing = {extra: sorted(_extra(extra) - _extra("test")) for extra in others if _extra(extra) - _extra("test")}
+    assert not missing, missing
+
+
+@pytest.mark.parametrize("argv, feature", [
+    (["train", "--algo", "a2c", "--episodes", "1", "--out", "{tmp}/run", "--rerun", "{tmp}/a.rrd"],
+     "dr-bench train --rerun"),
+    (["evaluate", "{tmp}/model.zip", "--rerun", "{tmp}/a.rrd"], "dr-bench evaluate --rerun"),
+    (["evaluate", "{tmp}/model.zip", "--bench-rerun"], "dr-bench evaluate --bench-rerun"),
+    (["collect", "--out", "{tmp}/real.npz", "--rerun", "{tmp}/a.rrd"], "dr-bench collect --rerun"),
+    (["diagnose", "{tmp}/real.npz", "--out", "{tmp}/report.json", "--rerun", "{tmp}/a.rrd"],
+     "dr-bench diagnose --rerun"),
+    (["benchmark", "--out", "{tmp}/bench", "--rerun"], "dr-bench benchmark --rerun"),
+    (["inspect", "{tmp}/a.rrd"], "dr-bench inspect"),
+    (["perf", "recording", "{tmp}/model.zip", "--out", "{tmp}/recording.json"], "dr-bench perf recording"),
+])
+def test_a_feature_without_its_extra_says_so_in_one_line_and_writes_nothing(argv, feature, tmp_path, monkeypatch,
+                                                                            capsys):
+    monkeypatch.setitem(sys.modules, "rerun", None)  # as if not installed: not found, not importable
+    assert main([arg.format(tmp=tmp_path) for arg in argv]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"dr-bench: error: {feature} needs the rerun extra: pip install 'dr-bench[rerun]'"]
+    assert not any(tmp_path.iterdir())
+
+
+def test_the_recording_modules_without_the_extra_say_so(tmp_path, monkeypatch):
+    monkeypatch.setattr(writer, "rr", None)
+    monkeypatch.setattr(reader, "RrdReader", None)
+    with pytest.raises(ValueError, match=r"writing a Rerun recording \(.rrd\) needs the rerun extra: pip install"):
+        RerunRecorder(tmp_path / "a.rrd")
+    with pytest.raises(ValueError, match=r"reading a Rerun recording \(.rrd\) needs the rerun extra: pip install"):
+        read_recording(tmp_path / "a.rrd")

@@ -54,7 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bench-timesteps", type=int, default=4000)
     p.add_argument("--bench-rounds", type=int, default=3, help="pool and sequential alternate this many times; median ratio")
     p.add_argument("--bench-out", default="results/pool_speed.json")
-    p.set_defaults(run="dr_bench.cli.benchmark:cmd_benchmark")
+    p.set_defaults(run="dr_bench.cli.benchmark:cmd_benchmark",
+                   needs=(("rerun", "dr-bench benchmark --rerun", "rerun"),))
 
     p = sub.add_parser("quickstart", help="a few minutes on 2 cores: DROID's calibration and the gap diagnosis of the "
                                           "seed report's gap, with their uncertainty, and the committed benchmark's table")

@@ -39,4 +39,4 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "11 observations and 3 actions, e.g. Hopper-v5; the full state when it is a MuJoCo env), with "
                    "--policy random or smooth")
     p.add_argument("--gym-kwargs", metavar="JSON", default="{}", help="keyword arguments for gymnasium.make")
-    p.set_defaults(run="dr_bench.cli.collect:cmd_collect")
+    p.set_defaults(run="dr_bench.cli.collect:cmd_collect", needs=(("rerun", "dr-bench collect --rerun", "rerun"),))

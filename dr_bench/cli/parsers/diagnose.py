@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also write the simulator fix: the simulator's domain with the named effects at their fitted "
                         "values and intervals (a stand-in where the verdict is unexplained), for train --train-domain")
     p.add_argument("--quiet", action="store_true", help="no progress bar (the replayed steps, on a terminal)")
-    p.set_defaults(run="dr_bench.cli.diagnose:cmd_diagnose")
+    p.set_defaults(run="dr_bench.cli.diagnose:cmd_diagnose", needs=(("rerun", "dr-bench diagnose --rerun", "rerun"),))
 
     p = sub.add_parser("diagnose-suite", help="blind validation of the diagnosis on generated cases")
     p.add_argument("--cases", type=int, required=True, help="number of cases")

@@ -33,4 +33,4 @@ def register(sub: argparse._SubParsersAction) -> None:
                                   "with --compare: the root to take from both files")
     add_format_option(p, "--export")
     p.add_argument("--json", action="store_true", help="print the summary or comparison as JSON")
-    p.set_defaults(run="dr_bench.cli.inspect:cmd_inspect")
+    p.set_defaults(run="dr_bench.cli.inspect:cmd_inspect", needs=((None, "dr-bench inspect", "rerun"),))

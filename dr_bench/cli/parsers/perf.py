@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--seed", type=seed, default=0)
     q.add_argument("--repeats", type=int, default=5, help="timed runs of each kind")
     q.add_argument("--out", default=str(RESULTS_DIR / "recording.json"), help="output JSON")
-    q.set_defaults(run="dr_bench.cli.perf:cmd_recording")
+    q.set_defaults(run="dr_bench.cli.perf:cmd_recording", needs=((None, "dr-bench perf recording", "rerun"),))
 
     q = what.add_parser("pool", help="the local process pool against running the same runs one after another")
     q.add_argument("--runs", type=int, default=4, help="equal training runs per measurement")

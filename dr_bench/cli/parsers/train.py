@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rerun", metavar="FILE.rrd",
                    help="record the final agent's evaluation episodes (root 'eval') to a Rerun file")
     add_trust_model_argument(p)
-    p.set_defaults(run="dr_bench.cli.train:cmd_train")
+    p.set_defaults(run="dr_bench.cli.train:cmd_train", needs=(("rerun", "dr-bench train --rerun", "rerun"),))
 
     p = sub.add_parser("evaluate", help="evaluate a saved model deterministically")
     p.add_argument("model", help="a dr-bench model, a Stable-Baselines3 PPO zip or an rl-zoo3 model folder")
@@ -49,4 +49,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="instead of one evaluation, time it with and without --rerun (interleaved, medians) and "
                         "write the ratio and the recording size to --out (default results/recording.json)")
     p.add_argument("--repeats", type=int, default=5, help="--bench-rerun: timed runs of each kind")
-    p.set_defaults(run="dr_bench.cli.train:cmd_evaluate")
+    p.set_defaults(run="dr_bench.cli.train:cmd_evaluate", needs=(("rerun", "dr-bench evaluate --rerun", "rerun"),
+                                                                 ("bench_rerun", "dr-bench evaluate --bench-rerun",
+                                                                  "rerun")))
