@@ -54,9 +54,17 @@ def _core_closure() -> set[str]:
     return seen
 
 
+def _source(module: str) -> Path:
+    """The file of a submodule, found without importing its package: ``find_spec("rl_zoo3.enjoy")`` would
+    import rl_zoo3, which patches Gymnasium's TimeLimit for every later test in the process."""
+    package, _, name = module.partition(".")
+    folder = Path(next(iter(importlib.util.find_spec(package).submodule_search_locations)))
+    return folder / f"{name.replace('.', '/')}.py"
+
+
 def _third_party_imports(module: str) -> set[str]:
     """Top-level names ``module``'s source imports at its top level (not the standard library)."""
-    tree = ast.parse(Path(importlib.util.find_spec(module).origin).read_text())
+    tree = ast.parse(_source(module).read_text())
     names = {alias.name.split(".")[0] for node in tree.body if isinstance(node, ast.Import) for alias in node.names}
     names |= {node.module.split(".")[0] for node in tree.body
               if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module}
@@ -64,7 +72,8 @@ def _third_party_imports(module: str) -> set[str]:
 
 
 def test_the_core_install_holds_every_package_rl_zoo3_enjoy_imports():
-    pytest.importorskip("rl_zoo3")
+    if importlib.util.find_spec("rl_zoo3") is None:  # found, not imported (see _source)
+        pytest.skip("rl_zoo3 is not installed")
     distributions = metadata.packages_distributions()
     closure = _core_closure()
     assert "rl-zoo3" in closure
