@@ -289,8 +289,7 @@ class PPOAgent(Agent):
 
     algo = "ppo"
     config_class = PPOConfig
-    file_kind = ("a Stable-Baselines3 PPO file (PPO.load opens it) with dr-bench's meta.json, rng.pt and "
-                 "vecnormalize.npz")
+    file_kind = "a Stable-Baselines3 PPO file (PPO.load opens it) with dr-bench's entries beside SB3's"
     vector_env = True
     config: PPOConfig
     model: _StoppablePPO
