@@ -48,7 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_executor(p)
     add_many_env_arguments(p)
     p.add_argument("--out", help="results folder (re-running the same command runs only missing or failed runs)")
-    p.set_defaults(run="dr_bench.cli.benchmark:cmd_benchmark")
+    p.set_defaults(run="dr_bench.cli.benchmark:cmd_benchmark",
+                   needs=(("rerun", "dr-bench benchmark --rerun", "rerun"),))
 
     p = sub.add_parser("quickstart", help="a few minutes on 2 cores: DROID's calibration and the gap diagnosis of the "
                                           "seed report's gap, with their uncertainty, and the committed benchmark's table")

@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rerun", metavar="FILE.rrd",
                    help="record the final agent's evaluation episodes (root 'eval') to a Rerun file")
     add_trust_model_argument(p)
-    p.set_defaults(run="dr_bench.cli.train:cmd_train")
+    p.set_defaults(run="dr_bench.cli.train:cmd_train", needs=(("rerun", "dr-bench train --rerun", "rerun"),))
 
     p = sub.add_parser("evaluate", help="evaluate a saved model deterministically")
     p.add_argument("model", help="a dr-bench model, a Stable-Baselines3 PPO zip or an rl-zoo3 model folder")
@@ -45,4 +45,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--video", metavar="FILE.mp4", help="write a video of the first episode(s) (MuJoCo needs "
                                                      "an OpenGL backend: MUJOCO_GL=egl or osmesa, see README)")
     p.add_argument("--video-episodes", type=int, default=1, help="--video: how many episodes, one after the other")
-    p.set_defaults(run="dr_bench.cli.train:cmd_evaluate")
+    p.set_defaults(run="dr_bench.cli.train:cmd_evaluate", needs=(("rerun", "dr-bench evaluate --rerun", "rerun"),))
