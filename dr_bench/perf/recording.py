@@ -1,4 +1,4 @@
-"""Overhead of recording an evaluation: ``dr-bench evaluate --bench-rerun`` (``results/recording.json``).
+"""Overhead of recording an evaluation: ``dr-bench perf recording`` (``results/recording.json``).
 
 The same evaluation of a saved model, with and without ``--rerun``, in interleaved rounds
 (:func:`dr_bench.perf.timer.interleaved_rounds`); the figures that count are ratios of medians.
@@ -83,7 +83,7 @@ def benchmark_overhead(model: str | Path, backend: str = "mujoco", domain: Any =
     timer = _EvaluationTimer(model, backend, domain, episodes, seed, work)
     evaluate_model(model, backend, domain, episodes, seed, rerun=work / "warmup.rrd")  # imports, caches
     rates = interleaved_rounds({name: (lambda record=record: timer.measure(record))
-                                for name, record in CANDIDATES.items()}, repeats, desc="--bench-rerun rounds",
+                                for name, record in CANDIDATES.items()}, repeats, desc="perf recording rounds",
                                progress=progress)
     return {"model": str(model), "backend": backend, "episodes": episodes, "repeats": repeats,
             **_figures(timer, episodes, import_seconds), "rerun_sdk": metadata.version("rerun-sdk"),

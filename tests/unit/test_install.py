@@ -103,7 +103,6 @@ def test_the_test_extra_installs_every_other_extra_but_ray():
     (["train", "--algo", "a2c", "--episodes", "1", "--out", "{tmp}/run", "--rerun", "{tmp}/a.rrd"],
      "dr-bench train --rerun"),
     (["evaluate", "{tmp}/model.zip", "--rerun", "{tmp}/a.rrd"], "dr-bench evaluate --rerun"),
-    (["evaluate", "{tmp}/model.zip", "--bench-rerun"], "dr-bench evaluate --bench-rerun"),
     (["collect", "--out", "{tmp}/real.npz", "--rerun", "{tmp}/a.rrd"], "dr-bench collect --rerun"),
     (["diagnose", "{tmp}/real.npz", "--out", "{tmp}/report.json", "--rerun", "{tmp}/a.rrd"],
      "dr-bench diagnose --rerun"),
