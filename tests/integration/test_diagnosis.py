@@ -206,7 +206,10 @@ def test_data_recorded_at_another_rate_carry_a_caution():
 def test_progress_counts_every_replayed_step(backend):
     steps = []
     report = diagnose(data(backend), backend, "target", effects=["torso_mass"], config=FAST, progress=steps.append)
-    assert len(steps) > 10 and sum(steps) == report["timing"]["replayed_transitions"]
+    timing = report["timing"]
+    # the detection limits replay after the diagnosis; their steps are counted apart
+    assert len(steps) > 10
+    assert sum(steps) == timing["replayed_transitions"] + timing.get("detection_limits_transitions", 0)
 
 
 def test_two_long_recordings_are_split_by_blocks():
