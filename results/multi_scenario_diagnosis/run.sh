@@ -13,6 +13,7 @@ for ENGINE in mujoco pybullet; do
   for NOISE in 0 0.02; do
     for SEED in 0 1 2 3 4; do
       NAME="${ENGINE}_noise${NOISE}_seed${SEED}"
+      [ -f "$HERE/${NAME}_report.json" ] && continue  # resumes: a finished case is kept
       dr-bench collect --backend "$ENGINE" --domain "$DATA/multi.json" --policy smooth --episodes 100 --seed "$SEED" \
         --sensor-noise "$NOISE" --out "$DATA/$NAME.npz"
       dr-bench diagnose "$DATA/$NAME.npz" --backend "$ENGINE" --domain source --seed "$SEED" --quiet \
