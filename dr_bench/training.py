@@ -24,7 +24,6 @@ between the two writes resumes from the pair that matches.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
@@ -50,9 +49,9 @@ from dr_bench.io import (
     LOCK_FILE, atomic_write_json, atomic_write_text, check_output_file, check_output_folder, locked_folder,
 )
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
-from dr_bench.recording import RecordingObserver, RerunRecorder
-from dr_bench.rollout.evaluation import EpisodeObserver, Evaluator, Observers, Policy
-from dr_bench.rollout.video import VideoObserver
+from dr_bench.recording import RerunRecorder
+from dr_bench.rollout.evaluation import Evaluator
+from dr_bench.rollout.model_evaluation import deterministic, evaluate_model, record_evaluation
 from dr_bench.run_logs import LOGS_FOLDER, RunLogs
 from dr_bench.seeds import check_seed
 
@@ -121,10 +120,6 @@ class RunSpec:
         return data
 
 
-def _deterministic(agent: Agent) -> Policy:
-    return lambda obs: agent.act(obs, deterministic=True)
-
-
 class _Run:
     """State of one run while it trains (the callback, the curve, the checkpoints)."""
 
@@ -165,7 +160,7 @@ class _Run:
         return self.wall_offset + time.perf_counter() - self.started
 
     def evaluate_point(self, agent: Agent, episodes: int | None = None) -> None:
-        result = self.evaluator.evaluate(_deterministic(agent), episodes or self.spec.eval_episodes,
+        result = self.evaluator.evaluate(deterministic(agent), episodes or self.spec.eval_episodes,
                                          seed=EVAL_SEED_OFFSET + self.spec.seed)
         row = {"episodes": agent.episodes, "timesteps": agent.timesteps, "wall_seconds": round(self.wall(), 3),
                "eval_mean": float(result.returns.mean()), "eval_std": float(result.returns.std())}
@@ -208,19 +203,6 @@ class _Run:
             self.logs.close()
         self.env.close()
         self.evaluator.close()
-
-
-def _record_evaluation(evaluator: Evaluator, agent: Agent, episodes: int, seed: int, rerun: str | Path | None,
-                       meta: Mapping[str, Any], video: VideoObserver | None = None) -> Any:
-    """Evaluate ``agent`` as usual while recording every episode to ``rerun`` (root ``eval``), and the first
-    ones to ``video``."""
-    with contextlib.ExitStack() as stack:
-        observers: list[EpisodeObserver] = []
-        if rerun is not None:
-            observers.append(RecordingObserver(stack.enter_context(RerunRecorder(rerun)), root="eval", meta=meta))
-        if video is not None:
-            observers.append(stack.enter_context(video))
-        return evaluator.evaluate(_deterministic(agent), episodes, seed=seed, observer=Observers(observers))
 
 
 def default_threads(workers: int = 1) -> int:
@@ -287,7 +269,7 @@ def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, t
             zoo_kwargs = zoo_env_kwargs(spec.backend, spec.eval_domain, spec.backend_options)
             write_zoo_folder(agent, out / "model.zip", out / ZOO_FOLDER, zoo_kwargs, seed=spec.seed, replace=True)
         if rerun is not None:
-            _record_evaluation(run.evaluator, agent, spec.final_episodes or spec.eval_episodes,
+            record_evaluation(run.evaluator, agent, spec.final_episodes or spec.eval_episodes,
                                EVAL_SEED_OFFSET + spec.seed, rerun,
                                {"model": str(out / "model.zip"), "algo": spec.algo})
         metrics = _metrics(run, agent, resumed_from, n_envs, threads)
@@ -409,40 +391,3 @@ def _metrics(run: _Run, agent: Agent, resumed_from: int | None, n_envs: int, thr
         "hyperparameters": agent.hyperparameters(agent.config),
         PROVENANCE_KEY: provenance(),
     }
-
-
-def evaluate_model(
-    model: str | Path,
-    backend: str,
-    domain: str | Mapping[str, float] = "target",
-    episodes: int = 50,
-    seed: int = 0,
-    backend_options: Mapping[str, Any] | None = None,
-    rerun: str | Path | None = None,
-    trust_model: bool = False,
-    video: str | Path | None = None,
-    video_episodes: int = 1,
-) -> dict[str, Any]:
-    """Load a saved agent (a dr-bench model, an SB3 PPO zip or an rl-zoo3 folder) and evaluate it
-    deterministically; returns the summary figures.
-
-    ``rerun``: also record every episode to this ``.rrd`` file (root ``eval``, episodes 0..N-1).
-    ``trust_model``: the model's pickled parts may be read (see :func:`dr_bench.agents.load_agent`).
-    ``video``: also write the first ``video_episodes`` episodes to this ``.mp4`` file, one after the other."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if rerun is not None:
-        RerunRecorder(rerun)  # checks the path before any work
-    video_observer = VideoObserver(video, video_episodes) if video is not None else None  # checks the path
-    evaluator = Evaluator(backend, domain, backend_options, pool_size=min(episodes, 10))
-    try:
-        agent = load_agent(model, env=evaluator.envs[0], trust_model=trust_model)
-        if rerun is None and video_observer is None:
-            result = evaluator.evaluate(_deterministic(agent), episodes, seed=seed)
-        else:
-            result = _record_evaluation(evaluator, agent, episodes, seed, rerun,
-                                        {"model": str(model), "algo": agent.algo}, video_observer)
-    finally:
-        evaluator.close()
-    return {"model": str(model), "algo": agent.algo, "backend": backend,
-            "domain": resolve_domain(domain).as_dict(), "seed": seed, **result.summary()}

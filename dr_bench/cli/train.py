@@ -10,7 +10,8 @@ from dr_bench.cli.options import CLIError, parse_settings
 from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.rollout.video import check_video_path
 from dr_bench.cli.perf import cmd_recording
-from dr_bench.training import RunSpec, evaluate_model, train
+from dr_bench.rollout.model_evaluation import evaluate_model
+from dr_bench.training import RunSpec, train
 
 
 #: RunSpec fields whose errors name them, and the option that sets each

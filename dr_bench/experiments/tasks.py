@@ -23,7 +23,8 @@ from dr_bench.io import atomic_write_json
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.transitions import write_transitions
-from dr_bench.training import EVAL_SEED_OFFSET, RunSpec, evaluate_model, train
+from dr_bench.rollout.model_evaluation import evaluate_model
+from dr_bench.training import EVAL_SEED_OFFSET, RunSpec, train
 
 RUN_TASK = "dr_bench.experiments.tasks:execute_run"
 CALIBRATION_TASK = "dr_bench.experiments.tasks:execute_calibration"

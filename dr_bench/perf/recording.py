@@ -18,7 +18,7 @@ import numpy as np
 import rerun
 
 from dr_bench.perf.timer import interleaved_rounds, machine
-from dr_bench.training import evaluate_model
+from dr_bench.rollout.model_evaluation import evaluate_model
 
 #: candidate name -> whether it records
 CANDIDATES = {"without_rerun": False, "with_rerun": True}
