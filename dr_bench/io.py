@@ -210,7 +210,7 @@ class FolderLock:
     def __init__(self, folder: str | Path, notify: Callable[[str], None] | None = None) -> None:
         self.folder = Path(folder)
         self.path = self.folder / LOCK_FILE
-        self.notify = notify or _note
+        self.notify = notify or note
         self._fd: int | None = None
 
     def acquire(self) -> FolderLock:
@@ -344,5 +344,6 @@ def _same_file(fd: int, path: Path) -> bool:
         return False
 
 
-def _note(message: str) -> None:
+def note(message: str) -> None:
+    """A note for the user on stderr, one line: something the kit did on its own (a lock taken over, a file rebuilt)."""
     print(f"dr-bench: note: {message}", file=sys.stderr, flush=True)

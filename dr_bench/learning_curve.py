@@ -8,13 +8,34 @@ from __future__ import annotations
 
 import csv
 import io
+import math
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from dr_bench.agents import Budget
 from dr_bench.names import LATE_SHARE
 
 CURVE_FIELDS = ("episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
+#: the scores of a finished run's metrics.json, each a finite number in a run that did not diverge
+SCORE_KEYS = ("final_eval_mean", "late_eval_mean")
 
+
+def non_finite_score(metrics: Any) -> str | None:
+    """What makes a run's metrics no result (``"final_eval_mean is nan"``), None when its scores are finite.
+    A late score of a curve with no point in its window is NaN by design (``late_eval_points`` 0) and counts
+    as no score, not a bad one; metrics that are not a mapping of numbers are no result either."""
+    if not isinstance(metrics, Mapping):
+        return "metrics.json holds no mapping"
+    for key in SCORE_KEYS:
+        value = metrics.get(key)
+        if key == "late_eval_mean" and (value is None or metrics.get("late_eval_points") == 0):
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f"{key} is {value!r}, not a number"
+        if not math.isfinite(value):
+            return f"{key} is {value}"
+    return None
 
 
 def late_window(rows: list[dict[str, float]], budget: Budget, share: float = LATE_SHARE) -> list[dict[str, float]]:

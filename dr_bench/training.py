@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
 import shutil
@@ -44,9 +45,10 @@ from dr_bench.agents.ppo import PPOAgent
 from dr_bench.agents.zoo_folder import write_zoo_folder, zoo_env_kwargs
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
-from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean
+from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean, non_finite_score
 from dr_bench.io import (
-    LOCK_FILE, atomic_write_json, atomic_write_text, check_output_file, check_output_folder, locked_folder,
+    LOCK_FILE, atomic_write, atomic_write_json, atomic_write_text, check_output_file, check_output_folder,
+    locked_folder, note,
 )
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
 from dr_bench.recording import RerunRecorder
@@ -57,6 +59,7 @@ from dr_bench.seeds import check_seed
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
 RESTART_HINT = "remove the run folder (or that file and checkpoint.zip) to start the run over"
+DIVERGED_HINT = "lower the learning rate or check the domain"
 CHECKPOINT, PREVIOUS_CHECKPOINT, PROGRESS = "checkpoint.zip", "checkpoint.previous.zip", "progress.json"
 ZOO_FOLDER = "zoo"  # a PPO run's final agent as an rl-zoo3 experiment: zoo/ppo/dr_bench-Hopper-v0_1/
 #: what only a run writes in its folder: temporaries of theirs a killed write left are removed at the next start
@@ -162,6 +165,11 @@ class _Run:
     def evaluate_point(self, agent: Agent, episodes: int | None = None) -> None:
         result = self.evaluator.evaluate(deterministic(agent), episodes or self.spec.eval_episodes,
                                          seed=EVAL_SEED_OFFSET + self.spec.seed)
+        # NaN actions pass through an engine without an error (PyBullet ends each episode at once): the
+        # evaluation is where a diverged policy shows on every engine and algorithm
+        if not math.isfinite(float(result.returns.mean())):
+            raise ValueError(f"training diverged after {agent.timesteps} steps: the evaluation return is "
+                             f"{float(result.returns.mean())}; {DIVERGED_HINT}")
         row = {"episodes": agent.episodes, "timesteps": agent.timesteps, "wall_seconds": round(self.wall(), 3),
                "eval_mean": float(result.returns.mean()), "eval_std": float(result.returns.std())}
         self.rows.append(row)
@@ -287,7 +295,7 @@ def _learn(agent: Agent, spec: RunSpec, run: _Run) -> None:
         text = " ".join(str(exc).split())
         if re.search(r"\bnan\b|\binf\b|invalid values", text, re.IGNORECASE):
             raise ValueError(f"training diverged after {agent.timesteps} steps: the policy's numbers became NaN or "
-                             f"infinite ({text[:60]}...); lower the learning rate or check the domain") from None
+                             f"infinite ({text[:60]}...); {DIVERGED_HINT}") from None
         raise
 
 
@@ -311,10 +319,32 @@ def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None, trust_mod
     if not (out / "metrics.json").exists():
         return None
     metrics = read_run_file(out / "metrics.json")
+    bad = non_finite_score(metrics)
+    if bad is not None:
+        raise ValueError(f"{out / 'metrics.json'}: {bad}, not a finite score (the run diverged); {RESTART_HINT}")
+    _check_model(out, metrics)
     if rerun is not None:
         evaluate_model(out / "model.zip", spec.backend, spec.eval_domain, spec.final_episodes or spec.eval_episodes,
                        EVAL_SEED_OFFSET + spec.seed, spec.backend_options, rerun=rerun, trust_model=trust_model)
     return metrics
+
+
+def _check_model(out: Path, metrics: Mapping[str, Any]) -> None:
+    """The final agent of a complete run is there as it was written (the SHA-256 metrics.json records); a
+    deleted one is put back from checkpoint.zip, which holds the same bytes (the last evaluation point is
+    the final agent), when it matches. Refused naming the file otherwise."""
+    model, wanted = out / "model.zip", metrics.get("model_sha256")
+    if model.exists():
+        if wanted is not None and _sha256(model) != wanted:
+            raise ValueError(f"{model} does not match the checksum metrics.json records (it changed after the run "
+                             f"ended); {RESTART_HINT}")
+        return
+    checkpoint = out / CHECKPOINT
+    if wanted is None or not checkpoint.exists() or _sha256(checkpoint) != wanted:
+        raise ValueError(f"{model} is missing and {checkpoint} is not the final agent it could be rebuilt from; "
+                         f"{RESTART_HINT}")
+    atomic_write(model, lambda tmp: shutil.copyfile(checkpoint, tmp))
+    note(f"rebuilt {model} from its last checkpoint ({checkpoint}), which holds the final agent")
 
 
 def _sha256(path: Path) -> str:
@@ -389,5 +419,6 @@ def _metrics(run: _Run, agent: Agent, resumed_from: int | None, n_envs: int, thr
         "openmp": {name: os.environ.get(name) for name in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")},  # dr_bench/openmp.py
         # what it trained with: PPO's preset entry with the overrides applied (the spec names only the preset)
         "hyperparameters": agent.hyperparameters(agent.config),
+        "model_sha256": _sha256(run.out / "model.zip"),  # checked when the run is found complete again
         PROVENANCE_KEY: provenance(),
     }

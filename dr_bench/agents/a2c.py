@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dr_bench.agents.base import Agent, tensor_from_bytes, tensor_to_bytes
+from dr_bench.agents.base import Agent, check_loss, tensor_from_bytes, tensor_to_bytes
 from dr_bench.agents.budget import Budget, EpisodeCallback
 from dr_bench.agents.networks import GaussianMLPPolicy, mlp
 
@@ -140,6 +140,7 @@ class A2CAgent(Agent):
         policy_loss = -(logp * advantage.detach())
         value_loss = (target.detach() - values) ** 2
         loss = (policy_loss + cfg.critic_coef * value_loss - cfg.entropy_coef * entropy).mean()
+        check_loss(loss, self.timesteps)
         self.optimizer.zero_grad()
         loss.backward()
         self.optimizer.step()

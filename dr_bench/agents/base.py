@@ -68,6 +68,13 @@ def _check_spaces(env: gym.Env | VectorEnv) -> tuple[spaces.Box, spaces.Box]:
     return obs_space, act_space
 
 
+def check_loss(loss: torch.Tensor, timesteps: int) -> None:
+    """Refuse an update on a NaN or infinite loss: the step would make every weight NaN, and the engines
+    take NaN actions without complaint. The message has "invalid values", which training reads as divergence."""
+    if not bool(torch.isfinite(loss)):
+        raise ValueError(f"the training loss is {loss.item()} after {timesteps} steps (invalid values)")
+
+
 def tensor_to_bytes(obj: Any) -> bytes:
     """``torch.save`` into bytes (for payload files)."""
     buffer = io.BytesIO()

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dr_bench.agents.base import Agent, tensor_from_bytes, tensor_to_bytes
+from dr_bench.agents.base import Agent, check_loss, tensor_from_bytes, tensor_to_bytes
 from dr_bench.agents.budget import Budget, EpisodeCallback
 from dr_bench.agents.networks import GaussianMLPPolicy
 
@@ -147,6 +147,7 @@ class ReinforceAgent(Agent):
             logp = self.policy.log_prob(torch.as_tensor(ep.obs), torch.as_tensor(ep.actions))
             losses.append(-(logp * torch.as_tensor(weights, dtype=torch.float32)).sum())
         loss = torch.stack(losses).mean()
+        check_loss(loss, self.timesteps)
         self.optimizer.zero_grad()
         loss.backward()
         self.optimizer.step()

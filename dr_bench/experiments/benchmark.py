@@ -32,6 +32,7 @@ from dr_bench.experiments.grid import (
     BENCHMARK_FILE,
     DIAGNOSED_CONFIGS,
     DROID_MODES,
+    MODEL_ELSEWHERE,
     Grid,
     RunKey,
     calibration_of,
@@ -308,6 +309,8 @@ class _Driver:
             for name, text in outcome.value.get("files", {}).items():  # a cluster without shared disk
                 if not (folder / name).is_file():
                     atomic_write_text(folder / name, text)
+            if not (folder / "model.zip").is_file():  # it stays on the node that trained it
+                atomic_write_json(folder / MODEL_ELSEWHERE, {"node": outcome.value.get("node")})
             (folder / "error.txt").unlink(missing_ok=True)
             self.report.ran.append(key.name)
             self.status.runs[key.name] = {"status": "ok", "final_eval_mean": outcome.value["metrics"]["final_eval_mean"]}

@@ -38,6 +38,7 @@ from dr_bench.domain.parameters import PARAMETERS, load_domain_file
 from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, IntervalRandomizer, udr
 from dr_bench.domain.scenarios import get_scenario
 from dr_bench.experiment_fields import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetupFields, GridFields
+from dr_bench.learning_curve import non_finite_score
 from dr_bench.io import check_output_folder
 from dr_bench.seeds import MAX_SEED, check_seed, seed_error
 from dr_bench.training import RunSpec
@@ -272,9 +273,25 @@ def run_folder(out: Path, key: RunKey) -> Path:
     return out / "runs" / key.name
 
 
+#: in a run folder of the driver: the run's files came back from a cluster node with no shared disk, and its
+#: model.zip stays on that node (the node it names)
+MODEL_ELSEWHERE = "model_elsewhere.json"
+
+
 def is_complete(folder: Path) -> bool:
-    """A run is complete when training wrote ``metrics.json`` (last) and the cross evaluation ``cross.json``."""
-    return (folder / "metrics.json").is_file() and (folder / "cross.json").is_file()
+    """A run is complete when training wrote ``metrics.json`` (last) with finite scores, its final agent
+    ``model.zip`` is there (or on the cluster node :data:`MODEL_ELSEWHERE` names) and the cross evaluation
+    wrote ``cross.json``. A run that diverged, or whose model went missing, is run again (training rebuilds
+    or refuses it)."""
+    if not ((folder / "cross.json").is_file() and (folder / "metrics.json").is_file()):
+        return False
+    if not ((folder / "model.zip").is_file() or (folder / MODEL_ELSEWHERE).is_file()):
+        return False
+    try:
+        metrics = json.loads((folder / "metrics.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False
+    return non_finite_score(metrics) is None
 
 
 def diagnosis_path(out: Path, backend: str) -> Path:
@@ -329,6 +346,6 @@ def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str, m
 
 
 __all__ = ["ALL_CONFIGS", "BENCHMARK_FILE", "CONFIGS", "CONFIG_DESCRIPTIONS", "DEFAULT_CALIBRATION_SETTINGS",
-           "DIAGNOSED_CONFIGS", "DROID_MODES", "UDR_CONFIGS", "DroidSetup", "Grid", "RunKey", "calibration_of",
-           "calibration_path", "check_folder", "diagnosis_path", "folder_grid", "is_complete", "read_domain_file",
-           "run_folder", "widened"]
+           "DIAGNOSED_CONFIGS", "DROID_MODES", "MODEL_ELSEWHERE", "UDR_CONFIGS", "DroidSetup", "Grid", "RunKey",
+           "calibration_of", "calibration_path", "check_folder", "diagnosis_path", "folder_grid", "is_complete",
+           "read_domain_file", "run_folder", "widened"]

@@ -27,7 +27,7 @@ from scipy import stats
 from dr_bench.experiments.scores import PRIMARY_SCORE, SCORE_DESCRIPTIONS, run_score
 from dr_bench.experiments.statistics import improvement_probability, iqm
 from dr_bench.io import atomic_write, atomic_write_text
-from dr_bench.learning_curve import read_curve
+from dr_bench.learning_curve import non_finite_score, read_curve
 
 # ------------------------------------------------------------------------------------ cells and tables
 def csv_cell(value: Any) -> Any:
@@ -102,6 +102,9 @@ def load_runs(paths: Iterable[str | Path]) -> list[RunRecord]:
                                      json.loads((path / "metrics.json").read_text()), read_curve(path / "curve.csv")))
         except (OSError, json.JSONDecodeError, KeyError, ValueError) as exc:
             raise ValueError(f"{path}: not a readable run folder ({exc})") from None
+        bad = non_finite_score(records[-1].metrics)
+        if bad is not None:  # a diverged run: no score to average, and one NaN would void every table
+            raise ValueError(f"{path}: {bad}, not a finite score (the run diverged); leave the folder out")
     return records
 
 

@@ -11,6 +11,7 @@ seed report's (target, source).
 from __future__ import annotations
 
 import json
+import socket
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -53,7 +54,7 @@ def execute_run(payload: Mapping[str, Any]) -> dict[str, Any]:
             cross[other] = {k: result[k] for k in CROSS_KEYS}
         atomic_write_json(cross_path, cross)
     files = {name: (folder / name).read_text() for name in SMALL_FILES if (folder / name).is_file()}
-    return {"metrics": metrics, "cross": cross, "files": files}
+    return {"metrics": metrics, "cross": cross, "files": files, "node": socket.gethostname()}
 
 
 def _jsonable(value: Any) -> Any:
