@@ -10,7 +10,8 @@ what is missing or failed::
     runs/<config>_<engine>_<algo>_s<seed>/   one training run (dr_bench.training) + cross.json
     curves.csv, summary.csv, summary.md, curves_<algo>.png   (dr_bench.experiments.benchmark_report.write_reports)
 
-A run is complete when its folder has ``metrics.json`` (written last by training) and ``cross.json``.
+A run is complete when its folder has ``metrics.json`` (written last by training) with finite scores and
+``cross.json``, and has its ``model.zip`` unless it holds only the run's record (grid.is_complete).
 Runs execute on :mod:`dr_bench.experiments.executors` (local process pool or Ray); a run that fails is recorded with
 its error and does not stop the others. A DROID configuration's runs wait for its engine's calibration,
 which runs as a task of its own on the same executor (once; the result is cached in the folder).
@@ -32,7 +33,6 @@ from dr_bench.experiments.grid import (
     BENCHMARK_FILE,
     DIAGNOSED_CONFIGS,
     DROID_MODES,
-    MODEL_ELSEWHERE,
     Grid,
     RunKey,
     calibration_of,
@@ -309,8 +309,6 @@ class _Driver:
             for name, text in outcome.value.get("files", {}).items():  # a cluster without shared disk
                 if not (folder / name).is_file():
                     atomic_write_text(folder / name, text)
-            if not (folder / "model.zip").is_file():  # it stays on the node that trained it
-                atomic_write_json(folder / MODEL_ELSEWHERE, {"node": outcome.value.get("node")})
             (folder / "error.txt").unlink(missing_ok=True)
             self.report.ran.append(key.name)
             self.status.runs[key.name] = {"status": "ok", "final_eval_mean": outcome.value["metrics"]["final_eval_mean"]}

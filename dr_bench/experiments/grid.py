@@ -41,7 +41,7 @@ from dr_bench.experiment_fields import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, Dr
 from dr_bench.learning_curve import non_finite_score
 from dr_bench.io import check_output_folder
 from dr_bench.seeds import MAX_SEED, check_seed, seed_error
-from dr_bench.training import RunSpec
+from dr_bench.training import CHECKPOINT, PROGRESS, RunSpec
 
 #: every configuration a grid may name: CONFIGS (the default grid), UDR with the torso randomized too and
 #: the seed report's own DROID procedure
@@ -273,19 +273,14 @@ def run_folder(out: Path, key: RunKey) -> Path:
     return out / "runs" / key.name
 
 
-#: in a run folder of the driver: the run's files came back from a cluster node with no shared disk, and its
-#: model.zip stays on that node (the node it names)
-MODEL_ELSEWHERE = "model_elsewhere.json"
-
-
 def is_complete(folder: Path) -> bool:
-    """A run is complete when training wrote ``metrics.json`` (last) with finite scores, its final agent
-    ``model.zip`` is there (or on the cluster node :data:`MODEL_ELSEWHERE` names) and the cross evaluation
-    wrote ``cross.json``. A run that diverged, or whose model went missing, is run again (training rebuilds
-    or refuses it)."""
+    """A run is complete when training wrote ``metrics.json`` (last) with finite scores and the cross evaluation
+    wrote ``cross.json``. Its record alone counts (a clean clone of results/, or a cluster node without shared
+    disk, has no model); but a folder that holds the run's checkpoint and no ``model.zip`` lost its final
+    agent, and a run that diverged has no score: both are run again (training rebuilds or refuses them)."""
     if not ((folder / "cross.json").is_file() and (folder / "metrics.json").is_file()):
         return False
-    if not ((folder / "model.zip").is_file() or (folder / MODEL_ELSEWHERE).is_file()):
+    if not (folder / "model.zip").is_file() and any((folder / name).exists() for name in (CHECKPOINT, PROGRESS)):
         return False
     try:
         metrics = json.loads((folder / "metrics.json").read_text())
@@ -346,6 +341,6 @@ def check_folder(out: Path, kind: str, settings: Mapping[str, Any], file: str, m
 
 
 __all__ = ["ALL_CONFIGS", "BENCHMARK_FILE", "CONFIGS", "CONFIG_DESCRIPTIONS", "DEFAULT_CALIBRATION_SETTINGS",
-           "DIAGNOSED_CONFIGS", "DROID_MODES", "MODEL_ELSEWHERE", "UDR_CONFIGS", "DroidSetup", "Grid", "RunKey",
+           "DIAGNOSED_CONFIGS", "DROID_MODES", "UDR_CONFIGS", "DroidSetup", "Grid", "RunKey",
            "calibration_of", "calibration_path", "check_folder", "diagnosis_path", "folder_grid", "is_complete",
            "read_domain_file", "run_folder", "widened"]

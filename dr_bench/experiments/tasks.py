@@ -11,7 +11,6 @@ seed report's (target, source).
 from __future__ import annotations
 
 import json
-import socket
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -54,7 +53,7 @@ def execute_run(payload: Mapping[str, Any]) -> dict[str, Any]:
             cross[other] = {k: result[k] for k in CROSS_KEYS}
         atomic_write_json(cross_path, cross)
     files = {name: (folder / name).read_text() for name in SMALL_FILES if (folder / name).is_file()}
-    return {"metrics": metrics, "cross": cross, "files": files, "node": socket.gethostname()}
+    return {"metrics": metrics, "cross": cross, "files": files}
 
 
 def _jsonable(value: Any) -> Any:

@@ -83,6 +83,9 @@ def test_a_finished_run_whose_model_was_deleted_is_rebuilt_from_its_last_checkpo
     assert (folder / "model.zip").read_bytes() == model
     assert f"rebuilt {folder / 'model.zip'} from its last checkpoint" in capsys.readouterr().err
     assert is_complete(folder)
+    for name in ("model.zip", "checkpoint.zip", "progress.json"):  # the record alone, as results/ commits it
+        (folder / name).unlink()
+    assert is_complete(folder)
 
 
 @pytest.mark.parametrize("damage, named", [
