@@ -152,6 +152,47 @@ def atomic_write_json(path: str | Path, data: Any) -> Path:
     return atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
 
+@contextlib.contextmanager
+def written_together(folder: str | Path, label: str = "outputs") -> Iterator[Callable[[str], Path]]:
+    """Files of ``folder`` written all or none. The block gets ``stage(name)``: the path to write ``folder /
+    name`` at, in a hidden folder ``.LABEL.XXXXXXXX.tmp`` in ``folder``; when the block ends without error each
+    staged file is renamed onto its place. Renames take no space, so a full disk fails while staging, before
+    any file of ``folder`` is touched; on any error the staging folder goes (and an error that names a staged
+    file names its place instead). A name is checked as :func:`check_replaceable` when staged."""
+    folder = Path(folder)
+    made = [p for p in (folder, *folder.parents) if not p.exists()]
+    names: list[str] = []
+
+    def stage(name: str) -> Path:
+        check_replaceable(folder / name)
+        names.append(name)
+        return staging / name
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{label}.", suffix=".tmp", dir=folder)).absolute()
+    except OSError as exc:
+        raise _naming(exc, folder) from None
+    try:
+        os.chmod(staging, 0o777 & ~_umask())
+        yield stage
+        for name in names:
+            check_replaceable(folder / name)  # again: a target may have changed while the block ran
+        for name in names:
+            os.replace(staging / name, folder / name)
+    except OSError as exc:
+        inside = exc.filename is not None and str(exc.filename).startswith(str(staging))
+        if not inside and exc.filename is not None:
+            raise
+        where = folder / Path(str(exc.filename)).relative_to(staging) if inside else folder
+        raise _naming(exc, where) from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+        for path in made:  # innermost first: folders made for outputs that never came
+            if path.is_dir() and not any(path.iterdir()):
+                path.rmdir()
+
+
 # ----------------------------------------------------------------------------- output paths
 def _nearest_existing(path: Path) -> Path:
     """``path`` or its nearest ancestor that exists (``.`` for a relative path with none)."""

@@ -44,7 +44,9 @@ from dr_bench.experiments.grid import (
     read_domain_file,
     run_folder,
 )
-from dr_bench.experiments.benchmark_report import read_tuning, summary_rows, write_reports, write_tuning
+from dr_bench.experiments.benchmark_report import (
+    REPORT_STAGING, read_tuning, summary_rows, write_reports, write_tuning,
+)
 # the task targets of folders and scripts that name them here ("dr_bench.experiments.benchmark:execute_run")
 from dr_bench.experiments.tasks import (  # noqa: F401
     CALIBRATION_TASK, DIAGNOSIS_TASK, RUN_TASK, execute_calibration, execute_diagnosis, execute_run,
@@ -91,7 +93,8 @@ def run_benchmark(
     started = time.perf_counter()
     settings = check_folder(out, "benchmark", grid.settings(), BENCHMARK_FILE, merge=True)
     tunings = [read_tune_choice(path, grid) for path in tuned_in]
-    with locked_folder(out):  # a second driver on this folder is refused, naming this one
+    # a second driver on this folder is refused, naming this one; report files a killed one was staging go
+    with locked_folder(out, own_files=(REPORT_STAGING,)):
         _check_hyperparameters(out, grid)
         given = _given_droid_domains(out, droid_params or {})
         report = BenchmarkReport(out)

@@ -18,7 +18,7 @@ and file (:data:`CONFIG_COLORS`).
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ from dr_bench.experiments.grid import ALL_CONFIGS, Grid, RunKey, is_complete, ru
 from dr_bench.experiments.scores import PRIMARY_SCORE, SCORE_DESCRIPTIONS, SCORES, run_score
 from dr_bench.experiments.statistics import improvement_probability, iqm, iqm_ratio, plot_intervals, plot_profiles
 from dr_bench.experiments.tables import RunRecord, csv_cell, csv_text, fmt, interval, plot_curves
-from dr_bench.io import atomic_write_text
+from dr_bench.io import atomic_write_text, written_together
 from dr_bench.learning_curve import read_curve
 
 CURVE_COLUMNS = ("config", "backend", "algo", "seed", "episodes", "timesteps", "wall_seconds", "eval_mean", "eval_std")
@@ -41,6 +41,8 @@ IMPROVEMENT_BASELINES = ("lower", "udr", "droid", "upper")
 CONFIG_COLORS = {"lower": "tab:red", "upper": "tab:green", "udr": "tab:orange", "udr-torso": "tab:brown",
                  "droid": "tab:blue", "droid-rollout": "tab:cyan", "diagnosed": "tab:purple",
                  "diagnosed-dr": "tab:pink"}
+#: the hidden folder the report files are written in before they are renamed into place (``.summary.*.tmp``)
+REPORT_STAGING = "summary"
 TUNING_FILE = "tuning.json"  # which tunings chose the folder's settings, on which seeds (write_tuning)
 
 
@@ -209,7 +211,7 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]], grid: Grid, improvements
 
 
 # ------------------------------------------------------------------------------------ the files
-def _interval_plots(out: Path, rows: Sequence[Mapping[str, Any]], algo: str) -> dict[str, Path]:
+def _interval_plots(stage: Callable[[str], Path], rows: Sequence[Mapping[str, Any]], algo: str) -> dict[str, Path]:
     mine = [r for r in rows if r["algo"] == algo and r["score"] == PRIMARY_SCORE]
     panels: dict[str, list[dict[str, Any]]] = {}
     groups: dict[str, dict[str, list[float]]] = {}
@@ -219,39 +221,48 @@ def _interval_plots(out: Path, rows: Sequence[Mapping[str, Any]], algo: str) -> 
                                                     **{k: r[k] for k in ("iqm", "iqm_ci_low", "iqm_ci_high")}})
         groups.setdefault(r["backend"], {})[r["config"]] = r["target_per_seed"]
     title = f"{algo.upper()}: {SCORE_DESCRIPTIONS[PRIMARY_SCORE]} on the target domain"
-    return {f"intervals_{algo}": plot_intervals(panels, out / f"intervals_{algo}.png", title),
-            f"profiles_{algo}": plot_profiles(groups, out / f"profiles_{algo}.png", title, colors=CONFIG_COLORS)}
+    return {f"intervals_{algo}": plot_intervals(panels, stage(f"intervals_{algo}.png"), title),
+            f"profiles_{algo}": plot_profiles(groups, stage(f"profiles_{algo}.png"), title, colors=CONFIG_COLORS)}
 
 
 def write_reports(out: Path, grid: Grid, rows: list[dict[str, Any]] | None = None) -> dict[str, Path]:
     """curves.csv, summary.csv, summary.md, improvement.csv and the plots, from every complete run in the folder
-    (``rows``: its :func:`summary_rows`, when the caller has them; each costs a bootstrap)."""
+    (``rows``: its :func:`summary_rows`, when the caller has them; each costs a bootstrap). They are written
+    all or none (:func:`dr_bench.io.written_together`): a failure, a full disk say, leaves the last set."""
     records = benchmark_records(out)
+    rows = summary_rows(out) if rows is None else rows
+    improvements = improvement_rows(rows)
+    with written_together(out, REPORT_STAGING) as stage:
+        files = _write_tables(stage, records, rows, improvements, read_tuning(out), grid)
+        for algo in sorted({k.algo for k, _, _ in records}):
+            members = [r for k, r, _ in records if k.algo == algo]
+            files[f"plot_{algo}"] = plot_curves(members, panel_by="backend", line_by=["configuration"],
+                                                out=stage(f"curves_{algo}.png"),
+                                                # the budget's unit: every seed's curve reaches its end
+                                                x="timesteps" if grid.timesteps else "episodes",
+                                                title=f"{algo.upper()}: return on the target domain",
+                                                ylabel="return on the target domain", colors=CONFIG_COLORS,
+                                                order=ALL_CONFIGS)
+            files.update(_interval_plots(stage, rows, algo))
+    return {key: out / Path(path).name for key, path in files.items()}
+
+
+def _write_tables(stage: Callable[[str], Path], records: Sequence[tuple[RunKey, RunRecord, dict[str, Any]]],
+                  rows: list[dict[str, Any]], improvements: list[dict[str, Any]], tuning: list[dict[str, Any]],
+                  grid: Grid) -> dict[str, Path]:
+    """curves.csv, summary.csv, improvement.csv and summary.md at the paths ``stage`` gives."""
     points = ({"config": key.config, "backend": key.backend, "algo": key.algo, "seed": key.seed,
                **{k: int(v) if k in ("episodes", "timesteps") else v for k, v in point.items()}}
               for key, record, _ in records for point in record.curve)
-    files = {"curves": atomic_write_text(out / "curves.csv", csv_text(CURVE_COLUMNS, points))}
-    rows = summary_rows(out) if rows is None else rows
-    improvements = improvement_rows(rows)
+    files = {"curves": atomic_write_text(stage("curves.csv"), csv_text(CURVE_COLUMNS, points))}
     cells = ({k: csv_cell(row.get(k, "")) for k in SUMMARY_COLUMNS} for row in rows)
-    files["summary_csv"] = atomic_write_text(out / "summary.csv", csv_text(SUMMARY_COLUMNS, cells))
-    files["improvement_csv"] = atomic_write_text(out / "improvement.csv", csv_text(
+    files["summary_csv"] = atomic_write_text(stage("summary.csv"), csv_text(SUMMARY_COLUMNS, cells))
+    files["improvement_csv"] = atomic_write_text(stage("improvement.csv"), csv_text(
         IMPROVEMENT_COLUMNS, ({k: csv_cell(r.get(k, "")) for k in IMPROVEMENT_COLUMNS} for r in improvements)))
-    files["summary_md"] = atomic_write_text(out / "summary.md",
-                                            summary_markdown(rows, grid, improvements, read_tuning(out)))
-    for algo in sorted({k.algo for k, _, _ in records}):
-        members = [r for k, r, _ in records if k.algo == algo]
-        files[f"plot_{algo}"] = plot_curves(members, panel_by="backend", line_by=["configuration"],
-                                            out=out / f"curves_{algo}.png",
-                                            # the budget's unit: every seed's curve reaches its end
-                                            x="timesteps" if grid.timesteps else "episodes",
-                                            title=f"{algo.upper()}: return on the target domain",
-                                            ylabel="return on the target domain", colors=CONFIG_COLORS,
-                                            order=ALL_CONFIGS)
-        files.update(_interval_plots(out, rows, algo))
+    files["summary_md"] = atomic_write_text(stage("summary.md"), summary_markdown(rows, grid, improvements, tuning))
     return files
 
 
-__all__ = ["CONFIG_COLORS", "CURVE_COLUMNS", "IMPROVEMENT_BASELINES", "SUMMARY_COLUMNS", "benchmark_records",
+__all__ = ["CONFIG_COLORS", "CURVE_COLUMNS", "IMPROVEMENT_BASELINES", "REPORT_STAGING", "SUMMARY_COLUMNS", "benchmark_records",
            "folder_keys", "improvement_rows", "read_tuning", "summary_markdown", "summary_rows", "write_reports",
            "write_tuning"]

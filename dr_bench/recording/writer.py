@@ -3,6 +3,7 @@ planar forward kinematics of qpos). The layout of a recording is in :mod:`dr_ben
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
@@ -180,6 +181,11 @@ class RerunRecorder:
             self._write(tmp_path)
             self.bytes_written = tmp_path.stat().st_size
             os.replace(tmp_path, self.path)
+        except RuntimeError as exc:  # Rerun's sink reports a failed write so, naming neither file nor cause
+            text = " ".join(str(exc).split())
+            if "os error 28" in text or "No space left" in text:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self.path)) from None
+            raise ValueError(f"recording {self.path} could not be written ({text})") from None
         finally:
             tmp_path.unlink(missing_ok=True)
         return self.path

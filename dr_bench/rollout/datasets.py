@@ -25,9 +25,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import json
 import os
 import re
+import shutil
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -222,6 +224,7 @@ def write_minari(target: str | Path, data: Transitions) -> tuple[Path, str]:
     from minari.dataset.minari_storage import MinariStorage
 
     final, dataset_id = minari_target(target)
+    _check_room(final, data)
     namespace = dataset_id.rpartition("/")[0] if is_dataset_id(str(target)) else ""
     try:
         with folder_built_beside(final) as tmp:  # an empty folder there (checked) is replaced
@@ -237,6 +240,27 @@ def write_minari(target: str | Path, data: Transitions) -> tuple[Path, str]:
         raise ValueError(f"{INSTALL_HINT} ({exc})") from None
     return final, dataset_id
 
+
+
+def dataset_size(data: Transitions) -> int:
+    """About how many bytes the Minari dataset of ``data`` takes on disk, on the generous side: its arrays (in
+    float64) 1.5 times over, and 32 KiB per episode for HDF5's groups and headers (Minari's files of 1 to 200
+    Hopper episodes measure 21-25 KiB per episode over their arrays) and 16 KiB for the metadata."""
+    rows, episodes = len(data.rewards), len(data.episode_bounds())
+    state = 2 * STATE_DIM if data.has_state else 0
+    arrays = 8 * (rows * (OBS_DIM + ACT_DIM + 1 + state) + episodes * (OBS_DIM + state)) + 2 * rows
+    return int(1.5 * arrays) + (32 << 10) * episodes + (16 << 10)
+
+
+def _check_room(final: Path, data: Transitions) -> None:
+    """Refuse a dataset its file system has no room for: h5py meets a full disk with errors and then a
+    segmentation fault, which leaves its hidden folder behind."""
+    need = dataset_size(data)
+    existing = next(p for p in (final, *final.parents) if p.exists())
+    free = shutil.disk_usage(existing).free
+    if need > free:
+        raise OSError(errno.ENOSPC, f"no space left for the Minari dataset (about {need >> 10} KiB needed, "
+                                    f"{free >> 10} KiB free)", str(final))
 
 
 def _box(dim: int, bound: float) -> spaces.Box:

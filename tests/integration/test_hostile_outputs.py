@@ -14,6 +14,8 @@ import pytest
 from conftest import train_killed_after
 
 from dr_bench.cli import main
+from dr_bench.experiments.benchmark import run_benchmark
+from dr_bench.experiments.grid import Grid
 from dr_bench.io import LOCK_FILE
 from dr_bench.training import RunSpec, train
 
@@ -65,22 +67,45 @@ def test_a_checkpoint_temporary_left_by_a_kill_is_removed_at_the_next_run(tmp_pa
     assert not [p.name for p in (tmp_path / "run").iterdir() if p.name.endswith(".tmp")]
 
 
+def _mount_tmpfs(where: Path, size: str) -> None:
+    """A tmpfs of ``size`` at ``where``; the test is skipped where this process cannot mount one (not root)."""
+    where.mkdir(exist_ok=True)
+    mounted = os.geteuid() == 0 and shutil.which("mount") and subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)], capture_output=True).returncode == 0
+    if not mounted:
+        pytest.skip("a full disk needs a small tmpfs, which only root can mount")
+
+
+def _fill(where: Path, leave: int = 0) -> None:
+    """Fill the file system of ``where`` with the file ``where/fill``, all but ``leave`` bytes: room for the
+    first of several files and not for the last."""
+    with open(where / "fill", "wb", buffering=0) as handle:
+        try:
+            while True:
+                handle.write(b"\0" * 4096)
+        except OSError as exc:
+            assert exc.errno == errno.ENOSPC
+        handle.truncate(max(0, handle.tell() - leave))
+
+
 @pytest.fixture
 def full_disk(tmp_path: Path):
     """A folder on a 64 KiB tmpfs, filled up; skipped where this process cannot mount one (not root)."""
     where = tmp_path / "full"
-    where.mkdir()
-    mounted = os.geteuid() == 0 and shutil.which("mount") and subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(where)], capture_output=True).returncode == 0
-    if not mounted:
-        pytest.skip("a full disk needs a small tmpfs, which only root can mount")
+    _mount_tmpfs(where, "64k")
     try:
-        with open(where / "fill", "wb", buffering=0) as handle:
-            try:
-                while True:
-                    handle.write(b"\0" * 4096)
-            except OSError as exc:
-                assert exc.errno == errno.ENOSPC
+        _fill(where)
+        yield where
+    finally:
+        subprocess.run(["umount", str(where)], check=True)
+
+
+@pytest.fixture
+def roomy_disk(tmp_path: Path):
+    """A folder on a 16 MiB tmpfs, for what a test writes before it fills the disk with :func:`_fill`."""
+    where = tmp_path / "roomy"
+    _mount_tmpfs(where, "16m")
+    try:
         yield where
     finally:
         subprocess.run(["umount", str(where)], check=True)
@@ -95,3 +120,41 @@ def test_a_full_disk_is_named_and_nothing_is_left_on_it(full_disk, capsys, argv,
     assert (code, len(err)) == (2, 1), err
     assert err[0] == f"dr-bench: error: {named.replace('{full}', str(full_disk))}: no space left on device"
     assert [p.name for p in full_disk.iterdir()] == ["fill"]
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("finished") / "run"
+    train(RunSpec(algo=T, seed=1, episodes=2, eval_every=1, eval_episodes=1), folder, progress=False)
+    return folder
+
+
+@pytest.mark.parametrize("argv, what, leave", [
+    (["report", "{run}", "--out", "{full}/table"], "table", 16 << 10),  # room for the tables, not the plots
+    (["evaluate", "{run}/model.zip", "--episodes", "1", "--out", "{full}/e.json", "--rerun", "{full}/e.rrd"], "e.rrd",
+     0),
+    (["collect", "--episodes", "1", "--quiet", "--format", "minari", "--out", "{full}/ds"], "ds", 0),
+])
+def test_a_multi_file_output_onto_a_full_disk_is_one_line_and_leaves_nothing(roomy_disk, finished_run, capsys, argv,
+                                                                            what, leave):
+    _fill(roomy_disk, leave)
+    code, err = _run([a.replace("{full}", str(roomy_disk)).replace("{run}", str(finished_run)) for a in argv], capsys)
+    assert (code, len(err)) == (2, 1), err
+    assert err[0].startswith(f"dr-bench: error: {roomy_disk}/{what}") and "space" in err[0], err
+    assert [p.name for p in roomy_disk.iterdir()] == ["fill"]
+
+
+def test_a_benchmark_summary_onto_a_full_disk_keeps_the_last_set_whole(roomy_disk, capsys):
+    grid = Grid(configs=("lower",), algos=(T,), backends=("mujoco",), seeds=(0,), episodes=2, eval_every=2,
+                eval_episodes=1)
+    out = roomy_disk / "bench"
+    files = run_benchmark(grid, out, executor="inline", progress=False).files
+    assert sorted(p.name for p in files.values()) == sorted(p.name for p in out.iterdir() if p.suffix in
+                                                            (".csv", ".md", ".png"))
+    (out / "summary.md").write_text("the last summary\n")  # a report that fails must leave this one
+    before = {p.name: p.read_bytes() for p in files.values()}
+    _fill(roomy_disk, leave=16 << 10)  # room for the tables, not the plots
+    code, err = _run(["report", "--benchmark", str(out)], capsys)
+    assert (code, len(err)) == (2, 1) and err[0].startswith(f"dr-bench: error: {out}/") and "space" in err[0], err
+    assert {p.name: p.read_bytes() for p in files.values()} == before
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")], list(out.iterdir())

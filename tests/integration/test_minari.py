@@ -14,7 +14,7 @@ import pytest
 
 from dr_bench.cli import main
 from dr_bench.rollout.collection import collect
-from dr_bench.rollout.datasets import META_KEY, load_transitions, write_minari
+from dr_bench.rollout.datasets import META_KEY, dataset_size, load_transitions, write_minari
 from dr_bench.rollout.transitions import read_transitions, write_transitions
 
 
@@ -177,3 +177,11 @@ def test_collect_refuses_a_dataset_that_exists_and_leaves_it_alone(tmp_path, dat
     assert sorted(p.relative_to(datasets_root) for p in datasets_root.rglob("*")) == before
     assert run_cli(["inspect", "x.rrd", "--format", "minari"]) == 2
     assert "applies to --export only" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("episodes", [1, 30])
+def test_the_size_a_dataset_is_checked_against_is_what_it_takes_and_under_twice_that(tmp_path, episodes):
+    data = collect("mujoco", "target", policy="random", episodes=episodes, seed=0)
+    folder, _ = write_minari(tmp_path / "ds", data)
+    taken = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+    assert taken <= dataset_size(data) <= 2 * taken + (64 << 10)

@@ -16,7 +16,7 @@ import pytest
 
 from dr_bench.io import (
     LOCK_FILE, FolderLock, atomic_write, atomic_write_json, atomic_write_text, check_output_file, check_output_folder,
-    folder_built_beside, locked_folder, temp_file_beside,
+    folder_built_beside, locked_folder, temp_file_beside, written_together,
 )
 
 
@@ -197,3 +197,29 @@ def test_temporaries_a_killed_write_left_are_removed_at_the_next_lock_and_said(t
     with locked_folder(run, notify=notes.append, own_files=("checkpoint.zip",)):
         pass
     assert len(notes) == 1  # nothing left to say
+
+
+def test_files_written_together_are_all_renamed_into_place_or_none(tmp_path):
+    (tmp_path / "a.md").write_text("old a")
+    with written_together(tmp_path, "set") as stage:
+        stage("a.md").write_text("new a")
+        stage("b.csv").write_text("new b")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.md", "b.csv"]
+    assert (tmp_path / "a.md").read_text() == "new a"
+    with pytest.raises(OSError, match="b.csv") as info:
+        with written_together(tmp_path, "set") as stage:
+            stage("a.md").write_text("newer a")
+            raise OSError(errno.ENOSPC, "No space left on device", str(stage("b.csv")))
+    assert info.value.filename == str(tmp_path / "b.csv")  # its place, not the hidden staging folder
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.md", "b.csv"]
+    assert (tmp_path / "a.md").read_text() == "new a"
+    os.mkfifo(tmp_path / "c.png")
+    with pytest.raises(ValueError, match="replaces only regular files"):
+        with written_together(tmp_path, "set") as stage:
+            stage("c.png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.md", "b.csv", "c.png"]
+    with pytest.raises(KeyError):
+        with written_together(tmp_path / "made" / "here", "set") as stage:
+            stage("d.md").write_text("d")
+            raise KeyError("any error")
+    assert not (tmp_path / "made").exists()  # the folders it made go with it
