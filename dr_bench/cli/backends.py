@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from backends.base import BACKENDS, backend_class
 from dr_bench.cli.options import RESULTS_DIR, CLIError
 from dr_bench.cli.perf import cmd_engines
 from dr_bench.experiments.parity import compare_engines
-from dr_bench.io import atomic_write_json
+from dr_bench.io import atomic_write_json, check_output_file
 
 
 def cmd_backends(args: argparse.Namespace) -> None:
@@ -27,6 +26,7 @@ def cmd_backends(args: argparse.Namespace) -> None:
 def _backends_parity(args: argparse.Namespace) -> None:
     if args.parity_steps < 10:
         raise CLIError("--parity-steps must be >= 10")
+    out = check_output_file(args.parity_out or RESULTS_DIR / "parity.json", "--parity-out")  # before the runs
     report = compare_engines(steps=args.parity_steps).as_dict()
     report["command"] = f"dr-bench backends --parity --parity-steps {args.parity_steps}"
     labels = list(report["engines"])
@@ -38,6 +38,5 @@ def _backends_parity(args: argparse.Namespace) -> None:
         for label, diff in entry["difference"].items():
             cells = " ".join(f"{diff['qpos_at'].get(c, float('nan')):8.4f}" for c in ("1", "5", "10", "20", "50"))
             print(f"{'':16s} {label:22s} {cells} {str(entry['first_unhealthy'][label]):>14s}")
-    out = Path(args.parity_out or RESULTS_DIR / "parity.json")
     atomic_write_json(out, report)
     print(f"wrote {out}")

@@ -15,8 +15,9 @@ from dr_bench.diagnosis.cases import real_world_cases
 from dr_bench.diagnosis.fix import fix_line, write_simulator_fix
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.suite import check_kinds, run_suite
+from dr_bench.diagnosis.suite.tables import SUITE_FILES
 from dr_bench.cli.perf import cmd_diagnosis
-from dr_bench.io import check_output_folder
+from dr_bench.io import check_output_file, check_output_folder
 from dr_bench.rollout.datasets import load_transitions
 
 
@@ -146,6 +147,9 @@ def cmd_suite(args: argparse.Namespace) -> None:
     except ValueError as exc:
         raise CLIError(f"--kinds: {exc}") from None
     out = check_output_folder(args.out, "--out")
+    if args.results_dir:  # the tables go there at the end: its place is checked before the first case
+        for name in SUITE_FILES:
+            check_output_file(Path(args.results_dir) / name, "--results-dir")
     summary = run_suite(args.cases, args.seed, out, args.results_dir or None, progress=not args.quiet, kinds=kinds)
     o = summary["overall"]
     print(f"{summary['cases']} cases (seed {args.seed}): top-1 {o['top1']:.2f}, verdict correct {o['verdict_correct']:.2f}, "

@@ -8,6 +8,7 @@ import errno
 import os
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -158,3 +159,18 @@ def test_a_benchmark_summary_onto_a_full_disk_keeps_the_last_set_whole(roomy_dis
     assert (code, len(err)) == (2, 1) and err[0].startswith(f"dr-bench: error: {out}/") and "space" in err[0], err
     assert {p.name: p.read_bytes() for p in files.values()} == before
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")], list(out.iterdir())
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["diagnose-suite", "--cases", "1", "--quiet", "--out", "{tmp}/suite", "--results-dir", "{tmp}/plain/x"],
+     "--results-dir {tmp}/plain/x/suite_cases.csv"),
+    (["backends", "--parity", "--parity-out", "{tmp}/plain/parity.json"], "--parity-out {tmp}/plain/parity.json"),
+])
+def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, capsys, argv, flag):
+    (tmp_path / "plain").write_text("a file where a folder should be")
+    started = time.perf_counter()
+    code, err = _run([a.replace("{tmp}", str(tmp_path)) for a in argv], capsys)
+    assert (code, len(err)) == (2, 1), err
+    assert err[0].startswith(f"dr-bench: error: {flag.replace('{tmp}', str(tmp_path))}: {tmp_path / 'plain'} is a file")
+    assert time.perf_counter() - started < 20  # no case run, no engine stepped
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plain"]

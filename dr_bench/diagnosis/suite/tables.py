@@ -14,7 +14,7 @@ import numpy as np
 
 from dr_bench.diagnosis.suite.cases import CASE_ENGINES, IN_LIBRARY, NOISE_LEVELS, SCHEDULE, WEAK, WITHHELD
 from dr_bench.domain.effects import EFFECTS
-from dr_bench.io import atomic_write_json, atomic_write_text
+from dr_bench.io import atomic_write_json, atomic_write_text, written_together
 
 
 def case_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -198,13 +198,17 @@ def _goals_markdown(counts: dict[str, dict[str, list[int]]]) -> list[str]:
     return lines + [""]
 
 
+#: the suite's tables, written all or none in its folder (and in --results-dir)
+SUITE_FILES = ("suite_cases.csv", "suite_summary.csv", "suite.md", "suite_summary.json")
+
+
 def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir: Path, command: str) -> None:
     rows = case_rows(results)
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=list(rows[0]) if rows else ["case"])
     writer.writeheader()
     writer.writerows(rows)
-    atomic_write_text(out_dir / "suite_cases.csv", buffer.getvalue())
+    cases_csv = buffer.getvalue()
     buffer = io.StringIO()
     writer = csv.writer(buffer)
     writer.writerow(["table", "group", *COLUMNS])
@@ -213,6 +217,8 @@ def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir
                           ("noise", summary["by_noise"]), ("condition", summary["by_condition"])):
         for name, g in groups.items():
             writer.writerow([title, name, *[g[c] for c in COLUMNS]])
-    atomic_write_text(out_dir / "suite_summary.csv", buffer.getvalue())
-    atomic_write_text(out_dir / "suite.md", summary_markdown(summary, command) + "\n")
-    atomic_write_json(out_dir / "suite_summary.json", {**summary, "command": command})
+    with written_together(out_dir, "suite") as stage:
+        atomic_write_text(stage("suite_cases.csv"), cases_csv)
+        atomic_write_text(stage("suite_summary.csv"), buffer.getvalue())
+        atomic_write_text(stage("suite.md"), summary_markdown(summary, command) + "\n")
+        atomic_write_json(stage("suite_summary.json"), {**summary, "command": command})
