@@ -51,8 +51,9 @@ e.g. a diagnosis's ``real``, ``sim_before`` and ``sim_after``):
   ``{root}/return`` (the running return, 0 at each episode's start): ``Scalars`` in float64, so a
   recording reads back exactly;
 - ``{root}/episode_info``: ``AnyValues``, one row per episode at its first step: its domain parameters
-  (``domain.NAME``), effects (``effect.NAME.KEY``), return, length, termination, dt and offset, and the
-  same as JSON for reading back; ``{root}/domain`` and ``{root}/effects``: static ``AnyValues`` of the
+  (``domain.NAME``), effects (``effect.NAME.KEY``), return, length, termination, dt and offset, the
+  same as JSON for reading back, and ``sha256`` (:meth:`EpisodeLog.sha256` of what is read back, which
+  reading checks); ``{root}/domain`` and ``{root}/effects``: static ``AnyValues`` of the
   domain parameters and effects when all the root's episodes share them (the usual case).
 
 Modules: :mod:`~dr_bench.recording.episode` (the arrays and the buffer), :mod:`~dr_bench.recording.writer`

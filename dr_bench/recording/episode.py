@@ -3,7 +3,8 @@ buffer that collects an episode step by step (:class:`EpisodeBuffer`)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import hashlib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -62,6 +63,21 @@ class EpisodeLog:
     @property
     def episode_return(self) -> float:
         return float(self.rewards.sum())
+
+    def sha256(self, stored_json: Sequence[str], with_observations: bool = True) -> str:
+        """SHA-256 of what a recording holds of the episode and reads back: its arrays (float64; the
+        observations with ``with_observations``, as recorded), step count, dt and end, and the JSON texts
+        it stores of the domain, effects and meta (``stored_json``). A recording stores it with the
+        episode, and reading checks it: damage that still decodes shows."""
+        digest = hashlib.sha256()
+        terms = [self.reward_terms[k] for k in sorted(self.reward_terms)]
+        observations = [self.observations] if with_observations and self.observations is not None else []
+        for array in (self.qpos, self.qvel, self.actions, self.rewards, *terms, *observations):
+            digest.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+        texts = (f"{self.length},{self.dt!r},{self.terminated},{self.truncated},{','.join(sorted(self.reward_terms))}",
+                 *stored_json)
+        digest.update("\0".join(texts).encode())
+        return digest.hexdigest()
 
 
 @dataclass(kw_only=True)

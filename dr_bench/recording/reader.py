@@ -86,6 +86,8 @@ def read_recording(path: str | Path) -> list[RecordedEpisode]:
         raise ValueError(f"{path} could not be read: {_one_line(exc)}") from None
     except (KeyError, IndexError) as exc:
         raise ValueError(f"{path} is not a dr-bench recording (malformed entity {exc})") from None
+    except _Damaged as exc:
+        raise ValueError(f"recording {path}: {exc}") from None
     if not episodes:
         raise ValueError(f"{path} holds no dr-bench episodes (not written by dr-bench's RerunRecorder)")
     return episodes
@@ -148,7 +150,7 @@ def _episode_at(window: _SeriesWindows, root: str, k: int, info: dict[str, Any],
     t, offset = int(info["steps"]), int(info["step_offset"])
     terms = [name for name in str(info.get("reward_terms", "")).split(",") if name]
     has_obs = bool(info.get("has_observations")) and f"{root}/observation" in window
-    return RecordedEpisode(
+    episode = RecordedEpisode(
         qpos=window(f"{root}/qpos", offset, t + 1), qvel=window(f"{root}/qvel", offset, t + 1),
         actions=window(f"{root}/action", offset, t) if t else np.zeros((0, 3)),
         rewards=window(f"{root}/reward", offset + 1, t)[:, 0] if t else np.zeros(0),
@@ -159,6 +161,16 @@ def _episode_at(window: _SeriesWindows, root: str, k: int, info: dict[str, Any],
         meta=json.loads(info.get("meta_json") or "{}"),
         root=root, recording_id=entry.recording_id, application_id=entry.application_id, step_offset=offset,
     )
+    stored = info.get("sha256")  # recordings made before checksums have none
+    texts = [info["domain_json"], info["effects_json"], info.get("meta_json") or "{}"]
+    if stored is not None and episode.sha256(texts, has_obs) != stored:
+        raise _Damaged(f"episode {k} of root {root!r} does not match the checksum recorded with it: the file was "
+                       "changed or damaged after it was written; record it again")
+    return episode
+
+
+class _Damaged(ValueError):
+    """An episode whose data decode but do not match their checksum (read_recording names the file)."""
 
 
 def summarize_recording(path: str | Path) -> dict[str, Any]:

@@ -278,13 +278,15 @@ class _RootWriter:
         the current episode's values. Shared domain and effects are also static values of the root."""
         infos = []
         cache: dict[int, tuple[Any, str]] = {}
+        with_observations = all(log.observations is not None for log in self.logs)  # as _series logs them
         for log in self.logs:
+            texts = [_dumps(value, cache) for value in (log.domain, log.effects, log.meta)]
             info = {
                 "format": FORMAT, "episode_index": log.episode, "steps": log.length, "return": log.episode_return,
                 "terminated": log.terminated, "truncated": log.truncated, "dt": log.dt,
                 "step_offset": self.offsets[log.episode],
-                "domain_json": _dumps(log.domain, cache), "effects_json": _dumps(log.effects, cache),
-                "meta_json": _dumps(log.meta, cache),
+                "domain_json": texts[0], "effects_json": texts[1], "meta_json": texts[2],
+                "sha256": log.sha256(texts, with_observations),
                 "reward_terms": ",".join(sorted(log.reward_terms)),
                 "has_observations": log.observations is not None,
             }

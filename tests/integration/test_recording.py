@@ -338,3 +338,30 @@ def test_export_then_diagnose(tmp_path):
     result = json.loads(report.read_text())
     validate_report(result)
     assert result["candidates"][0]["effects"] == ["torso_mass"]
+
+
+def test_a_recording_with_flipped_bytes_that_still_decode_is_refused_naming_the_file(make_env, tmp_path, capsys):
+    env = make_env()
+    logs = [_rollout(env, k) for k in range(2)]
+    path = tmp_path / "good.rrd"
+    with RerunRecorder(path) as recorder:
+        for log in logs:
+            recorder.log_episode(log, root="eval")
+    data = path.read_bytes()
+    at = data.find(np.concatenate([log.observations for log in logs]).tobytes())  # the stored observations
+    assert at > 0
+    bad = bytearray(data)
+    for i in range(at + 400, at + 464):  # 64 bytes of them: the file still decodes, to other numbers
+        bad[i] ^= 0x5A
+    damaged = tmp_path / "damaged.rrd"
+    damaged.write_bytes(bytes(bad))
+    with pytest.raises(ValueError, match=rf"recording {damaged}: episode 0 of root 'eval' does not match the "
+                                         "checksum recorded with it"):
+        read_recording(damaged)
+    for argv in (["inspect", str(damaged)], ["inspect", str(damaged), "--export", str(tmp_path / "x.npz")]):
+        capsys.readouterr()
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"recording {damaged}: episode 0" in err[0], err
+    assert not (tmp_path / "x.npz").exists()
+    assert [e.length for e in read_recording(path)] == [log.length for log in logs]  # the good one reads
