@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
@@ -273,3 +275,38 @@ def test_bench(real, real_file, tmp_path, capsys):
     assert run_cli(["calibrate", "--bench", "--real", str(real_file), "--bench-repeats", "1",
                     "--bench-out", str(out)]) == 0
     assert "ratio" in capsys.readouterr().out and json.loads(out.read_text())["ratio"] > 0
+
+
+def _with(real: Transitions, **arrays) -> Transitions:
+    return dataclasses.replace(real, **arrays)
+
+
+def _first(real: Transitions, n: int) -> Transitions:
+    """The first ``n`` rows, the last one ending the episode there."""
+    cut = {f.name: None if getattr(real, f.name) is None else getattr(real, f.name)[:n]
+           for f in dataclasses.fields(real) if f.name != "meta"}
+    cut["timeouts"] = cut["timeouts"].copy()
+    cut["timeouts"][-1] = not cut["terminals"][-1]
+    return dataclasses.replace(real, **cut)
+
+
+@pytest.mark.parametrize("make, reason", [
+    (lambda r: _first(r, 2), "too few to identify anything: 2 transitions in 1 episode(s)"),
+    (lambda r: _first(r, r.episode_bounds()[0][1]), "transitions in 1 episode(s)"),
+    (lambda r: _with(r, qpos=np.full_like(r.qpos, 1e300)), "too wild to identify anything: qpos holds 1e+300, beyond the bound 1000 at row 0"),
+    (lambda r: _with(r, next_qvel=np.where(np.arange(len(r))[:, None] == 7, np.nan, r.next_qvel)),
+     "next_qvel holds a non-finite value at row 7"),
+    (lambda r: _with(r, observations=r.observations * 1e6), "observations holds"),
+])
+def test_data_too_few_or_too_wild_are_refused_with_the_reason(real, make, reason):
+    with pytest.raises(ValueError, match=re.escape(reason)):
+        calibrate(make(real), settings={"iterations": 1})
+
+
+def test_cli_refuses_two_transitions_in_one_line(real, tmp_path, capsys):
+    write_transitions(tmp_path / "two.npz", _first(real, 2))
+    capsys.readouterr()
+    assert run_cli(["calibrate", "--real", str(tmp_path / "two.npz"), "--out", str(tmp_path / "p.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "too few to identify anything: 2 transitions" in err[0], err
+    assert not (tmp_path / "p.json").exists()

@@ -108,7 +108,7 @@ def test_a_data_collector_dataset_is_diagnosed_as_observations_only(tmp_path, ca
 
 def test_collect_and_inspect_export_write_minari_datasets_that_calibrate_reads(tmp_path, datasets_root, capsys):
     rrd = tmp_path / "real.rrd"
-    assert run_cli(["collect", "--policy", "smooth", "--episodes", "3", "--max-episode-steps", "50", "--seed", "2",
+    assert run_cli(["collect", "--policy", "smooth", "--episodes", "6", "--max-episode-steps", "50", "--seed", "2",
                     "--rerun", str(rrd), "--format", "minari", "--out", "real/collect-v1", "--quiet"]) == 0
     assert "wrote Minari dataset real/collect-v1" in capsys.readouterr().out
     collected = load_transitions("real/collect-v1")
