@@ -27,13 +27,13 @@ from importlib import metadata
 from pathlib import Path
 
 import numpy as np
-import pybullet
 
 from backends import mjcf
 from backends.base import HOPPER_ASSET, Camera, LoopBatch, PhysicalParameters, PhysicsBackend, RobotBatch
 from backends.base import _check_batch_size, check_render_size
 from backends.parallel import ProcessBatch
 from backends.pybullet_multibody import ROTOR_MASS, build_floor, build_robot, link_list
+from backends.pybullet_import import pybullet  # pybullet without its C banner on stderr
 
 GRAVITY = -9.81  # m/s^2, MuJoCo's default
 CONTACT_DISTANCE = 0.001  # m; a contact within the asset's geom margin counts as touching, as in MuJoCo

@@ -13,9 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
 
 from backends import mjcf
+from backends.pybullet_import import pybullet  # pybullet without its C banner on stderr
 
 ROTOR_MASS = 1.0e-6  # kg; the rotor only carries rotational inertia
 

@@ -30,7 +30,7 @@ from gymnasium.vector import VectorEnv
 
 from dr_bench.agents.budget import Budget, EpisodeCallback, TrainingProgress
 from dr_bench.agents.episode_log import LogsTraining
-from dr_bench.agents.sb3_files import UntrustedModelError, untrusted
+from dr_bench.agents.sb3_files import UntrustedModelError, untrusted, weights_loaded_quietly
 from dr_bench.agents.values import check_value_type
 from dr_bench.archives import ArchiveError, bounded_shape, checked_zip, one_line, read_json_member
 from dr_bench.io import atomic_write
@@ -84,7 +84,8 @@ def tensor_to_bytes(obj: Any) -> bytes:
 
 def tensor_from_bytes(data: bytes) -> Any:
     """``torch.load`` from bytes with ``weights_only=True`` (tensors and plain containers only)."""
-    return torch.load(io.BytesIO(data), weights_only=True)
+    with weights_loaded_quietly():
+        return torch.load(io.BytesIO(data), weights_only=True)
 
 
 # ----------------------------------------------------------------------------- agent

@@ -20,13 +20,15 @@ VecNormalize statistics are kept as arrays (:func:`vecnormalize_to_npz`, read ba
 from __future__ import annotations
 
 import collections
+import contextlib
 import importlib
 import io
 import os
 import pickle
 import re
+import warnings
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -59,6 +61,15 @@ def untrusted(path: str, what: str) -> UntrustedModelError:
 
 
 # ----------------------------------------------------------------------------- SB3 zips
+
+
+@contextlib.contextmanager
+def weights_loaded_quietly() -> Iterator[None]:
+    """Around ``torch.load(..., weights_only=True)``: without torch's warning that a file's pickle protocol is not
+    2 (its own default), nothing a user can act on: the weights load, or the load fails with its error."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+        yield
 
 
 class _Unreadable(Exception):
@@ -253,7 +264,8 @@ def load_sb3_zip(klass: type[PPO], content: bytes, venv: VecEnv | None, trust_mo
         if not trust_model:
             custom_objects = safe_custom_objects(read_sb3_data(archive), spaces, act_only)
     try:
-        return klass.load(io.BytesIO(content), env=venv, device="cpu", custom_objects=custom_objects)
+        with weights_loaded_quietly():
+            return klass.load(io.BytesIO(content), env=venv, device="cpu", custom_objects=custom_objects)
     except Exception as exc:  # a .pth that is not weights only, a missing entry, mismatched shapes, ...
         raise ValueError(f"is not a usable SB3 PPO model ({one_line(exc)})") from None
 

@@ -129,8 +129,8 @@ def validate(arrays: Mapping[str, np.ndarray], source: str = "transitions") -> T
                     raise ValueError(f"{source}: {key!r} must be boolean")
                 value = value.astype(bool)
         else:
-            if not np.issubdtype(value.dtype, np.number):
-                raise ValueError(f"{source}: {key!r} must be numeric, got dtype {value.dtype}")
+            if not np.issubdtype(value.dtype, np.number) or np.issubdtype(value.dtype, np.complexfloating):
+                raise ValueError(f"{source}: {key!r} must be real numbers, got dtype {value.dtype}")
             value = value.astype(np.float64)
             bad = ~np.isfinite(value)
             if bad.any():
