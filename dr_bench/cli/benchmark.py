@@ -85,6 +85,8 @@ def _check_executor(args: argparse.Namespace) -> None:
         raise CLIError(f"--workers must be a positive integer, got {args.workers}")
     if args.ray_address and args.executor != "ray":
         raise CLIError("--ray-address needs --executor ray")
+    if args.ray_insecure and not args.ray_address:
+        raise CLIError("--ray-insecure needs --ray-address (a local Ray is started with token authentication)")
     if args.executor == "ray" and not ray_available():
         raise CLIError("--executor ray needs Ray: pip install 'dr-bench[ray]'")
 
@@ -143,7 +145,8 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
     droid_params = _pairs(args.droid_params, "--droid-params")
     try:
         report = run_benchmark(grid, args.out, executor=args.executor, workers=args.workers,
-                               ray_address=args.ray_address, progress=not args.quiet, droid_params=droid_params,
+                               ray_address=args.ray_address, ray_insecure=args.ray_insecure,
+                               progress=not args.quiet, droid_params=droid_params,
                                rerun=args.rerun, threads=threads_arg(args.threads), tuned_in=args.tuned_in)
     except ValueError as exc:
         raise CLIError(flagged(str(exc), {"droid_params": "--droid-params", "tuned_in": "--tuned-in"})) from None
@@ -185,7 +188,7 @@ def cmd_tune(args: argparse.Namespace) -> None:
                  TUNE_BY_HAND)
     try:
         report = run_tune(tune, args.out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
-                          progress=not args.quiet, threads=threads_arg(args.threads))
+                          ray_insecure=args.ray_insecure, progress=not args.quiet, threads=threads_arg(args.threads))
     except ValueError as exc:
         raise CLIError(flagged(str(exc), {"search": "--search"})) from None
     print(Path(report.files["md"]).read_text(), end="")

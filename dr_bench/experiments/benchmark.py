@@ -74,6 +74,7 @@ def run_benchmark(
     executor: str = "local",
     workers: int = 2,
     ray_address: str | None = None,
+    ray_insecure: bool = False,
     progress: bool = True,
     droid_params: Mapping[str, str | Path] | None = None,
     echo: Callable[[str], None] | None = None,
@@ -86,6 +87,7 @@ def run_benchmark(
     ``droid_params``: engine -> parameters file to use for ``droid`` instead of calibrating (it becomes
     the cache, so it must agree with a cache already there). ``threads``: cores each many-env run may use
     (None: the machine's cores shared among the ``workers``), so that workers x threads fits the machine.
+    ``ray_insecure``: submit to a cluster at ``ray_address`` that runs without authentication.
     ``tuned_in``: the tuning folders that chose the grid's settings; their best settings must be the grid's,
     and the summary says whether the grid's seeds were held out from them.
     """
@@ -101,7 +103,7 @@ def run_benchmark(
         keys = grid.runs()
         todo = [k for k in keys if not is_complete(run_folder(out, k))]
         report.skipped = [k.name for k in keys if k not in todo]
-        executor_obj = make_executor(executor, workers, ray_address) if todo else None  # validates before writing
+        executor_obj = make_executor(executor, workers, ray_address, ray_insecure) if todo else None  # validates before writing
         status = _StatusFile(out, grid, settings, keys, report.skipped)
         out.mkdir(parents=True, exist_ok=True)
         for backend, domain in given.items():

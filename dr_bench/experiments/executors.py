@@ -22,7 +22,6 @@ import multiprocessing
 import os
 import select
 import signal
-import socket
 import sys
 import threading
 import time
@@ -34,9 +33,9 @@ from multiprocessing.connection import wait
 from typing import Any
 
 from backends.parallel import die_with_parent
+from dr_bench.experiments.ray_cluster import join_cluster
 from dr_bench.names import EXECUTORS
 
-_PROBE_SECONDS = 5.0  # to open a connection to a Ray cluster's address
 _STOP_SECONDS = 5.0
 _RAY_WAIT_SECONDS = 0.5  # a stopped worker's time to unwind before it is killed
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
@@ -288,12 +287,13 @@ class RayExecutor(Executor):
 
     Without ``address`` a local Ray with ``workers`` CPUs is started for the executor and shut down
     by :meth:`close`; with one (``ray://host:10001``, ``host:6379`` or ``auto``) the tasks go to that
-    cluster, whose nodes must have dr-bench installed and share the output folder's file system.
+    cluster, whose nodes must have dr-bench installed and share the output folder's file system. A cluster
+    without token authentication is refused unless ``insecure`` (:mod:`dr_bench.experiments.ray_cluster`).
     """
 
     kind = "ray"
 
-    def __init__(self, workers: int = 2, address: str | None = None) -> None:
+    def __init__(self, workers: int = 2, address: str | None = None, insecure: bool = False) -> None:
         if not ray_available():
             raise ValueError("executor 'ray' needs Ray: pip install 'dr-bench[ray]'")
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -307,7 +307,7 @@ class RayExecutor(Executor):
             if address is None:
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
             else:
-                _join_cluster(ray, address)
+                join_cluster(ray, address, insecure)
             self._started = True
             if handler is not None and threading.current_thread() is threading.main_thread():
                 # ray.init installs its own SIGTERM handler, which ends the driver before close() cancels its tasks
@@ -349,44 +349,10 @@ class RayExecutor(Executor):
         return f"ray ({self.address or f'local, {self.workers} CPUs'})"
 
 
-#: what a client needs to join a cluster started with ``ray start --head`` (Ray >= 2.60 turns token auth on)
-RAY_AUTH_HINT = ("if the cluster uses token authentication (ray start --head turns it on), set RAY_AUTH_MODE=token "
-                 "and copy the head node's ~/.ray/auth_token to this machine (or set RAY_AUTH_TOKEN_PATH)")
-
-
-def _probe(address: str) -> bool:
-    """Refuse at once an address where nothing listens: ray.init would retry it for minutes. True when
-    something answered there (False: a form Ray resolves itself, such as "auto")."""
-    host, sep, port = address.removeprefix("ray://").rpartition(":")
-    if not sep or not port.isdigit():
-        return False  # "auto" and other forms: Ray resolves them
-    try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=_PROBE_SECONDS).close()
-        return True
-    except OSError as exc:
-        raise ValueError(f"cannot join the Ray cluster at {address}: nothing answers there ({exc.strerror or exc}); "
-                         "check the address (the head node's ray start prints it) and that the cluster "
-                         f"runs; {RAY_AUTH_HINT}") from None
-
-
-def _join_cluster(ray: Any, address: str) -> None:
-    """``ray.init(address)``, with a cluster that cannot be reached or refuses this client as one line."""
-    answered = _probe(address)
-    try:
-        ray.init(address=address, log_to_driver=False, configure_logging=False)
-    except Exception as exc:  # noqa: BLE001 - ConnectionError, AuthenticationError, RuntimeError, ...
-        ray.shutdown()
-        auth = isinstance(exc, getattr(ray.exceptions, "AuthenticationError", ())) or "auth" in str(exc).lower()
-        # Ray 2.60 reports a refused token as a ConnectionError after its retries (its log says InvalidAuthToken)
-        reason = ("it refused this client's authentication" if auth else
-                  "something answers there but the client could not join (a refused token looks like this)"
-                  if answered else "it cannot be reached")
-        raise ValueError(f"cannot join the Ray cluster at {address}: {reason} ({type(exc).__name__}); check the "
-                         f"address and that the cluster runs (ray status on its head node); {RAY_AUTH_HINT}") from None
-
-
-def make_executor(kind: str = "local", workers: int = 2, ray_address: str | None = None) -> Executor:
-    """``"local"`` (a process pool on this machine) or ``"ray"`` (Ray tasks; ``ray_address`` for a cluster);
+def make_executor(kind: str = "local", workers: int = 2, ray_address: str | None = None,
+                  ray_insecure: bool = False) -> Executor:
+    """``"local"`` (a process pool on this machine) or ``"ray"`` (Ray tasks; ``ray_address`` for a cluster, one
+    without authentication only with ``ray_insecure``);
     ``"inline"`` runs the tasks in this process, one after another (for debugging and tests)."""
     if kind == "inline":
         return InlineExecutor()
@@ -396,7 +362,7 @@ def make_executor(kind: str = "local", workers: int = 2, ray_address: str | None
         raise ValueError("ray_address needs executor 'ray'")
     if kind == "local":
         return LocalExecutor(workers)
-    return RayExecutor(workers, ray_address)
+    return RayExecutor(workers, ray_address, ray_insecure)
 
 
 __all__ = ["EXECUTORS", "Executor", "InlineExecutor", "LocalExecutor", "Outcome", "RayExecutor", "make_executor", "ray_available",

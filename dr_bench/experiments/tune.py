@@ -226,7 +226,7 @@ def run_tune(
     out: str | Path,
     executor: str = "local",
     workers: int = 2,
-    ray_address: str | None = None,
+    ray_address: str | None = None, ray_insecure: bool = False,
     progress: bool = True,
     echo: Callable[[str], None] | None = None,
     threads: int | None = None,
@@ -247,7 +247,7 @@ def run_tune(
             except ImportError:
                 raise ValueError("search optuna needs Optuna: pip install 'dr-bench[tune]'") from None
         report = TuneReport(out)
-        executor_obj = make_executor(executor, workers, ray_address)
+        executor_obj = make_executor(executor, workers, ray_address, ray_insecure)
         out.mkdir(parents=True, exist_ok=True)
         bar = tqdm(total=0, unit="run", disable=not progress, desc=f"tune ({executor_obj.describe()})")
         write = echo or (bar.write if progress else (lambda s: None))

@@ -34,7 +34,8 @@ FORBIDDEN = {
     "dr_bench.domain": ("stable_baselines3", "torch", "argparse", "mujoco", "pybullet"),
 }
 #: optional extras, imported where they are used so that the kit runs without them
-OPTIONAL = ("ray", "optuna", "rliable", "minari", "tensorboard", "imageio", "imageio_ffmpeg")
+OPTIONAL = ("ray", "optuna", "rliable", "minari", "tensorboard", "imageio", "imageio_ffmpeg",
+            "grpc")  # Ray's, to ask a cluster whether it takes a client without a token
 
 
 def _module_name(path: Path) -> str:

@@ -23,6 +23,9 @@ def _add_executor(p: argparse.ArgumentParser) -> None:
     p.add_argument("--executor", default="local", choices=EXECUTORS,
                    help="local: a process pool on this machine; ray: each run a Ray task")
     p.add_argument("--ray-address", help="an existing Ray cluster (default: start a local Ray for the run)")
+    p.add_argument("--ray-insecure", action="store_true",
+                   help="submit to a --ray-address cluster that runs without token authentication (anyone who can "
+                        "reach it can run code there); refused without this option")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
