@@ -7,7 +7,8 @@ A run lives in one folder::
     checkpoint.zip   the agent at the last evaluation, with progress.json beside it
     model.zip        the final agent
     zoo/             PPO: the final agent as an rl-zoo3 experiment (``python -m rl_zoo3.enjoy ... -f zoo``)
-    metrics.json     final figures (written last: its presence means the run is complete)
+    metrics.json     final figures and model.zip's SHA-256 (written last: its presence means the run is
+                     complete; a complete run found again is checked against it, see _completed_run)
     logs/            SB3's logger output (progress.csv, TensorBoard) and a Monitor CSV of the training
                      episodes (dr_bench.run_logs); a resumed run appends to them
 
@@ -278,8 +279,8 @@ def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, t
             write_zoo_folder(agent, out / "model.zip", out / ZOO_FOLDER, zoo_kwargs, seed=spec.seed, replace=True)
         if rerun is not None:
             record_evaluation(run.evaluator, agent, spec.final_episodes or spec.eval_episodes,
-                               EVAL_SEED_OFFSET + spec.seed, rerun,
-                               {"model": str(out / "model.zip"), "algo": spec.algo})
+                              EVAL_SEED_OFFSET + spec.seed, rerun,
+                              {"model": str(out / "model.zip"), "algo": spec.algo})
         metrics = _metrics(run, agent, resumed_from, n_envs, threads)
         atomic_write_json(out / "metrics.json", metrics)
         return metrics

@@ -105,7 +105,8 @@ def check_real_data(real: Transitions) -> None:
         if bad.any():
             row = int(np.argwhere(bad)[0][0])
             value = values.reshape(len(values), -1)[row][bad.reshape(len(values), -1)[row]][0]
-            what = "a non-finite value" if not np.isfinite(value) else f"{value:.3g}, beyond the bound {STATE_BOUNDS[key]:g}"
+            what = ("a non-finite value" if not np.isfinite(value)
+                    else f"{value:.3g}, beyond the bound {STATE_BOUNDS[key]:g}")
             raise ValueError(f"the real data are too wild to identify anything: {key} holds {what} at row {row} (no "
                              "Hopper moves so); check the data")
 

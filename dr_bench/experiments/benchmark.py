@@ -103,7 +103,8 @@ def run_benchmark(
         keys = grid.runs()
         todo = [k for k in keys if not is_complete(run_folder(out, k))]
         report.skipped = [k.name for k in keys if k not in todo]
-        executor_obj = make_executor(executor, workers, ray_address, ray_insecure) if todo else None  # validates before writing
+        # validates before writing
+        executor_obj = make_executor(executor, workers, ray_address, ray_insecure) if todo else None
         status = _StatusFile(out, grid, settings, keys, report.skipped)
         out.mkdir(parents=True, exist_ok=True)
         for backend, domain in given.items():

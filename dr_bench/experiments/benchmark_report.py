@@ -263,6 +263,6 @@ def _write_tables(stage: Callable[[str], Path], records: Sequence[tuple[RunKey, 
     return files
 
 
-__all__ = ["CONFIG_COLORS", "CURVE_COLUMNS", "IMPROVEMENT_BASELINES", "REPORT_STAGING", "SUMMARY_COLUMNS", "benchmark_records",
-           "folder_keys", "improvement_rows", "read_tuning", "summary_markdown", "summary_rows", "write_reports",
-           "write_tuning"]
+__all__ = ["CONFIG_COLORS", "CURVE_COLUMNS", "IMPROVEMENT_BASELINES", "REPORT_STAGING", "SUMMARY_COLUMNS",
+           "benchmark_records", "folder_keys", "improvement_rows", "read_tuning", "summary_markdown", "summary_rows",
+           "write_reports", "write_tuning"]
