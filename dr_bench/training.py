@@ -8,7 +8,7 @@ A run lives in one folder::
     model.zip        the final agent
     zoo/             PPO: the final agent as an rl-zoo3 experiment (``python -m rl_zoo3.enjoy ... -f zoo``)
     metrics.json     final figures and model.zip's SHA-256 (written last: its presence means the run is
-                     complete; a complete run found again is checked against it, see _completed_run)
+                     complete; a complete run found again is checked against it: dr_bench.run_files)
     logs/            SB3's logger output (progress.csv, TensorBoard) and a Monitor CSV of the training
                      episodes (dr_bench.run_logs); a resumed run appends to them
 
@@ -25,7 +25,6 @@ between the two writes resumes from the pair that matches.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -48,20 +47,21 @@ from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
 from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean, non_finite_score
 from dr_bench.io import (
-    LOCK_FILE, atomic_write, atomic_write_json, atomic_write_text, check_output_file, check_output_folder,
-    locked_folder, note,
+    LOCK_FILE, atomic_write_json, atomic_write_text, check_output_file, check_output_folder, locked_folder,
 )
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
 from dr_bench.recording import RerunRecorder
 from dr_bench.rollout.evaluation import Evaluator
 from dr_bench.rollout.model_evaluation import deterministic, evaluate_model, record_evaluation
+from dr_bench.run_files import (
+    CHECKPOINT, PREVIOUS_CHECKPOINT, PROGRESS, RESTART_HINT, check_model, committed_progress, file_sha256,
+    read_run_file,
+)
 from dr_bench.run_logs import LOGS_FOLDER, RunLogs
 from dr_bench.seeds import check_seed
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
-RESTART_HINT = "remove the run folder (or that file and checkpoint.zip) to start the run over"
 DIVERGED_HINT = "lower the learning rate or check the domain"
-CHECKPOINT, PREVIOUS_CHECKPOINT, PROGRESS = "checkpoint.zip", "checkpoint.previous.zip", "progress.json"
 ZOO_FOLDER = "zoo"  # a PPO run's final agent as an rl-zoo3 experiment: zoo/ppo/dr_bench-Hopper-v0_1/
 #: what only a run writes in its folder: temporaries of theirs a killed write left are removed at the next start
 RUN_FILES = (CHECKPOINT, PROGRESS, "curve.csv", "spec.json", "metrics.json", "model.zip", ZOO_FOLDER)
@@ -145,7 +145,7 @@ class _Run:
                                 backend_options=spec.backend_options)
             if spec.randomizer is not None:
                 self.env = self.randomized = RandomizedDomain(self.env, spec.randomizer, seed=spec.seed)
-        self.saved = _committed_progress(out)
+        self.saved = committed_progress(out)
         if self.randomized is not None and self.saved is not None:
             state = self.saved.get("randomizer_state")  # resuming: draw on where it stopped
             if state is not None:
@@ -180,7 +180,7 @@ class _Run:
         if (self.out / CHECKPOINT).exists():
             os.replace(self.out / CHECKPOINT, self.out / PREVIOUS_CHECKPOINT)
         agent.save(self.out / CHECKPOINT)
-        saved = {"rows": self.rows, "wall_seconds": self.wall(), "checkpoint_sha256": _sha256(self.out / CHECKPOINT)}
+        saved = {"rows": self.rows, "wall_seconds": self.wall(), "checkpoint_sha256": file_sha256(self.out / CHECKPOINT)}
         if self.randomized is not None:
             saved["randomizer_state"] = self.randomized.state()
         atomic_write_json(self.out / PROGRESS, saved)
@@ -300,14 +300,6 @@ def _learn(agent: Agent, spec: RunSpec, run: _Run) -> None:
         raise
 
 
-def read_run_file(path: Path) -> Any:
-    """A run folder's JSON file; a corrupt one is named in a one-line ValueError."""
-    try:
-        return json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path} is corrupt (not valid JSON: {exc}); {RESTART_HINT}") from None
-
-
 def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None, trust_model: bool) -> dict[str, Any] | None:
     """The metrics of ``out`` when it holds this run complete (recording its final agent's evaluation
     again with ``rerun``); None when the run is still to do. A different run in ``out`` is refused."""
@@ -323,57 +315,11 @@ def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None, trust_mod
     bad = non_finite_score(metrics)
     if bad is not None:
         raise ValueError(f"{out / 'metrics.json'}: {bad}, not a finite score (the run diverged); {RESTART_HINT}")
-    _check_model(out, metrics)
+    check_model(out, metrics)
     if rerun is not None:
         evaluate_model(out / "model.zip", spec.backend, spec.eval_domain, spec.final_episodes or spec.eval_episodes,
                        EVAL_SEED_OFFSET + spec.seed, spec.backend_options, rerun=rerun, trust_model=trust_model)
     return metrics
-
-
-def _check_model(out: Path, metrics: Mapping[str, Any]) -> None:
-    """The final agent of a complete run is there as it was written (the SHA-256 metrics.json records); a
-    deleted one is put back from checkpoint.zip, which holds the same bytes (the last evaluation point is
-    the final agent), when it matches. Refused naming the file otherwise."""
-    model, wanted = out / "model.zip", metrics.get("model_sha256")
-    if model.exists():
-        if wanted is not None and _sha256(model) != wanted:
-            raise ValueError(f"{model} does not match the checksum metrics.json records (it changed after the run "
-                             f"ended); {RESTART_HINT}")
-        return
-    checkpoint = out / CHECKPOINT
-    if wanted is None or not checkpoint.exists() or _sha256(checkpoint) != wanted:
-        raise ValueError(f"{model} is missing and {checkpoint} is not the final agent it could be rebuilt from; "
-                         f"{RESTART_HINT}")
-    atomic_write(model, lambda tmp: shutil.copyfile(checkpoint, tmp))
-    note(f"rebuilt {model} from its last checkpoint ({checkpoint}), which holds the final agent")
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _committed_progress(out: Path) -> dict[str, Any] | None:
-    """progress.json, with checkpoint.zip made the checkpoint it names; None for a run that starts over.
-
-    A kill between a checkpoint's two writes leaves progress.json naming checkpoint.previous.zip; that one is
-    put back. progress.json from before checkpoints were named (no ``checkpoint_sha256``) goes with
-    checkpoint.zip as it is.
-    """
-    progress, current, previous = out / PROGRESS, out / CHECKPOINT, out / PREVIOUS_CHECKPOINT
-    if not progress.exists():
-        current.unlink(missing_ok=True)  # a checkpoint never committed
-        previous.unlink(missing_ok=True)
-        return None
-    saved = read_run_file(progress)
-    wanted = saved.get("checkpoint_sha256") if isinstance(saved, dict) else None
-    if wanted is not None and not (current.exists() and _sha256(current) == wanted):
-        if not (previous.exists() and _sha256(previous) == wanted):
-            raise ValueError(f"{progress} names a checkpoint that is not in {out}; {RESTART_HINT}")
-        os.replace(previous, current)
-    previous.unlink(missing_ok=True)
-    if not current.exists():
-        raise ValueError(f"{progress} has no {CHECKPOINT} beside it; {RESTART_HINT}")
-    return saved
 
 
 def _resume_or_start(run: _Run, threads: int, trust_model: bool) -> tuple[Agent, int | None]:
@@ -420,6 +366,6 @@ def _metrics(run: _Run, agent: Agent, resumed_from: int | None, n_envs: int, thr
         "openmp": {name: os.environ.get(name) for name in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")},  # dr_bench/openmp.py
         # what it trained with: PPO's preset entry with the overrides applied (the spec names only the preset)
         "hyperparameters": agent.hyperparameters(agent.config),
-        "model_sha256": _sha256(run.out / "model.zip"),  # checked when the run is found complete again
+        "model_sha256": file_sha256(run.out / "model.zip"),  # checked when the run is found complete again
         PROVENANCE_KEY: provenance(),
     }
