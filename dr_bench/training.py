@@ -7,7 +7,8 @@ A run lives in one folder::
     checkpoint.zip   the agent at the last evaluation, with progress.json beside it
     model.zip        the final agent
     zoo/             PPO: the final agent as an rl-zoo3 experiment (``python -m rl_zoo3.enjoy ... -f zoo``)
-    metrics.json     final figures (written last: its presence means the run is complete)
+    metrics.json     final figures and model.zip's SHA-256 (written last: its presence means the run is
+                     complete; a complete run found again is checked against it: dr_bench.run_files)
     logs/            SB3's logger output (progress.csv, TensorBoard) and a Monitor CSV of the training
                      episodes (dr_bench.run_logs); a resumed run appends to them
 
@@ -24,9 +25,8 @@ between the two writes resumes from the pair that matches.
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
 import json
+import math
 import os
 import re
 import shutil
@@ -45,21 +45,24 @@ from dr_bench.agents.ppo import PPOAgent
 from dr_bench.agents.zoo_folder import write_zoo_folder, zoo_env_kwargs
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
-from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean
+from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean, non_finite_score
 from dr_bench.names import EVAL_EVERY_EPISODES
 from dr_bench.io import (
     LOCK_FILE, atomic_write_json, atomic_write_text, check_output_file, check_output_folder, locked_folder,
 )
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
-from dr_bench.recording import RecordingObserver, RerunRecorder
-from dr_bench.rollout.evaluation import EpisodeObserver, Evaluator, Observers, Policy
-from dr_bench.rollout.video import VideoObserver
+from dr_bench.recording import RerunRecorder
+from dr_bench.rollout.evaluation import Evaluator
+from dr_bench.rollout.model_evaluation import deterministic, evaluate_model, record_evaluation
+from dr_bench.run_files import (
+    CHECKPOINT, PREVIOUS_CHECKPOINT, PROGRESS, RESTART_HINT, check_model, committed_progress, file_sha256,
+    read_run_file,
+)
 from dr_bench.run_logs import LOGS_FOLDER, RunLogs
 from dr_bench.seeds import check_seed
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation resets never reuse training reset seeds
-RESTART_HINT = "remove the run folder (or that file and checkpoint.zip) to start the run over"
-CHECKPOINT, PREVIOUS_CHECKPOINT, PROGRESS = "checkpoint.zip", "checkpoint.previous.zip", "progress.json"
+DIVERGED_HINT = "lower the learning rate or check the domain"
 ZOO_FOLDER = "zoo"  # a PPO run's final agent as an rl-zoo3 experiment: zoo/ppo/dr_bench-Hopper-v0_1/
 #: what only a run writes in its folder: temporaries of theirs a killed write left are removed at the next start
 RUN_FILES = (CHECKPOINT, PROGRESS, "curve.csv", "spec.json", "metrics.json", "model.zip", ZOO_FOLDER)
@@ -122,10 +125,6 @@ class RunSpec:
         return data
 
 
-def _deterministic(agent: Agent) -> Policy:
-    return lambda obs: agent.act(obs, deterministic=True)
-
-
 class _Run:
     """State of one run while it trains (the callback, the curve, the checkpoints)."""
 
@@ -147,7 +146,7 @@ class _Run:
                                 backend_options=spec.backend_options)
             if spec.randomizer is not None:
                 self.env = self.randomized = RandomizedDomain(self.env, spec.randomizer, seed=spec.seed)
-        self.saved = _committed_progress(out)
+        self.saved = committed_progress(out)
         if self.randomized is not None and self.saved is not None:
             state = self.saved.get("randomizer_state")  # resuming: draw on where it stopped
             if state is not None:
@@ -166,8 +165,13 @@ class _Run:
         return self.wall_offset + time.perf_counter() - self.started
 
     def evaluate_point(self, agent: Agent, episodes: int | None = None) -> None:
-        result = self.evaluator.evaluate(_deterministic(agent), episodes or self.spec.eval_episodes,
+        result = self.evaluator.evaluate(deterministic(agent), episodes or self.spec.eval_episodes,
                                          seed=EVAL_SEED_OFFSET + self.spec.seed)
+        # NaN actions pass through an engine without an error (PyBullet ends each episode at once): the
+        # evaluation is where a diverged policy shows on every engine and algorithm
+        if not math.isfinite(float(result.returns.mean())):
+            raise ValueError(f"training diverged after {agent.timesteps} steps: the evaluation return is "
+                             f"{float(result.returns.mean())}; {DIVERGED_HINT}")
         row = {"episodes": agent.episodes, "timesteps": agent.timesteps, "wall_seconds": round(self.wall(), 3),
                "eval_mean": float(result.returns.mean()), "eval_std": float(result.returns.std())}
         self.rows.append(row)
@@ -177,7 +181,7 @@ class _Run:
         if (self.out / CHECKPOINT).exists():
             os.replace(self.out / CHECKPOINT, self.out / PREVIOUS_CHECKPOINT)
         agent.save(self.out / CHECKPOINT)
-        saved = {"rows": self.rows, "wall_seconds": self.wall(), "checkpoint_sha256": _sha256(self.out / CHECKPOINT)}
+        saved = {"rows": self.rows, "wall_seconds": self.wall(), "checkpoint_sha256": file_sha256(self.out / CHECKPOINT)}
         if self.randomized is not None:
             saved["randomizer_state"] = self.randomized.state()
         atomic_write_json(self.out / PROGRESS, saved)
@@ -209,19 +213,6 @@ class _Run:
             self.logs.close()
         self.env.close()
         self.evaluator.close()
-
-
-def _record_evaluation(evaluator: Evaluator, agent: Agent, episodes: int, seed: int, rerun: str | Path | None,
-                       meta: Mapping[str, Any], video: VideoObserver | None = None) -> Any:
-    """Evaluate ``agent`` as usual while recording every episode to ``rerun`` (root ``eval``), and the first
-    ones to ``video``."""
-    with contextlib.ExitStack() as stack:
-        observers: list[EpisodeObserver] = []
-        if rerun is not None:
-            observers.append(RecordingObserver(stack.enter_context(RerunRecorder(rerun)), root="eval", meta=meta))
-        if video is not None:
-            observers.append(stack.enter_context(video))
-        return evaluator.evaluate(_deterministic(agent), episodes, seed=seed, observer=Observers(observers))
 
 
 def default_threads(workers: int = 1) -> int:
@@ -288,9 +279,9 @@ def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, t
             zoo_kwargs = zoo_env_kwargs(spec.backend, spec.eval_domain, spec.backend_options)
             write_zoo_folder(agent, out / "model.zip", out / ZOO_FOLDER, zoo_kwargs, seed=spec.seed, replace=True)
         if rerun is not None:
-            _record_evaluation(run.evaluator, agent, spec.final_episodes or spec.eval_episodes,
-                               EVAL_SEED_OFFSET + spec.seed, rerun,
-                               {"model": str(out / "model.zip"), "algo": spec.algo})
+            record_evaluation(run.evaluator, agent, spec.final_episodes or spec.eval_episodes,
+                              EVAL_SEED_OFFSET + spec.seed, rerun,
+                              {"model": str(out / "model.zip"), "algo": spec.algo})
         metrics = _metrics(run, agent, resumed_from, n_envs, threads)
         atomic_write_json(out / "metrics.json", metrics)
         return metrics
@@ -306,16 +297,8 @@ def _learn(agent: Agent, spec: RunSpec, run: _Run) -> None:
         text = " ".join(str(exc).split())
         if re.search(r"\bnan\b|\binf\b|invalid values", text, re.IGNORECASE):
             raise ValueError(f"training diverged after {agent.timesteps} steps: the policy's numbers became NaN or "
-                             f"infinite ({text[:60]}...); lower the learning rate or check the domain") from None
+                             f"infinite ({text[:60]}...); {DIVERGED_HINT}") from None
         raise
-
-
-def read_run_file(path: Path) -> Any:
-    """A run folder's JSON file; a corrupt one is named in a one-line ValueError."""
-    try:
-        return json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path} is corrupt (not valid JSON: {exc}); {RESTART_HINT}") from None
 
 
 def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None, trust_model: bool) -> dict[str, Any] | None:
@@ -330,38 +313,14 @@ def _completed_run(spec: RunSpec, out: Path, rerun: str | Path | None, trust_mod
     if not (out / "metrics.json").exists():
         return None
     metrics = read_run_file(out / "metrics.json")
+    bad = non_finite_score(metrics)
+    if bad is not None:
+        raise ValueError(f"{out / 'metrics.json'}: {bad}, not a finite score (the run diverged); {RESTART_HINT}")
+    check_model(out, metrics)
     if rerun is not None:
         evaluate_model(out / "model.zip", spec.backend, spec.eval_domain, spec.final_episodes or spec.eval_episodes,
                        EVAL_SEED_OFFSET + spec.seed, spec.backend_options, rerun=rerun, trust_model=trust_model)
     return metrics
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _committed_progress(out: Path) -> dict[str, Any] | None:
-    """progress.json, with checkpoint.zip made the checkpoint it names; None for a run that starts over.
-
-    A kill between a checkpoint's two writes leaves progress.json naming checkpoint.previous.zip; that one is
-    put back. progress.json from before checkpoints were named (no ``checkpoint_sha256``) goes with
-    checkpoint.zip as it is.
-    """
-    progress, current, previous = out / PROGRESS, out / CHECKPOINT, out / PREVIOUS_CHECKPOINT
-    if not progress.exists():
-        current.unlink(missing_ok=True)  # a checkpoint never committed
-        previous.unlink(missing_ok=True)
-        return None
-    saved = read_run_file(progress)
-    wanted = saved.get("checkpoint_sha256") if isinstance(saved, dict) else None
-    if wanted is not None and not (current.exists() and _sha256(current) == wanted):
-        if not (previous.exists() and _sha256(previous) == wanted):
-            raise ValueError(f"{progress} names a checkpoint that is not in {out}; {RESTART_HINT}")
-        os.replace(previous, current)
-    previous.unlink(missing_ok=True)
-    if not current.exists():
-        raise ValueError(f"{progress} has no {CHECKPOINT} beside it; {RESTART_HINT}")
-    return saved
 
 
 def _resume_or_start(run: _Run, threads: int, trust_model: bool) -> tuple[Agent, int | None]:
@@ -408,42 +367,6 @@ def _metrics(run: _Run, agent: Agent, resumed_from: int | None, n_envs: int, thr
         "openmp": {name: os.environ.get(name) for name in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")},  # dr_bench/openmp.py
         # what it trained with: PPO's preset entry with the overrides applied (the spec names only the preset)
         "hyperparameters": agent.hyperparameters(agent.config),
+        "model_sha256": file_sha256(run.out / "model.zip"),  # checked when the run is found complete again
         PROVENANCE_KEY: provenance(),
     }
-
-
-def evaluate_model(
-    model: str | Path,
-    backend: str,
-    domain: str | Mapping[str, float] = "target",
-    episodes: int = 50,
-    seed: int = 0,
-    backend_options: Mapping[str, Any] | None = None,
-    rerun: str | Path | None = None,
-    trust_model: bool = False,
-    video: str | Path | None = None,
-    video_episodes: int = 1,
-) -> dict[str, Any]:
-    """Load a saved agent (a dr-bench model, an SB3 PPO zip or an rl-zoo3 folder) and evaluate it
-    deterministically; returns the summary figures.
-
-    ``rerun``: also record every episode to this ``.rrd`` file (root ``eval``, episodes 0..N-1).
-    ``trust_model``: the model's pickled parts may be read (see :func:`dr_bench.agents.load_agent`).
-    ``video``: also write the first ``video_episodes`` episodes to this ``.mp4`` file, one after the other."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if rerun is not None:
-        RerunRecorder(rerun)  # checks the path before any work
-    video_observer = VideoObserver(video, video_episodes) if video is not None else None  # checks the path
-    evaluator = Evaluator(backend, domain, backend_options, pool_size=min(episodes, 10))
-    try:
-        agent = load_agent(model, env=evaluator.envs[0], trust_model=trust_model)
-        if rerun is None and video_observer is None:
-            result = evaluator.evaluate(_deterministic(agent), episodes, seed=seed)
-        else:
-            result = _record_evaluation(evaluator, agent, episodes, seed, rerun,
-                                        {"model": str(model), "algo": agent.algo}, video_observer)
-    finally:
-        evaluator.close()
-    return {"model": str(model), "algo": agent.algo, "backend": backend,
-            "domain": resolve_domain(domain).as_dict(), "seed": seed, **result.summary()}

@@ -30,7 +30,7 @@ from gymnasium.vector import VectorEnv
 
 from dr_bench.agents.budget import Budget, EpisodeCallback, TrainingProgress
 from dr_bench.agents.episode_log import LogsTraining
-from dr_bench.agents.sb3_files import UntrustedModelError, untrusted
+from dr_bench.agents.sb3_files import UntrustedModelError, untrusted, weights_loaded_quietly
 from dr_bench.agents.values import check_value_type
 from dr_bench.archives import ArchiveError, bounded_shape, checked_zip, one_line, read_json_member
 from dr_bench.io import atomic_write
@@ -68,6 +68,13 @@ def _check_spaces(env: gym.Env | VectorEnv) -> tuple[spaces.Box, spaces.Box]:
     return obs_space, act_space
 
 
+def check_loss(loss: torch.Tensor, timesteps: int) -> None:
+    """Refuse an update on a NaN or infinite loss: the step would make every weight NaN, and the engines
+    take NaN actions without complaint. The message has "invalid values", which training reads as divergence."""
+    if not bool(torch.isfinite(loss)):
+        raise ValueError(f"the training loss is {loss.item()} after {timesteps} steps (invalid values)")
+
+
 def tensor_to_bytes(obj: Any) -> bytes:
     """``torch.save`` into bytes (for payload files)."""
     buffer = io.BytesIO()
@@ -77,7 +84,8 @@ def tensor_to_bytes(obj: Any) -> bytes:
 
 def tensor_from_bytes(data: bytes) -> Any:
     """``torch.load`` from bytes with ``weights_only=True`` (tensors and plain containers only)."""
-    return torch.load(io.BytesIO(data), weights_only=True)
+    with weights_loaded_quietly():
+        return torch.load(io.BytesIO(data), weights_only=True)
 
 
 # ----------------------------------------------------------------------------- agent

@@ -10,7 +10,8 @@ what is missing or failed::
     runs/<config>_<engine>_<algo>_s<seed>/   one training run (dr_bench.training) + cross.json
     curves.csv, summary.csv, summary.md, curves_<algo>.png   (dr_bench.experiments.benchmark_report.write_reports)
 
-A run is complete when its folder has ``metrics.json`` (written last by training) and ``cross.json``.
+A run is complete when its folder has ``metrics.json`` (written last by training) with finite scores and
+``cross.json``, and has its ``model.zip`` unless it holds only the run's record (grid.is_complete).
 Runs execute on :mod:`dr_bench.experiments.executors` (local process pool or Ray); a run that fails is recorded with
 its error and does not stop the others. A DROID configuration's runs wait for its engine's calibration,
 which runs as a task of its own on the same executor (once; the result is cached in the folder).
@@ -43,7 +44,9 @@ from dr_bench.experiments.grid import (
     read_domain_file,
     run_folder,
 )
-from dr_bench.experiments.benchmark_report import read_tuning, summary_rows, write_reports, write_tuning
+from dr_bench.experiments.benchmark_report import (
+    REPORT_STAGING, read_tuning, summary_rows, write_reports, write_tuning,
+)
 # the task targets of folders and scripts that name them here ("dr_bench.experiments.benchmark:execute_run")
 from dr_bench.experiments.tasks import (  # noqa: F401
     CALIBRATION_TASK, DIAGNOSIS_TASK, RUN_TASK, execute_calibration, execute_diagnosis, execute_run,
@@ -71,6 +74,7 @@ def run_benchmark(
     executor: str = "local",
     workers: int = 2,
     ray_address: str | None = None,
+    ray_insecure: bool = False,
     progress: bool = True,
     droid_params: Mapping[str, str | Path] | None = None,
     echo: Callable[[str], None] | None = None,
@@ -83,6 +87,7 @@ def run_benchmark(
     ``droid_params``: engine -> parameters file to use for ``droid`` instead of calibrating (it becomes
     the cache, so it must agree with a cache already there). ``threads``: cores each many-env run may use
     (None: the machine's cores shared among the ``workers``), so that workers x threads fits the machine.
+    ``ray_insecure``: submit to a cluster at ``ray_address`` that runs without authentication.
     ``tuned_in``: the tuning folders that chose the grid's settings; their best settings must be the grid's,
     and the summary says whether the grid's seeds were held out from them.
     """
@@ -90,14 +95,16 @@ def run_benchmark(
     started = time.perf_counter()
     settings = check_folder(out, "benchmark", grid.settings(), BENCHMARK_FILE, merge=True)
     tunings = [read_tune_choice(path, grid) for path in tuned_in]
-    with locked_folder(out):  # a second driver on this folder is refused, naming this one
+    # a second driver on this folder is refused, naming this one; report files a killed one was staging go
+    with locked_folder(out, own_files=(REPORT_STAGING,)):
         _check_hyperparameters(out, grid)
         given = _given_droid_domains(out, droid_params or {})
         report = BenchmarkReport(out)
         keys = grid.runs()
         todo = [k for k in keys if not is_complete(run_folder(out, k))]
         report.skipped = [k.name for k in keys if k not in todo]
-        executor_obj = make_executor(executor, workers, ray_address) if todo else None  # validates before writing
+        # validates before writing
+        executor_obj = make_executor(executor, workers, ray_address, ray_insecure) if todo else None
         status = _StatusFile(out, grid, settings, keys, report.skipped)
         out.mkdir(parents=True, exist_ok=True)
         for backend, domain in given.items():

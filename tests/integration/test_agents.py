@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import gymnasium
 import numpy as np
@@ -14,7 +14,7 @@ import yaml
 from gymnasium import spaces
 
 from dr_bench.agents import AGENTS, Agent, Budget, TrainingProgress, load_agent, make_agent
-from dr_bench.agents.a2c import A2CAgent, A2CConfig, td_target
+from dr_bench.agents.a2c import A2CAgent, td_target
 from dr_bench.agents.ppo import PPOConfig, zoo_hyperparams_path
 from dr_bench.agents.reinforce import ReinforceAgent, ReinforceConfig, reinforce_weights
 

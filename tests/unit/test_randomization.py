@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from conftest import train_killed_after, train_killed_between_writes
 
-from dr_bench import training
 from dr_bench.domain.parameters import SOURCE, TARGET
 from dr_bench.envs.hopper import HopperEnv
 from dr_bench.domain.randomization import (
