@@ -20,7 +20,8 @@ from dr_bench.cli.common import domain_arg
 from dr_bench.rollout.collection import collect
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, prepare, split_episodes, validate_report
 from dr_bench.io import LOCK_FILE
-from dr_bench.diagnosis.suite import CaseSpec, case_data, make_case, observation_only, runner, score_case
+from dr_bench.diagnosis.suite import (CaseSpec, case_data, make_case, make_case_by_size, observation_only, runner,
+                                      score_case)
 from dr_bench.rollout.sensor_noise import add_sensor_noise
 from dr_bench.rollout.transitions import Transitions, validate, write_transitions
 
@@ -431,7 +432,7 @@ def test_selection_on_the_multistep_error_finds_what_one_step_noise_hides():
     # suite case 10: a torso (4.60 kg) and a thigh mass (3.06 kg) under 5 % sensor noise. Adding the thigh
     # to the torso is not significant on the one-step error, but the torso alone fails the multi-step
     # test; selection on the multi-step error adds the thigh, and the pair passes
-    spec = make_case(10, 0)
+    spec = make_case_by_size(10, 0)
     assert set(spec.effects) == {"torso_mass", "thigh_mass"} and spec.noise == 0.05
     report = diagnose(case_data(spec), "mujoco", "target", effects=["torso_mass", "thigh_mass", "actuator_gain",
                       "armature"], config=FAST, seed=spec.seed)
@@ -448,7 +449,7 @@ def test_the_verdict_names_the_set_selection_kept_not_a_subset_that_also_reaches
     # suite case 25: armature x1.84 and foot mass 3.75 kg under 5 % sensor noise, a short file. Adding the
     # foot mass is significant (paired), but both sets reach the floor, so both explain 100 % and the
     # ranking alone would name the armature by itself
-    spec = make_case(25, 0)
+    spec = make_case_by_size(25, 0)
     assert set(spec.effects) == {"armature", "foot_mass"} and spec.noise == 0.05 and spec.short
     report = diagnose(case_data(spec), "mujoco", "target", seed=spec.seed)
     validate_report(report)
@@ -461,7 +462,7 @@ def test_the_verdict_names_the_set_selection_kept_not_a_subset_that_also_reaches
 def test_the_verdict_names_the_set_selection_kept_on_pybullet():
     # suite case 135 (PyBullet, 0.5 % sensor noise): a foot mass of 7.42 kg and a 2-step action delay. The pair
     # is selected, and both it and the delay alone reach the floor
-    spec = make_case(135, 0)
+    spec = make_case_by_size(135, 0)
     assert spec.backend == "pybullet" and set(spec.effects) == {"foot_mass", "action_delay"}
     report = diagnose(case_data(spec), "pybullet", "target", seed=spec.seed)
     validate_report(report)
@@ -474,7 +475,7 @@ def test_a_withheld_mass_seen_only_without_the_extreme_rows_is_not_named_as_anot
     # suite case 27 (PyBullet, 1 % sensor noise): the thigh 32 % heavier, withheld. The leg mass improves the
     # held-out predictions significantly only once the rows PyBullet replays worst are left out; that alone
     # must not show the gap and let the leg stand in for the thigh
-    spec = make_case(27, 0)
+    spec = make_case_by_size(27, 0)
     assert spec.kind == "withheld" and spec.backend == "pybullet" and spec.exclude == ["thigh_mass"]
     report = diagnose(case_data(spec), "pybullet", "target", exclude=spec.exclude, seed=spec.seed)
     validate_report(report)
@@ -498,7 +499,7 @@ def test_a_cause_only_the_multistep_test_sees_is_named_on_strong_evidence_and_a_
     # suite case 131 (PyBullet, 2 % sensor noise): the hinges' damping at 0.28 (nominal 1.0) hides in the
     # one-step floor; refitted on the multi-step error it predicts the horizon better by 8.8 SE and passes
     # the test there. Withheld, nothing takes its place
-    spec = make_case(131, 0)
+    spec = make_case_by_size(131, 0)
     assert spec.backend == "pybullet" and set(spec.effects) == {"joint_damping"} and spec.noise == 0.02
     report = named_and_not_when_withheld(spec)
     assert "multi-step test" in report["detected_by"]
@@ -513,7 +514,7 @@ def test_a_set_that_reaches_the_floor_still_gains_an_effect_the_horizon_shows():
     # suite case 165 (MuJoCo, 2 % noise, a short file): a stronger motor and a lighter leg. The gain alone
     # passes both tests (the leg's share hides in their tolerances); on the multi-step error, adding the
     # leg gains 7.4 SE
-    spec = make_case(165, 0)
+    spec = make_case_by_size(165, 0)
     assert set(spec.effects) == {"actuator_gain", "leg_mass"} and spec.noise == 0.02
     report = diagnose(case_data(spec), "mujoco", "target", seed=spec.seed)
     validate_report(report)
@@ -525,7 +526,7 @@ def test_a_set_that_reaches_the_floor_still_gains_an_effect_the_horizon_shows():
 def test_a_numerically_tiny_gain_does_not_grow_a_set_that_passes():
     # suite case 40 (MuJoCo, no noise, observations only): the thigh alone is exact (to 1e-6); on the
     # multi-step error a friction then "gains" 13 SE, but 1e-15 of the simulator's excess: not an effect
-    spec = make_case(40, 0)
+    spec = make_case_by_size(40, 0)
     assert set(spec.effects) == {"thigh_mass"} and spec.noise == 0.0
     report = diagnose(case_data(spec), spec.backend, "target", seed=spec.seed)
     validate_report(report)
@@ -536,7 +537,7 @@ def test_a_stand_in_that_leaves_a_sliver_of_a_large_gap_over_the_horizon_is_not_
     # suite case 79 (MuJoCo, 1 % noise, a short file): damping x2.6 withheld beside a thigh, a foot and a
     # friction. Torso, foot and friction pass the one-step test but leave 4.6 floors at 4 steps (7 SE);
     # that is 3e-4 of the simulator's excess, which a tolerance of 2 % of it let through
-    spec = make_case(79, 0)
+    spec = make_case_by_size(79, 0)
     assert spec.kind == "multi_withheld" and spec.exclude == ["joint_damping"] and spec.noise == 0.01
     report = diagnose(case_data(spec), spec.backend, "target", exclude=spec.exclude, seed=spec.seed)
     validate_report(report)
@@ -547,7 +548,7 @@ def test_a_cause_whose_horizon_error_is_within_the_floor_s_own_error_is_named():
     # suite case 182 (MuJoCo, 2 % noise, a short file): the thigh mass, fitted, leaves 0.39 of the
     # simulated floor above it at 4 steps (4.4 SE; the sensor-noise estimate behind the floor is itself
     # that far off), which a tolerance of 0.05 of the floor called unexplained
-    spec = make_case(182, 0)
+    spec = make_case_by_size(182, 0)
     assert set(spec.effects) == {"thigh_mass"} and spec.noise == 0.02 and not spec.exclude
     report = diagnose(case_data(spec), spec.backend, "target", seed=spec.seed)
     validate_report(report)
@@ -558,7 +559,7 @@ def test_of_two_readings_up_to_a_common_scaling_the_smaller_is_named():
     # suite case 138 (MuJoCo, no noise): torso and thigh masses, damping and armature. Selection ends with
     # every mass and the gain, which is the same dynamics scaled by one factor (scaling.SCALE_INVARIANT);
     # the four-effect reading passes the same tests and is named, at the true values
-    spec = make_case(138, 0)
+    spec = make_case_by_size(138, 0)
     assert set(spec.effects) == {"torso_mass", "thigh_mass", "joint_damping", "armature"} and spec.noise == 0.0
     report = diagnose(case_data(spec), spec.backend, "target", seed=spec.seed)
     validate_report(report)
@@ -573,7 +574,7 @@ def test_a_cause_need_not_remove_most_of_the_gap_at_every_horizon_that_shows_it(
     # suite case 196 (PyBullet, 2 % noise, observations only, a short file): the foot mass, fitted, removes
     # 97 % of the simulator's excess at 16 steps (6.4 SE) but 65 % at 8 (6.8 SE, where the floor's own
     # error is of that size). Withheld, nothing takes its place
-    spec = make_case(196, 0)
+    spec = make_case_by_size(196, 0)
     assert spec.backend == "pybullet" and set(spec.effects) == {"foot_mass"} and spec.noise == 0.02
     named_and_not_when_withheld(spec)
 
@@ -688,12 +689,12 @@ def test_cli_subprocess_exit_status(tmp_path):
 # --------------------------------------------------------------------------------------- suite
 def test_suite_cases_are_deterministic_and_scored():
     assert make_case(7, 3) == make_case(7, 3)
-    kinds = [make_case(i, 0).kind for i in range(20)]
+    kinds = [make_case_by_size(i, 0).kind for i in range(20)]
     assert kinds.count("single") == 7 and kinds.count("clean") == 3 and kinds.count("withheld") == 3
     assert kinds.count("multi") == 3 and kinds.count("multi_withheld") == 2 and kinds.count("pair") == 2
-    withheld = next(make_case(i, 0) for i in range(10) if make_case(i, 0).kind == "withheld")
+    withheld = next(make_case_by_size(i, 0) for i in range(10) if make_case_by_size(i, 0).kind == "withheld")
     assert withheld.exclude == list(withheld.effects)
-    for multi in (make_case(i, 0) for i in range(40) if kinds[i % 20] in ("multi", "multi_withheld")):
+    for multi in (make_case_by_size(i, 0) for i in range(40) if kinds[i % 20] in ("multi", "multi_withheld")):
         assert 2 <= len(multi.effects) <= 4
         assert len(multi.exclude) == (1 if multi.kind == "multi_withheld" else 0)
         assert set(multi.exclude) <= set(multi.effects)

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import pytest
 
 from dr_bench.diagnosis import suite
 from dr_bench.diagnosis.suite import runner
+from dr_bench.diagnosis.suite.cases import CaseSpec, case_data
+from dr_bench.diagnosis.suite.strength import size_case
 from dr_bench.io import atomic_write_json
 from dr_bench.diagnosis.visibility import floor_shares, one_step_visibility
 from dr_bench.domain.parameters import TARGET
@@ -37,7 +39,7 @@ def test_each_effect_s_share_of_the_data(backend):
 def test_the_tables_count_weak_cases_apart():
     results = []
     for index, weakest in ((0, 0.01), (2, 5.0), (4, None)):
-        spec = suite.make_case(index, 0)
+        spec = suite.make_case_by_size(index, 0)
         report = {"verdict": {"status": "no_gap", "effects": [], "params": {}, "explained": 0.0}, "candidates": []}
         score = {**suite.score_case(spec, report), "visibility": {"x": weakest}}
         results.append({"spec": asdict(spec), "transitions": 100, "score": score, "diagnosis_seconds": 0.1})
@@ -54,7 +56,7 @@ def test_the_tables_count_weak_cases_apart():
 
 def test_a_resumed_suite_adds_visibility_to_older_case_files(backend, tmp_path, monkeypatch):
     """A case file from before visibility was recorded gets it on resume, without a new diagnosis."""
-    singles = [spec for spec in (suite.make_case(i, 0) for i in range(10)) if spec.kind == "single"]
+    singles = [spec for spec in (suite.make_case_by_size(i, 0) for i in range(10)) if spec.kind == "single"]
     spec = next(s for s in singles if s.backend == backend and "observation_noise" not in s.effects)
     (name, params), = spec.effects.items()
     real = collect(backend, "target", "smooth", episodes=4, seed=1, effects=[f"{name}={next(iter(params.values()))}"])
@@ -68,7 +70,7 @@ def test_a_resumed_suite_adds_visibility_to_older_case_files(backend, tmp_path, 
                            "diagnosis_seconds": 0.1, "report": report})
     monkeypatch.setattr(runner, "run_case", lambda *args: pytest.fail("a finished case was diagnosed again"))
     monkeypatch.setattr(runner, "case_data", lambda s: real)  # the case's own data, made smaller
-    runner.run_suite(spec.index + 1, 0, folder, progress=False, kinds=["single"])
+    runner.run_suite(spec.index + 1, 0, folder, progress=False, kinds=["single"], drawing="size")
     saved = json.loads((folder / "cases" / f"{spec.name}.json").read_text())
     sim = make_simulator(backend)
     try:
@@ -81,10 +83,26 @@ def test_a_resumed_suite_adds_visibility_to_older_case_files(backend, tmp_path, 
     assert "Visibility added to older case files at: " in (folder / "suite.md").read_text()
 
     monkeypatch.setattr(runner, "case_data", lambda s: pytest.fail("visibility computed twice"))
-    runner.run_suite(spec.index + 1, 0, folder, progress=False, kinds=["single"])  # nothing left to do
+    runner.run_suite(spec.index + 1, 0, folder, progress=False, kinds=["single"], drawing="size")  # nothing left to do
 
     del saved["score"]["visibility"]
     atomic_write_json(folder / "cases" / f"{spec.name}.json", {**saved, "transitions": len(real) + 1})
     monkeypatch.setattr(runner, "case_data", lambda s: real)
     with pytest.raises(ValueError, match=f"{spec.name}: its data now have {len(real)} transitions"):
-        runner.run_suite(spec.index + 1, 0, folder, progress=False, kinds=["single"])
+        runner.run_suite(spec.index + 1, 0, folder, progress=False, kinds=["single"], drawing="size")
+
+
+@pytest.mark.slow
+def test_a_case_is_sized_towards_its_target_lambda_and_records_what_it_measured(backend):
+
+    base = CaseSpec(0, 5, "single", backend, {"torso_mass": {"mass": 4.2}}, [], 0.02, False, True, False)
+    weak, weak_record = size_case(replace(base, target_lambdas={"torso_mass": 3.0}), case_data)
+    strong, strong_record = size_case(replace(base, target_lambdas={"torso_mass": 60.0}), case_data)
+    weak_mass, strong_mass = weak.effects["torso_mass"]["mass"], strong.effects["torso_mass"]["mass"]
+    assert TARGET.torso_mass < weak_mass < strong_mass  # the direction kept, the stronger target larger
+    assert weak_record["lambda"]["torso_mass"] < strong_record["lambda"]["torso_mass"]
+    assert 3.0 / 4 < weak_record["weakest_lambda"] < 3.0 * 4
+    assert weak_record["drawn"] == {"torso_mass": 4.2} and weak_record["rounds"] >= 1
+    # without sensor noise lambda is the change's consistency, not its size: nothing is resized
+    clean, record = size_case(replace(base, noise=0.0, target_lambdas={"torso_mass": 3.0}), case_data)
+    assert clean.effects == base.effects and record["rounds"] == 0 and record["lambda"]["torso_mass"] > 0

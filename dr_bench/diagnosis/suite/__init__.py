@@ -21,7 +21,7 @@ suite), :mod:`.tables` (the tables).
 """
 
 from dr_bench.diagnosis.suite.cases import (CASE_ENGINES, IN_LIBRARY, NOISE_LEVELS, SCHEDULE, WEAK, WITHHELD,
-                                            CaseSpec, case_data, make_case, observation_only,
+                                            CaseSpec, case_data, make_case, make_case_by_size, observation_only,
                                             score_case)
 from dr_bench.diagnosis.suite.runner import check_kinds, run_case, run_suite
 from dr_bench.diagnosis.suite.tables import case_rows, summarize, write_tables
@@ -38,6 +38,7 @@ __all__ = [
     "case_rows",
     "check_kinds",
     "make_case",
+    "make_case_by_size",
     "observation_only",
     "run_case",
     "run_suite",

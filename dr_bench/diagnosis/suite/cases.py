@@ -1,13 +1,25 @@
 """The suite's cases: what each case is (:class:`CaseSpec`, drawn by :func:`make_case`), its "real" data
-(:func:`case_data`) and what a report got right about it (:func:`score_case`)."""
+(:func:`case_data`) and what a report got right about it (:func:`score_case`).
+
+Two drawings. :func:`make_case` (the suite's): each effect's size is chosen by its signal strength, a
+target lambda (:mod:`.strength`), and both engines get half the cases. :func:`make_case_by_size`: the
+sizes themselves drawn (factors of 1.2 to 1.6, a fifth of single cases near the limit), 70 % MuJoCo; the
+drawing of the suites before, kept so that their cases (and the tests built on them) stay the same.
+
+Suite seeds: :data:`DEV_SEED` is the one thresholds and settings are chosen on; :data:`TEST_SEED` is run
+once per release of the diagnosis, after they are frozen. Seed 0 was the size-drawn suite the thresholds
+were first tuned on."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
+
+import math
 
 import numpy as np
 
+from dr_bench.diagnosis.suite.strength import draw_targets
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 from dr_bench.rollout.collection import collect
@@ -24,15 +36,18 @@ SCHEDULE = ("single", "withheld", "single", "clean", "single", "pair", "single",
 IN_LIBRARY = ("single", "pair", "multi")
 WITHHELD = ("withheld", "multi_withheld")
 EPISODES, SHORT_EPISODES = 120, 30
+DEV_SEED, TEST_SEED = 1, 2
+DRAWINGS = ("strength", "size")
 #: a true effect that moves the one-step predictions by less than this share of the noise floor is weak
 #: (:mod:`dr_bench.diagnosis.visibility`); the tables count such cases apart
 WEAK = 0.1
 #: the engines cases are made in: engine -> (share of the cases, its settings). Both at their defaults:
 #: PyBullet replays exactly from (qpos, qvel), as its armature rotors are synced at each control step.
 CASE_ENGINES: dict[str, tuple[float, dict[str, Any]]] = {
-    "mujoco": (0.7, {}),
-    "pybullet": (0.3, {}),
+    "mujoco": (0.5, {}),
+    "pybullet": (0.5, {}),
 }
+SIZE_DRAWN_ENGINE_SHARES = (0.7, 0.3)  # make_case_by_size's
 
 
 @dataclass
@@ -48,6 +63,8 @@ class CaseSpec:
     short: bool
     near_limit: bool
     backend_options: dict[str, Any] = field(default_factory=dict)
+    #: effect -> the lambda its size is chosen for (:mod:`.strength`); empty in a size-drawn case
+    target_lambdas: dict[str, float] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -75,19 +92,36 @@ def effect_value(name: str, rng: np.random.Generator, near_limit: bool = False) 
     return float(min(max(value, low), high))
 
 
-def make_case(index: int, seed: int) -> CaseSpec:
-    """The ``index``-th case of suite ``seed`` (independent of how many cases the suite has)."""
+def make_case(index: int, seed: int, drawing: str = "strength") -> CaseSpec:
+    """The ``index``-th case of suite ``seed`` (independent of how many cases the suite has), its effects
+    sized by signal strength (``drawing="strength"``: their targets here, their sizes by
+    :func:`.strength.size_case` on the case's data) or by size (:func:`make_case_by_size`)."""
+    if drawing not in DRAWINGS:
+        raise ValueError(f"unknown drawing {drawing!r}; valid: {', '.join(DRAWINGS)}")
+    if drawing == "size":
+        return make_case_by_size(index, seed)
+    spec = _draw(index, seed, [share for share, _ in CASE_ENGINES.values()], near_limits=False)
+    targets = draw_targets(list(spec.effects), np.random.default_rng([seed, index, 1]))
+    return replace(spec, target_lambdas=targets)
+
+
+def make_case_by_size(index: int, seed: int) -> CaseSpec:
+    """The ``index``-th case of size-drawn suite ``seed``: the drawing of the suites before (module docstring)."""
+    return _draw(index, seed, list(SIZE_DRAWN_ENGINE_SHARES), near_limits=True)
+
+
+def _draw(index: int, seed: int, engine_shares: list[float], near_limits: bool) -> CaseSpec:
     rng = np.random.default_rng([seed, index])
     kind = SCHEDULE[index % len(SCHEDULE)]
     names = list(EFFECTS)
     # effects go round-robin through a seeded order of the library, by kind
     order = [str(n) for n in np.random.default_rng([seed, 7919]).permutation(names)]
     rank = sum(1 for i in range(index) if SCHEDULE[i % len(SCHEDULE)] == kind)
-    backend = str(rng.choice(list(CASE_ENGINES), p=[share for share, _ in CASE_ENGINES.values()]))
+    backend = str(rng.choice(list(CASE_ENGINES), p=engine_shares))
     noise = float(rng.choice(NOISE_LEVELS))
     obs_only = bool(rng.random() < 0.25)
     short = bool(rng.random() < 0.15)
-    near = kind == "single" and bool(rng.random() < 0.2)
+    near = kind == "single" and bool(rng.random() < 0.2) and near_limits
     effects: dict[str, dict[str, float]] = {}
     exclude: list[str] = []
     if kind in ("single", "withheld"):
@@ -133,8 +167,14 @@ def true_value(spec: CaseSpec, name: str) -> float:
     return float(next(iter(spec.effects[name].values())))
 
 
-def score_case(spec: CaseSpec, report: dict[str, Any]) -> dict[str, Any]:
-    """What a case's report got right."""
+#: a withheld effect whose own lambda is below this cannot be told apart from the named set by any test
+#: at the report's level (an oracle's power there is about 0.5 at z = 3): such cases are scored apart
+DETECTABLE_LAMBDA = 10.0
+
+
+def score_case(spec: CaseSpec, report: dict[str, Any], lambdas: dict[str, float] | None = None) -> dict[str, Any]:
+    """What a case's report got right; ``lambdas``: the case's measured lambda of each effect
+    (:func:`.strength.measure`), which marks a withheld effect too weak to show as ``below_limit``."""
     verdict = report["verdict"]
     cands = report["candidates"]
     truth = set(spec.effects)
@@ -158,6 +198,8 @@ def score_case(spec: CaseSpec, report: dict[str, Any]) -> dict[str, Any]:
     elif spec.kind in WITHHELD:
         out["correct"] = verdict["status"] == "unexplained"
         out["false_verdict"] = verdict["status"] == "explained"  # named a wrong effect
+        if lambdas:
+            out["below_limit"] = any(lambdas.get(n, math.inf) < DETECTABLE_LAMBDA for n in spec.exclude)
     else:
         out["correct"] = verdict["status"] == "no_gap"
         out["false_verdict"] = not out["correct"]

@@ -12,8 +12,11 @@ from typing import Any
 
 from tqdm import tqdm
 
+from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.core import diagnose
+from dr_bench.diagnosis.power import oracle_power, report_alpha
 from dr_bench.diagnosis.suite.cases import SCHEDULE, CaseSpec, case_data, make_case, score_case, true_value
+from dr_bench.diagnosis.suite.strength import size_case
 from dr_bench.diagnosis.suite.tables import summarize, write_tables
 from dr_bench.diagnosis.visibility import floor_shares
 from dr_bench.domain.parameters import TARGET
@@ -25,16 +28,18 @@ from dr_bench.rollout.transitions import Transitions
 def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
     """Make, diagnose and score one case; written to ``out_dir/cases/<name>.json``."""
     t0 = time.perf_counter()
-    real = case_data(spec)
+    sized, strength = size_case(spec, case_data)
+    real = case_data(sized)
     t_data = time.perf_counter() - t0
     t1 = time.perf_counter()
     report = diagnose(real, spec.backend, "target", exclude=spec.exclude or None,
                       backend_options=spec.backend_options, seed=spec.seed)
     t_diag = time.perf_counter() - t1
-    score = score_case(spec, report)
-    score["visibility"] = case_visibility(spec, real, report["noise_floor"]["total"])
-    result = {"spec": asdict(spec), "transitions": len(real), "score": score,
-              "data_seconds": t_data, "diagnosis_seconds": t_diag,
+    score = score_case(sized, report, strength["lambda"])
+    score["visibility"] = case_visibility(sized, real, report["noise_floor"]["total"])
+    score["oracle_power"] = oracle_case_power(strength["weakest_lambda"], report_alpha(DiagnosisConfig().z))
+    result = {"spec": asdict(spec), "effects": sized.effects, "strength": strength, "transitions": len(real),
+              "score": score, "data_seconds": t_data, "diagnosis_seconds": t_diag,
               "report": {k: report[k] for k in ("verdict", "candidates", "gap", "timing", "noise_floor",
                                                 "carrying_signals", "stand_in", "detected_by", "selection")}}
     result["report"]["multistep"] = report.get("multistep")
@@ -42,6 +47,11 @@ def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
     result["report"]["candidates"] = report["candidates"][:5]
     atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
     return result
+
+
+def oracle_case_power(weakest_lambda: float | None, alpha: float) -> float | None:
+    """The power of an oracle's test of the case's weakest effect at the report's level (None without one)."""
+    return None if weakest_lambda is None else oracle_power(weakest_lambda, alpha)
 
 
 def case_visibility(spec: CaseSpec, real: Transitions, floor: float) -> dict[str, float | None]:
@@ -73,8 +83,9 @@ def check_kinds(kinds: Sequence[str] | None) -> None:
 
 def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Path | None = None,
               progress: bool = True, on_case: Callable[[dict[str, Any]], None] | None = None,
-              kinds: Sequence[str] | None = None) -> dict[str, Any]:
-    """Run (or resume) ``cases`` cases of suite ``seed``; write the tables; return the summary.
+              kinds: Sequence[str] | None = None, drawing: str = "strength") -> dict[str, Any]:
+    """Run (or resume) ``cases`` cases of suite ``seed``, drawn by ``drawing`` (:func:`.cases.make_case`);
+    write the tables; return the summary.
     ``kinds``: only the cases of these kinds among the first ``cases`` (the same cases as in the whole
     suite: after a change that only one path of the verdict takes, rerun the cases that take it)."""
     if cases < 1:
@@ -84,20 +95,21 @@ def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Pat
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"suite output {out_dir} exists and is not a folder")
     with locked_folder(out_dir):  # a second suite on this folder is refused, naming this one
-        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds)
+        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds, drawing)
 
 
 def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | None, progress: bool,
-               on_case: Callable[[dict[str, Any]], None] | None, kinds: Sequence[str] | None) -> dict[str, Any]:
+               on_case: Callable[[dict[str, Any]], None] | None, kinds: Sequence[str] | None,
+               drawing: str) -> dict[str, Any]:
     results = []
-    specs = [spec for spec in (make_case(i, seed) for i in range(cases)) if not kinds or spec.kind in kinds]
+    specs = [spec for spec in (make_case(i, seed, drawing) for i in range(cases)) if not kinds or spec.kind in kinds]
     todo: list[tuple[CaseSpec, dict[str, Any] | None]] = []  # (case, its finished file if it only lacks visibility)
     for spec in specs:
         path = out_dir / "cases" / f"{spec.name}.json"
         if path.is_file():
             try:
                 done = json.loads(path.read_text())
-                if done.get("spec") == asdict(spec):
+                if {"target_lambdas": {}, **done.get("spec", {})} == asdict(spec):  # older files lack it
                     if "visibility" in done["score"]:
                         results.append(done)
                     else:
@@ -114,8 +126,9 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
         if on_case:
             on_case(result)
     results.sort(key=lambda r: r["spec"]["index"])
-    summary = summarize(results, seed)
+    summary = summarize(results, seed, drawing)
     command = (f"dr-bench diagnose-suite --cases {cases} --seed {seed}" + (f" --kinds {','.join(kinds)}" if kinds else "")
+               + (f" --drawing {drawing}" if drawing != "strength" else "")
                + f" --out {out_dir}")
     write_tables(results, summary, out_dir, command)
     if results_dir is not None and Path(results_dir).resolve() != out_dir.resolve():

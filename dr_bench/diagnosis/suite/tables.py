@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from dr_bench.diagnosis.suite.cases import CASE_ENGINES, IN_LIBRARY, NOISE_LEVELS, SCHEDULE, WEAK, WITHHELD
+from dr_bench.diagnosis.suite.power_tables import power_figure, power_markdown, power_summary
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.io import atomic_write_json, atomic_write_text, written_together
 
@@ -23,7 +24,8 @@ def case_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         spec, score = r["spec"], r["score"]
         rows.append({
             "case": spec["index"], "kind": spec["kind"], "backend": spec["backend"],
-            "effects": "+".join(f"{n}={next(iter(p.values())):.4g}" for n, p in spec["effects"].items()),
+            "effects": "+".join(f"{n}={next(iter(p.values())):.4g}"
+                                for n, p in r.get("effects", spec["effects"]).items()),  # as sized
             "exclude": "+".join(spec["exclude"]), "noise": spec["noise"], "obs_only": spec["obs_only"],
             "short": spec["short"], "near_limit": spec["near_limit"], "transitions": r["transitions"],
             "status": score["status"], "verdict": score["verdict_effects"], "top": score["top"],
@@ -32,8 +34,14 @@ def case_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "missed": score.get("missed", False), "param_error": score.get("param_error", ""),
             "shrinkage": score.get("shrinkage", ""), "seconds": r["diagnosis_seconds"],
             "weakest_visibility": min((v for v in score.get("visibility", {}).values() if v is not None), default=""),
+            "weakest_lambda": _blank((r.get("strength") or {}).get("weakest_lambda")),
+            "oracle_power": _blank(score.get("oracle_power")), "below_limit": score.get("below_limit", False),
         })
     return rows
+
+
+def _blank(value: float | None) -> float | str:
+    return "" if value is None else value
 
 
 def _rate(values: list[bool]) -> float:
@@ -47,7 +55,7 @@ def _median(values: list[float]) -> float:
 
 def _group(rows: list[dict[str, Any]]) -> dict[str, Any]:
     lib = [r for r in rows if r["kind"] in IN_LIBRARY]
-    withheld = [r for r in rows if r["kind"] in WITHHELD]
+    withheld = [r for r in rows if r["kind"] in WITHHELD and not r["below_limit"]]  # too weak: apart
     clean = [r for r in rows if r["kind"] == "clean"]
     return {
         "cases": len(rows),
@@ -74,7 +82,8 @@ GOALS: tuple[tuple[str, Callable[[dict[str, Any]], bool], str], ...] = (
     ("verdict right, noise 5 %", lambda r: r["noise"] == 0.05, "correct"),
     ("effect set named, in-library, noise <= 2 %", lambda r: r["kind"] in IN_LIBRARY and r["noise"] <= 0.02,
      "correct"),
-    ("false verdict, withheld and clean", lambda r: r["kind"] not in IN_LIBRARY, "false_verdict"),
+    ("false verdict, withheld and clean", lambda r: r["kind"] not in IN_LIBRARY and not r["below_limit"],
+     "false_verdict"),
     *((f"verdict right, {engine}", lambda r, e=engine: r["backend"] == e, "correct") for engine in CASE_ENGINES),
 )
 #: the goals are also counted on the cases whose every true effect moves the data by at least this
@@ -102,7 +111,7 @@ def _effect_names(row: dict[str, Any]) -> set[str]:
     return {p.split("=")[0] for p in parts}
 
 
-def summarize(results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
+def summarize(results: list[dict[str, Any]], seed: int, drawing: str = "strength") -> dict[str, Any]:
     rows = case_rows(results)
     by_effect = {}
     for name in EFFECTS:
@@ -122,7 +131,8 @@ def summarize(results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
     }
     by_kind = {kind: _group([r for r in rows if r["kind"] == kind]) for kind in dict.fromkeys(SCHEDULE)
                if any(r["kind"] == kind for r in rows)}
-    return {"cases": len(rows), "seed": seed, "commits": _commits(results),
+    return {"cases": len(rows), "seed": seed, "drawing": drawing, "commits": _commits(results),
+            "power": power_summary(rows),
             "visibility_added": _commits(results, "visibility_provenance"), "goals": goals(rows),
             "overall": _group(rows),
             "by_kind": by_kind, "by_effect": by_effect, "by_noise": by_noise,
@@ -199,7 +209,8 @@ def _goals_markdown(counts: dict[str, dict[str, list[int]]]) -> list[str]:
 
 
 #: the suite's tables, written all or none in its folder (and in --results-dir)
-SUITE_FILES = ("suite_cases.csv", "suite_summary.csv", "suite.md", "suite_summary.json")
+SUITE_FILES = ("suite_cases.csv", "suite_summary.csv", "suite.md", "suite_summary.json", "suite_power.md",
+               "suite_power.png")
 
 
 def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir: Path, command: str) -> None:
@@ -222,3 +233,5 @@ def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir
         atomic_write_text(stage("suite_summary.csv"), buffer.getvalue())
         atomic_write_text(stage("suite.md"), summary_markdown(summary, command) + "\n")
         atomic_write_json(stage("suite_summary.json"), {**summary, "command": command})
+        atomic_write_text(stage("suite_power.md"), f"`{command}`\n\n" + power_markdown(summary["power"]) + "\n")
+        power_figure(summary["power"], stage("suite_power.png"))

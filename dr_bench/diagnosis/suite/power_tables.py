@@ -1,0 +1,156 @@
+"""The suite's accuracy against signal strength: verdict accuracy, set accuracy and false verdicts binned by
+each case's weakest lambda (:mod:`dr_bench.diagnosis.power`), with Wilson intervals, beside an oracle's
+power at the report's level, per engine and per sensor-noise level (``suite_power.md``), and the figure of
+them (``suite_power.png``).
+
+How far the kit is from the oracle, per bin: the lambda an oracle needs for the kit's accuracy there,
+(z_alpha + Phi^-1(accuracy))^2, against the bin's median lambda; a ratio of 1 is an oracle's power, the
+goal is at most 2. A bin the kit gets all right bounds it with the accuracy's lower Wilson limit ("<=").
+"""
+
+from __future__ import annotations
+
+import math
+from statistics import NormalDist
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from dr_bench.diagnosis.config import DiagnosisConfig
+from dr_bench.diagnosis.power import oracle_power, report_alpha
+from dr_bench.diagnosis.suite.cases import IN_LIBRARY, WITHHELD
+
+#: bin edges of the weakest lambda
+LAMBDA_EDGES = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0, 1e3, math.inf)
+NOISE_GROUPS = (("no noise", lambda n: n == 0), ("noise <= 1 %", lambda n: 0 < n <= 0.01),
+                ("noise 2 %", lambda n: n == 0.02), ("noise 5 %", lambda n: n == 0.05))
+
+
+def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of k successes in n (Wilson 1927, "Probable inference, the law of
+    succession, and statistical inference", JASA 22)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def oracle_lambda(accuracy: float, alpha: float) -> float:
+    """The lambda at which an oracle's one-sided test at level ``alpha`` has power ``accuracy``."""
+    if accuracy <= alpha:
+        return 0.0
+    return (NormalDist().inv_cdf(1 - alpha) + NormalDist().inv_cdf(min(accuracy, 1 - 1e-9))) ** 2
+
+
+def _scored(row: dict[str, Any]) -> bool:
+    """Counted in the verdict's accuracy: not a clean case (no lambda), not a withheld effect too weak to show."""
+    return row["weakest_lambda"] != "" and not row.get("below_limit")
+
+
+def lambda_bin(rows: list[dict[str, Any]], alpha: float) -> dict[str, Any]:
+    """Counts, rates with Wilson intervals, the oracle's mean power and the kit's distance from it."""
+    lib = [r for r in rows if r["kind"] in IN_LIBRARY]
+    wrong = [r for r in rows if r["kind"] in WITHHELD]
+    k, n = sum(bool(r["correct"]) for r in rows), len(rows)
+    lams = [float(r["weakest_lambda"]) for r in rows]
+    out: dict[str, Any] = {
+        "cases": n, "verdict_right": [k, n, *wilson(k, n)],
+        "set_named": [sum(bool(r["correct"]) for r in lib), len(lib),
+                      *wilson(sum(bool(r["correct"]) for r in lib), len(lib))],
+        "false_verdicts": [sum(bool(r["false_verdict"]) for r in wrong), len(wrong),
+                           *wilson(sum(bool(r["false_verdict"]) for r in wrong), len(wrong))],
+        "median_lambda": float(np.median(lams)) if lams else math.nan,
+        "oracle_power": float(np.mean([oracle_power(x, alpha) for x in lams])) if lams else math.nan,
+    }
+    if n:
+        accuracy, bound = (k / n, "") if k < n else (wilson(k, n)[0], "<=")
+        needed = oracle_lambda(accuracy, alpha)
+        out["oracle_lambda"] = needed
+        out["lambda_ratio"] = [bound, out["median_lambda"] / needed if needed > 0 else math.inf]
+    return out
+
+
+def power_summary(rows: list[dict[str, Any]], z: float | None = None) -> dict[str, Any]:
+    """The binned table of every case with a lambda, per engine and per noise group, and the cases apart."""
+    alpha = report_alpha(DiagnosisConfig().z if z is None else z)
+    scored = [r for r in rows if _scored(r)]
+    groups: dict[str, list[dict[str, Any]]] = {"all": scored}
+    for engine in sorted({r["backend"] for r in scored}):
+        groups[engine] = [r for r in scored if r["backend"] == engine]
+    for name, test in NOISE_GROUPS:
+        groups[name] = [r for r in scored if test(r["noise"])]
+    bins: dict[str, list[dict[str, Any]]] = {}
+    for name, subset in groups.items():
+        bins[name] = []
+        for low, high in zip(LAMBDA_EDGES, LAMBDA_EDGES[1:]):
+            inside = [r for r in subset if low <= float(r["weakest_lambda"]) < high]
+            if inside:
+                bins[name].append({"lambda": [low, high], **lambda_bin(inside, alpha)})
+    clean = [r for r in rows if r["kind"] == "clean"]
+    below = [r for r in rows if r.get("below_limit")]
+    return {"alpha": alpha, "bins": bins,
+            "clean": {"cases": len(clean), "false_verdicts": sum(not r["correct"] for r in clean)},
+            "withheld_below_limit": {"cases": len(below), "explained": sum(r["status"] == "explained" for r in below)}}
+
+
+def _cell(counts: list[float]) -> str:
+    k, n, low, high = counts
+    return f"{k}/{n} ({k / n:.2f} [{low:.2f}, {high:.2f}])" if n else "–"
+
+
+def power_markdown(summary: dict[str, Any]) -> str:
+    alpha = summary["alpha"]
+    lines = ["# The suite's accuracy against signal strength", "",
+             f"Cases binned by their weakest effect's lambda (the expected squared t-statistic of an oracle's paired "
+             f"test of it on the held-out rows, dr_bench/diagnosis/power.py). Oracle: its power at the report's "
+             f"one-sided level alpha = {alpha:.5f}, averaged over the bin. Counts (rate [Wilson 95 %]). "
+             "'oracle lambda': what an oracle needs for the kit's verdict accuracy; ratio: the bin's median lambda "
+             "over it (1 = an oracle's power; '<=' where the kit got every case, bounded by the lower Wilson limit).",
+             "", f"Clean cases (no effect, no lambda): {summary['clean']['false_verdicts']} false verdicts in "
+             f"{summary['clean']['cases']}. Withheld effects whose own lambda is below 10 (no test can tell them "
+             f"from the named set): {summary['withheld_below_limit']['cases']} cases, "
+             f"{summary['withheld_below_limit']['explained']} named another effect; reported here, not counted as "
+             "false verdicts.", ""]
+    for name, rows in summary["bins"].items():
+        lines += [f"## {name}", "", "| lambda | cases | verdict right | set named (in-library) | false verdicts "
+                  "(withheld) | median lambda | oracle power | oracle lambda | ratio |", "|---|---|---|---|---|---|---|---|---|"]
+        for b in rows:
+            low, high = b["lambda"]
+            span = f"{low:g}–{high:g}" if math.isfinite(high) else f">= {low:g}"
+            ratio = b.get("lambda_ratio", ["", math.nan])
+            lines.append(f"| {span} | {b['cases']} | {_cell(b['verdict_right'])} | {_cell(b['set_named'])} | "
+                         f"{_cell(b['false_verdicts'])} | {b['median_lambda']:.3g} | {b['oracle_power']:.2f} | "
+                         f"{b.get('oracle_lambda', math.nan):.3g} | {ratio[0]}{ratio[1]:.2g} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def power_figure(summary: dict[str, Any], path: Any) -> None:
+    """Per engine: the kit's verdict and set accuracy and false-verdict rate by lambda bin, with Wilson
+    intervals, beside the oracle's power curve (and at half its lambda: the goal's 2x)."""
+    engines = [g for g in summary["bins"] if g in ("mujoco", "pybullet")] or ["all"]
+    fig = Figure(figsize=(5.5 * len(engines), 4))
+    axes = fig.subplots(1, len(engines), squeeze=False, sharey=True)
+    grid = np.logspace(-0.5, 4.5, 200)
+    for ax, engine in zip(axes[0], engines):
+        ax.plot(grid, [oracle_power(x, summary["alpha"]) for x in grid], color="black", label="oracle")
+        ax.plot(grid, [oracle_power(x / 2, summary["alpha"]) for x in grid], color="black", ls=":",
+                label="oracle at half the lambda")
+        for key, label, color, shift in (("verdict_right", "verdict right", "tab:blue", 1.0),
+                                         ("set_named", "set named (in-library)", "tab:green", 1.08),
+                                         ("false_verdicts", "false verdict (withheld)", "tab:red", 0.93)):
+            pts = [(b["median_lambda"] * shift, *b[key]) for b in summary["bins"][engine] if b[key][1]]
+            if pts:
+                x, k, n, low, high = (np.array(v, dtype=float) for v in zip(*pts))
+                ax.errorbar(x, k / n, yerr=[k / n - low, high - k / n], fmt="o", color=color, label=label, capsize=3)
+        ax.set_xscale("log")
+        ax.set_xlabel("weakest effect's lambda")
+        ax.set_title(engine)
+        ax.set_ylim(-0.02, 1.02)
+    axes[0][0].set_ylabel("rate (Wilson 95 %)")
+    axes[0][-1].legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
