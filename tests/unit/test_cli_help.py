@@ -105,3 +105,14 @@ def test_the_algorithms_the_command_line_offers_are_the_registered_agents():
     from dr_bench.agents import AGENTS, Agent
 
     assert tuple(AGENTS) == ALGORITHMS and set(Agent.registry) == set(ALGORITHMS)
+
+
+#: commands whose features need more than 20 flags: a benchmark's and a tuning's grid, executors, scenario,
+#: budgets and scoring; calibrate's two methods with their data and optimizer settings
+MANY_FLAGS = {("benchmark",): 33, ("tune",): 33, ("calibrate",): 21}
+
+
+@pytest.mark.parametrize("path", sorted(COMMANDS), ids=" ".join)
+def test_a_command_has_at_most_20_flags_unless_its_feature_needs_more(path):
+    flags = [a for a in COMMANDS[path]._actions if a.option_strings and a.dest != "help"]
+    assert len(flags) <= MANY_FLAGS.get(path, 20), [a.option_strings[0] for a in flags]
