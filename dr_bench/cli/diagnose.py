@@ -193,7 +193,7 @@ def cmd_suite(args: argparse.Namespace) -> None:
         for name in SUITE_FILES:
             check_output_file(Path(args.results_dir) / name, "--results-dir")
     summary = run_suite(args.cases, args.seed, out, args.results_dir or None, progress=not args.quiet, kinds=kinds,
-                        drawing=args.drawing)
+                        drawing=args.drawing, baseline=args.baseline)
     o = summary["overall"]
     print(f"{summary['cases']} cases (seed {args.seed}): top-1 {o['top1']:.2f}, verdict correct {o['verdict_correct']:.2f}, "
           f"median parameter error {o['param_error_median']:.3f}, median shrinkage {o['shrinkage_median']:.2f}, "

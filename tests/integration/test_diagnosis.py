@@ -708,7 +708,7 @@ def test_suite_resumes_and_writes_tables(tmp_path, monkeypatch):
 
     calls = []
 
-    def fake(spec, out_dir):
+    def fake(spec, out_dir, baseline=False):
         calls.append(spec.index)
         report = {"verdict": {"status": "no_gap", "effects": [], "params": {}, "explained": 0.0}, "candidates": []}
         score = {**runner.score_case(spec, report), "visibility": {}}
@@ -732,6 +732,13 @@ def test_suite_resumes_and_writes_tables(tmp_path, monkeypatch):
     runner.run_suite(20, 0, tmp_path / "w", results_dir=None, progress=False, kinds=["withheld", "multi_withheld"])
     assert calls == [i for i in range(20) if runner.SCHEDULE[i] in ("withheld", "multi_withheld")]  # whole-suite numbers
     assert "--kinds withheld,multi_withheld" in (tmp_path / "w" / "suite.md").read_text()
+    # --baseline on a finished suite adds the baseline to each case file, diagnosing nothing again
+    added = []
+    monkeypatch.setattr(runner, "add_baseline", lambda spec, done, out: added.append(spec.index) or
+                        {**done, "baseline": {"status": "no_gap", "verdict_effects": "", "correct": True}})
+    runner.run_suite(4, 0, tmp_path / "s", results_dir=None, progress=False, baseline=True)
+    assert added == [0, 1, 2, 3] and calls == [i for i in range(20) if runner.SCHEDULE[i] in ("withheld", "multi_withheld")]
+    assert "--baseline" in (tmp_path / "s" / "suite_power.md").read_text()
     with pytest.raises(ValueError, match="unknown case kind.*valid: single"):
         runner.run_suite(20, 0, tmp_path / "x", progress=False, kinds=["withheld", "pairs"])
     assert not (tmp_path / "x").exists()
@@ -741,7 +748,7 @@ def test_a_second_suite_on_a_folder_in_use_is_refused(tmp_path, monkeypatch):
 
     seen = []
 
-    def second_suite_meanwhile(spec, out_dir):
+    def second_suite_meanwhile(spec, out_dir, baseline=False):
         with pytest.raises(ValueError, match="is in use by"):
             runner.run_suite(1, 0, out_dir, progress=False)
         seen.append(spec.index)

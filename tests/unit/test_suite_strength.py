@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from dr_bench.diagnosis.power import oracle_power, report_alpha
 from dr_bench.diagnosis.suite.cases import DETECTABLE_LAMBDA, make_case, make_case_by_size, score_case
-from dr_bench.diagnosis.suite.power_tables import (oracle_lambda, power_figure, power_markdown, power_summary,
-                                                   wilson)
+from dr_bench.diagnosis.suite.power_tables import (baseline_comparison, baseline_markdown, oracle_lambda,
+                                                   power_figure, power_markdown, power_summary, wilson)
 from dr_bench.diagnosis.suite.strength import FIXED_SIZE, LAMBDA_RANGE, MAX_FACTOR, _from_offset, draw_targets
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
@@ -111,3 +111,19 @@ def test_the_power_table_bins_by_lambda_and_measures_the_distance_from_the_oracl
     assert "| 10–30 | 10 | 8/10 (0.80 [" in text and "## noise 2 %" in text
     power_figure(summary, tmp_path / "power.png")
     assert (tmp_path / "power.png").stat().st_size > 10_000
+
+
+def test_the_baseline_is_compared_on_the_cases_it_was_scored_on():
+    rows = [{**_row("single", 20.0, True), "baseline_status": "explained", "baseline_correct": i < 5,
+             "baseline_false_verdict": False} for i in range(10)]
+    rows += [{**_row("withheld", 20.0, True), "baseline_status": "explained", "baseline_correct": False,
+              "baseline_false_verdict": True}]
+    rows += [{**_row("single", 20.0, False), "baseline_status": "", "baseline_correct": "",
+              "baseline_false_verdict": ""}]  # the kit alone: left out of the comparison
+    comparison = baseline_comparison(rows, z=3.0)
+    kit, base = comparison["kit"]["bins"]["all"][0], comparison["baseline"]["bins"]["all"][0]
+    assert kit["verdict_right"][:2] == [11, 11] and base["verdict_right"][:2] == [5, 11]
+    assert base["false_verdicts"][:2] == [1, 1] and kit["false_verdicts"][:2] == [0, 1]
+    text = baseline_markdown(comparison)
+    assert "| 10–30 | 11 | 11/11 (1.00 [" in text and "| 5/11 (0.45 [" in text
+    assert baseline_markdown(None) == "" and baseline_comparison(rows[-1:]) is None

@@ -50,18 +50,24 @@ def _scored(row: dict[str, Any]) -> bool:
     return row["weakest_lambda"] != "" and not row.get("below_limit")
 
 
+def _as(row: dict[str, Any], who: str) -> dict[str, Any]:
+    """The row with ``who``'s verdict ("kit", or "baseline": the joint-fit baseline's columns)."""
+    if who == "kit":
+        return row
+    return {**row, **{key: row[f"baseline_{key}"] for key in ("status", "correct", "false_verdict")}}
+
+
 def lambda_bin(rows: list[dict[str, Any]], alpha: float) -> dict[str, Any]:
-    """Counts, rates with Wilson intervals, the oracle's mean power and the kit's distance from it."""
+    """Counts, rates with Wilson intervals, the oracle's mean power and the verdicts' distance from it."""
     lib = [r for r in rows if r["kind"] in IN_LIBRARY]
     wrong = [r for r in rows if r["kind"] in WITHHELD]
     k, n = sum(bool(r["correct"]) for r in rows), len(rows)
     lams = [float(r["weakest_lambda"]) for r in rows]
+    named, wrongly = sum(bool(r["correct"]) for r in lib), sum(bool(r["false_verdict"]) for r in wrong)
     out: dict[str, Any] = {
         "cases": n, "verdict_right": [k, n, *wilson(k, n)],
-        "set_named": [sum(bool(r["correct"]) for r in lib), len(lib),
-                      *wilson(sum(bool(r["correct"]) for r in lib), len(lib))],
-        "false_verdicts": [sum(bool(r["false_verdict"]) for r in wrong), len(wrong),
-                           *wilson(sum(bool(r["false_verdict"]) for r in wrong), len(wrong))],
+        "set_named": [named, len(lib), *wilson(named, len(lib))],
+        "false_verdicts": [wrongly, len(wrong), *wilson(wrongly, len(wrong))],
         "median_lambda": float(np.median(lams)) if lams else math.nan,
         "oracle_power": float(np.mean([oracle_power(x, alpha) for x in lams])) if lams else math.nan,
     }
@@ -73,9 +79,12 @@ def lambda_bin(rows: list[dict[str, Any]], alpha: float) -> dict[str, Any]:
     return out
 
 
-def power_summary(rows: list[dict[str, Any]], z: float | None = None) -> dict[str, Any]:
-    """The binned table of every case with a lambda, per engine and per noise group, and the cases apart."""
+def power_summary(rows: list[dict[str, Any]], z: float | None = None, who: str = "kit") -> dict[str, Any]:
+    """The binned table of every case with a lambda, per engine and per noise group, and the cases apart;
+    ``who="baseline"``: of the joint-fit baseline's verdicts, on the cases it was run on."""
     alpha = report_alpha(DiagnosisConfig().z if z is None else z)
+    if who != "kit":
+        rows = [_as(r, who) for r in rows if r.get(f"baseline_status")]
     scored = [r for r in rows if _scored(r)]
     groups: dict[str, list[dict[str, Any]]] = {"all": scored}
     for engine in sorted({r["backend"] for r in scored}):
@@ -91,7 +100,7 @@ def power_summary(rows: list[dict[str, Any]], z: float | None = None) -> dict[st
                 bins[name].append({"lambda": [low, high], **lambda_bin(inside, alpha)})
     clean = [r for r in rows if r["kind"] == "clean"]
     below = [r for r in rows if r.get("below_limit")]
-    return {"alpha": alpha, "bins": bins,
+    return {"alpha": alpha, "who": who, "bins": bins,
             "clean": {"cases": len(clean), "false_verdicts": sum(not r["correct"] for r in clean)},
             "withheld_below_limit": {"cases": len(below), "explained": sum(r["status"] == "explained" for r in below)}}
 
@@ -126,6 +135,38 @@ def power_markdown(summary: dict[str, Any]) -> str:
                          f"{b.get('oracle_lambda', math.nan):.3g} | {ratio[0]}{ratio[1]:.2g} |")
         lines.append("")
     return "\n".join(lines)
+
+
+def baseline_comparison(rows: list[dict[str, Any]], z: float | None = None) -> dict[str, Any] | None:
+    """The kit's and the joint-fit baseline's binned tables on the cases both were scored on (None if none)."""
+    both = [r for r in rows if r.get("baseline_status")]
+    if not both:
+        return None
+    return {"kit": power_summary(both, z), "baseline": power_summary(both, z, who="baseline")}
+
+
+def baseline_markdown(comparison: dict[str, Any] | None) -> str:
+    """The kit's and the baseline's rates side by side, per lambda bin ("" without a baseline)."""
+    if not comparison:
+        return ""
+    lines = ["## The joint-fit baseline beside the kit", "",
+             "The baseline (dr_bench/diagnosis/baseline.py) fits every library effect at once and names those whose "
+             "95 % interval excludes the simulator's value; it has no 'unexplained', so it is never right on a "
+             "withheld case. Same cases, same lambda bins.", "",
+             "| lambda | cases | verdict right: kit | baseline | set named: kit | baseline | false verdicts: kit | "
+             "baseline |", "|---|---|---|---|---|---|---|---|"]
+    kit = {tuple(b["lambda"]): b for b in comparison["kit"]["bins"].get("all", [])}
+    for b in comparison["baseline"]["bins"].get("all", []):
+        low, high = b["lambda"]
+        span = f"{low:g}–{high:g}" if math.isfinite(high) else f">= {low:g}"
+        k = kit[(low, high)]
+        lines.append(f"| {span} | {b['cases']} | {_cell(k['verdict_right'])} | {_cell(b['verdict_right'])} | "
+                     f"{_cell(k['set_named'])} | {_cell(b['set_named'])} | {_cell(k['false_verdicts'])} | "
+                     f"{_cell(b['false_verdicts'])} |")
+    clean_kit, clean_base = comparison["kit"]["clean"], comparison["baseline"]["clean"]
+    lines += ["", f"Clean cases: the kit {clean_kit['false_verdicts']} false verdicts in {clean_kit['cases']}, the "
+              f"baseline {clean_base['false_verdicts']} in {clean_base['cases']}."]
+    return "\n".join(lines) + "\n"
 
 
 def power_figure(summary: dict[str, Any], path: Any) -> None:

@@ -6,12 +6,13 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
+from dr_bench.diagnosis.baseline import joint_fit_baseline
 from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.core import diagnose
 from dr_bench.diagnosis.power import oracle_power, report_alpha
@@ -25,8 +26,9 @@ from dr_bench.provenance import provenance
 from dr_bench.rollout.transitions import Transitions
 
 
-def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
-    """Make, diagnose and score one case; written to ``out_dir/cases/<name>.json``."""
+def run_case(spec: CaseSpec, out_dir: Path, baseline: bool = False) -> dict[str, Any]:
+    """Make, diagnose and score one case (``baseline``: and the joint-fit baseline); written to
+    ``out_dir/cases/<name>.json``."""
     t0 = time.perf_counter()
     sized, strength = size_case(spec, case_data)
     real = case_data(sized)
@@ -45,6 +47,30 @@ def run_case(spec: CaseSpec, out_dir: Path) -> dict[str, Any]:
     result["report"]["multistep"] = report.get("multistep")
     result["provenance"] = provenance()  # a resumed suite may span commits: the summary counts them
     result["report"]["candidates"] = report["candidates"][:5]
+    if baseline:
+        result["baseline"] = baseline_score(sized, real, strength["lambda"])
+    atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
+    return result
+
+
+def baseline_score(sized: CaseSpec, real: Transitions, lambdas: dict[str, float]) -> dict[str, Any]:
+    """The joint-fit baseline (:mod:`dr_bench.diagnosis.baseline`) on a case's data, scored as the kit is."""
+    t0 = time.perf_counter()
+    report = joint_fit_baseline(real, sized.backend, "target", exclude=sized.exclude or None,
+                                backend_options=sized.backend_options, seed=sized.seed)
+    return {**score_case(sized, report, lambdas), "seconds": time.perf_counter() - t0,
+            "replayed_transitions": report["replayed_transitions"]}
+
+
+def add_baseline(spec: CaseSpec, result: dict[str, Any], out_dir: Path) -> dict[str, Any]:
+    """A finished case given the baseline's score, its data made again from its sized effects (seeded)."""
+    sized = replace(spec, effects=result.get("effects", spec.effects))
+    real = case_data(sized)
+    if len(real) != result["transitions"]:
+        raise ValueError(f"{spec.name}: its data now have {len(real)} transitions, the case file "
+                         f"{result['transitions']}; rerun the case (delete its file)")
+    result["baseline"] = baseline_score(sized, real, (result.get("strength") or {}).get("lambda") or {})
+    result["baseline_provenance"] = provenance()
     atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
     return result
 
@@ -83,9 +109,10 @@ def check_kinds(kinds: Sequence[str] | None) -> None:
 
 def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Path | None = None,
               progress: bool = True, on_case: Callable[[dict[str, Any]], None] | None = None,
-              kinds: Sequence[str] | None = None, drawing: str = "strength") -> dict[str, Any]:
+              kinds: Sequence[str] | None = None, drawing: str = "strength", baseline: bool = False) -> dict[str, Any]:
     """Run (or resume) ``cases`` cases of suite ``seed``, drawn by ``drawing`` (:func:`.cases.make_case`);
-    write the tables; return the summary.
+    write the tables; return the summary. ``baseline``: also score the joint-fit baseline on every case (a
+    finished case without it gets it, its data made again).
     ``kinds``: only the cases of these kinds among the first ``cases`` (the same cases as in the whole
     suite: after a change that only one path of the verdict takes, rerun the cases that take it)."""
     if cases < 1:
@@ -95,22 +122,23 @@ def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Pat
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"suite output {out_dir} exists and is not a folder")
     with locked_folder(out_dir):  # a second suite on this folder is refused, naming this one
-        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds, drawing)
+        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds, drawing, baseline)
 
 
 def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | None, progress: bool,
                on_case: Callable[[dict[str, Any]], None] | None, kinds: Sequence[str] | None,
-               drawing: str) -> dict[str, Any]:
+               drawing: str, baseline: bool) -> dict[str, Any]:
     results = []
     specs = [spec for spec in (make_case(i, seed, drawing) for i in range(cases)) if not kinds or spec.kind in kinds]
-    todo: list[tuple[CaseSpec, dict[str, Any] | None]] = []  # (case, its finished file if it only lacks visibility)
+    # (case, its finished file when it only lacks the visibility or the baseline, or None: the whole case)
+    todo: list[tuple[CaseSpec, dict[str, Any] | None]] = []
     for spec in specs:
         path = out_dir / "cases" / f"{spec.name}.json"
         if path.is_file():
             try:
                 done = json.loads(path.read_text())
                 if {"target_lambdas": {}, **done.get("spec", {})} == asdict(spec):  # older files lack it
-                    if "visibility" in done["score"]:
+                    if "visibility" in done["score"] and (not baseline or "baseline" in done):
                         results.append(done)
                     else:
                         todo.append((spec, done))
@@ -120,15 +148,21 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
         todo.append((spec, None))
     bar = tqdm(todo, disable=not progress, desc=f"diagnose-suite ({len(results)} done)", unit="case")
     for spec, done in bar:
-        bar.set_postfix_str(f"{spec.name} {spec.kind} {spec.backend}" + (" visibility" if done else ""))
-        result = run_case(spec, out_dir) if done is None else add_visibility(spec, done, out_dir)
+        missing = "" if done is None else "visibility" if "visibility" not in done["score"] else "baseline"
+        bar.set_postfix_str(f"{spec.name} {spec.kind} {spec.backend} {missing}".rstrip())
+        if done is None:
+            result = run_case(spec, out_dir, baseline)
+        else:
+            result = add_visibility(spec, done, out_dir) if missing == "visibility" else done
+            if baseline and "baseline" not in result:
+                result = add_baseline(spec, result, out_dir)
         results.append(result)
         if on_case:
             on_case(result)
     results.sort(key=lambda r: r["spec"]["index"])
     summary = summarize(results, seed, drawing)
     command = (f"dr-bench diagnose-suite --cases {cases} --seed {seed}" + (f" --kinds {','.join(kinds)}" if kinds else "")
-               + (f" --drawing {drawing}" if drawing != "strength" else "")
+               + (f" --drawing {drawing}" if drawing != "strength" else "") + (" --baseline" if baseline else "")
                + f" --out {out_dir}")
     write_tables(results, summary, out_dir, command)
     if results_dir is not None and Path(results_dir).resolve() != out_dir.resolve():

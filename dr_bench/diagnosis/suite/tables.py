@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from dr_bench.diagnosis.suite.cases import CASE_ENGINES, IN_LIBRARY, NOISE_LEVELS, SCHEDULE, WEAK, WITHHELD
-from dr_bench.diagnosis.suite.power_tables import power_figure, power_markdown, power_summary
+from dr_bench.diagnosis.suite.power_tables import (baseline_comparison, baseline_markdown, power_figure,
+                                                   power_markdown, power_summary)
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.io import atomic_write_json, atomic_write_text, written_together
 
@@ -36,8 +37,16 @@ def case_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "weakest_visibility": min((v for v in score.get("visibility", {}).values() if v is not None), default=""),
             "weakest_lambda": _blank((r.get("strength") or {}).get("weakest_lambda")),
             "oracle_power": _blank(score.get("oracle_power")), "below_limit": score.get("below_limit", False),
+            **_baseline_columns(r.get("baseline")),
         })
     return rows
+
+
+def _baseline_columns(baseline: dict[str, Any] | None) -> dict[str, Any]:
+    """The joint-fit baseline's verdict on the case (blank where it was not run)."""
+    baseline = baseline or {}
+    return {"baseline_status": baseline.get("status", ""), "baseline_verdict": baseline.get("verdict_effects", ""),
+            "baseline_correct": baseline.get("correct", ""), "baseline_false_verdict": baseline.get("false_verdict", "")}
 
 
 def _blank(value: float | None) -> float | str:
@@ -133,6 +142,7 @@ def summarize(results: list[dict[str, Any]], seed: int, drawing: str = "strength
                if any(r["kind"] == kind for r in rows)}
     return {"cases": len(rows), "seed": seed, "drawing": drawing, "commits": _commits(results),
             "power": power_summary(rows),
+            "baseline": baseline_comparison(rows),
             "visibility_added": _commits(results, "visibility_provenance"), "goals": goals(rows),
             "overall": _group(rows),
             "by_kind": by_kind, "by_effect": by_effect, "by_noise": by_noise,
@@ -233,5 +243,6 @@ def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir
         atomic_write_text(stage("suite_summary.csv"), buffer.getvalue())
         atomic_write_text(stage("suite.md"), summary_markdown(summary, command) + "\n")
         atomic_write_json(stage("suite_summary.json"), {**summary, "command": command})
-        atomic_write_text(stage("suite_power.md"), f"`{command}`\n\n" + power_markdown(summary["power"]) + "\n")
+        atomic_write_text(stage("suite_power.md"), f"`{command}`\n\n" + power_markdown(summary["power"])
+                          + "\n" + baseline_markdown(summary.get("baseline")) + "\n")
         power_figure(summary["power"], stage("suite_power.png"))
