@@ -84,7 +84,7 @@ def power_summary(rows: list[dict[str, Any]], z: float | None = None, who: str =
     ``who="baseline"``: of the joint-fit baseline's verdicts, on the cases it was run on."""
     alpha = report_alpha(DiagnosisConfig().z if z is None else z)
     if who != "kit":
-        rows = [_as(r, who) for r in rows if r.get(f"baseline_status")]
+        rows = [_as(r, who) for r in rows if r.get("baseline_status")]
     scored = [r for r in rows if _scored(r)]
     groups: dict[str, list[dict[str, Any]]] = {"all": scored}
     for engine in sorted({r["backend"] for r in scored}):
