@@ -22,7 +22,7 @@ process-wide (``rl_zoo3/gym_patches.py``). Its ``SimpleLinearSchedule`` is repro
 
 A PPO model file is a plain SB3 zip (``PPO.load`` opens it) with the kit's entries beside SB3's:
 ``meta.json`` and ``rng.pt`` (:class:`dr_bench.agents.base.Agent`) and ``vecnormalize.npz`` (the
-VecNormalize statistics as arrays). The kit reads it without unpickling (``sb3_files``);
+VecNormalize statistics as arrays). The kit reads it without unpickling (``sb3_files``, ``vecnormalize_files``);
 ``sb3_policy.load_sb3_policy`` reads plain SB3 zips and rl-zoo3 model folders, to act.
 """
 
@@ -53,12 +53,12 @@ from torch import nn
 
 from dr_bench.agents.base import RNG_FILE, Agent
 from dr_bench.agents.budget import Budget, EpisodeCallback
-from dr_bench.agents.sb3_files import (
-    VECNORMALIZE_NPZ, VECNORMALIZE_PKL, UntrustedModelError, ZooLinearSchedule, load_sb3_zip, vecnormalize_from_npz,
-    vecnormalize_from_pickle, vecnormalize_to_npz,
-)
+from dr_bench.agents.sb3_files import UntrustedModelError, ZooLinearSchedule, load_sb3_zip
 from dr_bench.agents.values import check_value_type
 from dr_bench.agents.vec_env import SB3VecEnv
+from dr_bench.agents.vecnormalize_files import (
+    VECNORMALIZE_NPZ, VECNORMALIZE_PKL, vecnormalize_from_npz, vecnormalize_from_pickle, vecnormalize_to_npz,
+)
 from dr_bench.archives import zip_bytes
 from dr_bench.names import PPO_PRESETS
 

@@ -11,8 +11,7 @@ and plain containers only. An entry that cannot be rebuilt raises :class:`Untrus
 declares (its members' sizes, the .pth zips' inside it, its spaces' shapes) is checked before anything is
 inflated or built (:mod:`dr_bench.archives`).
 
-VecNormalize statistics are kept as arrays (:func:`vecnormalize_to_npz`, read back with
-``allow_pickle=False``) instead of SB3's ``VecNormalize.save`` pickle. rl-zoo3's folders
+VecNormalize statistics are kept as arrays (:mod:`dr_bench.agents.vecnormalize_files`). rl-zoo3's folders
 (``rl_zoo3/exp_manager.py``: ``<env>.zip``, ``best_model.zip``, ``<env>/vecnormalize.pkl``) are found by
 :func:`locate_sb3_model`; their pickle is read only when the caller trusts the file.
 """
@@ -24,7 +23,6 @@ import contextlib
 import importlib
 import io
 import os
-import pickle
 import re
 import warnings
 import zipfile
@@ -39,18 +37,16 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, MultiInputActorCriticPolicy
-from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.utils import LinearSchedule
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv
 
-from dr_bench.archives import bounded_shape, checked_zip, one_line, read_json_member, read_member, read_npz
+from dr_bench.agents.vecnormalize_files import VECNORMALIZE_NPZ, VECNORMALIZE_PKL
+from dr_bench.archives import bounded_shape, checked_zip, one_line, read_json_member, read_member
 from dr_bench.io import UntrustedModelError
 
 SERIALIZED = ":serialized:"
 SB3_DATA = "data"  #: the JSON file of an SB3 zip's class parameters
-VECNORMALIZE_NPZ = "vecnormalize.npz"
-VECNORMALIZE_PKL = "vecnormalize.pkl"  #: SB3's and rl-zoo3's pickle of the statistics
 BEST_MODEL = "best_model.zip"  #: rl-zoo3's EvalCallback model
 
 
@@ -268,75 +264,6 @@ def load_sb3_zip(klass: type[PPO], content: bytes, venv: VecEnv | None, trust_mo
             return klass.load(io.BytesIO(content), env=venv, device="cpu", custom_objects=custom_objects)
     except Exception as exc:  # a .pth that is not weights only, a missing entry, mismatched shapes, ...
         raise ValueError(f"is not a usable SB3 PPO model ({one_line(exc)})") from None
-
-
-# ----------------------------------------------------------------------------- VecNormalize
-
-
-def vecnormalize_to_npz(vec_normalize: VecNormalize) -> bytes:
-    """VecNormalize's statistics and settings as arrays (its ``__getstate__`` without the spaces, which
-    the model holds, and the last observation, which a reset replaces)."""
-    if isinstance(vec_normalize.observation_space, spaces.Dict):
-        raise ValueError("dr-bench stores VecNormalize statistics of Box observations only")
-    arrays = {
-        "ret_rms_mean": vec_normalize.ret_rms.mean, "ret_rms_var": vec_normalize.ret_rms.var,
-        "ret_rms_count": np.float64(vec_normalize.ret_rms.count),
-        "clip_obs": np.float64(vec_normalize.clip_obs), "clip_reward": np.float64(vec_normalize.clip_reward),
-        "gamma": np.float64(vec_normalize.gamma), "epsilon": np.float64(vec_normalize.epsilon),
-        "norm_obs": np.bool_(vec_normalize.norm_obs), "norm_reward": np.bool_(vec_normalize.norm_reward),
-        "training": np.bool_(vec_normalize.training), "old_reward": np.asarray(vec_normalize.old_reward),
-    }
-    if vec_normalize.norm_obs:
-        obs_rms = vec_normalize.obs_rms
-        arrays |= {"obs_rms_mean": obs_rms.mean, "obs_rms_var": obs_rms.var, "obs_rms_count": np.float64(obs_rms.count)}
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    return buffer.getvalue()
-
-
-def _running_mean_std(arrays: Mapping[str, np.ndarray], prefix: str, shape: tuple[int, ...]) -> RunningMeanStd:
-    rms = RunningMeanStd(shape=shape)
-    mean, var = np.asarray(arrays[f"{prefix}_mean"], np.float64), np.asarray(arrays[f"{prefix}_var"], np.float64)
-    if mean.shape != shape or var.shape != shape:
-        raise ValueError(f"its VecNormalize {prefix} has shape {mean.shape}, the observations {shape}")
-    rms.mean, rms.var, rms.count = mean, var, float(arrays[f"{prefix}_count"])
-    return rms
-
-
-def vecnormalize_from_npz(content: bytes, observation_space: spaces.Box, action_space: spaces.Box,
-                          venv: VecEnv | None) -> VecNormalize:
-    """The VecNormalize that :func:`vecnormalize_to_npz` wrote, rebuilt the way ``VecNormalize.load``
-    rebuilds its pickle (the state, then ``set_venv`` when there is an env)."""
-    arrays = read_npz(content, "model")
-    try:
-        norm_obs = bool(arrays["norm_obs"])
-        state = {
-            "observation_space": observation_space, "action_space": action_space,
-            "norm_obs": norm_obs, "norm_obs_keys": None, "norm_reward": bool(arrays["norm_reward"]),
-            "training": bool(arrays["training"]), "ret_rms": _running_mean_std(arrays, "ret_rms", ()),
-            "clip_obs": float(arrays["clip_obs"]), "clip_reward": float(arrays["clip_reward"]),
-            "gamma": float(arrays["gamma"]), "epsilon": float(arrays["epsilon"]),
-            "old_reward": np.asarray(arrays["old_reward"], np.float64), "render_mode": None,
-        }
-        if norm_obs:
-            state["obs_rms"] = _running_mean_std(arrays, "obs_rms", tuple(observation_space.shape))
-    except KeyError as exc:
-        raise ValueError(f"its {VECNORMALIZE_NPZ} has no {exc.args[0]}") from None
-    vec_normalize = VecNormalize.__new__(VecNormalize)
-    vec_normalize.__setstate__(state)
-    if venv is not None:
-        vec_normalize.set_venv(venv)
-    return vec_normalize
-
-
-def vecnormalize_from_pickle(content: bytes, venv: VecEnv | None) -> VecNormalize:
-    """SB3's own pickle (``VecNormalize.save``); only for files the caller trusts."""
-    vec_normalize = pickle.loads(content)  # noqa: S301 - the caller trusts the file (trust_model)
-    if not isinstance(vec_normalize, VecNormalize):
-        raise ValueError(f"its {VECNORMALIZE_PKL} holds a {type(vec_normalize).__name__}, not a VecNormalize")
-    if venv is not None:
-        vec_normalize.set_venv(venv)
-    return vec_normalize
 
 
 # ----------------------------------------------------------------------------- rl-zoo3 folders

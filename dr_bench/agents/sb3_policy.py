@@ -16,10 +16,8 @@ from stable_baselines3 import PPO
 from dr_bench.agents.base import _check_spaces
 from dr_bench.agents.budget import Budget, EpisodeCallback
 from dr_bench.agents.ppo import PPOAgent
-from dr_bench.agents.sb3_files import (
-    VECNORMALIZE_PKL, UntrustedModelError, load_sb3_zip, locate_sb3_model, untrusted, vecnormalize_from_npz,
-    vecnormalize_from_pickle,
-)
+from dr_bench.agents.sb3_files import UntrustedModelError, load_sb3_zip, locate_sb3_model, untrusted
+from dr_bench.agents.vecnormalize_files import VECNORMALIZE_PKL, vecnormalize_from_npz, vecnormalize_from_pickle
 from dr_bench.archives import one_line
 
 

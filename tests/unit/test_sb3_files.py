@@ -1,5 +1,5 @@
-"""dr_bench.agents.sb3_files: SB3's serialized entries rebuilt from plain JSON, VecNormalize as arrays, rl-zoo3
-folders found (and their config.yml read safely)."""
+"""dr_bench.agents.sb3_files and vecnormalize_files: SB3's serialized entries rebuilt from plain JSON, VecNormalize
+as arrays, rl-zoo3 folders found (and their config.yml read safely)."""
 
 from __future__ import annotations
 
@@ -18,10 +18,8 @@ from stable_baselines3.common.utils import FloatSchedule, LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from torch import nn
 
-from dr_bench.agents.sb3_files import (
-    UntrustedModelError, ZooLinearSchedule, locate_sb3_model, safe_custom_objects, vecnormalize_from_npz,
-    vecnormalize_to_npz,
-)
+from dr_bench.agents.sb3_files import UntrustedModelError, ZooLinearSchedule, locate_sb3_model, safe_custom_objects
+from dr_bench.agents.vecnormalize_files import vecnormalize_from_npz, vecnormalize_to_npz
 
 
 def _as_saved(**data) -> dict:
