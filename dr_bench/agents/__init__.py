@@ -29,7 +29,8 @@ from dr_bench.agents.a2c import A2CAgent, A2CConfig
 from dr_bench.agents.base import META_FILE, Agent, UntrustedModelError
 from dr_bench.agents.budget import Budget, EpisodeCallback, TrainingProgress
 from dr_bench.agents.networks import GaussianMLPPolicy, seed_everything
-from dr_bench.agents.ppo import PPOAgent, PPOConfig
+from dr_bench.agents.ppo import PPOAgent
+from dr_bench.agents.ppo_settings import PPOConfig
 from dr_bench.agents.reinforce import ReinforceAgent, ReinforceConfig, reinforce_weights
 from dr_bench.agents.sb3_policy import SB3PolicyAgent, load_sb3_policy
 from dr_bench.agents.vec_env import SB3VecEnv

@@ -19,7 +19,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Budget, make_agent
-from dr_bench.agents.ppo import process_zoo_hyperparams, zoo_hyperparams
+from dr_bench.agents.ppo_settings import process_zoo_hyperparams, zoo_hyperparams
 from dr_bench.perf.timer import Stopwatch, interleaved_rounds, machine, medians, ratio_table, split_rates
 
 RATIOS = {

@@ -36,7 +36,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNorm
 from backends import HOPPER_ASSET, backend_class
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import Budget, make_agent
-from dr_bench.agents.ppo import PRESETS, kit_hyperparams, process_zoo_hyperparams
+from dr_bench.agents.ppo_settings import PRESETS, kit_hyperparams, process_zoo_hyperparams
 from dr_bench.envs.hopper import FRAME_SKIP
 from dr_bench.names import MANY_ENV_DEFAULT
 from dr_bench.perf.timer import interleaved_rounds, machine, medians, ratio_table

@@ -15,7 +15,7 @@ from gymnasium import spaces
 
 from dr_bench.agents import AGENTS, Agent, Budget, TrainingProgress, load_agent, make_agent
 from dr_bench.agents.a2c import A2CAgent, td_target
-from dr_bench.agents.ppo import PPOConfig, zoo_hyperparams_path
+from dr_bench.agents.ppo_settings import PPOConfig, zoo_hyperparams_path
 from dr_bench.agents.reinforce import ReinforceAgent, ReinforceConfig, reinforce_weights
 
 EnvFactory = Callable[[], gymnasium.Env]

@@ -12,13 +12,8 @@ import pytest
 
 import dr_bench  # noqa: F401  (registers the env)
 from dr_bench.agents import Budget, load_agent, make_agent
-from dr_bench.agents.ppo import (
-    PRESETS,
-    PPOAgent,
-    kit_hyperparams,
-    process_zoo_hyperparams,
-    zoo_hyperparams,
-)
+from dr_bench.agents.ppo import PPOAgent
+from dr_bench.agents.ppo_settings import PRESETS, kit_hyperparams, process_zoo_hyperparams, zoo_hyperparams
 from dr_bench.cli.common import many_env_config
 from dr_bench.domain.randomization import DomainSampler, udr
 from dr_bench.names import MANY_ENV_DEFAULT

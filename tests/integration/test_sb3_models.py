@@ -22,7 +22,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from torch import nn
 
 from dr_bench.agents import UntrustedModelError, load_agent, make_agent
-from dr_bench.agents.ppo import HYPERPARAMS_FILE, PRESETS, PPOAgent
+from dr_bench.agents.ppo import PPOAgent
+from dr_bench.agents.ppo_settings import HYPERPARAMS_FILE, PRESETS
 from dr_bench.archives import zip_bytes
 from dr_bench.cli import main
 from dr_bench.training import RunSpec, train

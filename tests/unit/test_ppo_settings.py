@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from dr_bench.agents.ppo import PRESETS, PPOAgent, ZooLinearSchedule, process_zoo_hyperparams
+from dr_bench.agents.ppo import PPOAgent
+from dr_bench.agents.ppo_settings import PRESETS, process_zoo_hyperparams
+from dr_bench.agents.sb3_files import ZooLinearSchedule
 
 
 @pytest.mark.parametrize("key, value, wanted", [
