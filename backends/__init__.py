@@ -12,6 +12,7 @@ if (sys.platform.startswith("linux") and "MUJOCO_GL" not in os.environ and not o
         and not os.environ.get("WAYLAND_DISPLAY") and ctypes.util.find_library("EGL")):
     os.environ["MUJOCO_GL"] = "egl"
 
-from backends.base import BACKENDS, HOPPER_ASSET, PhysicalParameters, PhysicsBackend, backend_class, make_backend  # noqa: E402
+from backends.base import HOPPER_ASSET, PhysicalParameters, PhysicsBackend  # noqa: E402
+from backends.registry import BACKENDS, backend_class, make_backend  # noqa: E402
 
 __all__ = ["BACKENDS", "HOPPER_ASSET", "PhysicalParameters", "PhysicsBackend", "backend_class", "make_backend"]

@@ -15,7 +15,7 @@ import gymnasium as gym
 import pytest
 
 import dr_bench  # noqa: F401  (registers dr_bench/Hopper-v0)
-from backends.base import BACKENDS
+from backends.registry import BACKENDS
 
 ENGINES = sorted(BACKENDS)
 #: Gymnasium's TimeLimit, which every test's single env truncates with (importing rl_zoo3 replaces it)

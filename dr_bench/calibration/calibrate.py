@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from backends.base import backend_class
+from backends.registry import backend_class
 from dr_bench.calibration.objectives import Objective, ReplayObjective, RolloutObjective
 from dr_bench.calibration.optimizers import cmaes, droid
 from dr_bench.calibration.settings import CalibrationSettings

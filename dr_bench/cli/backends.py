@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from backends.base import BACKENDS, backend_class
+from backends.registry import BACKENDS, backend_class
 from dr_bench.cli.options import RESULTS_DIR, CLIError
 from dr_bench.experiments.parity import compare_engines
 from dr_bench.io import atomic_write_json, check_output_file

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from backends.base import backend_settings, check_settings
+from backends.registry import backend_settings, check_settings
 from dr_bench.agents import AGENTS, agent_class
 from dr_bench.cli.options import CLIError, parse_settings
 from dr_bench.domain.parameters import PRESETS as DOMAIN_PRESETS, load_domain_file

@@ -19,7 +19,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from backends.base import HOPPER_ASSET, Camera, PhysicsBackend, check_render_size, make_backend
+from backends.base import HOPPER_ASSET, Camera, PhysicsBackend, check_render_size
+from backends.registry import make_backend
 from dr_bench.domain.effects import apply_effects
 from dr_bench.domain.parameters import DomainParameters, resolve_domain
 

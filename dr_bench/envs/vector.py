@@ -34,7 +34,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from backends.base import HOPPER_ASSET, Camera, PhysicsBackend, RobotBatch, make_backend, make_batch
+from backends.base import HOPPER_ASSET, Camera, PhysicsBackend, RobotBatch
+from backends.registry import make_backend, make_batch
 from dr_bench.domain.effects import apply_effects
 from dr_bench.domain.parameters import DomainParameters, resolve_domain
 from dr_bench.envs.hopper import FRAME_SKIP, INIT_QPOS, RENDER_MODES, HopperTask, render_settings, state_to_observation

@@ -31,7 +31,7 @@ from dataclasses import replace as dataclasses_replace
 from pathlib import Path
 from typing import Any
 
-from backends.base import BACKENDS
+from backends.registry import BACKENDS
 from dr_bench.agents import AGENTS, agent_class
 from dr_bench.calibration import METHODS, MODES, CalibrationSettings
 from dr_bench.domain.parameters import PARAMETERS, load_domain_file

@@ -10,7 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from backends.base import BACKENDS, backend_class, make_backend
+from backends.registry import BACKENDS, backend_class, make_backend
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.envs.hopper import INIT_QPOS
 from dr_bench.perf.timer import interleaved_rounds, machine, medians, ratio_table

@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from backends.base import PhysicsBackend, backend_class, backend_settings, make_backend
+from backends.base import PhysicsBackend
+from backends.registry import backend_class, backend_settings, make_backend
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import FRAME_SKIP, observation_to_state, state_to_observation
 from dr_bench.rollout.transitions import Transitions

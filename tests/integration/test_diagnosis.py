@@ -791,7 +791,8 @@ def test_return_gap_with_a_policy(tmp_path):
 
 
 def test_mujoco_contacts_match_the_reference_loop():
-    from backends.base import PhysicsBackend, make_backend
+    from backends.base import PhysicsBackend
+    from backends.registry import make_backend
 
     real = data("mujoco")
     sim = make_backend("mujoco")
@@ -838,7 +839,7 @@ def test_report_types_give_the_report_and_its_schema():
 
 
 def test_phase_is_the_simulator_s_own_contacts(backend):
-    from backends.base import make_backend
+    from backends.registry import make_backend
     from dr_bench.diagnosis.context import Context
     from dr_bench.domain.parameters import TARGET
 

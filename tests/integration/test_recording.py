@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from backends.base import make_backend
+from backends.registry import make_backend
 from dr_bench.cli import main
 from dr_bench.perf.recording import benchmark_overhead
 from dr_bench.recording import (

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from backends import mjcf
-from backends.base import HOPPER_ASSET, PhysicalParameters, backend_class, make_backend
+from backends.base import HOPPER_ASSET, PhysicalParameters
+from backends.registry import backend_class, make_backend
 
 INIT_QPOS = np.array([0.0, 1.25, 0.0, 0.0, 0.0, 0.0])
 ZERO = np.zeros(6)
@@ -244,7 +245,7 @@ def test_every_engine_setting_refuses_a_value_of_the_wrong_type(backend):
     defaults pass the same check."""
     import inspect
 
-    from backends.base import backend_settings, check_settings
+    from backends.registry import backend_settings, check_settings
 
     defaults = {n: p.default for n, p in inspect.signature(backend_class(backend)).parameters.items() if n != "asset"}
     check_settings(backend, defaults)
@@ -257,7 +258,7 @@ def test_every_engine_setting_refuses_a_value_of_the_wrong_type(backend):
 
 
 def test_an_unknown_engine_setting_is_a_value_error_naming_the_valid_ones(backend):
-    from backends.base import backend_settings
+    from backends.registry import backend_settings
 
     valid = backend_settings(backend)
     assert valid and "asset" not in valid

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from backends.base import LoopBatch, PhysicalParameters, make_backend, make_batch
+from backends.base import LoopBatch, PhysicalParameters
+from backends.registry import make_backend, make_batch
 
 INIT_QPOS = np.array([0.0, 1.25, 0.0, 0.0, 0.0, 0.0])
 

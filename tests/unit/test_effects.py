@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from backends.base import make_backend
+from backends.registry import make_backend
 from dr_bench.domain.parameters import PARAMETERS, TARGET
 from dr_bench.domain.effects import EFFECTS, apply_effects, get_effect, normalize_effects, parse_effect
 from dr_bench.envs.hopper import INIT_QPOS, state_to_observation

@@ -10,7 +10,8 @@ import pytest
 from conftest import no_gl_for
 from stable_baselines3.common.env_util import make_vec_env
 
-from backends.base import Camera, RenderError, make_backend
+from backends.base import Camera, RenderError
+from backends.registry import make_backend
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents.vec_env import SB3VecEnv
 from dr_bench.envs.vector import HopperVectorEnv

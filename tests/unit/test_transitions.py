@@ -116,7 +116,7 @@ def test_episode_ends_and_select(data):
 
 # ------------------------------------------------------------------------------------ replay
 def test_replayer_batches_where_the_engine_says_and_gives_the_loop_s_numbers(backend, data):
-    from backends.base import backend_class, make_backend
+    from backends.registry import backend_class, make_backend
     from dr_bench.domain.parameters import SOURCE, TARGET
     from dr_bench.rollout.replay import Replayer, batches
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from backends.base import BACKENDS
+from backends.registry import BACKENDS
 from dr_bench.cli.options import add_backend_option, seed
 from dr_bench.domain.parameters import MASS_PARAMETERS
 from dr_bench.names import CALIBRATION_METHODS, CALIBRATION_MODES, DROID_RESULTS

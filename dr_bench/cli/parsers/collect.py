@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from backends.base import BACKENDS
+from backends.registry import BACKENDS
 from dr_bench.cli.options import add_backend_option, add_format_option, add_trust_model_argument, seed
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from backends.base import BACKENDS
+from backends.registry import BACKENDS
 from dr_bench.cli.options import RESULTS_DIR, add_backend_option, add_trust_model_argument, seed
 
 DIAGNOSIS_RESULTS = RESULTS_DIR / "diagnosis"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from backends.base import BACKENDS
+from backends.registry import BACKENDS
 from dr_bench.cli.options import add_many_env_arguments, add_trust_model_argument, seed
 from dr_bench.names import ALGORITHMS, EVAL_EVERY_EPISODES
 
