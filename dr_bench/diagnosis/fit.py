@@ -24,7 +24,6 @@ import numpy as np
 from dr_bench.diagnosis.data import Dataset
 from dr_bench.domain.effects import EFFECTS, Effect
 from dr_bench.domain.parameters import DomainParameters
-from dr_bench.envs.hopper import state_to_observation
 from dr_bench.rollout.replay import Replayer, replayed_key
 
 LOG_EFFECTS = {"torso_mass", "thigh_mass", "leg_mass", "foot_mass", "actuator_gain", "ground_friction"}
@@ -336,39 +335,6 @@ class Fitter:
         if "action_delay" in final and int(round(final["action_delay"])) >= int(EFFECTS["action_delay"].bounds[1]):
             at_bound.append("action_delay")
         return Fit(order, {n: final[n] for n in order}, loss, 0, at_bound)
-
-
-class HorizonFitter(Fitter):
-    """A :class:`Fitter` whose residual is the open-loop error after 2 to ``steps`` control steps from each
-    start (standardized), not the one-step one.
-
-    Why: sensor noise on the recorded start state biases a one-step fit (errors in variables: the
-    noise enters the prediction and the target alike). Over a few steps the effect's own error grows
-    while the start's noise does not, so the bias fades (results/diagnosis/thresholds.md)."""
-
-    def __init__(self, replayer: Replayer, data: Dataset, base: DomainParameters, rows: np.ndarray, steps: int) -> None:
-        super().__init__(replayer, data, base, rows)
-        self.steps = steps
-        self._index = rows[:, None] + np.arange(steps)
-
-    def _replay(self, values: dict[str, float]) -> np.ndarray:
-        domain = with_values(self.base, values)
-        ctrl = self.replayer.applied_actions(domain.action_delay)[self._index]
-        q, v = self.replayer.rollout(domain, self.data.qpos[self.rows], self.data.qvel[self.rows], ctrl)
-        predicted = state_to_observation(q[:, 1:], v[:, 1:])
-        return ((predicted - self.data.target[self._index[:, 1:]]) / self.data.scale).reshape(-1, self.data.scale.size)
-
-    def polish(self, fit: Fit) -> Fit:
-        """``fit``'s continuous values refitted jointly on this residual (delay and observation noise kept)."""
-        values = {n: v for n, v in fit.values.items() if n != "observation_noise"}
-        continuous = [n for n in values if n != "action_delay"]
-        if not continuous:
-            return fit
-        start = self.evals
-        polished = self._joint_gauss_newton(values, continuous)
-        kept = {**fit.values, **polished.values}
-        return Fit(fit.effects, {n: kept[n] for n in fit.effects}, polished.fit_loss, self.evals - start,
-                   polished.at_bound)
 
 
 def fd_jacobian(residual: Callable[[dict[str, float]], np.ndarray], values_of: Callable[[np.ndarray], dict[str, float]],

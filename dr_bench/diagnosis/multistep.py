@@ -29,7 +29,8 @@ import numpy as np
 
 from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.context import Context
-from dr_bench.diagnosis.fit import Fit, HorizonFitter, with_values
+from dr_bench.diagnosis.fit import Fit, with_values
+from dr_bench.diagnosis.multistep_fit import HorizonFitter
 from dr_bench.diagnosis.scoring import Scored, cluster_se, detection_se, paired_rows
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import state_to_observation
@@ -199,7 +200,7 @@ class GrowStep:
 
 class HorizonCheck:
     """The multi-step test of a diagnosis' models (each tested once, kept in :attr:`tests`) and the refits
-    of candidates on the multi-step error (:class:`.fit.HorizonFitter`) that come before it."""
+    of candidates on the multi-step error (:class:`.multistep_fit.HorizonFitter`) that come before it."""
 
     def __init__(self, ctx: Context, sensor: Callable[[], np.ndarray]) -> None:
         self.ctx, self.cfg, self._sensor = ctx, ctx.cfg, sensor
