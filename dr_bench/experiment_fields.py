@@ -1,7 +1,7 @@
 """The fields of the experiments' settings, as pure data: each field's type, default and help.
 
 :class:`dr_bench.experiments.grid.Grid`, :class:`~dr_bench.experiments.grid.DroidSetup` and
-:class:`dr_bench.experiments.tune.TuneSpec` are these classes with their checks and behaviour added. The
+:class:`dr_bench.experiments.tune_spec.TuneSpec` are these classes with their checks and behaviour added. The
 fields live here, apart from the experiments (which load torch, the engines and SciPy), so that the command
 line builds an option from each field, with its default and help, before a command runs.
 """
@@ -87,7 +87,7 @@ class TuneSpecFields:
     """A tuning: what is searched, on which seeds and budget, and how the best setting is chosen."""
 
     algos: tuple[str, ...] = param(("a2c",), help="comma-separated; each gets its own grid "
-                                                   "(dr_bench.experiments.tune.TUNE_GRIDS)")
+                                                   "(dr_bench.experiments.tune_spec.TUNE_GRIDS)")
     stages: tuple[dict[str, tuple[Any, ...]], ...] | None = param(
         None, help="stages to search (parameter -> values) instead of TUNE_GRIDS[algo] per algorithm")
     methods: tuple[str, ...] = param((), help="also search UDR's phi and/or DROID's eta: udr, droid, udr,droid")

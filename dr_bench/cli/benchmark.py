@@ -1,7 +1,7 @@
 """``dr-bench benchmark``, ``dr-bench quickstart`` and ``dr-bench tune``.
 
 The options of a configuration object (:class:`~dr_bench.experiments.grid.Grid`,
-:class:`~dr_bench.experiments.tune.TuneSpec`, :class:`~dr_bench.experiments.grid.DroidSetup`) come
+:class:`~dr_bench.experiments.tune_spec.TuneSpec`, :class:`~dr_bench.experiments.grid.DroidSetup`) come
 from its fields: ``--eval-every`` is the field ``eval_every``, with the field's default and help
 (:func:`dr_bench.cli.fields.add_fields`); a library error that names a field is reported with its
 option (:func:`build`).
@@ -24,7 +24,8 @@ from dr_bench.experiments.benchmark import BenchmarkReport, run_benchmark
 from dr_bench.experiments.executors import ray_available
 from dr_bench.experiments.grid import DEFAULT_CALIBRATION_SETTINGS, DroidSetup, Grid, check_names, check_seeds, engines
 from dr_bench.experiments.quickstart import run_quickstart
-from dr_bench.experiments.tune import TuneSpec, run_tune
+from dr_bench.experiments.tune import run_tune
+from dr_bench.experiments.tune_spec import TuneSpec
 
 
 

@@ -15,7 +15,7 @@ Configurations (every run is evaluated on the *target* domain of its engine):
 The domains come from the grid's scenario (:mod:`dr_bench.domain.scenarios`): ``seed`` (the seed report's
 source and target, the default) or ``multi`` (a target that differs by effects masses cannot stand in for).
 
-Every field of :class:`Grid`, :class:`DroidSetup` (and :class:`dr_bench.experiments.tune.TuneSpec`)
+Every field of :class:`Grid`, :class:`DroidSetup` (and :class:`dr_bench.experiments.tune_spec.TuneSpec`)
 carries its help in its metadata (:func:`~dr_bench.experiment_fields.param`); the fields are declared in
 :mod:`dr_bench.experiment_fields`, which the command line reads without loading the experiments.
 A results folder keeps one set of settings (:meth:`Grid.settings`); its run folders are named by

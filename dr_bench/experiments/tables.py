@@ -227,7 +227,7 @@ TUNE_COLUMNS = ("algo", "stage", "setting", "n", "mean", "std", "ci_low", "ci_hi
 def write_tune_tables(out: Path, trials: Sequence[Mapping[str, Any]], best: Mapping[str, Mapping[str, Any]],
                       tune: Any) -> dict[str, Path]:
     """tune.csv (every trial row) and tune.md (the best row per algorithm, then every complete one) of a
-    tuning (``tune``: its :class:`dr_bench.experiments.tune.TuneSpec`, which scores the rows)."""
+    tuning (``tune``: its :class:`dr_bench.experiments.tune_spec.TuneSpec`, which scores the rows)."""
     cells = ({**{k: csv_cell(row.get(k, "")) for k in TUNE_COLUMNS}, "setting": json.dumps(row["setting"], sort_keys=True)}
              for row in trials)
     files = {"csv": atomic_write_text(out / "tune.csv", csv_text(TUNE_COLUMNS, cells))}

@@ -28,7 +28,8 @@ from dr_bench.experiments.grid import (
 from dr_bench.experiments.benchmark_report import CURVE_COLUMNS, write_reports
 from dr_bench.experiments.tasks import SMALL_FILES
 from dr_bench.experiments.quickstart import committed_benchmark
-from dr_bench.experiments.tune import TuneSpec, run_tune
+from dr_bench.experiments.tune import run_tune
+from dr_bench.experiments.tune_spec import TuneSpec
 from dr_bench.perf.pool import bench_pool
 
 REPO = Path(__file__).resolve().parents[2]

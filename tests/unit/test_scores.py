@@ -9,7 +9,7 @@ import pytest
 from dr_bench.agents import Budget, TrainingProgress
 from dr_bench.experiments.benchmark_report import tuning_lines
 from dr_bench.experiments.scores import run_score
-from dr_bench.experiments.tune import TuneSpec, trial_spec
+from dr_bench.experiments.tune_spec import TuneSpec, trial_spec
 from dr_bench.learning_curve import late_eval_mean, late_window
 from dr_bench.training import RunSpec
 
