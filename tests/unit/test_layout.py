@@ -154,8 +154,8 @@ def test_imports_sit_at_module_top():
     assert not bad, bad
 
 
-def test_no_module_is_over_about_400_lines():
-    long = {m: n for m, p in MODULES.items() if (n := len(p.read_text().splitlines())) > 450}
+def test_no_module_is_over_400_lines():
+    long = {m: n for m, p in MODULES.items() if (n := len(p.read_text().splitlines())) > 400}
     assert not long, long
 
 
