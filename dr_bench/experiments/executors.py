@@ -36,7 +36,9 @@ from backends.parallel import die_with_parent
 from dr_bench.experiments.ray_cluster import join_cluster
 from dr_bench.names import EXECUTORS
 
-_STOP_SECONDS = 5.0
+#: a stopped worker's time to unwind (release its locks and semaphores) before it is killed: on a loaded
+#: 2-core host 5 s was too short, and a killed worker leaves its semaphores to the resource tracker's warning
+_STOP_SECONDS = 12.0
 _RAY_WAIT_SECONDS = 0.5  # a stopped worker's time to unwind before it is killed
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
