@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from backends.registry import backend_class
 from dr_bench.calibration.objectives import Objective, ReplayObjective, RolloutObjective
@@ -17,7 +16,7 @@ from dr_bench.calibration.settings import CalibrationSettings
 from dr_bench.domain.parameters import MASS_PARAMETERS, DomainParameters, resolve_domain
 from dr_bench.envs.hopper import FRAME_SKIP
 from dr_bench.names import CALIBRATION_METHODS, CALIBRATION_MODES
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.rollout.transitions import Transitions, check_plausible
 from dr_bench.seeds import check_seed
 
 METHODS = CALIBRATION_METHODS
@@ -84,31 +83,13 @@ def _checked_names(parameters: Sequence[str]) -> tuple[str, ...]:
 #: the least data a calibration identifies anything from: a distance over fewer transitions, or over one episode's
 #: states, is a few numbers that many parameter sets match
 MIN_TRANSITIONS, MIN_EPISODES = 50, 2
-#: the largest magnitude a Hopper's state reaches, generously: positions (m, rad; 1000 steps cover well under
-#: 1 km) and velocities (m/s, rad/s). Beyond, the data are no motion a simulator can replay.
-STATE_BOUNDS = {"qpos": 1e3, "next_qpos": 1e3, "qvel": 1e4, "next_qvel": 1e4, "observations": 1e4,
-                "next_observations": 1e4}
-
-
 def check_real_data(real: Transitions) -> None:
     """Refuse data too few or too wild to identify anything from, saying why (ValueError, one line)."""
     n, episodes = len(real), len(real.episode_bounds())
     if n < MIN_TRANSITIONS or episodes < MIN_EPISODES:
         raise ValueError(f"the real data are too few to identify anything: {n} transitions in {episodes} episode(s); "
                          f"a calibration needs at least {MIN_TRANSITIONS} transitions in {MIN_EPISODES} episodes")
-    arrays = {"actions": real.actions, "rewards": real.rewards, **{k: getattr(real, k) for k in STATE_BOUNDS}}
-    for key, values in arrays.items():
-        if values is None:  # no state in observation-only data
-            continue
-        values = np.asarray(values, dtype=np.float64)
-        bad = ~np.isfinite(values) | (np.abs(values) > STATE_BOUNDS.get(key, np.inf))
-        if bad.any():
-            row = int(np.argwhere(bad)[0][0])
-            value = values.reshape(len(values), -1)[row][bad.reshape(len(values), -1)[row]][0]
-            what = ("a non-finite value" if not np.isfinite(value)
-                    else f"{value:.3g}, beyond the bound {STATE_BOUNDS[key]:g}")
-            raise ValueError(f"the real data are too wild to identify anything: {key} holds {what} at row {row} (no "
-                             "Hopper moves so); check the data")
+    check_plausible(real)
 
 
 def _check_arguments(real: Transitions, backend: str, method: str, mode: str) -> None:

@@ -54,7 +54,7 @@ from dr_bench.diagnosis.summary import build_report
 from dr_bench.domain.effects import EFFECTS, get_effect
 from dr_bench.domain.parameters import DomainParameters, resolve_domain
 from dr_bench.rollout.replay import make_simulator
-from dr_bench.rollout.transitions import Transitions, read_transitions
+from dr_bench.rollout.transitions import Transitions, check_plausible, read_transitions
 
 #: the method as the report states it: this module's docstring from "Method" on
 METHOD = __doc__.split("Method (the report's ``method`` key says the same):")[1].strip()
@@ -177,6 +177,7 @@ def run_diagnosis(
     cfg = config or DiagnosisConfig()
     if not isinstance(real, Transitions):
         real = read_transitions(real)
+    check_plausible(real)
     names = candidate_names(effects, exclude)
     sim_domain = resolve_domain(domain)
     if policy is not None and not Path(policy).exists():

@@ -210,3 +210,28 @@ def write_transitions(path: str | Path, data: Transitions | Mapping[str, np.ndar
 
     atomic_write(path, write)
     return checked
+
+
+#: the largest magnitude a Hopper's state reaches, generously: positions (m, rad; 1000 steps cover well under
+#: 1 km) and velocities (m/s, rad/s). Beyond, the data are no motion a simulator can replay.
+STATE_BOUNDS = {"qpos": 1e3, "next_qpos": 1e3, "qvel": 1e4, "next_qvel": 1e4, "observations": 1e4,
+                "next_observations": 1e4}
+
+
+def check_plausible(real: Transitions) -> None:
+    """Refuse data no Hopper could have recorded (a non-finite value, or a state beyond
+    :data:`STATE_BOUNDS`), naming the array and row (ValueError, one line): an engine fed them warns once per
+    step and identifies nothing."""
+    arrays = {"actions": real.actions, "rewards": real.rewards, **{k: getattr(real, k) for k in STATE_BOUNDS}}
+    for key, values in arrays.items():
+        if values is None:  # no state in observation-only data
+            continue
+        values = np.asarray(values, dtype=np.float64)
+        bad = ~np.isfinite(values) | (np.abs(values) > STATE_BOUNDS.get(key, np.inf))
+        if bad.any():
+            row = int(np.argwhere(bad)[0][0])
+            value = values.reshape(len(values), -1)[row][bad.reshape(len(values), -1)[row]][0]
+            what = ("a non-finite value" if not np.isfinite(value)
+                    else f"{value:.3g}, beyond the bound {STATE_BOUNDS[key]:g}")
+            raise ValueError(f"the real data are too wild to identify anything: {key} holds {what} at row {row} (no "
+                             "Hopper moves so); check the data")

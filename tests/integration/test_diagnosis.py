@@ -891,3 +891,18 @@ def test_diagnosis_writes_a_simulator_fix_that_train_and_envs_read(tmp_path, cap
     assert "simulator fix: none" in capsys.readouterr().out
     assert main(["diagnose", str(clean), "--out", str(tmp_path / "r.json"), "--write-domain",
                  str(tmp_path / "r.json")]) == 2  # one file cannot be both
+
+
+def test_states_no_hopper_reaches_are_refused_in_one_line_and_leave_no_engine_log(tmp_path, monkeypatch, capsys):
+    # states of 1e300 once ran: the engine warned at every step, wrote MUJOCO_LOG.TXT and answered no_gap
+    real = data("mujoco", episodes=30)
+    wild = dataclasses.replace(real, qpos=real.qpos * 1e300, next_qpos=real.next_qpos * 1e300)
+    with pytest.raises(ValueError, match="too wild to identify anything: qpos holds"):
+        diagnose(wild, "mujoco", "source", config=FAST)
+    write_transitions(tmp_path / "wild.npz", wild)
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    assert main(["diagnose", "wild.npz", "--domain", "source", "--quiet", "--out", "r.json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "qpos holds" in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["wild.npz"]
