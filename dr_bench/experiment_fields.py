@@ -72,6 +72,7 @@ class GridFields:
     phi: float = param(0.5, help="UDR's spread, in (0, 1)")
     scenario: str = param("seed", choices=SCENARIO_NAMES,
                           help="the simulator and the real system: seed (the seed report's) or multi")
+    # 2 covers the truth in every case of results/multi_scenario_diagnosis (the largest need there: 1.33)
     dr_widen: float = param(2.0, help="diagnosed-dr: factor on each side of a fitted value's 95 % interval")
     droid_udr: bool = param(False, help="droid: also randomize (UDR with phi) around DROID's masses")
     algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: hyperparameter overrides",
