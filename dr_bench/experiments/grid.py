@@ -39,6 +39,7 @@ from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, IntervalRandomiz
 from dr_bench.domain.scenarios import get_scenario
 from dr_bench.experiment_fields import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetupFields, GridFields
 from dr_bench.learning_curve import non_finite_score
+from dr_bench.rollout.collection import BUILTIN_POLICIES
 from dr_bench.io import check_output_folder
 from dr_bench.seeds import MAX_SEED, check_seed, seed_error
 from dr_bench.training import CHECKPOINT, PROGRESS, RunSpec
@@ -124,6 +125,9 @@ class DroidSetup(DroidSetupFields):
     def __post_init__(self) -> None:
         check_positive_int("calibration episodes", self.episodes)
         check_seed(self.seed, "calibration seed")
+        if str(self.policy) not in BUILTIN_POLICIES and not Path(self.policy).is_file():
+            raise ValueError(f"calibration policy {self.policy!r} is neither {' nor '.join(BUILTIN_POLICIES)} nor a "
+                             "model file")
         if self.method not in METHODS:
             raise ValueError(f"unknown calibration method {self.method!r}; methods: {', '.join(METHODS)}")
         if self.mode not in MODES:

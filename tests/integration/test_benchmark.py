@@ -251,6 +251,8 @@ def _one_error_line(capsys) -> str:
         (["benchmark", "--episodes", "2", "--ray-address", "auto"], "--ray-address needs --executor ray"),
         (["benchmark", "--episodes", "2", "--droid-params", "mujoco={tmp}/none.json"], "does not exist"),
         (["benchmark", "--episodes", "2", "--calib-set", "iterations=0"], "iterations must be a positive integer"),
+        (["benchmark", "--configs", "droid", "--episodes", "2", "--calib-policy", "bogus"],
+         "calibration policy 'bogus' is neither random nor smooth nor a model file"),
         (["tune", "--algos", "ppo", "--param", "phi=0.5,1.2", "--episodes", "2"], "must be a number in (0, 1)"),
         (["tune", "--param", "wingspan=1,2", "--episodes", "2"], "unknown a2c config key(s) wingspan"),
         (["tune", "--algos", "sac", "--episodes", "2"], "unknown algorithm 'sac'"),
