@@ -61,7 +61,7 @@ def run_cli_benchmark(commands: Sequence[Sequence[str]], repeats: int = 3, progr
     heavy = {label: heavy_imports(argv) for label, argv in cases.items()}
     return {
         "command": f"dr-bench perf cli --repeats {repeats}",
-        "method": (f"each case a fresh `{sys.executable} -m dr_bench ARGV`, {repeats} interleaved rounds; CPU: the "
+        "method": (f"each case a fresh `python -m dr_bench ARGV` (this interpreter), {repeats} interleaved rounds; CPU: the "
                    "child's user + system seconds (getrusage of the children), medians; heavy imports: one more run "
                    "under -X importtime"),
         "machine": machine(),
