@@ -128,28 +128,41 @@ def committed_benchmark(results: Path) -> tuple[str, list[str]] | None:
 def run_quickstart(out: str | Path, backends: Sequence[str] = ("mujoco", "pybullet"), seeds: Sequence[int] = (0, 1, 2),
                    diagnosis: bool = True, results: str | Path = "results",
                    echo: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run the quick start into ``out`` (data, calibrations, the diagnosis, quickstart.md); returns its record."""
+    """Run the quick start into ``out`` (data, calibrations, the diagnosis, and quickstart.md: all it printed);
+    returns its record."""
     out = check_output_folder(out, "quickstart folder")
     out.mkdir(parents=True, exist_ok=True)
+    printed: list[str] = []
+    show = echo
+
+    def say(text: str) -> None:
+        printed.append(text)
+        show(text)
+
+    echo = say
     echo(LIMITS)
+    echo("")
     echo(f"1. DROID calibration of the link masses from target data (smooth policy, {DroidSetup().episodes} episodes "
          f"per data seed, replay mode, the benchmark's setup):")
     record: dict[str, Any] = {"calibration": calibration_spread(out, backends, seeds, echo)}
     if diagnosis:
+        echo("")
         echo("2. Gap diagnosis, MuJoCo (real = target domain, simulator = source domain):")
         record["diagnosis"] = diagnosis_of_the_gap(out, echo)["verdict"]
     table = committed_benchmark(Path(results))
-    lines = [LIMITS, ""]
+    echo("")
     if table is None:
         echo("3. No committed benchmark found under results/ (run the quick start from the repository root).")
     else:
         head, rows = table
         echo(f"3. The committed benchmark ({head}):")
+        echo("")
         for line in rows:
-            echo("  " + line)
-        lines += [head, "", *rows]
+            echo(line)
         record["benchmark"] = head
-    atomic_write_text(out / "quickstart.md", "\n".join(lines) + "\n")
+    # Markdown: each indented result line a list item, the rest paragraphs and the table as printed
+    markdown = [("- " + line.strip()) if line.startswith("  ") else line for line in printed]
+    atomic_write_text(out / "quickstart.md", "\n".join(markdown) + "\n")
     atomic_write_json(out / "quickstart.json", {**record, PROVENANCE_KEY: provenance()})
     return record
 

@@ -406,6 +406,8 @@ def test_quickstart_calibrates_with_its_spread_and_shows_the_committed_table(tmp
     torso = record["calibration"]["mujoco"]["torso_mass"]
     assert len(torso["per_seed"]) == 2 and torso["std"] > 0
     assert abs(torso["mean"] / torso["truth"] - 1) < 0.05  # DROID finds the seed report's torso
+    markdown = (tmp_path / "qs" / "quickstart.md").read_text()  # all it printed, as Markdown
+    assert "trains no policy" in markdown and "- mujoco: torso" in markdown and "3. " in markdown
     table = committed_benchmark(REPO / "results")
     assert table is not None and "IQM [95 % CI]" in table[1][0] and len(table[1]) > 2
 
