@@ -75,6 +75,7 @@ def test_wilson_intervals_match_the_published_values():
     assert wilson(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
     assert wilson(15, 148) == pytest.approx((0.0624, 0.1605), abs=1e-4)
     assert all(math.isnan(x) for x in wilson(0, 0))
+    assert all(wilson(k, n)[0] <= k / n <= wilson(k, n)[1] for n in range(1, 80) for k in range(n + 1))
 
 
 @given(st.floats(0.01, 0.999))
@@ -92,7 +93,7 @@ def _row(kind, lam, correct, backend="mujoco", noise=0.02, **extra):
 
 
 def test_the_power_table_bins_by_lambda_and_measures_the_distance_from_the_oracle(tmp_path):
-    rows = ([_row("single", 20.0, i < 8) for i in range(10)] + [_row("single", 500.0, True, "pybullet") for _ in range(5)]
+    rows = ([_row("single", 20.0, i < 8) for i in range(10)] + [_row("withheld", 2000.0, True)] + [_row("single", 500.0, True, "pybullet") for _ in range(5)]
             + [_row("withheld", 50.0, False, false=True)] + [_row("withheld", 5.0, False, false=True, below=True)]
             + [_row("clean", "", True), _row("clean", "", False)])
     summary = power_summary(rows, z=3.0)
@@ -104,7 +105,7 @@ def test_the_power_table_bins_by_lambda_and_measures_the_distance_from_the_oracl
     assert first["lambda_ratio"] == ["", pytest.approx(20.0 / (3 + 0.841621) ** 2, rel=1e-4)]
     assert summary["bins"]["all"][1]["false_verdicts"][:2] == [1, 1]
     assert summary["bins"]["all"][-1]["lambda_ratio"][0] == "<="  # every case right: a bound
-    assert summary["withheld_below_limit"] == {"cases": 1, "explained": 0}
+    assert summary["withheld_below_limit"] == {"cases": 1, "explained": 0} and summary["no_lambda"]["cases"] == 0
     assert summary["clean"] == {"cases": 2, "false_verdicts": 1}
     assert [b["cases"] for b in summary["bins"]["pybullet"]] == [5]
     text = power_markdown(summary)

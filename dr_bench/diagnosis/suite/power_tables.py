@@ -5,7 +5,8 @@ them (``suite_power.png``).
 
 How far the kit is from the oracle, per bin: the lambda an oracle needs for the kit's accuracy there,
 (z_alpha + Phi^-1(accuracy))^2, against the bin's median lambda; a ratio of 1 is an oracle's power, the
-goal is at most 2. A bin the kit gets all right bounds it with the accuracy's lower Wilson limit ("<=").
+goal is at most 2. A bin the kit gets all right bounds it with the accuracy's lower Wilson limit ("<="), one it
+gets all wrong with the upper (">=").
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     p = k / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # at k = 0 and k = n the limits are 0 and 1 exactly; rounding would leave them a hair inside
+    return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))
 
 
 def oracle_lambda(accuracy: float, alpha: float) -> float:
@@ -72,7 +74,10 @@ def lambda_bin(rows: list[dict[str, Any]], alpha: float) -> dict[str, Any]:
         "oracle_power": float(np.mean([oracle_power(x, alpha) for x in lams])) if lams else math.nan,
     }
     if n:
-        accuracy, bound = (k / n, "") if k < n else (wilson(k, n)[0], "<=")
+        # all right: the accuracy is at least its lower Wilson limit, so the oracle's lambda and the ratio are
+        # bounds; none right: the same with the upper limit
+        accuracy, bound = ((k / n, "") if 0 < k < n else (wilson(k, n)[0], "<=") if k == n
+                           else (wilson(k, n)[1], ">="))
         needed = oracle_lambda(accuracy, alpha)
         out["oracle_lambda"] = needed
         out["lambda_ratio"] = [bound, out["median_lambda"] / needed if needed > 0 else math.inf]
@@ -100,7 +105,9 @@ def power_summary(rows: list[dict[str, Any]], z: float | None = None, who: str =
                 bins[name].append({"lambda": [low, high], **lambda_bin(inside, alpha)})
     clean = [r for r in rows if r["kind"] == "clean"]
     below = [r for r in rows if r.get("below_limit")]
+    unmeasured = [r for r in rows if r["kind"] != "clean" and r["weakest_lambda"] == ""]
     return {"alpha": alpha, "who": who, "bins": bins,
+            "no_lambda": {"cases": len(unmeasured), "right": sum(bool(r["correct"]) for r in unmeasured)},
             "clean": {"cases": len(clean), "false_verdicts": sum(not r["correct"] for r in clean)},
             "withheld_below_limit": {"cases": len(below), "explained": sum(r["status"] == "explained" for r in below)}}
 
@@ -117,12 +124,14 @@ def power_markdown(summary: dict[str, Any]) -> str:
              f"test of it on the held-out rows, dr_bench/diagnosis/power.py). Oracle: its power at the report's "
              f"one-sided level alpha = {alpha:.5f}, averaged over the bin. Counts (rate [Wilson 95 %]). "
              "'oracle lambda': what an oracle needs for the kit's verdict accuracy; ratio: the bin's median lambda "
-             "over it (1 = an oracle's power; '<=' where the kit got every case, bounded by the lower Wilson limit).",
+             "over it (1 = an oracle's power; '<=' where the kit got every case and '>=' where it got none: bounds from "
+             "the Wilson limits).",
              "", f"Clean cases (no effect, no lambda): {summary['clean']['false_verdicts']} false verdicts in "
              f"{summary['clean']['cases']}. Withheld effects whose own lambda is below 10 (no test can tell them "
              f"from the named set): {summary['withheld_below_limit']['cases']} cases, "
              f"{summary['withheld_below_limit']['explained']} named another effect; reported here, not counted as "
-             "false verdicts.", ""]
+             "false verdicts. Cases whose effects are only the observation noise, which is not replayed and has no "
+             f"lambda: {summary['no_lambda']['cases']}, {summary['no_lambda']['right']} right.", ""]
     for name, rows in summary["bins"].items():
         lines += [f"## {name}", "", "| lambda | cases | verdict right | set named (in-library) | false verdicts "
                   "(withheld) | median lambda | oracle power | oracle lambda | ratio |", "|---|---|---|---|---|---|---|---|---|"]
@@ -186,7 +195,9 @@ def power_figure(summary: dict[str, Any], path: Any) -> None:
             pts = [(b["median_lambda"] * shift, *b[key]) for b in summary["bins"][engine] if b[key][1]]
             if pts:
                 x, k, n, low, high = (np.array(v, dtype=float) for v in zip(*pts))
-                ax.errorbar(x, k / n, yerr=[k / n - low, high - k / n], fmt="o", color=color, label=label, capsize=3)
+                rate = k / n  # Wilson's limits can cross the rate by rounding at 0 and 1
+                ax.errorbar(x, rate, yerr=[np.clip(rate - low, 0, None), np.clip(high - rate, 0, None)], fmt="o",
+                            color=color, label=label, capsize=3)
         ax.set_xscale("log")
         ax.set_xlabel("weakest effect's lambda")
         ax.set_title(engine)
