@@ -52,12 +52,32 @@ def git_state(root: Path) -> dict[str, Any]:
     return {"commit": commit or None, "dirty": bool(status.strip())}
 
 
+def command_line(argv: list[str] | None = None, cwd: Path | None = None) -> list[str]:
+    """The command as a reader reruns it: the program by its name (``dr-bench`` for the installed script or
+    ``python -m dr_bench``), paths inside the working directory relative to it (a result names no folder of
+    the machine it was made on)."""
+    argv = list(sys.argv if argv is None else argv)
+    cwd = Path.cwd() if cwd is None else cwd
+    if not argv:
+        return []
+    program = Path(argv[0])
+    head = ["dr-bench"] if program.name in ("dr-bench", "__main__.py") else [program.name]
+    rest = []
+    for arg in argv[1:]:
+        name, sep, value = arg.partition("=") if arg.startswith("--") else ("", "", arg)
+        path = Path(value)
+        if path.is_absolute() and path.is_relative_to(cwd):
+            value = str(path.relative_to(cwd)) or "."
+        rest.append(f"{name}{sep}{value}")
+    return head + rest
+
+
 def provenance() -> dict[str, Any]:
     """The record for a result written now."""
     return {
         "packages": dict(_versions()),
         "git": dict(_git()),
-        "command": list(sys.argv),
+        "command": command_line(),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
     }
 

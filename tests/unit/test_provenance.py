@@ -35,3 +35,13 @@ def test_dirty_means_the_code_differs_not_a_runs_own_tables(tmp_path):
 
 def test_outside_a_checkout_nothing_is_claimed(tmp_path):
     assert git_state(tmp_path) == {"commit": None, "dirty": None}
+
+
+def test_the_command_names_no_folder_of_the_machine(tmp_path):
+    from dr_bench.provenance import command_line
+
+    argv = [str(tmp_path / "venv" / "bin" / "dr-bench"), "diagnose", str(tmp_path / "data" / "real.npz"),
+            f"--out={tmp_path / 'r.json'}", "--seed", "3", "/elsewhere/x.npz"]
+    assert command_line(argv, tmp_path) == ["dr-bench", "diagnose", "data/real.npz", "--out=r.json", "--seed", "3",
+                                            "/elsewhere/x.npz"]
+    assert command_line(["/x/dr_bench/cli/__main__.py", "train"], tmp_path) == ["dr-bench", "train"]
