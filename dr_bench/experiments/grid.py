@@ -125,9 +125,9 @@ class DroidSetup(DroidSetupFields):
     def __post_init__(self) -> None:
         check_positive_int("calibration episodes", self.episodes)
         check_seed(self.seed, "calibration seed")
-        if str(self.policy) not in BUILTIN_POLICIES and not Path(self.policy).is_file():
+        if str(self.policy) not in BUILTIN_POLICIES and not Path(self.policy).exists():  # a file or rl-zoo3 folder
             raise ValueError(f"calibration policy {self.policy!r} is neither {' nor '.join(BUILTIN_POLICIES)} nor a "
-                             "model file")
+                             "model file or folder")
         if self.method not in METHODS:
             raise ValueError(f"unknown calibration method {self.method!r}; methods: {', '.join(METHODS)}")
         if self.mode not in MODES:

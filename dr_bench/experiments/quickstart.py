@@ -132,33 +132,31 @@ def run_quickstart(out: str | Path, backends: Sequence[str] = ("mujoco", "pybull
     returns its record."""
     out = check_output_folder(out, "quickstart folder")
     out.mkdir(parents=True, exist_ok=True)
-    printed: list[str] = []
-    show = echo
+    printed: list[str] = []  # what quickstart.md holds
 
     def say(text: str) -> None:
         printed.append(text)
-        show(text)
+        echo(text)
 
-    echo = say
-    echo(LIMITS)
-    echo("")
-    echo(f"1. DROID calibration of the link masses from target data (smooth policy, {DroidSetup().episodes} episodes "
-         f"per data seed, replay mode, the benchmark's setup):")
-    record: dict[str, Any] = {"calibration": calibration_spread(out, backends, seeds, echo)}
+    say(LIMITS)
+    say("")
+    say(f"1. DROID calibration of the link masses from target data (smooth policy, {DroidSetup().episodes} episodes "
+        f"per data seed, replay mode, the benchmark's setup):")
+    record: dict[str, Any] = {"calibration": calibration_spread(out, backends, seeds, say)}
     if diagnosis:
-        echo("")
-        echo("2. Gap diagnosis, MuJoCo (real = target domain, simulator = source domain):")
-        record["diagnosis"] = diagnosis_of_the_gap(out, echo)["verdict"]
+        say("")
+        say("2. Gap diagnosis, MuJoCo (real = target domain, simulator = source domain):")
+        record["diagnosis"] = diagnosis_of_the_gap(out, say)["verdict"]
     table = committed_benchmark(Path(results))
-    echo("")
+    say("")
     if table is None:
-        echo("3. No committed benchmark found under results/ (run the quick start from the repository root).")
+        say("3. No committed benchmark found under results/ (run the quick start from the repository root).")
     else:
         head, rows = table
-        echo(f"3. The committed benchmark ({head}):")
-        echo("")
+        say(f"3. The committed benchmark ({head}):")
+        say("")
         for line in rows:
-            echo(line)
+            say(line)
         record["benchmark"] = head
     # Markdown: each indented result line a list item, the rest paragraphs and the table as printed
     markdown = [("- " + line.strip()) if line.startswith("  ") else line for line in printed]

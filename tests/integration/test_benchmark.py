@@ -297,6 +297,10 @@ def test_droid_rollout_is_the_seed_reports_procedure_with_its_own_cache(tmp_path
     assert spec.train_domain == {"preset": "source", "torso_mass": 3.4}
 
 
+def test_a_calibration_policy_may_be_an_rl_zoo3_folder(tmp_path):
+    assert DroidSetup(policy=str(tmp_path)).policy == str(tmp_path)  # a folder is a model (load_agent reads it)
+
+
 @pytest.mark.parametrize(
     "make, message",
     [

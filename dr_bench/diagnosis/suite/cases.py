@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from dr_bench.diagnosis.suite.strength import draw_targets
+from dr_bench.diagnosis.suite.strength import draw_targets, effect_params
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 from dr_bench.rollout.collection import collect
@@ -122,7 +122,6 @@ def _draw(index: int, seed: int, engine_shares: list[float], near_limits: bool) 
     obs_only = bool(rng.random() < 0.25)
     short = bool(rng.random() < 0.15)
     near = kind == "single" and bool(rng.random() < 0.2) and near_limits
-    effects: dict[str, dict[str, float]] = {}
     exclude: list[str] = []
     if kind in ("single", "withheld"):
         chosen = [order[rank % len(order)]]
@@ -135,9 +134,7 @@ def _draw(index: int, seed: int, engine_shares: list[float], near_limits: bool) 
         chosen = [first] + [str(n) for n in rng.choice(others, int(rng.integers(1, 4)), replace=False)]
     else:
         chosen = []
-    for name in chosen:
-        value = effect_value(name, rng, near)
-        effects[name] = {EFFECTS[name].key: int(value) if EFFECTS[name].integer else value}
+    effects = effect_params({name: effect_value(name, rng, near) for name in chosen})
     if "observation_noise" in effects:
         obs_only = False  # observation noise in an observation-only file is indistinguishable from sensor noise
     if kind == "withheld":

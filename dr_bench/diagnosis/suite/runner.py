@@ -39,7 +39,8 @@ def run_case(spec: CaseSpec, out_dir: Path, baseline: bool = False) -> dict[str,
     t_diag = time.perf_counter() - t1
     score = score_case(sized, report, strength["lambda"])
     score["visibility"] = case_visibility(sized, real, report["noise_floor"]["total"])
-    score["oracle_power"] = oracle_case_power(strength["weakest_lambda"], report_alpha(DiagnosisConfig().z))
+    weakest = strength["weakest_lambda"]  # None without a replayed effect
+    score["oracle_power"] = None if weakest is None else oracle_power(weakest, report_alpha(DiagnosisConfig().z))
     result = {"spec": asdict(spec), "effects": sized.effects, "strength": strength, "transitions": len(real),
               "score": score, "data_seconds": t_data, "diagnosis_seconds": t_diag,
               "report": {k: report[k] for k in ("verdict", "candidates", "gap", "timing", "noise_floor",
@@ -63,21 +64,23 @@ def baseline_score(sized: CaseSpec, real: Transitions, lambdas: dict[str, float]
 
 
 def add_baseline(spec: CaseSpec, result: dict[str, Any], out_dir: Path) -> dict[str, Any]:
-    """A finished case given the baseline's score, its data made again from its sized effects (seeded)."""
-    sized = replace(spec, effects=result.get("effects", spec.effects))
-    real = case_data(sized)
-    if len(real) != result["transitions"]:
-        raise ValueError(f"{spec.name}: its data now have {len(real)} transitions, the case file "
-                         f"{result['transitions']}; rerun the case (delete its file)")
+    """A finished case given the baseline's score, its data made again (seeded)."""
+    sized, real = _data_again(spec, result)
     result["baseline"] = baseline_score(sized, real, (result.get("strength") or {}).get("lambda") or {})
     result["baseline_provenance"] = provenance()
     atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
     return result
 
 
-def oracle_case_power(weakest_lambda: float | None, alpha: float) -> float | None:
-    """The power of an oracle's test of the case's weakest effect at the report's level (None without one)."""
-    return None if weakest_lambda is None else oracle_power(weakest_lambda, alpha)
+def _data_again(spec: CaseSpec, result: dict[str, Any]) -> tuple[CaseSpec, Transitions]:
+    """A finished case's spec with the effects it was run with (as sized) and its data made again; a
+    ValueError if they no longer match the case file's."""
+    sized = replace(spec, effects=result.get("effects", spec.effects))
+    real = case_data(sized)
+    if len(real) != result["transitions"]:
+        raise ValueError(f"{spec.name}: its data now have {len(real)} transitions, the case file "
+                         f"{result['transitions']}; rerun the case (delete its file)")
+    return sized, real
 
 
 def case_visibility(spec: CaseSpec, real: Transitions, floor: float) -> dict[str, float | None]:
@@ -90,11 +93,8 @@ def add_visibility(spec: CaseSpec, result: dict[str, Any], out_dir: Path) -> dic
     """A case file from before the suite recorded visibility, given it without a new diagnosis: the
     case's data are made again (they are seeded) and the report's noise floor is used. The commit that
     added it is recorded beside the diagnosis' own."""
-    real = case_data(spec)
-    if len(real) != result["transitions"]:
-        raise ValueError(f"{spec.name}: its data now have {len(real)} transitions, the case file "
-                         f"{result['transitions']}; rerun the case (delete its file)")
-    result["score"]["visibility"] = case_visibility(spec, real, result["report"]["noise_floor"]["total"])
+    sized, real = _data_again(spec, result)
+    result["score"]["visibility"] = case_visibility(sized, real, result["report"]["noise_floor"]["total"])
     result["visibility_provenance"] = provenance()
     atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
     return result

@@ -84,9 +84,13 @@ def _values(spec: CaseSpec) -> dict[str, float]:
     return {n: float(next(iter(p.values()))) for n, p in spec.effects.items()}
 
 
+def effect_params(values: dict[str, float]) -> dict[str, dict[str, float]]:
+    """A case's effects as the library takes them: name -> {key: value} (an integer effect as an int)."""
+    return {n: {EFFECTS[n].key: int(v) if EFFECTS[n].integer else float(v)} for n, v in values.items()}
+
+
 def _with_values(spec: CaseSpec, values: dict[str, float]) -> CaseSpec:
-    effects = {n: {EFFECTS[n].key: int(v) if EFFECTS[n].integer else float(v)} for n, v in values.items()}
-    return replace(spec, effects=effects)
+    return replace(spec, effects=effect_params(values))
 
 
 def measure(spec: CaseSpec, case_data: Callable[[CaseSpec], Transitions]) -> dict[str, float]:
