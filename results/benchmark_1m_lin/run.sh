@@ -5,7 +5,7 @@
 set -euo pipefail
 source results/tune_1m_lin/choices.sh
 COMMON=(--algos ppo --timesteps 1000000 --eval-every-timesteps 25000 --eval-episodes 10 --final-episodes 50
-        --cross-episodes 50 --n-envs 32 --preset many-env-lin --workers 2 --quiet)
+        --cross-episodes 50 --n-envs 32 --preset many-env-lin --workers "${WORKERS:-2}" --quiet)
 
 run_engine() {  # engine, seeds, configurations
   local engine=$1 seeds=$2 configs=$3

@@ -7,7 +7,7 @@ set -euo pipefail
 source results/tune_1m_lin/choices.sh
 for ENGINE in mujoco pybullet; do
   dr-bench benchmark --scenario multi --algos ppo --timesteps 1000000 --eval-every-timesteps 25000 --eval-episodes 10 \
-    --final-episodes 50 --cross-episodes 50 --n-envs 32 --preset many-env-lin --workers 2 --quiet "${SET[@]}" \
+    --final-episodes 50 --cross-episodes 50 --n-envs 32 --preset many-env-lin --workers "${WORKERS:-2}" --quiet "${SET[@]}" \
     --backends "$ENGINE" --seeds 0,1,2,3,4 --configs lower,upper,udr,droid,diagnosed,diagnosed-dr \
     --phi "$(best "$TUNE/udr_$ENGINE" phi)" --calib-set "lr=$(best "$TUNE/droid_$ENGINE" eta)" \
     --tuned-in "$TUNE/ppo_lr_mujoco" --tuned-in "$TUNE/udr_$ENGINE" --tuned-in "$TUNE/droid_$ENGINE" \

@@ -7,7 +7,7 @@
 #   2. UDR's phi (Table V) and DROID's eta, each on its own engine, scored on that engine's target domain.
 set -euo pipefail
 COMMON=(--algos ppo --timesteps 1000000 --eval-every-timesteps 25000 --eval-episodes 10 --final-episodes 50
-        --n-envs 32 --preset many-env-lin --workers 2 --quiet)
+        --n-envs 32 --preset many-env-lin --workers "${WORKERS:-2}" --quiet)
 OUT=results/tune_1m_lin
 
 dr-bench tune "${COMMON[@]}" --backend mujoco --eval-domain source --out "$OUT/ppo_lr_mujoco"
