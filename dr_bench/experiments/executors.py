@@ -32,12 +32,14 @@ from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any
 
+from tqdm import tqdm
+
 from backends.parallel import die_with_parent
 from dr_bench.experiments.ray_cluster import join_cluster
 from dr_bench.names import EXECUTORS
 
-#: a stopped worker's time to unwind (release its locks and semaphores) before it is killed: on a loaded
-#: 2-core host 5 s was too short, and a killed worker leaves its semaphores to the resource tracker's warning
+#: a stopped worker's time to unwind (release its run's lock, remove its temporary files) before it is killed;
+#: 5 s was too short on a loaded 2-core host
 _STOP_SECONDS = 12.0
 _RAY_WAIT_SECONDS = 0.5  # a stopped worker's time to unwind before it is killed
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
@@ -122,6 +124,9 @@ def _child(conn: Any, driver: int, target: str, args: tuple[Any, ...]) -> None:
         os._exit(143)
     _watch_driver(driver)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the driver, which stops every worker
+    # tqdm's default lock is a multiprocessing RLock, which in a fork-server child is a named semaphore that the
+    # resource tracker reports as leaked whenever the worker is stopped; a worker shows no bars, a thread lock does
+    tqdm.set_lock(threading.RLock())
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)  # engines print banners from C ("pybullet build time"); results come through the pipe
     os.close(devnull)
