@@ -26,8 +26,8 @@ def scale_equivalent(values: dict[str, float], base: DomainParameters, centre: s
     None when it does not."""
     names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
     missing = [n for n in names if n not in values]
-    if len(missing) != 1:
-        return None
+    if len(missing) != 1 or any(values[n] <= 0 for n in names if n in values):
+        return None  # an effect fitted at zero is no scaling of its value
     logs = np.log([values[n] / EFFECTS[n].value_in(base) for n in names if n in values])
     k = float(np.mean(logs) if centre == "mean" else np.median(logs))
     if abs(k) < 0.01 or np.max(np.abs(logs - k)) > tolerance:
@@ -44,16 +44,18 @@ STAND_IN_SCALING = 1.15
 
 
 def _log_factors(values: dict[str, float], base: DomainParameters) -> tuple[list[str], dict[str, float]]:
-    """The members of :data:`SCALE_INVARIANT` not zero in ``base``, and the log factor of each in ``values``."""
+    """The members of :data:`SCALE_INVARIANT` not zero in ``base``, and the log factor of each in ``values``
+    (minus infinity for one fitted at zero: it shares no factor, and any scaling leaves it at zero)."""
     names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
-    return names, {n: float(np.log(values[n] / EFFECTS[n].value_in(base))) for n in names if n in values}
+    return names, {n: float(np.log(values[n] / EFFECTS[n].value_in(base))) if values[n] > 0 else -np.inf
+                   for n in names if n in values}
 
 
 def _shared_factors(logs: dict[str, float]) -> list[tuple[float, list[str]]]:
     """(k, members) for each member's cluster: the members within :data:`SCALE_TOLERANCE` of its log factor,
     at least two, whose mean log factor k is at least :data:`STAND_IN_SCALING` from 1 (in log)."""
     clusters = []
-    for centre in logs.values():
+    for centre in filter(np.isfinite, logs.values()):
         shared = [n for n, f in logs.items() if abs(f - centre) <= SCALE_TOLERANCE]
         k = float(np.mean([logs[n] for n in shared]))
         if len(shared) >= 2 and abs(k) >= np.log(STAND_IN_SCALING):

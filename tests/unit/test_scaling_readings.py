@@ -1,11 +1,14 @@
 """Readings of a fitted set up to the common scaling of the masses, damping, armature and gain."""
 
 import math
+import warnings
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dr_bench.diagnosis.scaling import SCALE_INVARIANT, partial_readings, smaller_readings
+from dr_bench.diagnosis.scaling import (SCALE_INVARIANT, partial_readings, scale_equivalent, scaled_stand_in,
+                                        smaller_readings)
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 
@@ -46,3 +49,17 @@ def test_every_reading_is_smaller_and_in_the_library(logs, excluded):
         assert len(reading) < len(values) and set(reading) <= set(library)
         assert reading["observation_noise"] == 0.01  # effects outside the scaling are kept as fitted
         assert all(v > 0 and math.isfinite(v) for v in reading.values())
+
+
+def test_a_member_fitted_at_zero_shares_no_factor_and_raises_no_warning():
+    doubled = {n: 2.0 * getattr(TARGET, n) for n in ("torso_mass", "thigh_mass", "leg_mass", "foot_mass")}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # log(0) and the mean of an empty cluster warned before
+        assert scale_equivalent({**doubled, "joint_damping": 0.0, "armature": 2.0 * TARGET.joint_armature},
+                                TARGET) is None
+        reading = scaled_stand_in({**doubled, "joint_damping": 0.0}, TARGET)
+        readings = partial_readings({**doubled, "joint_damping": 0.0}, TARGET, ["actuator_gain"])
+    # the four masses share x2: read as the armature and the gain halved; the damping stays at zero
+    assert reading is not None and reading["joint_damping"] == 0.0
+    assert reading["armature"] == pytest.approx(TARGET.joint_armature / 2)
+    assert all(r.get("joint_damping", 0.0) == 0.0 for r in readings)
