@@ -12,7 +12,7 @@ from tqdm import tqdm
 from dr_bench.cli.common import backend_options_arg, domain_arg, output_file
 from dr_bench.cli.options import CLIError
 from dr_bench.diagnosis import candidate_names
-from dr_bench.diagnosis.cases import real_world_cases
+from dr_bench.diagnosis.real_world_cases import real_world_cases
 from dr_bench.diagnosis.fix import fix_line, write_simulator_fix
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.suite import check_kinds, run_suite

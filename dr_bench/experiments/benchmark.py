@@ -28,7 +28,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from dr_bench.experiments.executors import Executor, Outcome, make_executor
+from dr_bench.experiments.executors import Executor, TaskOutcome, make_executor
 from dr_bench.experiments.grid import (
     BENCHMARK_FILE,
     DIAGNOSED_CONFIGS,
@@ -290,7 +290,7 @@ class _Driver:
             return DIAGNOSIS_TASK, {**payload, "calibration": asdict(self.grid.calibration)}
         return CALIBRATION_TASK, {**payload, "calibration": asdict(calibration_of(self.grid, what))}
 
-    def learned_from_data(self, ex: Executor, which: tuple[str, str], outcome: Outcome) -> None:
+    def learned_from_data(self, ex: Executor, which: tuple[str, str], outcome: TaskOutcome) -> None:
         """A calibration or diagnosis finished: submit the runs that waited for it, or fail them with it."""
         label = f"{which[1]} on {which[0]}"
         if outcome.ok:
@@ -309,7 +309,7 @@ class _Driver:
             self.bar.update(1)
         self.status.save()
 
-    def finished(self, key: RunKey, outcome: Outcome) -> None:
+    def finished(self, key: RunKey, outcome: TaskOutcome) -> None:
         folder = run_folder(self.out, key)
         if outcome.ok:
             for name, text in outcome.value.get("files", {}).items():  # a cluster without shared disk

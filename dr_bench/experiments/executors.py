@@ -11,7 +11,7 @@ and its arguments must be picklable; it runs in the worker as ``function(*args)`
             print(key, outcome.ok, outcome.value if outcome.ok else outcome.error)
 
 A task that raises, or whose process dies (killed, segfault, out of memory), gives an
-:class:`Outcome` with ``ok=False`` and a one-line ``error``; the other tasks go on.
+:class:`TaskOutcome` with ``ok=False`` and a one-line ``error``; the other tasks go on.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS
 
 
 @dataclass(frozen=True)
-class Outcome:
+class TaskOutcome:
     ok: bool
     value: Any = None
     error: str = ""
@@ -153,7 +153,7 @@ class Executor:
     def submit(self, key: Any, target: str, *args: Any) -> None:
         raise NotImplementedError
 
-    def results(self) -> Iterator[tuple[Any, Outcome]]:
+    def results(self) -> Iterator[tuple[Any, TaskOutcome]]:
         raise NotImplementedError
 
     def close(self) -> None:
@@ -180,13 +180,13 @@ class InlineExecutor(Executor):
     def submit(self, key: Any, target: str, *args: Any) -> None:
         self._pending.append((key, target, args))
 
-    def results(self) -> Iterator[tuple[Any, Outcome]]:
+    def results(self) -> Iterator[tuple[Any, TaskOutcome]]:
         while self._pending:
             key, target, args = self._pending.popleft()
             try:
-                outcome = Outcome(True, resolve(target)(*args))
+                outcome = TaskOutcome(True, resolve(target)(*args))
             except Exception as exc:  # noqa: BLE001 - reported like the other executors do
-                outcome = Outcome(False, error=_one_line(exc))
+                outcome = TaskOutcome(False, error=_one_line(exc))
             yield key, outcome
 
     def describe(self) -> str:
@@ -236,7 +236,7 @@ class LocalExecutor(Executor):
             sender.close()
             self._running[key] = (process, receiver)
 
-    def results(self) -> Iterator[tuple[Any, Outcome]]:
+    def results(self) -> Iterator[tuple[Any, TaskOutcome]]:
         while self._pending or self._running:
             self._start()
             by_handle = {}
@@ -264,12 +264,12 @@ class LocalExecutor(Executor):
                 del self._running[key]
                 if message is None:
                     code = process.exitcode
-                    yield key, Outcome(False, error=f"worker process died (exit code {code})")
+                    yield key, TaskOutcome(False, error=f"worker process died (exit code {code})")
                 elif message[0] == "ok":
-                    yield key, Outcome(True, message[1])
+                    yield key, TaskOutcome(True, message[1])
                 else:
                     self.tracebacks[key] = message[2]
-                    yield key, Outcome(False, error=message[1])
+                    yield key, TaskOutcome(False, error=message[1])
 
     def close(self) -> None:
         self._pending.clear()
@@ -325,7 +325,7 @@ class RayExecutor(Executor):
     def submit(self, key: Any, target: str, *args: Any) -> None:
         self._refs[self._remote.remote(target, args)] = key
 
-    def results(self) -> Iterator[tuple[Any, Outcome]]:
+    def results(self) -> Iterator[tuple[Any, TaskOutcome]]:
         import ray
 
         while self._refs:
@@ -334,12 +334,12 @@ class RayExecutor(Executor):
             for ref in done:
                 key = self._refs.pop(ref)
                 try:
-                    outcome = Outcome(True, ray.get(ref))
+                    outcome = TaskOutcome(True, ray.get(ref))
                 except ray.exceptions.RayTaskError as exc:
                     cause = exc.cause if getattr(exc, "cause", None) is not None else exc
-                    outcome = Outcome(False, error=_one_line(cause) if cause is not exc else str(exc).splitlines()[-1])
+                    outcome = TaskOutcome(False, error=_one_line(cause) if cause is not exc else str(exc).splitlines()[-1])
                 except Exception as exc:  # noqa: BLE001 - worker died, node lost, ...
-                    outcome = Outcome(False, error=_one_line(exc))
+                    outcome = TaskOutcome(False, error=_one_line(exc))
                 yield key, outcome
 
     def close(self) -> None:
@@ -372,5 +372,5 @@ def make_executor(kind: str = "local", workers: int = 2, ray_address: str | None
     return RayExecutor(workers, ray_address, ray_insecure)
 
 
-__all__ = ["EXECUTORS", "Executor", "InlineExecutor", "LocalExecutor", "Outcome", "RayExecutor", "make_executor", "ray_available",
-           "resolve", "run_task"]
+__all__ = ["EXECUTORS", "Executor", "InlineExecutor", "LocalExecutor", "RayExecutor", "TaskOutcome", "make_executor",
+           "ray_available", "resolve", "run_task"]

@@ -16,7 +16,7 @@ from typing import Any
 import mujoco
 
 from backends.base import HOPPER_ASSET
-from dr_bench.diagnosis.cases import collect_transitions
+from dr_bench.diagnosis.real_world_cases import collect_transitions
 from dr_bench.diagnosis.core import diagnose
 from dr_bench.domain.effects import EFFECTS, apply_effects
 from dr_bench.domain.parameters import TARGET
