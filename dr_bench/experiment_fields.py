@@ -15,8 +15,8 @@ from typing import Any
 from dr_bench.names import EVAL_EVERY_EPISODES, PRIMARY_SCORE, SCENARIO_NAMES, SCORES
 
 CONFIGS = ("lower", "upper", "udr", "droid")
-#: DROID's calibration settings unless told: with calibrate()'s default learning rate (0.02) 30 iterations move
-#: the torso only from 2.53 to 2.77 kg (truth 3.53); with 0.5 it reaches 3.48 kg
+#: DROID's calibration settings unless told: its learning rate, 0.5, as calibrate()'s default (the seed report's
+#: rates barely move the torso on the kit's standardized distance: results/tune_droid_1m)
 DEFAULT_CALIBRATION_SETTINGS: dict[str, Any] = {"lr": 0.5}
 #: the seeds a tuning trains on unless told: none of them is among a benchmark's (0, 1, 2, ...)
 TUNE_SEEDS = (100, 101, 102)
@@ -56,35 +56,42 @@ class DroidSetupFields:
 
 # the experiments' classes turn a mapping given for ``calibration`` (here: none, the defaults) into a DroidSetup
 @dataclass(frozen=True)
-class GridFields:
-    """A benchmark grid. Lists name what to run; the other fields define every run."""
+class RunFields:
+    """What every run of a benchmark grid or a tuning shares: its budget, its evaluations, the scenario, the
+    algorithms' overrides and how DROID's masses are identified."""
 
-    configs: tuple[str, ...] = param(CONFIGS, help=f"comma-separated, of {', '.join(CONFIGS)}")
-    backends: tuple[str, ...] = param(("mujoco", "pybullet"), help="comma-separated engines")
-    algos: tuple[str, ...] = param(("ppo",), help="comma-separated, of reinforce, a2c, ppo")
-    seeds: tuple[int, ...] = param((0, 1, 2), help="comma-separated training seeds")
     timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
     episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
     eval_every: int = param(EVAL_EVERY_EPISODES, help="training episodes between evaluations (K)")
     eval_every_timesteps: int | None = param(
         None, help="evaluate every this many env steps instead of every K episodes (evenly spread points)")
     eval_episodes: int = param(50, help="deterministic episodes per evaluation (E)")
-    phi: float = param(0.5, help="UDR's spread, in (0, 1)")
+    final_episodes: int | None = param(None, help="episodes of each run's last point, after training (default: E)")
     scenario: str = param("seed", choices=SCENARIO_NAMES,
-                          help="the simulator and the real system: seed (the seed report's) or multi")
-    # 2 covers the truth in every case of results/multi_scenario_diagnosis (the largest need there: 1.33)
-    dr_widen: float = param(2.0, help="diagnosed-dr: factor on each side of a fitted value's 95 % interval")
-    droid_udr: bool = param(False, help="droid: also randomize (UDR with phi) around DROID's masses")
+                          help="the simulator (source) and the real system (target): seed (the seed report's) or multi")
     algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: hyperparameter overrides",
                                                    default_factory=dict)
-    calibration: DroidSetupFields | Mapping[str, Any] = param(help="how DROID's masses are identified",
-                                                              default_factory=dict)
-    cross_episodes: int | None = param(None, help="episodes on the other engine's target (default: E)")
-    final_episodes: int | None = param(None, help="episodes of each run's last point, after training (default: E)")
+    calibration: DroidSetupFields | Mapping[str, Any] = param(
+        help="how DROID's masses are identified (in a tuning: for each eta searched)", default_factory=dict)
 
 
 @dataclass(frozen=True)
-class TuneSpecFields:
+class GridFields(RunFields):
+    """A benchmark grid. Lists name what to run; the other fields define every run."""
+
+    configs: tuple[str, ...] = param(CONFIGS, help=f"comma-separated, of {', '.join(CONFIGS)}")
+    backends: tuple[str, ...] = param(("mujoco", "pybullet"), help="comma-separated engines")
+    algos: tuple[str, ...] = param(("ppo",), help="comma-separated, of reinforce, a2c, ppo")
+    seeds: tuple[int, ...] = param((0, 1, 2), help="comma-separated training seeds")
+    phi: float = param(0.5, help="UDR's spread, in (0, 1)")
+    # 2 covers the truth in every case of results/multi_scenario_diagnosis (the largest need there: 1.33)
+    dr_widen: float = param(2.0, help="diagnosed-dr: factor on each side of a fitted value's 95 % interval")
+    droid_udr: bool = param(False, help="droid: also randomize (UDR with phi) around DROID's masses")
+    cross_episodes: int | None = param(None, help="episodes on the other engine's target (default: E)")
+
+
+@dataclass(frozen=True)
+class TuneSpecFields(RunFields):
     """A tuning: what is searched, on which seeds and budget, and how the best setting is chosen."""
 
     algos: tuple[str, ...] = param(("a2c",), help="comma-separated; each gets its own grid "
@@ -97,27 +104,14 @@ class TuneSpecFields:
     backend: str = param("mujoco", help="the engine tuned on")
     seeds: tuple[int, ...] = param(TUNE_SEEDS, help="comma-separated training seeds of every setting (keep them "
                                                     "apart from the benchmark's, which reports its own)")
-    timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
-    episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
-    eval_every: int = param(EVAL_EVERY_EPISODES, help="training episodes between evaluations")
-    eval_every_timesteps: int | None = param(
-        None, help="evaluate every this many env steps instead of every eval_every episodes")
-    eval_episodes: int = param(50, help="deterministic episodes per evaluation")
-    scenario: str = param("seed", choices=SCENARIO_NAMES,
-                          help="the simulator (source) and the real system (target): seed (the seed report's) or multi")
     train_domain: str = param("source", help="the domain trained in (source and target: the scenario's)")
     eval_domain: str | None = param(None, help="default: target when phi or eta is searched, else source")
-    calibration: DroidSetupFields | Mapping[str, Any] = param(
-        help="how DROID's masses are identified (per eta searched)", default_factory=dict)
-    algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: fixed hyperparameter overrides",
-                                                   default_factory=dict)
     select: str = param("lcb", choices=SELECTIONS,
                         help="how the best setting is chosen from its seeds' returns: lcb (lower end of the 95 % "
                              "t-interval), iqm (interquartile mean) or mean")
-    final_episodes: int | None = param(None, help="episodes of each run's last point (default: eval_episodes)")
     run_score: str = param(PRIMARY_SCORE, choices=SCORES,
                            help="a run's score: late (mean of the evaluations in the last 20 % of training) or final")
 
 
 __all__ = ["CONFIGS", "DEFAULT_CALIBRATION_SETTINGS", "SEARCHES", "SELECTIONS", "TUNE_SEEDS", "DroidSetupFields",
-           "GridFields", "TuneSpecFields", "param"]
+           "GridFields", "RunFields", "TuneSpecFields", "param"]

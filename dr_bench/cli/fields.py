@@ -17,9 +17,12 @@ def flag(name: str, prefix: str = "") -> str:
 
 
 def option_fields(cls: type, skip: Sequence[str]) -> list[tuple[dataclasses.Field, Any]]:
-    """(field, its type) of each field of ``cls`` that is one option."""
+    """(field, its type) of each field of ``cls`` that is one option: the fields ``cls`` declares first (what the
+    experiment is), then those it inherits (what it shares with others, such as each run's budget)."""
     hints = typing.get_type_hints(cls)
-    return [(f, hints[f.name]) for f in dataclasses.fields(cls) if f.name not in skip]
+    own = set(vars(cls).get("__annotations__", {}))
+    chosen = [f for f in dataclasses.fields(cls) if f.name not in skip]
+    return [(f, hints[f.name]) for f in sorted(chosen, key=lambda f: f.name not in own)]
 
 
 def _scalar(kind: Any) -> Any:
