@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dr_bench.errors import SettingError
+
 MAX_SEED = 2**32 - 1
 
 
@@ -20,10 +22,10 @@ def seed_error(value: object) -> str | None:
 
 
 def check_seed(value: object, name: str = "seed") -> int:
-    """``value`` as an int; ValueError naming ``name`` when it is not a seed."""
+    """``value`` as an int; a :class:`SettingError` of ``name`` when it is not a seed."""
     error = seed_error(value)
     if error is not None:
-        raise ValueError(f"{name} {error}")
+        raise SettingError(name, f"{name} {error}")
     return int(value)  # type: ignore[call-overload]
 
 

@@ -45,6 +45,7 @@ from dr_bench.agents.ppo import PPOAgent
 from dr_bench.agents.zoo_folder import write_zoo_folder, zoo_env_kwargs
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
+from dr_bench.errors import SettingError
 from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean, non_finite_score
 from dr_bench.names import EVAL_EVERY_EPISODES
 from dr_bench.io import (
@@ -97,10 +98,11 @@ class RunSpec:
         if self.eval_every < 1 or self.eval_episodes < 1:
             raise ValueError(f"eval_every and eval_episodes must be >= 1, got {self.eval_every}, {self.eval_episodes}")
         if self.final_episodes is not None and self.final_episodes < 1:
-            raise ValueError(f"final_episodes must be >= 1, got {self.final_episodes}")
+            raise SettingError("final_episodes", f"final_episodes must be >= 1, got {self.final_episodes}")
         every = self.eval_every_timesteps
         if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
-            raise ValueError(f"eval_every_timesteps must be a positive integer, got {every!r}")
+            raise SettingError("eval_every_timesteps",
+                               f"eval_every_timesteps must be a positive integer, got {every!r}")
         resolve_domain(self.train_domain)
         resolve_domain(self.eval_domain)
         agent_class(self.algo)._coerce_config(self.config)  # bad hyperparameters: refused before any file

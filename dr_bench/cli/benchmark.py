@@ -63,7 +63,7 @@ def build(cls: type, values: Mapping[str, Any], skip: Sequence[str] = (), prefix
     try:
         return cls(**values)
     except ValueError as exc:
-        raise CLIError(flagged(str(exc), {f.name: flag(f.name, prefix) for f, _ in option_fields(cls, skip)})) \
+        raise CLIError(flagged(exc, {f.name: flag(f.name, prefix) for f, _ in option_fields(cls, skip)})) \
             from None
 
 
@@ -140,7 +140,7 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
                                progress=not args.quiet, droid_params=droid_params,
                                rerun=args.rerun, threads=threads_arg(args.threads), tuned_in=args.tuned_in)
     except ValueError as exc:
-        raise CLIError(flagged(str(exc), {"droid_params": "--droid-params", "tuned_in": "--tuned-in"})) from None
+        raise CLIError(flagged(exc, {"droid_params": "--droid-params", "tuned_in": "--tuned-in"})) from None
     _print_report(report)
     _report_failures(report.failed)
 
@@ -181,7 +181,7 @@ def cmd_tune(args: argparse.Namespace) -> None:
         report = run_tune(tune, args.out, executor=args.executor, workers=args.workers, ray_address=args.ray_address,
                           ray_insecure=args.ray_insecure, progress=not args.quiet, threads=threads_arg(args.threads))
     except ValueError as exc:
-        raise CLIError(flagged(str(exc), {"search": "--search"})) from None
+        raise CLIError(flagged(exc, {"search": "--search"})) from None
     print(Path(report.files["md"]).read_text(), end="")
     print(f"{report.ran} runs ran; wrote {args.out}: tune.csv, tune.md, tune.json")
     _report_failures(report.failed)

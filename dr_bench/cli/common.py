@@ -10,6 +10,7 @@ from backends.registry import backend_settings, check_settings
 from dr_bench.agents import AGENTS, agent_class
 from dr_bench.cli.options import CLIError, parse_settings
 from dr_bench.domain.parameters import PRESETS as DOMAIN_PRESETS, load_domain_file
+from dr_bench.errors import SettingError
 from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.names import MANY_ENV_DEFAULT, PPO_PRESETS
 from dr_bench.rollout.datasets import minari_target, write_minari
@@ -18,12 +19,18 @@ from dr_bench.rollout.transitions import Transitions, write_transitions
 BUDGET_ERROR = "give exactly one budget: --timesteps N or --episodes N"
 
 
-def flagged(message: str, flags: Mapping[str, str]) -> str:
-    """A library error with the option in place of the parameter it starts with (and the budget's options)."""
-    if message.startswith("give exactly one budget"):
+def flagged(exc: Exception, flags: Mapping[str, str]) -> str:
+    """A library error as one line naming its option: for a :class:`SettingError` of a field in ``flags`` (field ->
+    option), the option in place of the field's name where the message starts with it, else before the message;
+    the budget's options for the budget. Any other error as its message."""
+    message = str(exc)
+    field = exc.field if isinstance(exc, SettingError) else None
+    if field == "budget":
         return BUDGET_ERROR
+    if field not in flags:
+        return message
     name, _, rest = message.partition(" ")
-    return f"{flags[name]} {rest}" if name in flags else message
+    return f"{flags[field]} {rest}" if name == field else f"{flags[field]}: {message}"
 
 
 def output_file(path: str | Path, flag: str, suffix: str | None = None) -> Path:

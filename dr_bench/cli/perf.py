@@ -95,7 +95,7 @@ def cmd_pool(args: argparse.Namespace) -> None:
         bench_pool(args.runs, args.timesteps, algo=args.algo, workers=args.workers, rounds=args.rounds, out=args.out,
                    echo=lambda text: print(text, flush=True), progress=not args.quiet)
     except ValueError as exc:
-        raise CLIError(flagged(str(exc), flags)) from None
+        raise CLIError(flagged(exc, flags)) from None
     print(f"wrote {args.out}")
 
 

@@ -30,7 +30,7 @@ def cmd_train(args: argparse.Namespace) -> None:
             eval_episodes=args.eval_episodes, config=config,
         )
     except ValueError as exc:
-        raise CLIError(flagged(str(exc), SPEC_FLAGS)) from None
+        raise CLIError(flagged(exc, SPEC_FLAGS)) from None
     metrics = train(spec, args.out, progress=not args.quiet, rerun=args.rerun, threads=threads,
                     trust_model=args.trust_model)
     print(f"{spec.algo} on {spec.backend}, seed {spec.seed}: {metrics['episodes']} episodes, "

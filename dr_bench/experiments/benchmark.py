@@ -28,6 +28,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from dr_bench.errors import SettingError
 from dr_bench.experiments.executors import Executor, TaskOutcome, make_executor
 from dr_bench.experiments.grid import (
     BENCHMARK_FILE,
@@ -165,21 +166,24 @@ def read_tune_choice(path: str | Path, grid: Grid) -> dict[str, Any]:
         data = json.loads(tune_file.read_text())
         seeds, best = list(data["tune"]["seeds"]), dict(data["best"])
     except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise ValueError(f"tuned_in {path}: not a readable tuning folder ({exc})") from None
+        raise SettingError("tuned_in", f"tuned_in {path}: not a readable tuning folder ({exc})") from None
     if not best:
-        raise ValueError(f"tuned_in {path}: the tuning has no best setting yet")
+        raise SettingError("tuned_in", f"tuned_in {path}: the tuning has no best setting yet")
     for algo, row in best.items():
         setting = row["setting"]
         if "phi" in setting and setting["phi"] != grid.phi:
-            raise ValueError(f"tuned_in {path} chose phi {setting['phi']}, but the grid's phi is {grid.phi}")
+            raise SettingError("tuned_in",
+                               f"tuned_in {path} chose phi {setting['phi']}, but the grid's phi is {grid.phi}")
         eta = grid.calibration.settings.get("lr")
         if "eta" in setting and setting["eta"] != eta:
-            raise ValueError(f"tuned_in {path} chose eta {setting['eta']}, but the grid's calibration lr is {eta}")
+            raise SettingError("tuned_in", f"tuned_in {path} chose eta {setting['eta']}, but the grid's calibration lr "
+                                           f"is {eta}")
         if "learning_rate" in setting and algo in grid.algos:
             mine = _rate(grid.hyperparameters()[algo].get("learning_rate"))
             if mine != _rate(setting["learning_rate"]):
-                raise ValueError(f"tuned_in {path} chose {algo} learning rate {setting['learning_rate']}, but the grid "
-                                 f"trains with {grid.hyperparameters()[algo].get('learning_rate')}")
+                theirs = setting["learning_rate"]
+                raise SettingError("tuned_in", f"tuned_in {path} chose {algo} learning rate {theirs}, but the grid "
+                                               f"trains with {grid.hyperparameters()[algo].get('learning_rate')}")
     return {"folder": str(path), "backend": data["tune"].get("backend"), "seeds": seeds,
             "best": {algo: {"setting": row["setting"]} for algo, row in best.items()}}
 
@@ -189,7 +193,8 @@ def _given_droid_domains(out: Path, droid_params: Mapping[str, str | Path]) -> d
     given = {}
     for backend, path in droid_params.items():
         if backend not in engines():
-            raise ValueError(f"droid_params names unknown backend {backend!r}; valid: {', '.join(engines())}")
+            raise SettingError("droid_params",
+                               f"droid_params names unknown backend {backend!r}; valid: {', '.join(engines())}")
         given[backend] = read_domain_file(path)
         cached = calibration_path(out, backend)
         if cached.is_file() and json.loads(cached.read_text()).get("domain") != given[backend]:

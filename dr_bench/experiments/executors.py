@@ -35,6 +35,7 @@ from typing import Any
 from tqdm import tqdm
 
 from backends.parallel import die_with_parent
+from dr_bench.errors import SettingError
 from dr_bench.experiments.ray_cluster import join_cluster
 from dr_bench.names import EXECUTORS
 
@@ -217,7 +218,7 @@ class LocalExecutor(Executor):
 
     def __init__(self, workers: int = 2) -> None:
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"workers must be a positive integer, got {workers!r}")
+            raise SettingError("workers", f"workers must be a positive integer, got {workers!r}")
         self.workers = workers
         self._context = _context()
         self._pending: deque[tuple[Any, str, tuple[Any, ...]]] = deque()
@@ -304,7 +305,7 @@ class RayExecutor(Executor):
         if not ray_available():
             raise ValueError("executor 'ray' needs Ray: pip install 'dr-bench[ray]'")
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"workers must be a positive integer, got {workers!r}")
+            raise SettingError("workers", f"workers must be a positive integer, got {workers!r}")
         import ray
 
         self.workers, self.address = workers, address

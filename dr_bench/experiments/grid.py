@@ -37,6 +37,7 @@ from dr_bench.calibration import METHODS, MODES, CalibrationSettings
 from dr_bench.domain.parameters import PARAMETERS, load_domain_file
 from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, IntervalRandomizer, udr
 from dr_bench.domain.scenarios import get_scenario
+from dr_bench.errors import SettingError
 from dr_bench.experiment_fields import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetupFields, GridFields
 from dr_bench.learning_curve import non_finite_score
 from dr_bench.rollout.collection import BUILTIN_POLICIES
@@ -79,7 +80,7 @@ def check_positive_int(name: str, value: Any, allow_none: bool = False) -> None:
     if value is None and allow_none:
         return
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        raise SettingError(name, f"{name} must be a positive integer, got {value!r}")
 
 
 def check_names(kind: str, values: Sequence[str], valid: Sequence[str]) -> tuple[str, ...]:
@@ -97,15 +98,15 @@ def check_names(kind: str, values: Sequence[str], valid: Sequence[str]) -> tuple
 def check_seeds(seeds: Sequence[int], unique: bool = True) -> tuple[int, ...]:
     seeds = tuple(seeds)
     if not seeds or any(seed_error(s) for s in seeds):
-        raise ValueError(f"seeds must be integers from 0 to {MAX_SEED}, got {list(seeds)}")
+        raise SettingError("seeds", f"seeds must be integers from 0 to {MAX_SEED}, got {list(seeds)}")
     if unique and len(set(seeds)) != len(seeds):
-        raise ValueError(f"a seed is named twice: {list(seeds)}")
+        raise SettingError("seeds", f"a seed is named twice: {list(seeds)}")
     return seeds
 
 
 def check_budget(timesteps: int | None, episodes: int | None) -> None:
     if (timesteps is None) == (episodes is None):
-        raise ValueError("give exactly one budget: timesteps or episodes")
+        raise SettingError("budget", "give exactly one budget: timesteps or episodes")
     check_positive_int("timesteps", timesteps, allow_none=True)
     check_positive_int("episodes", episodes, allow_none=True)
 
@@ -171,7 +172,7 @@ class Grid(GridFields):
         udr(self.phi)  # validates phi in (0, 1)
         get_scenario(self.scenario)
         if isinstance(self.dr_widen, bool) or not isinstance(self.dr_widen, (int, float)) or not self.dr_widen > 0:
-            raise ValueError(f"dr_widen must be a positive number, got {self.dr_widen!r}")
+            raise SettingError("dr_widen", f"dr_widen must be a positive number, got {self.dr_widen!r}")
         check_algo_config(self.algo_config)
         if isinstance(self.calibration, Mapping):
             object.__setattr__(self, "calibration", DroidSetup(**self.calibration))

@@ -16,6 +16,7 @@ from dr_bench.agents import agent_class
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import udr
 from dr_bench.domain.scenarios import get_scenario
+from dr_bench.errors import SettingError
 from dr_bench.experiment_fields import SEARCHES, SELECTIONS, TUNE_SEEDS, TuneSpecFields
 from dr_bench.experiments.grid import (
     DroidSetup,
@@ -59,9 +60,9 @@ class TuneSpec(TuneSpecFields):
         if self.methods:
             object.__setattr__(self, "methods", check_names("method grid", self.methods, tuple(METHOD_GRIDS)))
         if self.search not in SEARCHES:
-            raise ValueError(f"unknown search {self.search!r}; valid: {', '.join(SEARCHES)}")
+            raise SettingError("search", f"unknown search {self.search!r}; valid: {', '.join(SEARCHES)}")
         if self.select not in SELECTIONS:
-            raise ValueError(f"unknown selection {self.select!r}; valid: {', '.join(SELECTIONS)}")
+            raise SettingError("select", f"unknown selection {self.select!r}; valid: {', '.join(SELECTIONS)}")
         check_positive_int("final_episodes", self.final_episodes, allow_none=True)
         check_algo_config(self.algo_config)
         check_positive_int("trials", self.trials)
@@ -71,7 +72,7 @@ class TuneSpec(TuneSpecFields):
         check_positive_int("eval_episodes", self.eval_episodes)
         check_positive_int("eval_every_timesteps", self.eval_every_timesteps, allow_none=True)
         if self.run_score not in SCORES:
-            raise ValueError(f"unknown run_score {self.run_score!r}; valid: {', '.join(SCORES)}")
+            raise SettingError("run_score", f"unknown run_score {self.run_score!r}; valid: {', '.join(SCORES)}")
         get_scenario(self.scenario)
         resolve_domain(self.train_domain)
         if self.eval_domain is not None:

@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from dr_bench.errors import SettingError
+
 #: a candidate measures itself and returns a rate (units per second), timing only its hot section; or several
 #: named rates at once (e.g. {"wall": ..., "cpu": ...})
 Candidate = Callable[[], "float | Mapping[str, float]"]
@@ -20,7 +22,7 @@ def interleaved_rounds(candidates: Mapping[str, Candidate], rounds: int, desc: s
                        progress: bool = True) -> dict[str, list[Any]]:
     """Run every candidate once per round, ``rounds`` times; what each returned, in round order."""
     if rounds < 1:
-        raise ValueError(f"rounds must be >= 1, got {rounds}")
+        raise SettingError("rounds", f"rounds must be >= 1, got {rounds}")
     rates: dict[str, list[Any]] = {name: [] for name in candidates}
     for _ in tqdm(range(rounds), desc=desc, disable=not progress):
         for name, measure in candidates.items():
