@@ -16,7 +16,7 @@ from dr_bench.diagnosis.real_world_cases import real_world_cases
 from dr_bench.diagnosis.fix import fix_line, write_simulator_fix
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.suite import check_kinds, run_suite
-from dr_bench.diagnosis.suite.tables import SUITE_FILES
+from dr_bench.diagnosis.suite.tables import SUITE_FILES, finished_cases
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.io import check_output_file, check_output_folder
 from dr_bench.rollout.datasets import load_transitions
@@ -189,11 +189,16 @@ def cmd_suite(args: argparse.Namespace) -> None:
     except ValueError as exc:
         raise CLIError(f"--kinds: {exc}") from None
     out = check_output_folder(args.out, "--out")
+    if args.beside is not None:
+        try:
+            finished_cases(Path(args.beside))  # before the first case: a wrong folder costs no work
+        except ValueError as exc:
+            raise CLIError(f"--beside: {exc}") from None
     if args.results_dir:  # the tables go there at the end: its place is checked before the first case
         for name in SUITE_FILES:
             check_output_file(Path(args.results_dir) / name, "--results-dir")
     summary = run_suite(args.cases, args.seed, out, args.results_dir or None, progress=not args.quiet, kinds=kinds,
-                        drawing=args.drawing, baseline=args.baseline)
+                        drawing=args.drawing, baseline=args.baseline, beside=args.beside)
     o = summary["overall"]
     print(f"{summary['cases']} cases (seed {args.seed}): top-1 {o['top1']:.2f}, verdict correct {o['verdict_correct']:.2f}, "
           f"median parameter error {o['param_error_median']:.3f}, median shrinkage {o['shrinkage_median']:.2f}, "

@@ -111,6 +111,8 @@ CASES = {
                                 "argument --seed: must be an integer from 0 to 4294967295, got -1"),
     "diagnose-suite: negative seed": (["diagnose-suite", "--cases", "1", "--seed", "-2", "--out", "suite"],
                                       "argument --seed: must be an integer from 0 to 4294967295, got -2"),
+    "diagnose-suite: beside no suite": (["diagnose-suite", "--cases", "1", "--beside", "afile", "--out", "suite",
+                                         "--results-dir", ""], "--beside: afile holds no finished suite cases"),
     "diagnose-cases: no transitions": (["diagnose-cases", "--transitions", "0", "--out", "cases"],
                                        "--transitions must be a positive integer, got 0"),
     # output paths, before any work

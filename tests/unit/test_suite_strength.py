@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from dr_bench.diagnosis.power import oracle_power, report_alpha
 from dr_bench.diagnosis.suite.cases import DETECTABLE_LAMBDA, make_case, make_case_by_size, score_case
-from dr_bench.diagnosis.suite.power_tables import (baseline_comparison, baseline_markdown, oracle_lambda,
-                                                   power_figure, power_markdown, power_summary, wilson)
+from dr_bench.diagnosis.suite.power_tables import (baseline_comparison, baseline_markdown, beside_markdown,
+                                                   oracle_lambda, power_figure, power_markdown, power_summary, wilson)
 from dr_bench.diagnosis.suite.strength import FIXED_SIZE, LAMBDA_RANGE, MAX_FACTOR, _from_offset, draw_targets
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
@@ -128,3 +128,14 @@ def test_the_baseline_is_compared_on_the_cases_it_was_scored_on():
     text = baseline_markdown(comparison)
     assert "| 10–30 | 11 | 11/11 (1.00 [" in text and "| 5/11 (0.45 [" in text
     assert baseline_markdown(None) == "" and baseline_comparison(rows[-1:]) is None
+
+
+def test_two_suites_side_by_side_say_where_their_intervals_overlap():
+    development = [_row("single", 20.0, True) for _ in range(10)] + [_row("single", 200.0, True) for _ in range(10)]
+    test = [_row("single", 20.0, i < 5) for i in range(10)] + [_row("single", 200.0, i < 1) for i in range(10)]
+    text = beside_markdown({"seed 1": power_summary(development, z=3.0), "seed 2": power_summary(test, z=3.0)})
+    rows = {line.split(" | ")[0]: line for line in text.splitlines() if line.startswith("| 1")}
+    # 10/10 [0.72, 1] against 5/10 [0.24, 0.76]: they overlap; against 1/10 [0.02, 0.40]: they do not
+    assert "| 10/10 (1.00 [0.72, 1.00]) | 5/10 (0.50 [0.24, 0.76]) | yes |" in rows["| 10–30"]
+    assert "| 10/10 (1.00 [0.72, 1.00]) | 1/10 (0.10 [0.02, 0.40]) | no |" in rows["| 100–1000"]
+

@@ -42,6 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baseline", action="store_true",
                    help="also score the joint-fit baseline (every library effect fitted at once, named when its "
                         "interval excludes the simulator's value) on every case")
+    p.add_argument("--beside", metavar="SUITE_DIR",
+                   help="another suite's folder (the development seed's): its rates beside these, per lambda bin, "
+                        "in suite_beside.md")
     p.add_argument("--out", required=True, help="folder for the cases and tables (re-running resumes)")
     p.add_argument("--results-dir", default=str(DIAGNOSIS_RESULTS),
                    help="also write the tables here (default results/diagnosis; '' for none)")

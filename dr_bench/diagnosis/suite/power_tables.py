@@ -178,6 +178,36 @@ def baseline_markdown(comparison: dict[str, Any] | None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _overlap(a: list[float], b: list[float]) -> str:
+    """Whether two rates' Wilson intervals overlap ("yes", "no", or "" where either has no case)."""
+    if not a[1] or not b[1]:
+        return ""
+    return "yes" if a[2] <= b[3] and b[2] <= a[3] else "no"
+
+
+def beside_markdown(summaries: dict[str, dict[str, Any]]) -> str:
+    """Two suites' binned rates side by side (all cases), by name (a development and a test seed): for each
+    rate, whether the two Wilson intervals overlap, which a test figure within its development one's shows."""
+    (first, a), (second, b) = summaries.items()
+    lines = [f"# {first} and {second}, side by side", "",
+             "Each rate with its Wilson 95 % interval, per lambda bin of the weakest effect (all engines and noise "
+             "levels); 'overlap': whether the two intervals overlap.", "",
+             f"| lambda | verdict right: {first} | {second} | overlap | set named: {first} | {second} | overlap "
+             f"| false verdicts: {first} | {second} | overlap |", "|---|---|---|---|---|---|---|---|---|---|"]
+    bins_a = {tuple(x["lambda"]): x for x in a["bins"].get("all", [])}
+    bins_b = {tuple(x["lambda"]): x for x in b["bins"].get("all", [])}
+    empty = {key: [0, 0, 0.0, 1.0] for key in ("verdict_right", "set_named", "false_verdicts")}
+    for low, high in sorted(set(bins_a) | set(bins_b)):
+        x, y = bins_a.get((low, high), empty), bins_b.get((low, high), empty)
+        span = f"{low:g}–{high:g}" if math.isfinite(high) else f">= {low:g}"
+        cells = [f"{_cell(x[key])} | {_cell(y[key])} | {_overlap(x[key], y[key])}"
+                 for key in ("verdict_right", "set_named", "false_verdicts")]
+        lines.append(f"| {span} | " + " | ".join(cells) + " |")
+    lines += ["", f"Clean cases: {first} {a['clean']['false_verdicts']} false verdicts in {a['clean']['cases']}, "
+              f"{second} {b['clean']['false_verdicts']} in {b['clean']['cases']}."]
+    return "\n".join(lines) + "\n"
+
+
 def power_figure(summary: dict[str, Any], path: Any) -> None:
     """Per engine: the kit's verdict and set accuracy and false-verdict rate by lambda bin, with Wilson
     intervals, beside the oracle's power curve (and at half its lambda: the goal's 2x)."""

@@ -18,7 +18,7 @@ from dr_bench.diagnosis.core import diagnose
 from dr_bench.diagnosis.power import oracle_power, report_alpha
 from dr_bench.diagnosis.suite.cases import SCHEDULE, CaseSpec, case_data, make_case, score_case, true_value
 from dr_bench.diagnosis.suite.strength import size_case
-from dr_bench.diagnosis.suite.tables import summarize, write_tables
+from dr_bench.diagnosis.suite.tables import summarize, write_beside, write_tables
 from dr_bench.diagnosis.visibility import floor_shares
 from dr_bench.domain.parameters import TARGET
 from dr_bench.io import atomic_write_json, locked_folder
@@ -109,12 +109,15 @@ def check_kinds(kinds: Sequence[str] | None) -> None:
 
 def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Path | None = None,
               progress: bool = True, on_case: Callable[[dict[str, Any]], None] | None = None,
-              kinds: Sequence[str] | None = None, drawing: str = "strength", baseline: bool = False) -> dict[str, Any]:
+              kinds: Sequence[str] | None = None, drawing: str = "strength", baseline: bool = False,
+              beside: str | Path | None = None) -> dict[str, Any]:
     """Run (or resume) ``cases`` cases of suite ``seed``, drawn by ``drawing`` (:func:`.cases.make_case`);
     write the tables; return the summary. ``baseline``: also score the joint-fit baseline on every case (a
     finished case without it gets it, its data made again).
     ``kinds``: only the cases of these kinds among the first ``cases`` (the same cases as in the whole
-    suite: after a change that only one path of the verdict takes, rerun the cases that take it)."""
+    suite: after a change that only one path of the verdict takes, rerun the cases that take it).
+    ``beside``: the folder of another suite (the development seed's), whose binned rates go beside these in
+    ``suite_beside.md``."""
     if cases < 1:
         raise ValueError(f"cases must be >= 1, got {cases}")
     check_kinds(kinds)
@@ -122,12 +125,12 @@ def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Pat
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"suite output {out_dir} exists and is not a folder")
     with locked_folder(out_dir):  # a second suite on this folder is refused, naming this one
-        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds, drawing, baseline)
+        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds, drawing, baseline, beside)
 
 
 def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | None, progress: bool,
                on_case: Callable[[dict[str, Any]], None] | None, kinds: Sequence[str] | None,
-               drawing: str, baseline: bool) -> dict[str, Any]:
+               drawing: str, baseline: bool, beside: str | Path | None) -> dict[str, Any]:
     results = []
     specs = [spec for spec in (make_case(i, seed, drawing) for i in range(cases)) if not kinds or spec.kind in kinds]
     # (case, its finished file when it only lacks the visibility or the baseline, or None: the whole case)
@@ -163,8 +166,12 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
     summary = summarize(results, seed, drawing)
     command = (f"dr-bench diagnose-suite --cases {cases} --seed {seed}" + (f" --kinds {','.join(kinds)}" if kinds else "")
                + (f" --drawing {drawing}" if drawing != "strength" else "") + (" --baseline" if baseline else "")
-               + f" --out {out_dir}")
-    write_tables(results, summary, out_dir, command)
+               + (f" --beside {beside}" if beside is not None else "") + f" --out {out_dir}")
+    folders = [out_dir]
     if results_dir is not None and Path(results_dir).resolve() != out_dir.resolve():
-        write_tables(results, summary, Path(results_dir), command)
+        folders.append(Path(results_dir))
+    for folder in folders:
+        write_tables(results, summary, folder, command)
+        if beside is not None:
+            write_beside(results, seed, Path(beside), folder, command)
     return summary

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -13,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from dr_bench.diagnosis.suite.cases import CASE_ENGINES, IN_LIBRARY, NOISE_LEVELS, SCHEDULE, WEAK, WITHHELD
-from dr_bench.diagnosis.suite.power_tables import (baseline_comparison, baseline_markdown, power_figure,
-                                                   power_markdown, power_summary)
+from dr_bench.diagnosis.suite.power_tables import (baseline_comparison, baseline_markdown, beside_markdown,
+                                                   power_figure, power_markdown, power_summary)
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.io import atomic_write_json, atomic_write_text, written_together
 
@@ -246,3 +247,36 @@ def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir
         atomic_write_text(stage("suite_power.md"), f"`{command}`\n\n" + power_markdown(summary["power"])
                           + "\n" + baseline_markdown(summary.get("baseline")) + "\n")
         power_figure(summary["power"], stage("suite_power.png"))
+
+
+#: the table of two suites side by side, written in the later one's folder
+BESIDE_FILE = "suite_beside.md"
+
+
+def finished_cases(folder: Path) -> list[dict[str, Any]]:
+    """The finished case files of a suite folder, in case order (ValueError naming the folder when none)."""
+    results = []
+    for path in sorted((Path(folder) / "cases").glob("*.json")):
+        try:
+            results.append(json.loads(path.read_text()))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{path} is not a readable case file ({exc})") from None
+    if not results:
+        raise ValueError(f"{folder} holds no finished suite cases (cases/*.json)")
+    return sorted(results, key=lambda r: r["spec"]["index"])
+
+
+def write_beside(results: list[dict[str, Any]], seed: int, other: Path, out_dir: Path, command: str) -> Path:
+    """``results`` (suite ``seed``) and the finished cases in folder ``other`` side by side, per lambda bin:
+    a test seed's figures beside the development seed's, to see whether each lies within the other's interval."""
+    theirs = finished_cases(other)
+    try:  # the suite seed its tables were written for (a case's own seed is drawn from it)
+        other_name = f"seed {json.loads((other / 'suite_summary.json').read_text())['seed']}"
+    except (OSError, json.JSONDecodeError, KeyError, TypeError):
+        other_name = str(other)
+    summaries = {f"{other_name} ({len(theirs)} cases)": power_summary(case_rows(theirs)),
+                 f"seed {seed} ({len(results)} cases)": power_summary(case_rows(results))}
+    path = out_dir / BESIDE_FILE
+    atomic_write_text(path, f"`{command}`\n\n" + beside_markdown(summaries))
+    return path
+
