@@ -2,7 +2,8 @@
 
 The distance (as the seed report's DROID): the 1-D Wasserstein distance of each dimension of the data,
 standardized by the *real* data's mean and std, summed over the dimensions. The exact multivariate
-distance is dominated by sampling noise at these sample sizes (see ../shared/hopper-facts.md).
+distance is dominated by sampling noise at these sample sizes: in d dimensions the empirical distance converges
+only as n^(-1/d) (Weed and Bach 2019, Bernoulli 25(4A)), against n^(-1/2) for each 1-D one.
 
 Two ways to get the simulated data for a candidate parameter set (``mode``):
 

@@ -2,7 +2,8 @@
 
 As the seed report's DROID: each dimension of the data is standardized by the *real* data's mean and
 std, and the 1-D Wasserstein-1 distances of the dimensions are summed. The exact multivariate
-distance is dominated by sampling noise at these sample sizes (see ../shared/hopper-facts.md).
+distance is dominated by sampling noise at these sample sizes: in d dimensions the empirical distance converges
+only as n^(-1/d) (Weed and Bach 2019, Bernoulli 25(4A)), against n^(-1/2) for each 1-D one.
 """
 
 from __future__ import annotations
