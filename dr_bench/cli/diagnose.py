@@ -76,31 +76,36 @@ def limits_line(report: dict[str, Any], count: int = 3) -> str | None:
     return "these data would not show: " + ", ".join(_change_text(n, limits[n]) for n in largest)
 
 
-def summary_lines(report: dict[str, Any]) -> list[str]:
-    v, gap = report["verdict"], report["gap"]
-    lines = []
-    head = f"verdict: {v['status']}"
-    if v["effects"]:
-        params = _params_text(v)
-        head += f" by {' + '.join(v['effects'])} ({params}), "
-        if v.get("horizon_explained") is not None:  # the one-step share is noise where only the horizon shows a gap
-            head += (f"removes {100 * v['horizon_explained']:.0f}% of the simulator's {v['horizon_steps']}-step error "
-                     "above the noise floor (the one-step gap is within the floor's uncertainty)")
+def _verdict_line(verdict: dict[str, Any]) -> str:
+    """The verdict, its effects and values, and how much of the gap they remove."""
+    line = f"verdict: {verdict['status']}"
+    if verdict["effects"]:
+        line += f" by {' + '.join(verdict['effects'])} ({_params_text(verdict)}), "
+        share, steps = verdict.get("horizon_explained"), verdict.get("horizon_steps")
+        if share is not None:  # the one-step share is noise where only the horizon shows a gap
+            line += (f"removes {100 * share:.0f}% of the simulator's {steps}-step error above the noise floor "
+                     "(the one-step gap is within the floor's uncertainty)")
         else:
-            head += f"explains {100 * v['explained']:.0f}% of the held-out gap"
-    lines.append(head)
-    if report.get("stand_in"):
-        s = report["stand_in"]
-        params = _params_text(s)
-        lines.append(f"best stand-in (not the cause): {' + '.join(s['effects'])} ({params}) explains "
-                     f"{100 * s['explained']:.0f}% but {'; '.join(s['reasons'])}")
-    lines.append(f"gap (held-out, above the noise floor {gap['noise_floor']:.3g}): {gap['before']:.3g} -> "
-                 f"{gap['after']:.3g}" + (f" with {' + '.join(gap['after_effects'])}" if gap["after_effects"] else ""))
+            line += f"explains {100 * verdict['explained']:.0f}% of the held-out gap"
+    return line
+
+
+def _gap_lines(report: dict[str, Any]) -> list[str]:
+    """The held-out gap before and after, where it lies and how it grows over the horizon."""
+    gap = report["gap"]
+    lines = [f"gap (held-out, above the noise floor {gap['noise_floor']:.3g}): {gap['before']:.3g} -> "
+             f"{gap['after']:.3g}" + (f" with {' + '.join(gap['after_effects'])}" if gap["after_effects"] else "")]
     where = ", ".join(f"{w['signal']}/{w['phase']} {100 * w['share']:.0f}%" for w in report["where"][:4])
     lines.append(f"where: {where}")
     if report["horizon"]:
         last = report["horizon"][-1]
         lines.append(f"horizon: {last['steps']}-step rollout error {last['before']:.3g} -> {last['after']:.3g}")
+    return lines
+
+
+def _test_lines(report: dict[str, Any]) -> list[str]:
+    """The multi-step tests and the four best candidates."""
+    lines = []
     for m in report.get("multistep") or []:
         points = ", ".join(f"{p['steps']}: {p['excess']:.3g} ({p['excess'] / p['se'] if p['se'] > 0 else 0.0:.1f} SE)"
                            for p in m["points"])
@@ -109,6 +114,18 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
     for c in report["candidates"][:4]:
         params = ", ".join(f"{k}={val:.4g}" for p in c["params"].values() for k, val in p.items())
         lines.append(f"  candidate {' + '.join(c['effects']):32s} {params:28s} explains {100 * c['explained']:6.1f}%")
+    return lines
+
+
+def summary_lines(report: dict[str, Any]) -> list[str]:
+    """What ``diagnose`` prints: the verdict (and a stand-in), the gap, the tests, the return gap, the detection
+    limits, a caution about the data, and the time."""
+    lines = [_verdict_line(report["verdict"])]
+    if report.get("stand_in"):
+        s = report["stand_in"]
+        lines.append(f"best stand-in (not the cause): {' + '.join(s['effects'])} ({_params_text(s)}) explains "
+                     f"{100 * s['explained']:.0f}% but {'; '.join(s['reasons'])}")
+    lines += _gap_lines(report) + _test_lines(report)
     if report["return_gap"] is not None:
         rg = report["return_gap"]
         lines.append(f"return gap: {rg['before']:.1f} -> {rg['after']:.1f} (real {rg['real']:.1f})")
