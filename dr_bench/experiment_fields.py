@@ -12,12 +12,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import MISSING, dataclass, field
 from typing import Any
 
+from dr_bench.calibration_settings import CalibrationSettings
 from dr_bench.names import EVAL_EVERY_EPISODES, PRIMARY_SCORE, SCENARIO_NAMES, SCORES
 
 CONFIGS = ("lower", "upper", "udr", "droid")
-#: DROID's calibration settings unless told: its learning rate, 0.5, as calibrate()'s default (the seed report's
-#: rates barely move the torso on the kit's standardized distance: results/tune_droid_1m)
-DEFAULT_CALIBRATION_SETTINGS: dict[str, Any] = {"lr": 0.5}
+#: DROID's calibration settings unless told, written into every grid's settings: calibrate()'s learning rate (the
+#: seed report's rates barely move the torso on the kit's standardized distance: results/tune_droid_1m)
+DEFAULT_CALIBRATION_SETTINGS: dict[str, Any] = {"lr": CalibrationSettings.lr}
 #: the seeds a tuning trains on unless told: none of them is among a benchmark's (0, 1, 2, ...)
 TUNE_SEEDS = (100, 101, 102)
 #: how a tuning picks the best setting from its seeds' final returns: the lower end of the 95 % t-interval
@@ -50,7 +51,7 @@ class DroidSetupFields:
     episodes: int = param(100, help="episodes of target-domain data")  # smooth policy: about 1,800 transitions
     seed: int = param(0, help="seed of the collection and of the calibration")
     settings: dict[str, Any] = param(
-        help="calibration settings (iterations, step, lr, transitions, ...; default lr=0.5)",
+        help=f"calibration settings (iterations, step, lr, transitions, ...; default lr={CalibrationSettings.lr})",
         default_factory=lambda: dict(DEFAULT_CALIBRATION_SETTINGS))
 
 

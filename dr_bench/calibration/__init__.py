@@ -47,9 +47,10 @@ Two optimisers behind :func:`calibrate` (``method``):
 
 Cost is counted in physics steps (``sim_steps``; one control step is ``frame_skip`` = 4 of them).
 
-Modules: :mod:`.distance` (the distance), :mod:`.settings`, :mod:`.objectives` (replay and rollout,
-on :mod:`dr_bench.rollout.replay`), :mod:`.optimizers` (DROID, CMA-ES), :mod:`.calibrate` (the entry
-point). The replay speed measurement (``dr-bench calibrate --bench``) is :mod:`dr_bench.perf.calibration`.
+Modules: :mod:`.distance` (the distance), :mod:`dr_bench.calibration_settings`, :mod:`.objectives`
+(replay and rollout, on :mod:`dr_bench.rollout.replay`), :mod:`.optimizers` (DROID, CMA-ES), :mod:`.calibrate`
+(the entry point). The replay speed measurement (``dr-bench calibrate --bench``) is
+:mod:`dr_bench.perf.calibration`.
 """
 
 
@@ -57,7 +58,7 @@ from dr_bench.calibration.calibrate import DEFAULT_PARAMETERS, METHODS, MODES, C
 from dr_bench.calibration.distance import WassersteinDistance, wasserstein_1d
 from dr_bench.calibration.objectives import ROLLOUT_SEED_BASE, Objective, ReplayObjective, RolloutObjective
 from dr_bench.calibration.optimizers import CLIP
-from dr_bench.calibration.settings import CalibrationSettings
+from dr_bench.calibration_settings import CalibrationSettings
 from dr_bench.envs.hopper import FRAME_SKIP
 
 __all__ = [

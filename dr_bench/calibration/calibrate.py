@@ -12,7 +12,7 @@ from typing import Any
 from backends.registry import backend_class
 from dr_bench.calibration.objectives import Objective, ReplayObjective, RolloutObjective
 from dr_bench.calibration.optimizers import cmaes, droid
-from dr_bench.calibration.settings import CalibrationSettings
+from dr_bench.calibration_settings import CalibrationSettings
 from dr_bench.domain.parameters import MASS_PARAMETERS, DomainParameters, resolve_domain
 from dr_bench.envs.hopper import FRAME_SKIP
 from dr_bench.names import CALIBRATION_METHODS, CALIBRATION_MODES

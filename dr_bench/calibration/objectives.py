@@ -24,7 +24,7 @@ from gymnasium.utils import seeding
 
 from dr_bench.agents import load_agent
 from dr_bench.calibration.distance import WassersteinDistance
-from dr_bench.calibration.settings import CalibrationSettings
+from dr_bench.calibration_settings import CalibrationSettings
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import FRAME_SKIP, INIT_QPOS, HopperEnv, state_to_observation
 from dr_bench.rollout.collection import BUILTIN_POLICIES, RandomPolicy

@@ -15,7 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dr_bench.calibration.objectives import Objective
-from dr_bench.calibration.settings import CalibrationSettings
+from dr_bench.calibration_settings import CalibrationSettings
 from dr_bench.domain.parameters import DomainParameters
 
 CLIP = (0.01, 10.0)  # DROID's clip on every parameter

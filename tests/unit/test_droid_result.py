@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from dr_bench.calibration.optimizers import droid
-from dr_bench.calibration.settings import CalibrationSettings
+from dr_bench.calibration_settings import CalibrationSettings
 from dr_bench.domain.parameters import resolve_domain
 
 TRUTH = 3.5

@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 
 from backends.registry import BACKENDS
+from dr_bench.calibration_settings import CalibrationSettings
 from dr_bench.cli.options import add_backend_option, seed
 from dr_bench.domain.parameters import MASS_PARAMETERS
 from dr_bench.names import CALIBRATION_METHODS, CALIBRATION_MODES, DROID_RESULTS
 
 DEFAULT_PARAMETERS = ",".join(MASS_PARAMETERS)  # the four link masses, as the seed report identifies
+DEFAULTS = CalibrationSettings()
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,14 +25,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--parameters", default=DEFAULT_PARAMETERS,
                    help="comma-separated domain parameters to identify")
     p.add_argument("--start", default="source", help="start domain: preset or a parameters JSON file")
-    p.add_argument("--iterations", type=int, help="DROID iterations M / CMA-ES generations (default 15)")
-    p.add_argument("--step", type=float, help="DROID finite-difference probe step (default 0.05)")
-    p.add_argument("--lr", type=float, help="DROID learning rate (default 0.5)")
-    p.add_argument("--difference", choices=("central", "forward"), help="DROID finite difference (default central)")
+    p.add_argument("--iterations", type=int,
+                   help=f"DROID iterations M / CMA-ES generations (default {DEFAULTS.iterations})")
+    p.add_argument("--step", type=float, help=f"DROID finite-difference probe step (default {DEFAULTS.step})")
+    p.add_argument("--lr", type=float, help=f"DROID learning rate (default {DEFAULTS.lr})")
+    p.add_argument("--difference", choices=("central", "forward"),
+                   help=f"DROID finite difference (default {DEFAULTS.difference})")
     p.add_argument("--result", choices=DROID_RESULTS,
-                   help="DROID's result: best (the lowest distance among the iterates and the mean of the last 5; "
-                        "the default), last (the final iterate, the seed report's) or average (that mean)")
-    p.add_argument("--sigma", type=float, help="CMA-ES initial step, relative to the start values (default 0.2)")
+                   help=f"DROID's result (default {DEFAULTS.result}): best (the lowest distance among the iterates "
+                        f"and the mean of the last {DEFAULTS.average_iterates}), last (the final iterate, the seed "
+                        "report's) or average (that mean)")
+    p.add_argument("--sigma", type=float,
+                   help=f"CMA-ES initial step, relative to the start values (default {DEFAULTS.sigma})")
     p.add_argument("--popsize", type=int, help="CMA-ES population (default cma's, 8 for 4 parameters)")
     p.add_argument("--transitions", type=int, help="replay: real transitions used, a fixed random subset (default all)")
     p.add_argument("--rollout-episodes", type=int, help="rollout: simulated episodes per candidate (default as real)")

@@ -1,4 +1,7 @@
-"""How a calibration runs: one settings dataclass for both methods and both modes."""
+"""How a calibration runs: one settings dataclass for both methods and both modes.
+
+Apart from :mod:`dr_bench.calibration` (which loads the engines), so that ``calibrate``'s options take their
+defaults from here before the command runs."""
 
 from __future__ import annotations
 
