@@ -16,7 +16,7 @@ from dr_bench.diagnosis.real_world_cases import real_world_cases
 from dr_bench.diagnosis.fix import fix_line, write_simulator_fix
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.suite import check_kinds, run_suite
-from dr_bench.diagnosis.suite.tables import SUITE_FILES, finished_cases
+from dr_bench.diagnosis.suite.tables import BESIDE_FILE, SUITE_FILES, finished_cases
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.io import check_output_file, check_output_folder
 from dr_bench.rollout.datasets import load_transitions
@@ -212,7 +212,7 @@ def cmd_suite(args: argparse.Namespace) -> None:
         except ValueError as exc:
             raise CLIError(f"--beside: {exc}") from None
     if args.results_dir:  # the tables go there at the end: its place is checked before the first case
-        for name in SUITE_FILES:
+        for name in SUITE_FILES + ((BESIDE_FILE,) if args.beside is not None else ()):
             check_output_file(Path(args.results_dir) / name, "--results-dir")
     summary = run_suite(args.cases, args.seed, out, args.results_dir or None, progress=not args.quiet, kinds=kinds,
                         drawing=args.drawing, baseline=args.baseline, beside=args.beside)

@@ -732,6 +732,11 @@ def test_suite_resumes_and_writes_tables(tmp_path, monkeypatch):
     runner.run_suite(20, 0, tmp_path / "w", results_dir=None, progress=False, kinds=["withheld", "multi_withheld"])
     assert calls == [i for i in range(20) if runner.SCHEDULE[i] in ("withheld", "multi_withheld")]  # whole-suite numbers
     assert "--kinds withheld,multi_withheld" in (tmp_path / "w" / "suite.md").read_text()
+    # --beside: suite "s" (seed 0) beside suite "w", written with the tables in both folders
+    runner.run_suite(4, 0, tmp_path / "s", results_dir=tmp_path / "r", progress=False, beside=tmp_path / "w")
+    for folder in ("s", "r"):
+        text = (tmp_path / folder / "suite_beside.md").read_text()
+        assert "--beside" in text and "# seed 0 (" in text and "seed 0 (4 cases), side by side" in text
     # --baseline on a finished suite adds the baseline to each case file, diagnosing nothing again
     added = []
     monkeypatch.setattr(runner, "add_baseline", lambda spec, done, out: added.append(spec.index) or

@@ -18,7 +18,7 @@ from dr_bench.diagnosis.core import diagnose
 from dr_bench.diagnosis.power import oracle_power, report_alpha
 from dr_bench.diagnosis.suite.cases import SCHEDULE, CaseSpec, case_data, make_case, score_case, true_value
 from dr_bench.diagnosis.suite.strength import size_case
-from dr_bench.diagnosis.suite.tables import summarize, write_beside, write_tables
+from dr_bench.diagnosis.suite.tables import BESIDE_FILE, beside_table, summarize, write_tables
 from dr_bench.diagnosis.visibility import floor_shares
 from dr_bench.domain.parameters import TARGET
 from dr_bench.io import atomic_write_json, locked_folder
@@ -167,11 +167,8 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
     command = (f"dr-bench diagnose-suite --cases {cases} --seed {seed}" + (f" --kinds {','.join(kinds)}" if kinds else "")
                + (f" --drawing {drawing}" if drawing != "strength" else "") + (" --baseline" if baseline else "")
                + (f" --beside {beside}" if beside is not None else "") + f" --out {out_dir}")
-    folders = [out_dir]
+    extra = {BESIDE_FILE: beside_table(summary, Path(beside), command)} if beside is not None else {}
+    write_tables(results, summary, out_dir, command, extra)
     if results_dir is not None and Path(results_dir).resolve() != out_dir.resolve():
-        folders.append(Path(results_dir))
-    for folder in folders:
-        write_tables(results, summary, folder, command)
-        if beside is not None:
-            write_beside(results, seed, Path(beside), folder, command)
+        write_tables(results, summary, Path(results_dir), command, extra)
     return summary

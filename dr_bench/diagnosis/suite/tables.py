@@ -224,7 +224,9 @@ SUITE_FILES = ("suite_cases.csv", "suite_summary.csv", "suite.md", "suite_summar
                "suite_power.png")
 
 
-def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir: Path, command: str) -> None:
+def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir: Path, command: str,
+                 extra: dict[str, str] | None = None) -> None:
+    """The suite's tables, and ``extra`` text files (name -> text), written all or none in ``out_dir``."""
     rows = case_rows(results)
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=list(rows[0]) if rows else ["case"])
@@ -247,6 +249,8 @@ def write_tables(results: list[dict[str, Any]], summary: dict[str, Any], out_dir
         atomic_write_text(stage("suite_power.md"), f"`{command}`\n\n" + power_markdown(summary["power"])
                           + "\n" + baseline_markdown(summary.get("baseline")) + "\n")
         power_figure(summary["power"], stage("suite_power.png"))
+        for name, text in (extra or {}).items():
+            atomic_write_text(stage(name), text)
 
 
 #: the table of two suites side by side, written in the later one's folder
@@ -266,17 +270,15 @@ def finished_cases(folder: Path) -> list[dict[str, Any]]:
     return sorted(results, key=lambda r: r["spec"]["index"])
 
 
-def write_beside(results: list[dict[str, Any]], seed: int, other: Path, out_dir: Path, command: str) -> Path:
-    """``results`` (suite ``seed``) and the finished cases in folder ``other`` side by side, per lambda bin:
-    a test seed's figures beside the development seed's, to see whether each lies within the other's interval."""
+def beside_table(summary: dict[str, Any], other: Path, command: str) -> str:
+    """This suite's binned rates (``summary``, of :func:`summarize`) and those of the finished cases in folder
+    ``other`` side by side, per lambda bin: a test seed's figures beside the development seed's, to see whether
+    each lies within the other's interval."""
     theirs = finished_cases(other)
     try:  # the suite seed its tables were written for (a case's own seed is drawn from it)
         other_name = f"seed {json.loads((other / 'suite_summary.json').read_text())['seed']}"
     except (OSError, json.JSONDecodeError, KeyError, TypeError):
         other_name = str(other)
     summaries = {f"{other_name} ({len(theirs)} cases)": power_summary(case_rows(theirs)),
-                 f"seed {seed} ({len(results)} cases)": power_summary(case_rows(results))}
-    path = out_dir / BESIDE_FILE
-    atomic_write_text(path, f"`{command}`\n\n" + beside_markdown(summaries))
-    return path
-
+                 f"seed {summary['seed']} ({summary['cases']} cases)": summary["power"]}
+    return f"`{command}`\n\n" + beside_markdown(summaries)
