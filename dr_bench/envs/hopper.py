@@ -11,8 +11,7 @@ from the env's seeded generator; the state and the reward are not affected).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import gymnasium as gym
@@ -37,7 +36,8 @@ RENDER_MODES = ("rgb_array",)  # frames as arrays; no window
 
 @dataclass(frozen=True)
 class HopperTask:
-    """The task's settings, shared by the single env and the vector env (their constructor keywords)."""
+    """The task's settings, shared by the single env and the vector env: their constructor keywords take
+    their defaults from here, so each default is written once."""
 
     frame_skip: int = FRAME_SKIP
     forward_reward_weight: float = 1.0
@@ -53,6 +53,15 @@ class HopperTask:
         if self.frame_skip < 1:
             raise ValueError(f"frame_skip must be >= 1, got {self.frame_skip}")
         object.__setattr__(self, "frame_skip", int(self.frame_skip))
+
+    @classmethod
+    def of(cls, settings: Mapping[str, Any]) -> HopperTask:
+        """The task from keyword settings; a TypeError names any that is not one."""
+        unknown = sorted(set(settings) - {f.name for f in fields(cls)})
+        if unknown:
+            raise TypeError(f"unknown task settings {', '.join(unknown)}; they are: "
+                            + ", ".join(f.name for f in fields(cls)))
+        return cls(**settings)
 
     def healthy(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """Hopper-v5's rule on a batch of states [N, 6]: qpos[2:] and qvel within the state range, torso
@@ -99,15 +108,15 @@ class HopperEnv(gym.Env):
         domain: str | Mapping[str, float] | DomainParameters | None = "target",
         effects: Any = None,
         backend_options: Mapping[str, Any] | None = None,
-        frame_skip: int = FRAME_SKIP,
-        forward_reward_weight: float = 1.0,
-        ctrl_cost_weight: float = 1e-3,
-        healthy_reward: float = 1.0,
-        terminate_when_unhealthy: bool = True,
-        healthy_state_range: tuple[float, float] = (-100.0, 100.0),
-        healthy_z_range: tuple[float, float] = (0.7, float("inf")),
-        healthy_angle_range: tuple[float, float] = (-0.2, 0.2),
-        reset_noise_scale: float = 5e-3,
+        frame_skip: int = HopperTask.frame_skip,
+        forward_reward_weight: float = HopperTask.forward_reward_weight,
+        ctrl_cost_weight: float = HopperTask.ctrl_cost_weight,
+        healthy_reward: float = HopperTask.healthy_reward,
+        terminate_when_unhealthy: bool = HopperTask.terminate_when_unhealthy,
+        healthy_state_range: tuple[float, float] = HopperTask.healthy_state_range,
+        healthy_z_range: tuple[float, float] = HopperTask.healthy_z_range,
+        healthy_angle_range: tuple[float, float] = HopperTask.healthy_angle_range,
+        reset_noise_scale: float = HopperTask.reset_noise_scale,
         render_mode: str | None = None,
         width: int = 480,
         height: int = 480,

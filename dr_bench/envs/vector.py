@@ -38,7 +38,7 @@ from backends.base import HOPPER_ASSET, Camera, PhysicsBackend, RobotBatch
 from backends.registry import make_backend, make_batch
 from dr_bench.domain.effects import apply_effects
 from dr_bench.domain.parameters import DomainParameters, resolve_domain
-from dr_bench.envs.hopper import FRAME_SKIP, INIT_QPOS, RENDER_MODES, HopperTask, render_settings, state_to_observation
+from dr_bench.envs.hopper import INIT_QPOS, RENDER_MODES, HopperTask, render_settings, state_to_observation
 
 DomainArg = str | Mapping[str, float] | DomainParameters
 _MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
@@ -75,7 +75,7 @@ class HopperVectorEnv(VectorEnv):
     max_episode_steps       truncation (the registered env's 1,000)
     autoreset_mode          "next_step" (default), "same_step" or "disabled"
     domain_sampler          callable () -> domain, called before every sub-env reset; None: none
-    frame_skip ... reset_noise_scale  the single env's task settings
+    frame_skip ... reset_noise_scale  the single env's task settings (:class:`.hopper.HopperTask`)
     render_mode             None or "rgb_array": :meth:`render` returns one frame per sub-env
     width, height, camera   the frames' size and view, as the single env's
     ======================  ============================================================================
@@ -97,19 +97,11 @@ class HopperVectorEnv(VectorEnv):
         max_episode_steps: int | None = 1000,
         autoreset_mode: str | AutoresetMode = "next_step",
         domain_sampler: Callable[[], DomainArg] | None = None,
-        frame_skip: int = FRAME_SKIP,
-        forward_reward_weight: float = 1.0,
-        ctrl_cost_weight: float = 1e-3,
-        healthy_reward: float = 1.0,
-        terminate_when_unhealthy: bool = True,
-        healthy_state_range: tuple[float, float] = (-100.0, 100.0),
-        healthy_z_range: tuple[float, float] = (0.7, float("inf")),
-        healthy_angle_range: tuple[float, float] = (-0.2, 0.2),
-        reset_noise_scale: float = 5e-3,
         render_mode: str | None = None,
         width: int = 480,
         height: int = 480,
         camera: Camera | Mapping[str, Any] | None = None,
+        **task_settings: Any,
     ) -> None:
         self.render_mode, self.render_size, self.camera = render_settings(render_mode, width, height, camera)
         # the batch does not draw: one lone robot, made at the first render, is posed as each sub-env in turn
@@ -119,9 +111,7 @@ class HopperVectorEnv(VectorEnv):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if max_episode_steps is not None and max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
-        self.task = HopperTask(frame_skip, forward_reward_weight, ctrl_cost_weight, healthy_reward,
-                               terminate_when_unhealthy, healthy_state_range, healthy_z_range, healthy_angle_range,
-                               reset_noise_scale)
+        self.task = HopperTask.of(task_settings)
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         first = resolve_domain(domain)

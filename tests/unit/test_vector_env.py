@@ -230,3 +230,11 @@ def test_autoreset_mode_is_in_the_metadata():
     env = make_vec("mujoco", 2, autoreset_mode="same_step")
     assert env.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     env.close()
+
+
+def test_an_unknown_task_setting_is_refused_by_name():
+    with pytest.raises(TypeError, match="unknown task settings frame_skp"):
+        HopperVectorEnv(num_envs=1, frame_skp=2)
+    env = HopperVectorEnv(num_envs=1, frame_skip=2, reset_noise_scale=0.0)
+    assert env.task.frame_skip == 2 and env.task.reset_noise_scale == 0.0
+    env.close()
