@@ -18,17 +18,25 @@ SCALE_INVARIANT = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_d
 SCALE_TOLERANCE = 0.15  # spread of the log factors that counts as one (weakly seen ones scatter under noise)
 
 
+def _log_factors(values: dict[str, float], base: DomainParameters) -> tuple[list[str], dict[str, float]]:
+    """The members of :data:`SCALE_INVARIANT` not zero in ``base``, and the log factor of each in ``values``
+    (minus infinity for one fitted at zero: it shares no factor, and any scaling leaves it at zero)."""
+    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
+    return names, {n: float(np.log(values[n] / EFFECTS[n].value_in(base))) if values[n] > 0 else -np.inf
+                   for n in names if n in values}
+
+
 def scale_equivalent(values: dict[str, float], base: DomainParameters, centre: str = "mean",
                      tolerance: float = SCALE_TOLERANCE) -> tuple[str, float] | None:
     """The one effect X a set of fitted ``values`` amounts to, and X's value, when the set scales every other
     effect of :data:`SCALE_INVARIANT` (those not zero in ``base``) by one factor k (the ``centre``, "mean"
     or "median", of the log factors, each within ``tolerance`` of it): X at its value in ``base`` over k.
     None when it does not."""
-    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
+    names, factors = _log_factors(values, base)
     missing = [n for n in names if n not in values]
-    if len(missing) != 1 or any(values[n] <= 0 for n in names if n in values):
+    logs = np.array(list(factors.values()))
+    if len(missing) != 1 or not np.isfinite(logs).all():
         return None  # an effect fitted at zero is no scaling of its value
-    logs = np.log([values[n] / EFFECTS[n].value_in(base) for n in names if n in values])
     k = float(np.mean(logs) if centre == "mean" else np.median(logs))
     if abs(k) < 0.01 or np.max(np.abs(logs - k)) > tolerance:
         return None
@@ -41,14 +49,6 @@ def scale_equivalent(values: dict[str, float], base: DomainParameters, centre: s
 #: reading only acts when it needs an effect the library excludes; a larger threshold lets a moderately
 #: changed withheld effect (the motors' gain) pass as the others' common scaling.
 STAND_IN_SCALING = 1.15
-
-
-def _log_factors(values: dict[str, float], base: DomainParameters) -> tuple[list[str], dict[str, float]]:
-    """The members of :data:`SCALE_INVARIANT` not zero in ``base``, and the log factor of each in ``values``
-    (minus infinity for one fitted at zero: it shares no factor, and any scaling leaves it at zero)."""
-    names = [n for n in SCALE_INVARIANT if EFFECTS[n].value_in(base) > 0]
-    return names, {n: float(np.log(values[n] / EFFECTS[n].value_in(base))) if values[n] > 0 else -np.inf
-                   for n in names if n in values}
 
 
 def _shared_factors(logs: dict[str, float]) -> list[tuple[float, list[str]]]:
