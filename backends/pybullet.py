@@ -78,45 +78,9 @@ class PyBulletBackend(PhysicsBackend):
 
     # ----------------------------------------------------------------------------------- building
     def _setup_dynamics(self) -> None:
-        cid, robot, links = self._client, self._robot, self._links
-        index = {link.name: i for i, link in enumerate(links)}
-        self._joint_index = [index[j.name] for j in self.model.joints]
-        self._joint_ref = np.array([j.ref for j in self.model.joints])
-        self._actuated = tuple(a.joint for a in self.model.actuators)
-        self._actuated_index = [index[name] for name in self._actuated]
-        self._ctrl_range = [tuple(map(float, a.ctrl_range)) for a in self.model.actuators]
-        self._carrier = {link.body: i for i, link in enumerate(links) if link.body}
-        self._rotor_index = [index.get(f"{name}:rotor") for name in self._actuated]
-        geared = [(self._joint_index.index(i), r) for i, r in zip(self._actuated_index, self._rotor_index) if r is not None]
-        self._rotor_rows, self._rotors = [row for row, _ in geared], [rotor for _, rotor in geared]  # hinge row, rotor
-        self._joints: tuple[list[float], list[float]] | None = None  # Bullet's joint read after the last step
-        self._nominal = {b.name: (b.mass, b.inertia_diagonal.copy()) for b in self.model.bodies}
-
-        every_link = list(range(len(links)))
-        pybullet.setJointMotorControlArray(robot, every_link, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(links),
-                                           physicsClientId=cid)
-        pybullet.changeDynamics(robot, -1, linearDamping=0.0, angularDamping=0.0, maxJointVelocity=NO_VELOCITY_CAP,
-                                physicsClientId=cid)
-        for i, link in enumerate(links):
-            pybullet.changeDynamics(robot, i, jointDamping=0.0, lateralFriction=link.friction,
-                                    physicsClientId=cid)
-        for joint in self.model.joints:
-            if joint.range is not None:
-                pybullet.changeDynamics(
-                    robot, index[joint.name], jointLowerLimit=joint.range[0] - joint.ref,
-                    jointUpperLimit=joint.range[1] - joint.ref, physicsClientId=cid,
-                )
-        for hinge, rotor in zip(self._actuated_index, self._rotor_index):
-            if rotor is None:
-                continue
-            constraint = pybullet.createConstraint(
-                robot, hinge, robot, rotor, pybullet.JOINT_GEAR, [0.0, 1.0, 0.0], [0.0, 0.0, 0.0],
-                [0.0, 0.0, 0.0], physicsClientId=cid,
-            )
-            pybullet.changeConstraint(
-                constraint, gearRatio=-1.0 / self.rotor_gear_ratio, maxForce=GEAR_CONSTRAINT_MAX_FORCE,
-                physicsClientId=cid,
-            )
+        self._map_links()
+        self._configure_links()
+        self._gear_rotors()
         actuator = self.model.actuators[0] if self.model.actuators else None
         self._gear = actuator.gear if actuator else 1.0
         self._damping = 0.0
@@ -131,6 +95,55 @@ class PyBulletBackend(PhysicsBackend):
                 hinge_armature=hinges[0].armature if hinges else 0.0,
             )
         )
+
+    def _map_links(self) -> None:
+        """Where each joint, actuator, body and rotor sits among the Bullet links."""
+        links = self._links
+        index = {link.name: i for i, link in enumerate(links)}
+        self._joint_index = [index[j.name] for j in self.model.joints]
+        self._joint_ref = np.array([j.ref for j in self.model.joints])
+        self._actuated = tuple(a.joint for a in self.model.actuators)
+        self._actuated_index = [index[name] for name in self._actuated]
+        self._ctrl_range = [tuple(map(float, a.ctrl_range)) for a in self.model.actuators]
+        self._carrier = {link.body: i for i, link in enumerate(links) if link.body}
+        self._rotor_index = [index.get(f"{name}:rotor") for name in self._actuated]
+        geared = [(self._joint_index.index(i), r) for i, r in zip(self._actuated_index, self._rotor_index) if r is not None]
+        self._rotor_rows, self._rotors = [row for row, _ in geared], [rotor for _, rotor in geared]  # hinge row, rotor
+        self._joints: tuple[list[float], list[float]] | None = None  # Bullet's joint read after the last step
+        self._nominal = {b.name: (b.mass, b.inertia_diagonal.copy()) for b in self.model.bodies}
+
+    def _configure_links(self) -> None:
+        """Free joints (no velocity motors, no damping of Bullet's own), the links' friction, the joint limits."""
+        cid, robot, links = self._client, self._robot, self._links
+        every_link = list(range(len(links)))
+        pybullet.setJointMotorControlArray(robot, every_link, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(links),
+                                           physicsClientId=cid)
+        pybullet.changeDynamics(robot, -1, linearDamping=0.0, angularDamping=0.0, maxJointVelocity=NO_VELOCITY_CAP,
+                                physicsClientId=cid)
+        for i, link in enumerate(links):
+            pybullet.changeDynamics(robot, i, jointDamping=0.0, lateralFriction=link.friction,
+                                    physicsClientId=cid)
+        for joint, link_index in zip(self.model.joints, self._joint_index):
+            if joint.range is not None:
+                pybullet.changeDynamics(
+                    robot, link_index, jointLowerLimit=joint.range[0] - joint.ref,
+                    jointUpperLimit=joint.range[1] - joint.ref, physicsClientId=cid,
+                )
+
+    def _gear_rotors(self) -> None:
+        """Tie each armature rotor to its hinge by a gear constraint."""
+        cid, robot = self._client, self._robot
+        for hinge, rotor in zip(self._actuated_index, self._rotor_index):
+            if rotor is None:
+                continue
+            constraint = pybullet.createConstraint(
+                robot, hinge, robot, rotor, pybullet.JOINT_GEAR, [0.0, 1.0, 0.0], [0.0, 0.0, 0.0],
+                [0.0, 0.0, 0.0], physicsClientId=cid,
+            )
+            pybullet.changeConstraint(
+                constraint, gearRatio=-1.0 / self.rotor_gear_ratio, maxForce=GEAR_CONSTRAINT_MAX_FORCE,
+                physicsClientId=cid,
+            )
 
     # ------------------------------------------------------------------------------- interface
     @classmethod

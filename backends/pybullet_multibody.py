@@ -48,66 +48,86 @@ def build_floor(cid: int) -> int:
 
 def link_list(model: mjcf.Model, cid: int, floor_friction: float, emulate_armature: bool) -> list[Link]:
     """Links in Bullet's own depth-first order, so that createMultiBody keeps our indices."""
-    world_pos = {}  # body name -> world position of its origin at the reference pose
-    frame_pos = {}  # body name -> world position of its Bullet link frame (its last joint's anchor)
-    carrier = {}  # body name -> Bullet index of the link that carries it
-    links: list[Link] = []
-    rotors_of: dict[int, list[Link]] = {}  # parent link -> rotor links to place after its subtree
-    actuated = {a.joint for a in model.actuators}
+    builder = _LinkBuilder(model, cid, floor_friction, emulate_armature)
+    for body in model.bodies:
+        if body.parent is None:
+            builder.add_body(body)
+    return builder.links
 
-    def add_body(body: mjcf.Body) -> None:
-        parent_world = world_pos[body.parent] if body.parent else np.zeros(3)
-        world_pos[body.name] = parent_world + body.pos
+
+class _LinkBuilder:
+    """Walks the MJCF body tree depth-first, one link per joint, each rotor after its parent's subtree."""
+
+    def __init__(self, model: mjcf.Model, cid: int, floor_friction: float, emulate_armature: bool) -> None:
+        self.model, self.cid, self.floor_friction, self.emulate_armature = model, cid, floor_friction, emulate_armature
+        self.world_pos: dict[str, np.ndarray] = {}  # body name -> world position of its origin at the reference pose
+        # body name -> world position of its Bullet link frame (its last joint's anchor)
+        self.frame_pos: dict[str, np.ndarray] = {}
+        self.carrier: dict[str, int] = {}  # body name -> Bullet index of the link that carries it
+        self.links: list[Link] = []
+        self.rotors_of: dict[int, list[Link]] = {}  # parent link -> rotor links to place after its subtree
+        self.actuated = {a.joint for a in model.actuators}
+
+    def add_body(self, body: mjcf.Body) -> None:
+        anchor = self._place(body)
+        self._add_joint_links(body, anchor)
+        hinge = body.joints[-1]
+        if self.emulate_armature and hinge.type == "hinge" and hinge.name in self.actuated:
+            self._add_rotor(body, hinge)
+        for child in self.model.bodies:
+            if child.parent == body.name:
+                self.add_body(child)
+        # Bullet orders links depth-first, visiting a link's children in index order; a rotor is
+        # the last child of its parent, so it comes right after the parent's whole subtree.
+        self.links.extend(self.rotors_of.pop(self.carrier[body.name], []))
+
+    def _place(self, body: mjcf.Body) -> np.ndarray:
+        """Record the body's origin and link frame in the world; returns its joints' shared anchor."""
+        parent_world = self.world_pos[body.parent] if body.parent else np.zeros(3)
+        self.world_pos[body.name] = parent_world + body.pos
         if not body.joints:
             raise mjcf.MJCFError(f"body {body.name!r} has no joint; welded bodies are not supported")
         anchor = body.joints[-1].pos
         for joint in body.joints[:-1]:
             if joint.type == "hinge" and not np.allclose(joint.pos, anchor):
                 raise mjcf.MJCFError(f"body {body.name!r}: stacked hinges need one anchor")
-        frame_pos[body.name] = world_pos[body.name] + anchor
-        parent_index = carrier[body.parent] if body.parent else -1
-        parent_frame = frame_pos[body.parent] if body.parent else np.zeros(3)
+        self.frame_pos[body.name] = self.world_pos[body.name] + anchor
+        return anchor
+
+    def _add_joint_links(self, body: mjcf.Body, anchor: np.ndarray) -> None:
+        """One link per joint of the body, chained; the last carries the body's mass and shape."""
+        parent_index = self.carrier[body.parent] if body.parent else -1
+        parent_frame = self.frame_pos[body.parent] if body.parent else np.zeros(3)
         for k, joint in enumerate(body.joints):
-            is_carrier = k == len(body.joints) - 1
             link = Link(
                 name=joint.name,
                 parent=parent_index,
                 joint_type=pybullet.JOINT_REVOLUTE if joint.type == "hinge" else pybullet.JOINT_PRISMATIC,
                 axis=joint.axis,
-                position=(frame_pos[body.name] - parent_frame) if k == 0 else np.zeros(3),
+                position=(self.frame_pos[body.name] - parent_frame) if k == 0 else np.zeros(3),
                 inertial_position=np.zeros(3),
                 inertia_diagonal=np.zeros(3),
             )
-            if is_carrier:
-                _dress_carrier(link, body, anchor, cid, floor_friction)
-            links.append(link)
-            parent_index = len(links) - 1
-        carrier[body.name] = parent_index
-        hinge = body.joints[-1]
-        if emulate_armature and hinge.type == "hinge" and hinge.name in actuated:
-            parent_link = carrier[body.parent] if body.parent else -1
-            rotor = Link(
-                name=f"{hinge.name}:rotor",
-                parent=parent_link,
-                joint_type=pybullet.JOINT_REVOLUTE,
-                axis=hinge.axis,
-                position=links[carrier[body.name]].position.copy(),
-                mass=ROTOR_MASS,
-                inertial_position=np.zeros(3),
-                inertia_diagonal=np.zeros(3),
-            )
-            rotors_of.setdefault(parent_link, []).append(rotor)
-        for child in model.bodies:
-            if child.parent == body.name:
-                add_body(child)
-        # Bullet orders links depth-first, visiting a link's children in index order; a rotor is
-        # the last child of its parent, so it comes right after the parent's whole subtree.
-        links.extend(rotors_of.pop(carrier[body.name], []))
+            if k == len(body.joints) - 1:
+                _dress_carrier(link, body, anchor, self.cid, self.floor_friction)
+            self.links.append(link)
+            parent_index = len(self.links) - 1
+        self.carrier[body.name] = parent_index
 
-    for body in model.bodies:
-        if body.parent is None:
-            add_body(body)
-    return links
+    def _add_rotor(self, body: mjcf.Body, hinge: mjcf.Joint) -> None:
+        """A light rotor on the parent's link at the hinge, placed once the parent's subtree is built."""
+        parent_link = self.carrier[body.parent] if body.parent else -1
+        rotor = Link(
+            name=f"{hinge.name}:rotor",
+            parent=parent_link,
+            joint_type=pybullet.JOINT_REVOLUTE,
+            axis=hinge.axis,
+            position=self.links[self.carrier[body.name]].position.copy(),
+            mass=ROTOR_MASS,
+            inertial_position=np.zeros(3),
+            inertia_diagonal=np.zeros(3),
+        )
+        self.rotors_of.setdefault(parent_link, []).append(rotor)
 
 
 def _dress_carrier(link: Link, body: mjcf.Body, anchor: np.ndarray, cid: int, floor_friction: float) -> None:

@@ -316,50 +316,9 @@ class Agent(LogsTraining, abc.ABC):
         action shape differs from the model's.
         """
         path = os.fspath(path)
-        if not os.path.isfile(path):
-            raise ValueError(f"cannot load model: no such file '{path}'")
-        try:
-            archive = checked_zip(path, "model")  # its declared sizes, before anything is inflated
-        except (zipfile.BadZipFile, OSError) as exc:
-            raise ValueError(
-                f"cannot load model: '{path}' is not a dr-bench model file or is corrupt (not a readable zip archive)"
-            ) from exc
-        except ArchiveError as exc:
-            raise ValueError(f"cannot load model: '{path}' {exc}") from None
-        with archive:
-            if META_FILE not in archive.namelist():
-                raise ValueError(f"cannot load model: '{path}' is not a dr-bench model file (no {META_FILE})")
-            try:
-                meta = read_json_member(archive, META_FILE)
-            except ValueError as exc:
-                raise ValueError(f"cannot load model: '{path}' {exc}") from None
-            if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-                raise ValueError(f"cannot load model: '{path}' is not a dr-bench model file (wrong format tag)")
-            if meta.get("version") != FORMAT_VERSION:
-                raise ValueError(
-                    f"cannot load model: '{path}' has format version {meta.get('version')!r}, expected {FORMAT_VERSION}"
-                )
-            algo = meta.get("algo")
-            if algo not in Agent.registry:
-                raise ValueError(f"cannot load model: '{path}' is corrupt (unknown algorithm {algo!r})")
-            klass: type[Agent] = Agent.registry[algo]
-            if not issubclass(klass, cls):
-                raise ValueError(f"cannot load model: '{path}' holds a {algo} model, not {cls.algo}")
-            try:
-                files = {name: archive.read(name) for name in archive.namelist() if name != META_FILE}
-                obs_space = _box_from_json(meta["observation_space"])
-                act_space = _box_from_json(meta["action_space"])
-            except Exception as exc:
-                raise ValueError(f"cannot load model: '{path}' is corrupt ({one_line(exc)})") from exc
-
+        klass, meta, files, obs_space, act_space = _read_model(path, cls)
         if env is not None:
-            env_obs, env_act = _check_spaces(env)
-            if env_obs.shape != obs_space.shape or env_act.shape != act_space.shape:
-                raise ValueError(
-                    f"cannot load model '{path}' for this env: the model has observation shape {obs_space.shape} "
-                    f"and action shape {act_space.shape}, the env has observation shape {env_obs.shape} "
-                    f"and action shape {env_act.shape}"
-                )
+            _check_env_fits(path, env, obs_space, act_space)
         try:
             agent = klass.__new__(klass)
             agent._setup_common(env, klass._coerce_config(meta["config"]), meta["seed"], obs_space, act_space, threads)
@@ -373,3 +332,61 @@ class Agent(LogsTraining, abc.ABC):
         except Exception as exc:
             raise ValueError(f"cannot load model: '{path}' is corrupt ({one_line(exc)})") from exc
         return agent
+
+
+def _read_model(
+    path: str, cls: type[Agent]
+) -> tuple[type[Agent], dict[str, Any], dict[str, bytes], spaces.Box, spaces.Box]:
+    """The agent class, metadata, member files and spaces of a model file; one-line ValueErrors otherwise."""
+    if not os.path.isfile(path):
+        raise ValueError(f"cannot load model: no such file '{path}'")
+    try:
+        archive = checked_zip(path, "model")  # its declared sizes, before anything is inflated
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise ValueError(
+            f"cannot load model: '{path}' is not a dr-bench model file or is corrupt (not a readable zip archive)"
+        ) from exc
+    except ArchiveError as exc:
+        raise ValueError(f"cannot load model: '{path}' {exc}") from None
+    with archive:
+        meta = _read_meta(path, archive)
+        algo = meta.get("algo")
+        if algo not in Agent.registry:
+            raise ValueError(f"cannot load model: '{path}' is corrupt (unknown algorithm {algo!r})")
+        klass: type[Agent] = Agent.registry[algo]
+        if not issubclass(klass, cls):
+            raise ValueError(f"cannot load model: '{path}' holds a {algo} model, not {cls.algo}")
+        try:
+            files = {name: archive.read(name) for name in archive.namelist() if name != META_FILE}
+            obs_space = _box_from_json(meta["observation_space"])
+            act_space = _box_from_json(meta["action_space"])
+        except Exception as exc:
+            raise ValueError(f"cannot load model: '{path}' is corrupt ({one_line(exc)})") from exc
+    return klass, meta, files, obs_space, act_space
+
+
+def _read_meta(path: str, archive: zipfile.ZipFile) -> dict[str, Any]:
+    """The model file's metadata, checked for the kit's format tag and version."""
+    if META_FILE not in archive.namelist():
+        raise ValueError(f"cannot load model: '{path}' is not a dr-bench model file (no {META_FILE})")
+    try:
+        meta = read_json_member(archive, META_FILE)
+    except ValueError as exc:
+        raise ValueError(f"cannot load model: '{path}' {exc}") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise ValueError(f"cannot load model: '{path}' is not a dr-bench model file (wrong format tag)")
+    if meta.get("version") != FORMAT_VERSION:
+        raise ValueError(
+            f"cannot load model: '{path}' has format version {meta.get('version')!r}, expected {FORMAT_VERSION}"
+        )
+    return meta
+
+
+def _check_env_fits(path: str, env: gym.Env | VectorEnv, obs_space: spaces.Box, act_space: spaces.Box) -> None:
+    env_obs, env_act = _check_spaces(env)
+    if env_obs.shape != obs_space.shape or env_act.shape != act_space.shape:
+        raise ValueError(
+            f"cannot load model '{path}' for this env: the model has observation shape {obs_space.shape} "
+            f"and action shape {act_space.shape}, the env has observation shape {env_obs.shape} "
+            f"and action shape {env_act.shape}"
+        )

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,24 +28,8 @@ def cmd_collect(args: argparse.Namespace) -> None:
     if args.gym_env:
         _collect_gym(args)
         return
-    out = transitions_output(args.out, args.format, "--out")
-    if args.episodes < 1:
-        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.max_episode_steps < 1:
-        raise CLIError(f"--max-episode-steps must be >= 1, got {args.max_episode_steps}")
-    sensor_noise = _sensor_noise_arg(args.sensor_noise)
-    domain = domain_arg(args.domain)
-    backend_options = backend_options_arg(args.backend, args.backend_option)
-    effects = normalize_effects(args.effect)  # bad NAME=VALUE: ValueError, one line
-    apply_effects(resolve_domain(domain), effects)  # unknown preset or parameter: refused before any work
+    out, sensor_noise, domain, backend_options, effects = _checked_args(args)
     policy = args.policy
-    if policy not in BUILTIN_POLICIES:
-        if not Path(policy).exists():
-            raise CLIError(f"--policy {policy!r} is neither a model file nor one of: {', '.join(BUILTIN_POLICIES)}")
-    elif args.stochastic:
-        raise CLIError(f"--stochastic applies to a model policy; {policy!r} is random already")
-    if args.rerun:
-        output_file(args.rerun, "--rerun", ".rrd")
     reward_terms: list[dict[str, float]] = []
     on_step = (lambda episode, row: reward_terms.append(
         {k: float(v) for k, v in row["info"].items() if k.startswith("reward_")})) if args.rerun else None
@@ -59,13 +44,40 @@ def cmd_collect(args: argparse.Namespace) -> None:
     if args.rerun:
         _record(data, reward_terms, Path(args.rerun))
     written, where = write_transitions_as(out, data, args.format)
+    print(_summary_line(written, where, args, effects, sensor_noise))
+
+def _checked_args(args: argparse.Namespace) -> tuple[Any, float, Any, dict[str, Any], dict[str, Any]]:
+    """The output, sensor noise, domain, engine options and effects of ``collect``, each refused before any
+    work where it is wrong."""
+    out = transitions_output(args.out, args.format, "--out")
+    if args.episodes < 1:
+        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.max_episode_steps < 1:
+        raise CLIError(f"--max-episode-steps must be >= 1, got {args.max_episode_steps}")
+    sensor_noise = _sensor_noise_arg(args.sensor_noise)
+    domain = domain_arg(args.domain)
+    backend_options = backend_options_arg(args.backend, args.backend_option)
+    effects = normalize_effects(args.effect)  # bad NAME=VALUE: ValueError, one line
+    apply_effects(resolve_domain(domain), effects)  # unknown preset or parameter: refused before any work
+    if args.policy not in BUILTIN_POLICIES:
+        if not Path(args.policy).exists():
+            raise CLIError(f"--policy {args.policy!r} is neither a model file nor one of: "
+                           f"{', '.join(BUILTIN_POLICIES)}")
+    elif args.stochastic:
+        raise CLIError(f"--stochastic applies to a model policy; {args.policy!r} is random already")
+    if args.rerun:
+        output_file(args.rerun, "--rerun", ".rrd")
+    return out, sensor_noise, domain, backend_options, effects
+
+
+def _summary_line(written: Transitions, where: str, args: argparse.Namespace, effects: dict[str, Any],
+                  sensor_noise: float) -> str:
     lengths = [b - a for a, b in written.episode_bounds()]
     effect_text = ", ".join(f"{k}={next(iter(v.values()))}" for k, v in effects.items()) or "none"
-    print(f"collected {len(written)} transitions in {len(lengths)} episodes (length {sum(lengths) / len(lengths):.1f} "
-          f"mean, {min(lengths)}-{max(lengths)}; return {written.meta['return_mean']:.1f} ± "
-          f"{written.meta['return_std']:.1f}) on {args.backend}, domain {args.domain}, policy {policy}, "
-          f"effects {effect_text}" + (f", sensor noise {sensor_noise}" if sensor_noise else "") + f"; wrote {where}")
-
+    return (f"collected {len(written)} transitions in {len(lengths)} episodes "
+            f"(length {sum(lengths) / len(lengths):.1f} mean, {min(lengths)}-{max(lengths)}; "
+            f"return {written.meta['return_mean']:.1f} ± {written.meta['return_std']:.1f}) on {args.backend}, domain {args.domain}, policy {args.policy}, "
+            f"effects {effect_text}" + (f", sensor noise {sensor_noise}" if sensor_noise else "") + f"; wrote {where}")
 
 def _sensor_noise_arg(level: float) -> float:
     try:

@@ -150,6 +150,34 @@ def _excludes(interval: tuple[float, float] | None, nominal: float) -> bool:
     return interval is not None and not interval[0] <= nominal <= interval[1]
 
 
+def _delay_fits(fitter: Fitter, names: list[str], continuous: list[str],
+                base: DomainParameters) -> tuple[dict[int, Fit], int]:
+    """The joint fit at each delay of the profile, and the simulator's delay; where the delay is withheld, only
+    the fit at the simulator's (no fitted value)."""
+    nominal_delay = int(EFFECTS["action_delay"].value_in(base))
+    if "action_delay" in names:
+        return delay_profile(fitter, continuous, nominal_delay, int(EFFECTS["action_delay"].bounds[1])), nominal_delay
+    return {nominal_delay: joint_fit(fitter, continuous, {})}, nominal_delay
+
+
+def _test_delay(ctx: Context, cfg: DiagnosisConfig, base: DomainParameters, fits: dict[int, Fit],
+                nominal_delay: int) -> tuple[dict[str, Any], Scored, Judge]:
+    """Whether the best-fitting delay beats the simulator's by the paired held-out test: the delay record, the
+    simulator's own score and the judge (its noise floor from the better of the three models)."""
+    best_delay = min(fits, key=lambda k: (fits[k].fit_loss, abs(k - nominal_delay)))
+    nominal = _score(ctx, base, None)
+    at_nominal = _score(ctx, base, fits[nominal_delay])
+    at_best = _score(ctx, base, fits[best_delay]) if best_delay != nominal_delay else at_nominal
+    better = min((nominal, at_nominal, at_best), key=lambda m: float(np.sum(m.resid**2)))
+    judge = Judge(ctx, estimate_floor(ctx, better.effects, with_values(base, better.fit.values) if better.fit
+                                      else base, better.resid, better.pred))
+    gain, se = judge.paired(at_nominal, at_best) if at_best is not at_nominal else (0.0, 0.0)
+    delay_present = best_delay != nominal_delay and gain > cfg.z * se
+    delay = {"best": best_delay, "nominal": nominal_delay, "present": delay_present, "gain": float(gain),
+             "se": float(se), "z": cfg.z, "fit_loss": {str(k): float(fits[k].fit_loss) for k in sorted(fits)}}
+    return delay, nominal, judge
+
+
 def joint_fit_baseline(real: Transitions, backend: str, domain: str | Mapping[str, float] | DomainParameters = "target",
                        exclude: str | Iterable[str] | None = None, backend_options: Mapping[str, Any] | None = None,
                        seed: int = 0, config: DiagnosisConfig | None = None) -> dict[str, Any]:
@@ -175,34 +203,19 @@ def joint_fit_baseline(real: Transitions, backend: str, domain: str | Mapping[st
         rng = np.random.default_rng(ctx.seed)  # the kit's search draws its fitting subsample first, so
         fit_sub = np.sort(rng.choice(ctx.fit_rows, min(n_fit, len(ctx.fit_rows)), replace=False))  # the same rows
         fitter = Fitter(ctx.replayer, ctx.data, base, fit_sub)
-        nominal_delay = int(EFFECTS["action_delay"].value_in(base))
-        if "action_delay" in names:
-            fits = delay_profile(fitter, continuous, nominal_delay, int(EFFECTS["action_delay"].bounds[1]))
-        else:  # withheld: the delay stays the simulator's and is no fitted value
-            fits = {nominal_delay: joint_fit(fitter, continuous, {})}
-        best_delay = min(fits, key=lambda k: (fits[k].fit_loss, abs(k - nominal_delay)))
-
-        nominal = _score(ctx, base, None)
-        at_nominal = _score(ctx, base, fits[nominal_delay])
-        at_best = _score(ctx, base, fits[best_delay]) if best_delay != nominal_delay else at_nominal
-        better = min((nominal, at_nominal, at_best), key=lambda m: float(np.sum(m.resid**2)))
-        judge = Judge(ctx, estimate_floor(ctx, better.effects, with_values(base, better.fit.values) if better.fit
-                                          else base, better.resid, better.pred))
-        gain, se = judge.paired(at_nominal, at_best) if at_best is not at_nominal else (0.0, 0.0)
-        delay_present = best_delay != nominal_delay and gain > cfg.z * se
-        fit, gauge = gauged(fitter, fits[best_delay if delay_present else nominal_delay], continuous)
+        fits, nominal_delay = _delay_fits(fitter, names, continuous, base)
+        delay, nominal, judge = _test_delay(ctx, cfg, base, fits, nominal_delay)
+        fit, gauge = gauged(fitter, fits[delay["best"] if delay["present"] else nominal_delay], continuous)
         model = _score(ctx, base, fit)
         # the gauge's held member is at its base value: left out, its flat direction leaves the Jacobian
         held = gauge["held"] if gauge else None
         intervals = confidence_intervals(fitter, {n: v for n, v in fit.values.items() if n != held},
                                          ctx.data.unit[fit_sub])
         present = [n for n in continuous if _excludes(intervals.get(n), EFFECTS[n].value_in(base))]
-        if delay_present:
+        if delay["present"]:
             present.append("action_delay")
         present = list(_order(present))
         judge.score_all({(): nominal, fit.effects: model})
-        delay = {"best": best_delay, "nominal": nominal_delay, "present": delay_present, "gain": float(gain),
-                 "se": float(se), "z": cfg.z, "fit_loss": {str(k): float(fits[k].fit_loss) for k in sorted(fits)}}
         out = _report(fit, present, float(model.stats.explained), intervals, base)
         out.update(delay=delay, library=names, scale_gauge=gauge, fit_subsample=len(fit_sub),
                    heldout_transitions=len(ctx.held), replays=int(fitter.evals),

@@ -45,6 +45,13 @@ _MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_
           "disabled": AutoresetMode.DISABLED}
 
 
+def _check_sizes(num_envs: Any, max_episode_steps: int | None) -> None:
+    if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+    if max_episode_steps is not None and max_episode_steps < 1:
+        raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
+
+
 def _autoreset_mode(mode: str | AutoresetMode) -> AutoresetMode:
     if isinstance(mode, AutoresetMode):
         return mode
@@ -107,10 +114,7 @@ class HopperVectorEnv(VectorEnv):
         # the batch does not draw: one lone robot, made at the first render, is posed as each sub-env in turn
         self._renderer: PhysicsBackend | None = None
         self._backend_options = dict(backend_options or {})
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if max_episode_steps is not None and max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
+        _check_sizes(num_envs, max_episode_steps)
         self.task = HopperTask.of(task_settings)
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
@@ -126,7 +130,10 @@ class HopperVectorEnv(VectorEnv):
         self.domain_sampler = domain_sampler
         self.dt = self.sim.dt * self.task.frame_skip
         self.metadata["render_fps"] = round(1.0 / self.dt)  # one frame per control step, as the single env
+        self._init_state(first)
 
+    def _init_state(self, first: DomainParameters) -> None:
+        """The spaces, and every sub-env in ``first`` at the initial pose, not yet reset."""
         n, nq, nu = self.num_envs, len(self.sim.joint_names), len(self.sim.actuated_joints)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(nu,), dtype=np.float32)
         self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(2 * nq - 1,), dtype=np.float64)
@@ -198,24 +205,39 @@ class HopperVectorEnv(VectorEnv):
         actions = np.asarray(actions, dtype=np.float64)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions shape {actions.shape} does not match the action space {self.action_space.shape}")
-        n = self.num_envs
         waiting = self._needs_reset.copy()
-        restarting = bool(waiting.any())
-        if restarting and self.autoreset_mode == AutoresetMode.DISABLED:
+        if waiting.any() and self.autoreset_mode == AutoresetMode.DISABLED:
             raise ValueError(f"sub-env(s) {np.flatnonzero(waiting).tolist()} ended; reset them with "
                              "reset(options={'reset_mask': mask}) before stepping (autoreset_mode disabled)")
+        x_velocity = self._advance(actions, waiting)
+        rewards, terminated, truncated, step_info = self._score(actions, x_velocity, waiting)
+        live = ~waiting
+        info = {**step_info, **{f"_{key}": live.copy() for key in step_info}}
+        info = self._autoreset(info, step_info, live & (terminated | truncated), waiting)
+        return self._obs.copy(), rewards, terminated, truncated, info
+
+    def _advance(self, actions: np.ndarray, waiting: np.ndarray) -> np.ndarray:
+        """Step the engine with each sub-env's applied (delayed) command; the rows that wait for their reset
+        stay where they are (their step is never seen). Returns the forward velocity."""
+        restarting = bool(waiting.any())
         applied = self._delayed(actions)
-        if restarting:  # these rows restart below; their step is never seen (a new array: not the caller's)
+        if restarting:  # a new array: not the caller's
             applied = np.where(waiting[:, None], 0.0, applied)
         x_before = self._qpos[:, 0].copy()
         self.sim.step(applied, self.task.frame_skip)
-        live = ~waiting
         qpos, qvel = self.sim.get_state()  # fresh copies
         if restarting:
+            live = ~waiting
             self._qpos[live], self._qvel[live] = qpos[live], qvel[live]
         else:
             self._qpos, self._qvel = qpos, qvel
-        x_velocity = (self._qpos[:, 0] - x_before) / self.dt
+        return (self._qpos[:, 0] - x_before) / self.dt
+
+    def _score(self, actions: np.ndarray, x_velocity: np.ndarray, waiting: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """The step's rewards, ends, reward terms and new observations; rows that wait for their reset score
+        nothing and end nothing."""
+        n = self.num_envs
         healthy = self.task.healthy(self._qpos, self._qvel)
         forward = self.task.forward_reward_weight * x_velocity
         survive = self.task.healthy_reward * healthy
@@ -224,10 +246,10 @@ class HopperVectorEnv(VectorEnv):
         self._elapsed += 1
         truncated = (np.zeros(n, dtype=bool) if self.max_episode_steps is None
                      else self._elapsed >= self.max_episode_steps)
-        if restarting:
+        if waiting.any():
             forward[waiting], survive[waiting], ctrl_cost[waiting] = 0.0, 0.0, 0.0
             terminated[waiting], truncated[waiting] = False, False
-            self._obs[live] = self._observations(np.flatnonzero(live))
+            self._obs[~waiting] = self._observations(np.flatnonzero(~waiting))
         else:
             self._obs = self._observations(None)
         rewards = forward + survive - ctrl_cost
@@ -239,11 +261,15 @@ class HopperVectorEnv(VectorEnv):
             "reward_ctrl": -ctrl_cost,
             "reward_survive": survive,
         }
-        info = {**step_info, **{f"_{key}": live.copy() for key in step_info}}
-        ended = live & (terminated | truncated)
+        return rewards, terminated, truncated, step_info
+
+    def _autoreset(self, info: dict[str, Any], step_info: dict[str, np.ndarray], ended: np.ndarray,
+                   waiting: np.ndarray) -> dict[str, Any]:
+        """Gymnasium's autoreset modes: same_step resets the sub-envs that ended now, with their last observation
+        and info in ``final_obs``/``final_info``; next_step resets those that ended at the step before."""
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             if ended.any():  # as Gymnasium's SyncVectorEnv: the step's last observation and info, then reset
-                final_obs = np.full(n, None, dtype=object)
+                final_obs = np.full(self.num_envs, None, dtype=object)
                 for i in np.flatnonzero(ended):
                     final_obs[i] = self._obs[i].copy()
                 final_info = {**step_info, **{f"_{key}": ended.copy() for key in step_info}}
@@ -254,7 +280,7 @@ class HopperVectorEnv(VectorEnv):
             if waiting.any():  # next_step: the sub-envs that ended last step start again now
                 info = self._merge_reset_info(info, self._reset_rows(np.flatnonzero(waiting)))
             self._needs_reset = ended
-        return self._obs.copy(), rewards, terminated, truncated, info
+        return info
 
     @staticmethod
     def _merge_reset_info(info: dict[str, Any], reset_info: dict[str, Any]) -> dict[str, Any]:

@@ -191,6 +191,48 @@ def ppo_candidates(timesteps: int, zoo_timesteps: int, threads: int, seed: int) 
     }
 
 
+# The PPO training-rate ratios, and the ratios the speed goals are about (their goals).
+PPO_PAIRS = {
+    "kit_ppo_many_env_mujoco / kit_ppo_zoo_mujoco": ("kit_ppo_many_env_mujoco", "kit_ppo_zoo_mujoco"),
+    "kit_ppo_many_env_lin_64_mujoco / kit_ppo_zoo_mujoco": ("kit_ppo_many_env_lin_64_mujoco", "kit_ppo_zoo_mujoco"),
+    "kit_ppo_many_env_mujoco / sb3_ppo_many_env_hopper_v5": ("kit_ppo_many_env_mujoco", "sb3_ppo_many_env_hopper_v5"),
+}
+VECTOR_GOALS = {
+    "kit_mujoco_n64 / gymnasium_sync_hopper_v5_n64": 3.0, "kit_mujoco_n64 / physics_limit": 0.8,
+    "kit_pybullet_n64 / kit_mujoco_n64": 0.5, "kit_ppo_many_env_mujoco / kit_ppo_zoo_mujoco": 5.0,
+    "kit_ppo_many_env_lin_64_mujoco / kit_ppo_zoo_mujoco": 5.0,
+}
+
+
+def _env_pairs(ns: tuple[int, ...]) -> dict[str, tuple[str, str]]:
+    """The env-rate ratios. The engines' own ceilings: how far below the limit mujoco.batch itself runs on these
+    cores, how much of that the env keeps, and the PyBullet / MuJoCo ratio left with no Python work at all."""
+    pairs: dict[str, tuple[str, str]] = {
+        "pybullet_physics_limit / physics_limit": ("pybullet_physics_limit", "physics_limit"),
+    }
+    for n in ns:
+        kit = f"kit_mujoco_n{n}"
+        pairs[f"mujoco_batch_bare_n{n} / physics_limit"] = (f"mujoco_batch_bare_n{n}", "physics_limit")
+        pairs[f"{kit} / mujoco_batch_bare_n{n}"] = (kit, f"mujoco_batch_bare_n{n}")
+        pairs[f"{kit} / gymnasium_sync_hopper_v5_n{n}"] = (kit, f"gymnasium_sync_hopper_v5_n{n}")
+        pairs[f"{kit} / physics_limit"] = (kit, "physics_limit")
+        pairs[f"kit_pybullet_n{n} / {kit}"] = (f"kit_pybullet_n{n}", kit)
+        pairs[f"{kit} / gymnasium_async_hopper_v5_n{n}"] = (kit, f"gymnasium_async_hopper_v5_n{n}")
+        pairs[f"{kit} / sb3_subproc_hopper_v5_n{n}"] = (kit, f"sb3_subproc_hopper_v5_n{n}")
+    return pairs
+
+
+def _method(rounds: int, env_steps: int, ppo_timesteps: int, zoo_timesteps: int, threads: int, seed: int,
+            cores: int) -> str:
+    return (f"{rounds} interleaved rounds, medians of wall-clock rates; env candidates take {env_steps} env "
+            "steps of uniform random actions (autoreset); PPO candidates train fresh agents (seed "
+            f"{seed}) for {ppo_timesteps} steps ({zoo_timesteps} for the one-env zoo preset); kit_ppo_many_env is "
+            f"the {MANY_ENV_DEFAULT} preset, kit_ppo_many_env_lin_64 the many-env-lin-64 one; the kit's "
+            f"vector env and the many-env PPO use {threads} threads; physics_limit = mj_step_one_core x "
+            f"{cores} cores / frame skip {FRAME_SKIP}; pybullet_physics_limit the same of bare stepSimulation on the "
+            "kit's PyBullet Hopper; mujoco_batch_bare_nN a bare mujoco.batch.Batch of N Hoppers, no env.")
+
+
 def run_vector_benchmark(ns: tuple[int, ...] = (16, 64), env_steps: int = 20_000, ppo_timesteps: int = 40_960,
                          zoo_timesteps: int = 10_240, rounds: int = 3, threads: int | None = None, seed: int = 0,
                          progress: bool = True, with_processes: bool = True) -> dict[str, Any]:
@@ -204,40 +246,13 @@ def run_vector_benchmark(ns: tuple[int, ...] = (16, 64), env_steps: int = 20_000
     cores = os.cpu_count() or 1
     env_median["physics_limit"] = env_median["mj_step_one_core"] * cores / FRAME_SKIP
     env_median["pybullet_physics_limit"] = env_median["pybullet_step_one_core"] * cores / FRAME_SKIP
-    # The engines' own ceilings: how far below the limit mujoco.batch itself runs on these cores, how
-    # much of that the env keeps, and the PyBullet / MuJoCo ratio left with no Python work at all.
-    pairs: dict[str, tuple[str, str]] = {
-        "pybullet_physics_limit / physics_limit": ("pybullet_physics_limit", "physics_limit"),
-    }
-    for n in ns:
-        pairs[f"mujoco_batch_bare_n{n} / physics_limit"] = (f"mujoco_batch_bare_n{n}", "physics_limit")
-        pairs[f"kit_mujoco_n{n} / mujoco_batch_bare_n{n}"] = (f"kit_mujoco_n{n}", f"mujoco_batch_bare_n{n}")
-        pairs[f"kit_mujoco_n{n} / gymnasium_sync_hopper_v5_n{n}"] = (f"kit_mujoco_n{n}", f"gymnasium_sync_hopper_v5_n{n}")
-        pairs[f"kit_mujoco_n{n} / physics_limit"] = (f"kit_mujoco_n{n}", "physics_limit")
-        pairs[f"kit_pybullet_n{n} / kit_mujoco_n{n}"] = (f"kit_pybullet_n{n}", f"kit_mujoco_n{n}")
-        pairs[f"kit_mujoco_n{n} / gymnasium_async_hopper_v5_n{n}"] = (f"kit_mujoco_n{n}", f"gymnasium_async_hopper_v5_n{n}")
-        pairs[f"kit_mujoco_n{n} / sb3_subproc_hopper_v5_n{n}"] = (f"kit_mujoco_n{n}", f"sb3_subproc_hopper_v5_n{n}")
     ppo_median = medians(ppo_rates)
-    ppo_pairs = {
-        "kit_ppo_many_env_mujoco / kit_ppo_zoo_mujoco": ("kit_ppo_many_env_mujoco", "kit_ppo_zoo_mujoco"),
-        "kit_ppo_many_env_lin_64_mujoco / kit_ppo_zoo_mujoco": ("kit_ppo_many_env_lin_64_mujoco", "kit_ppo_zoo_mujoco"),
-        "kit_ppo_many_env_mujoco / sb3_ppo_many_env_hopper_v5": ("kit_ppo_many_env_mujoco", "sb3_ppo_many_env_hopper_v5"),
-    }
-    ratios = {**ratio_table(env_median, pairs), **ratio_table(ppo_median, ppo_pairs)}
-    targets = {label: goal for label, goal in (
-        ("kit_mujoco_n64 / gymnasium_sync_hopper_v5_n64", 3.0), ("kit_mujoco_n64 / physics_limit", 0.8),
-        ("kit_pybullet_n64 / kit_mujoco_n64", 0.5), ("kit_ppo_many_env_mujoco / kit_ppo_zoo_mujoco", 5.0),
-        ("kit_ppo_many_env_lin_64_mujoco / kit_ppo_zoo_mujoco", 5.0)) if label in ratios}
+    ratios = {**ratio_table(env_median, _env_pairs(ns)), **ratio_table(ppo_median, PPO_PAIRS)}
+    targets = {label: goal for label, goal in VECTOR_GOALS.items() if label in ratios}
     return {
         "command": (f"dr-bench perf vector --n-envs {','.join(map(str, ns))} --env-steps {env_steps} "
                     f"--ppo-timesteps {ppo_timesteps} --zoo-timesteps {zoo_timesteps} --repeats {rounds} --threads {threads}"),
-        "method": (f"{rounds} interleaved rounds, medians of wall-clock rates; env candidates take {env_steps} env "
-                   "steps of uniform random actions (autoreset); PPO candidates train fresh agents (seed "
-                   f"{seed}) for {ppo_timesteps} steps ({zoo_timesteps} for the one-env zoo preset); kit_ppo_many_env is "
-                   f"the {MANY_ENV_DEFAULT} preset, kit_ppo_many_env_lin_64 the many-env-lin-64 one; the kit's "
-                   f"vector env and the many-env PPO use {threads} threads; physics_limit = mj_step_one_core x "
-                   f"{cores} cores / frame skip {FRAME_SKIP}; pybullet_physics_limit the same of bare stepSimulation on the "
-                   "kit's PyBullet Hopper; mujoco_batch_bare_nN a bare mujoco.batch.Batch of N Hoppers, no env."),
+        "method": _method(rounds, env_steps, ppo_timesteps, zoo_timesteps, threads, seed, cores),
         "machine": machine(),
         "threads": threads,
         "env_steps_per_s": env_median,

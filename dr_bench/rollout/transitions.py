@@ -116,33 +116,36 @@ def validate(arrays: Mapping[str, np.ndarray], source: str = "transitions") -> T
         missing = sorted(set(STATE_KEYS) - set(present_states))
         raise ValueError(f"{source}: has {present_states[0]!r} but not {missing[0]!r} (give all four state keys or none)")
     shapes.update({k: (n, STATE_DIM) for k in present_states})
-    checked: dict[str, np.ndarray] = {}
-    for key, shape in shapes.items():
-        value = np.asarray(arrays[key])
-        if value.ndim >= 1 and len(value) != n:  # the arrays disagree on the count: name the one that differs
-            raise ValueError(f"{source}: {key!r} has {len(value)} rows but 'observations' has {n}")
-        if value.shape != shape:
-            raise ValueError(f"{source}: {key!r} has shape {value.shape}, expected {shape}")
-        if key in ("terminals", "timeouts"):
-            if value.dtype != bool:
-                if not np.isin(value, (0, 1)).all():
-                    raise ValueError(f"{source}: {key!r} must be boolean")
-                value = value.astype(bool)
-        else:
-            if not np.issubdtype(value.dtype, np.number) or np.issubdtype(value.dtype, np.complexfloating):
-                raise ValueError(f"{source}: {key!r} must be real numbers, got dtype {value.dtype}")
-            value = value.astype(np.float64)
-            bad = ~np.isfinite(value)
-            if bad.any():
-                row = int(np.argwhere(bad)[0][0])
-                raise ValueError(f"{source}: {key!r} has a non-finite value (NaN or inf) at row {row}")
-        checked[key] = value
+    checked = {key: _checked_array(np.asarray(arrays[key]), key, shape, source) for key, shape in shapes.items()}
     _check_episodes(checked, source)
     return Transitions(
         checked["observations"], checked["actions"], checked["next_observations"], checked["rewards"],
         checked["terminals"], checked["timeouts"], checked.get("infos/qpos"), checked.get("infos/qvel"),
         checked.get("infos/next_qpos"), checked.get("infos/next_qvel"), _meta(arrays.get("meta"), source),
     )
+
+
+def _checked_array(value: np.ndarray, key: str, shape: tuple[int, ...], source: str) -> np.ndarray:
+    """One array of a transitions file at its expected shape: flags as booleans, the rest as finite floats."""
+    n = shape[0]
+    if value.ndim >= 1 and len(value) != n:  # the arrays disagree on the count: name the one that differs
+        raise ValueError(f"{source}: {key!r} has {len(value)} rows but 'observations' has {n}")
+    if value.shape != shape:
+        raise ValueError(f"{source}: {key!r} has shape {value.shape}, expected {shape}")
+    if key in ("terminals", "timeouts"):
+        if value.dtype != bool:
+            if not np.isin(value, (0, 1)).all():
+                raise ValueError(f"{source}: {key!r} must be boolean")
+            value = value.astype(bool)
+        return value
+    if not np.issubdtype(value.dtype, np.number) or np.issubdtype(value.dtype, np.complexfloating):
+        raise ValueError(f"{source}: {key!r} must be real numbers, got dtype {value.dtype}")
+    value = value.astype(np.float64)
+    bad = ~np.isfinite(value)
+    if bad.any():
+        row = int(np.argwhere(bad)[0][0])
+        raise ValueError(f"{source}: {key!r} has a non-finite value (NaN or inf) at row {row}")
+    return value
 
 
 def _check_episodes(checked: Mapping[str, np.ndarray], source: str) -> None:

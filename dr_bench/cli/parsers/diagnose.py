@@ -11,6 +11,12 @@ DIAGNOSIS_RESULTS = RESULTS_DIR / "diagnosis"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    _diagnose(sub)
+    _diagnose_suite(sub)
+    _diagnose_cases(sub)
+
+
+def _diagnose(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("diagnose", help="diagnose the gap between real transitions and a simulator")
     p.add_argument("real", help="transitions from the real system: a .npz file, or a Minari dataset (folder or id)")
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS), help="the simulator's engine")
@@ -31,6 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar (the replayed steps, on a terminal)")
     p.set_defaults(run="dr_bench.cli.diagnose:cmd_diagnose", needs=(("rerun", "dr-bench diagnose --rerun", "rerun"),))
 
+
+def _diagnose_suite(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("diagnose-suite", help="blind validation of the diagnosis on generated cases")
     p.add_argument("--cases", type=int, required=True, help="number of cases")
     p.add_argument("--seed", type=seed, default=1,
@@ -53,6 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run="dr_bench.cli.diagnose:cmd_suite")
 
+
+def _diagnose_cases(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("diagnose-cases", help="the two real-world-shaped cases: seed-report gap and engine gap")
     p.add_argument("--transitions", type=int, default=5000, help="transitions per real dataset (about)")
     p.add_argument("--seed", type=seed, default=0)

@@ -10,15 +10,29 @@ from dr_bench.cli.options import RESULTS_DIR, add_agent_arguments, add_engine_ar
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("perf", help="speed and memory measurements, side by side in interleaved rounds")
     what = p.add_subparsers(dest="what", required=True, parser_class=type(p))
+    _engines(what)
+    _agents(what)
+    _vector(what)
+    _recording(what)
+    _pool(what)
+    _calibration(what)
+    _diagnosis(what)
+    _cli(what)
 
+
+def _engines(what: argparse._SubParsersAction) -> None:
     q = what.add_parser("engines", help="env and engine step rates (the kit on each engine, Gymnasium's Hopper-v5)")
     add_engine_arguments(q)
     q.set_defaults(run="dr_bench.cli.perf:cmd_engines")
 
+
+def _agents(what: argparse._SubParsersAction) -> None:
     q = what.add_parser("agents", help="training steps/s of the one-env agents against plain SB3")
     add_agent_arguments(q)
     q.set_defaults(run="dr_bench.cli.perf:cmd_agents")
 
+
+def _vector(what: argparse._SubParsersAction) -> None:
     q = what.add_parser("vector", help="vector env steps/s against Gymnasium's and SB3's vector envs; many-env PPO")
     q.add_argument("--n-envs", default="16,64", help="comma-separated env counts")
     q.add_argument("--env-steps", type=int, default=20_000, help="env steps per env candidate and round")
@@ -30,6 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--out", default=str(RESULTS_DIR / "vector_speed.json"), help="output JSON")
     q.set_defaults(run="dr_bench.cli.perf:cmd_vector")
 
+
+def _recording(what: argparse._SubParsersAction) -> None:
     q = what.add_parser("recording", help="evaluation with and without a Rerun recording: time ratio and file size")
     q.add_argument("model", help="a saved model to evaluate")
     q.add_argument("--backend", default="mujoco")
@@ -40,6 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--out", default=str(RESULTS_DIR / "recording.json"), help="output JSON")
     q.set_defaults(run="dr_bench.cli.perf:cmd_recording", needs=((None, "dr-bench perf recording", "rerun"),))
 
+
+def _pool(what: argparse._SubParsersAction) -> None:
     q = what.add_parser("pool", help="the local process pool against running the same runs one after another")
     q.add_argument("--runs", type=int, default=4, help="equal training runs per measurement")
     q.add_argument("--timesteps", type=int, default=4000, help="training steps per run")
@@ -50,6 +68,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--out", default=str(RESULTS_DIR / "pool_speed.json"), help="output JSON")
     q.set_defaults(run="dr_bench.cli.perf:cmd_pool")
 
+
+def _calibration(what: argparse._SubParsersAction) -> None:
     q = what.add_parser("calibration", help="calibration's replay: batched against the engine seam's plain loop")
     q.add_argument("--real", help="a transitions file to replay (default: collected, target domain, smooth policy)")
     q.add_argument("--backend", default="mujoco")
@@ -59,6 +79,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--out", default=str(RESULTS_DIR / "calibration_speed.json"), help="output JSON")
     q.set_defaults(run="dr_bench.cli.perf:cmd_calibration")
 
+
+def _diagnosis(what: argparse._SubParsersAction) -> None:
     q = what.add_parser("diagnosis", help="time and memory of diagnosing N transitions over the full effect library")
     q.add_argument("--transitions", type=int, default=10_000)
     q.add_argument("--backend", default="mujoco")
@@ -66,6 +88,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--out", default=str(RESULTS_DIR / "diagnosis" / "speed.json"), help="output JSON")
     q.set_defaults(run="dr_bench.cli.perf:cmd_diagnosis")
 
+
+def _cli(what: argparse._SubParsersAction) -> None:
     q = what.add_parser("cli", help="CPU seconds of --help, --version and every CMD --help, each a fresh process")
     q.add_argument("--repeats", type=int, default=3, help="interleaved rounds (medians)")
     q.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -128,12 +128,11 @@ def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Pat
         return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds, drawing, baseline, beside)
 
 
-def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | None, progress: bool,
-               on_case: Callable[[dict[str, Any]], None] | None, kinds: Sequence[str] | None,
-               drawing: str, baseline: bool, beside: str | Path | None) -> dict[str, Any]:
-    results = []
-    specs = [spec for spec in (make_case(i, seed, drawing) for i in range(cases)) if not kinds or spec.kind in kinds]
-    # (case, its finished file when it only lacks the visibility or the baseline, or None: the whole case)
+def _resume(specs: list[CaseSpec], out_dir: Path, baseline: bool
+            ) -> tuple[list[dict[str, Any]], list[tuple[CaseSpec, dict[str, Any] | None]]]:
+    """The cases already finished, and those to do: each with its finished file when it only lacks the
+    visibility or the baseline, or None (the whole case)."""
+    results: list[dict[str, Any]] = []
     todo: list[tuple[CaseSpec, dict[str, Any] | None]] = []
     for spec in specs:
         path = out_dir / "cases" / f"{spec.name}.json"
@@ -149,6 +148,21 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
             except json.JSONDecodeError:
                 pass
         todo.append((spec, None))
+    return results, todo
+
+
+def _suite_command(cases: int, seed: int, kinds: Sequence[str] | None, drawing: str, baseline: bool,
+                   beside: str | Path | None, out_dir: Path) -> str:
+    return (f"dr-bench diagnose-suite --cases {cases} --seed {seed}" + (f" --kinds {','.join(kinds)}" if kinds else "")
+            + (f" --drawing {drawing}" if drawing != "strength" else "") + (" --baseline" if baseline else "")
+            + (f" --beside {beside}" if beside is not None else "") + f" --out {out_dir}")
+
+
+def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | None, progress: bool,
+               on_case: Callable[[dict[str, Any]], None] | None, kinds: Sequence[str] | None,
+               drawing: str, baseline: bool, beside: str | Path | None) -> dict[str, Any]:
+    specs = [spec for spec in (make_case(i, seed, drawing) for i in range(cases)) if not kinds or spec.kind in kinds]
+    results, todo = _resume(specs, out_dir, baseline)
     bar = tqdm(todo, disable=not progress, desc=f"diagnose-suite ({len(results)} done)", unit="case")
     for spec, done in bar:
         missing = "" if done is None else "visibility" if "visibility" not in done["score"] else "baseline"
@@ -164,9 +178,7 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
             on_case(result)
     results.sort(key=lambda r: r["spec"]["index"])
     summary = summarize(results, seed, drawing)
-    command = (f"dr-bench diagnose-suite --cases {cases} --seed {seed}" + (f" --kinds {','.join(kinds)}" if kinds else "")
-               + (f" --drawing {drawing}" if drawing != "strength" else "") + (" --baseline" if baseline else "")
-               + (f" --beside {beside}" if beside is not None else "") + f" --out {out_dir}")
+    command = _suite_command(cases, seed, kinds, drawing, baseline, beside, out_dir)
     extra = {BESIDE_FILE: beside_table(summary, Path(beside), command)} if beside is not None else {}
     write_tables(results, summary, out_dir, command, extra)
     if results_dir is not None and Path(results_dir).resolve() != out_dir.resolve():
