@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import copy
 import importlib
+import shlex
 import signal
 import sys
 import threading
@@ -21,6 +22,7 @@ from dr_bench import __version__
 from dr_bench.cli.options import CLIError
 from dr_bench.extras import has_extra, needs_extra
 from dr_bench.io import UntrustedModelError
+from dr_bench.provenance import command_line
 
 COMMAND_MODULES = (
     "dr_bench.cli.parsers.backends",
@@ -132,7 +134,10 @@ def _os_error(exc: OSError) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    given = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(given)
+    # the command as given, which the files a command writes record (paths inside the working folder relative)
+    args.command_line = shlex.join(command_line(["dr-bench", *given]))
     main_thread = threading.current_thread() is threading.main_thread()  # signal handlers live there only
     Terminated.received = False
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None

@@ -24,7 +24,7 @@ def _backends_parity(args: argparse.Namespace) -> None:
         raise CLIError("--parity-steps must be >= 10")
     out = check_output_file(args.parity_out or RESULTS_DIR / "parity.json", "--parity-out")  # before the runs
     report = compare_engines(steps=args.parity_steps).as_dict()
-    report["command"] = f"dr-bench backends --parity --parity-steps {args.parity_steps}"
+    report["command"] = args.command_line
     labels = list(report["engines"])
     print(f"parity against {labels[0]} ({report['steps']} steps from the same state, target domain)")
     header = f"{'sequence':16s} {'engine':22s} " + " ".join(f"{'dq@' + c:>8s}" for c in ("1", "5", "10", "20", "50"))

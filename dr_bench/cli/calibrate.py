@@ -8,7 +8,6 @@ from pathlib import Path
 from dr_bench.calibration import CalibrationSettings, calibrate
 from dr_bench.cli.common import backend_options_arg, domain_arg, output_file
 from dr_bench.cli.options import CLIError
-from dr_bench.cli.parsers.calibrate import DEFAULT_PARAMETERS
 from dr_bench.io import atomic_write_json
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.rollout.collection import BUILTIN_POLICIES
@@ -41,7 +40,7 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
                        start=start, policy=args.policy, settings=settings, seed=args.seed, progress=not args.quiet,
                        backend_options=backend_options)
     report = result.as_dict()
-    report["command"] = _command(args)
+    report["command"] = args.command_line
     report["real"]["path"] = str(args.real)
     report[PROVENANCE_KEY] = provenance()
     atomic_write_json(out, report)
@@ -49,24 +48,3 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
     print(f"{args.method} ({args.mode}) on {args.backend}: {values}; distance {result.history[0]:.4f} -> "
           f"{result.distance:.4f}; {result.sim_steps:,} physics steps in {result.seconds:.1f} s; wrote {out}")
 
-
-def _command(args: argparse.Namespace) -> str:
-    parts = ["dr-bench calibrate", f"--real {args.real}", f"--backend {args.backend}", f"--method {args.method}",
-             f"--mode {args.mode}"]
-    parts += [f"--backend-option {o}" for o in args.backend_option]
-    if args.parameters != DEFAULT_PARAMETERS:
-        parts.append(f"--parameters {args.parameters}")
-    if args.start != "source":
-        parts.append(f"--start {args.start}")
-    for flag, value in (("--iterations", args.iterations), ("--step", args.step), ("--lr", args.lr),
-                        ("--difference", args.difference), ("--sigma", args.sigma), ("--popsize", args.popsize),
-                        ("--transitions", args.transitions), ("--rollout-episodes", args.rollout_episodes),
-                        ("--policy", args.policy)):
-        if value is not None:
-            parts.append(f"{flag} {value}")
-    if args.stochastic:
-        parts.append("--stochastic")
-    if args.seed:
-        parts.append(f"--seed {args.seed}")
-    parts.append(f"--out {args.out}")
-    return " ".join(parts)

@@ -40,7 +40,7 @@ def cmd_collect(args: argparse.Namespace) -> None:
         terminate_when_unhealthy=not args.no_termination,
     )
     data = add_sensor_noise(data, sensor_noise, np.random.default_rng(args.seed + 1))
-    data.meta["command"] = _command(args)
+    data.meta["command"] = args.command_line
     if args.rerun:
         _record(data, reward_terms, Path(args.rerun))
     written, where = write_transitions_as(out, data, args.format)
@@ -117,38 +117,13 @@ def _collect_gym(args: argparse.Namespace) -> None:
                        max_episode_steps=args.max_episode_steps, progress=not args.quiet)
     # an env without MuJoCo's state: add_sensor_noise refuses it (ValueError, one line, nothing written)
     data = add_sensor_noise(data, sensor_noise, np.random.default_rng(args.seed + 1))
-    data.meta["command"] = _command(args)
+    data.meta["command"] = args.command_line
     written, where = write_transitions_as(out, data, args.format)
     state = "full state" if data.qpos is not None else "observations only"
     print(f"collected {len(written)} transitions in {len(written.episode_bounds())} episodes from {args.gym_env} "
           f"({state}; return {written.meta['return_mean']:.1f} ± {written.meta['return_std']:.1f}), policy "
           f"{args.policy}; wrote {where}")
 
-
-def _command(args: argparse.Namespace) -> str:
-    """The command line that makes the file again (the kit's engines, or ``--gym-env``)."""
-    source = ([f"--gym-env {args.gym_env}", f"--gym-kwargs '{args.gym_kwargs}'"] if args.gym_env
-              else [f"--backend {args.backend}", f"--domain {args.domain}"])
-    parts = ["dr-bench collect", *source, f"--policy {args.policy}", f"--episodes {args.episodes}",
-             f"--seed {args.seed}"]
-    parts += [f"--backend-option {o}" for o in args.backend_option]
-    parts += [f"--effect {e}" for e in args.effect]
-    if args.stochastic:
-        parts.append("--stochastic")
-    if args.trust_model:
-        parts.append("--trust-model")
-    if args.max_episode_steps != 1000:
-        parts.append(f"--max-episode-steps {args.max_episode_steps}")
-    if args.no_termination:
-        parts.append("--no-termination")
-    if args.sensor_noise:
-        parts.append(f"--sensor-noise {args.sensor_noise}")
-    if args.rerun:
-        parts.append(f"--rerun {args.rerun}")
-    parts.append(f"--out {args.out}")
-    if args.format != "npz":
-        parts.append(f"--format {args.format}")
-    return " ".join(parts)
 
 
 def _record(data: Transitions, reward_terms: list[dict[str, float]], path: Path) -> None:

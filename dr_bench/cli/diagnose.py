@@ -169,7 +169,7 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     with tqdm(desc="diagnose: replayed", unit=" steps", unit_scale=True, leave=False,
               disable=True if args.quiet else None) as bar:
         report = diagnose_to_files(real, args.backend, domain, out, _names(args.effects), _names(args.exclude),
-                                   args.policy, options, args.seed, rerun, command=_command(args),
+                                   args.policy, options, args.seed, rerun, command=args.command_line,
                                    trust_model=args.trust_model, progress=bar.update)
     for line in summary_lines(report):
         print(line)
@@ -180,20 +180,6 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
     if fix_path is not None:
         print(fix_line(write_simulator_fix(report, fix_path), fix_path))
 
-
-def _command(args: argparse.Namespace) -> str:
-    parts = ["dr-bench diagnose", args.real, "--backend", args.backend, "--domain", args.domain]
-    for opt in args.backend_option:
-        parts += ["--backend-option", opt]
-    for flag in ("effects", "exclude", "policy"):
-        if getattr(args, flag):
-            parts += [f"--{flag}", getattr(args, flag)]
-    if args.trust_model:
-        parts.append("--trust-model")
-    parts += ["--seed", str(args.seed), "--out", args.out]
-    if args.write_domain:
-        parts += ["--write-domain", args.write_domain]
-    return " ".join(parts)
 
 
 def cmd_suite(args: argparse.Namespace) -> None:
@@ -215,7 +201,8 @@ def cmd_suite(args: argparse.Namespace) -> None:
         for name in SUITE_FILES + ((BESIDE_FILE,) if args.beside is not None else ()):
             check_output_file(Path(args.results_dir) / name, "--results-dir")
     summary = run_suite(args.cases, args.seed, out, args.results_dir or None, progress=not args.quiet, kinds=kinds,
-                        drawing=args.drawing, baseline=args.baseline, beside=args.beside)
+                        drawing=args.drawing, baseline=args.baseline, beside=args.beside,
+                        command=args.command_line)
     o = summary["overall"]
     print(f"{summary['cases']} cases (seed {args.seed}): top-1 {o['top1']:.2f}, verdict correct {o['verdict_correct']:.2f}, "
           f"median parameter error {o['param_error_median']:.3f}, median shrinkage {o['shrinkage_median']:.2f}, "

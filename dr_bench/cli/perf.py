@@ -4,7 +4,6 @@ with medians (:mod:`dr_bench.perf.timer`); each writes its JSON under results/ a
 from __future__ import annotations
 
 import argparse
-import shlex
 import tempfile
 from pathlib import Path
 
@@ -33,6 +32,7 @@ def cmd_engines(args: argparse.Namespace) -> None:
     if args.steps < 100 or args.repeats < 1:
         raise CLIError("--steps must be >= 100 and --repeats >= 1")
     result = run_engine_benchmark(env_steps=args.steps, repeats=args.repeats)
+    result = {"command": args.command_line, **result}
     _table("env steps/s", result["env_steps_per_s"])
     _table("physics steps/s", result["physics_steps_per_s"])
     report_ratios_and_write(result, RESULTS_DIR / "backends.json", args.out)
@@ -43,6 +43,7 @@ def cmd_agents(args: argparse.Namespace) -> None:
         raise CLIError(f"--timesteps must be >= 512 (one PPO rollout) and --repeats >= 1, got {args.timesteps}, "
                        f"{args.repeats}")
     result = run_agent_benchmark(timesteps=args.timesteps, repeats=args.repeats)
+    result = {"command": args.command_line, **result}
     print(f"{'candidate':32s} {'steps/CPU s':>12s} {'steps/wall s':>13s}")
     for label, rate in result["train_steps_per_cpu_s"].items():
         print(f"{label:32s} {rate:12,.0f} {result['train_steps_per_wall_s'][label]:13,.0f}")
@@ -59,6 +60,7 @@ def cmd_vector(args: argparse.Namespace) -> None:
         raise CLIError("--n-envs, --env-steps, --ppo-timesteps, --zoo-timesteps and --repeats must be >= 1")
     result = run_vector_benchmark(ns, args.env_steps, args.ppo_timesteps, args.zoo_timesteps, args.repeats,
                                   threads_arg(args.threads), with_processes=not args.no_processes)
+    result = {"command": args.command_line, **result}
     _table("env steps/s", result["env_steps_per_s"])
     _table("train steps/s", result["train_steps_per_s"])
     report_ratios_and_write(result, RESULTS_DIR / "vector_speed.json", args.out)
@@ -74,9 +76,7 @@ def cmd_recording(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory(prefix="dr-bench-bench-") as work:
         result = benchmark_overhead(args.model, args.backend, domain_arg(args.domain), args.episodes,
                                     args.repeats, args.seed, workdir=work)
-    result["command"] = (f"dr-bench perf recording {shlex.quote(args.model)} --backend {args.backend} "
-                         f"--domain {shlex.quote(args.domain)} --episodes {args.episodes} --seed {args.seed} "
-                         f"--repeats {args.repeats}")
+    result["command"] = args.command_line
     out = Path(args.out or RESULTS_DIR / "recording.json")
     atomic_write_json(out, result)
     print(f"{args.episodes} episodes ({result['steps_per_evaluation']} steps), medians of {args.repeats}: "
@@ -111,10 +111,7 @@ def cmd_calibration(args: argparse.Namespace) -> None:
         source = f"collected: target domain, smooth policy, seed 0, first {len(real)} transitions"
     result = replay_speed(real, backend=args.backend, repeats=args.repeats, threads=args.threads)
     result["data"] = source
-    result["command"] = ("dr-bench perf calibration" + (f" --real {args.real}" if args.real else
-                                                        f" --transitions {args.transitions}")
-                         + f" --backend {args.backend} --repeats {args.repeats}"
-                         + (f" --threads {args.threads}" if args.threads else ""))
+    result["command"] = args.command_line
     rates = result["steps_per_s"]
     print(f"replay on {args.backend}, {result['candidates']} candidates x {result['transitions']} transitions "
           f"per round, {args.repeats} rounds (medians): batched {rates['batched']:,.0f} physics steps/s, "
@@ -131,6 +128,7 @@ def cmd_diagnosis(args: argparse.Namespace) -> None:
     if args.transitions < 500:
         raise CLIError(f"--transitions must be >= 500, got {args.transitions}")
     result = run_bench(args.transitions, args.backend, args.seed)
+    result = {"command": args.command_line, **result}
     for run in result["runs"]:
         t = run["timing"]
         print(f"{run['transitions']} transitions, {args.backend}, {run['case']}: {t['total_s']:.1f} s (simulation "
@@ -149,6 +147,7 @@ def cmd_cli(args: argparse.Namespace) -> None:
         raise CLIError(f"--repeats must be >= 1, got {args.repeats}")
     out = check_output_file(args.out, "--out")
     result = run_cli_benchmark(command_paths(), args.repeats, progress=not args.quiet)
+    result = {"command": args.command_line, **result}
     print(f"{'dr-bench ...':36s} {'CPU s':>7s} {'wall s':>7s}  heavy imports")
     for label, cpu in result["cpu_seconds"].items():
         heavy = ", ".join(result["heavy_imports"][label]) or "none"

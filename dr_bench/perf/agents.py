@@ -75,7 +75,6 @@ def run_agent_benchmark(timesteps: int = 4096, repeats: int = 3, seed: int = 0, 
     cpu, wall = split_rates(rates, "cpu"), split_rates(rates, "wall")
     median = medians(cpu)
     return {
-        "command": f"dr-bench perf agents --timesteps {timesteps} --repeats {repeats}",
         "method": (
             f"{repeats} interleaved rounds; each candidate trains a fresh agent for {timesteps} env steps "
             "(seed 0, torch 1 thread, source domain for kit envs); steps / CPU seconds of learn() (the "

@@ -73,7 +73,6 @@ def run_bench(transitions: int = 10_000, backend: str = "mujoco", seed: int = 0)
     peak = _peak_rss_mib()
     main = runs[0]
     return {
-        "command": f"dr-bench perf diagnosis --transitions {transitions} --backend {backend} --seed {seed}",
         "what": main["case"],
         "transitions": main["transitions"],
         "library": list(EFFECTS),

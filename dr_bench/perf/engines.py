@@ -71,7 +71,6 @@ def run_engine_benchmark(env_steps: int = 5000, repeats: int = 3, seed: int = 0,
     rates = interleaved_rounds(candidates, repeats, desc="engine rounds", progress=progress)
     median = medians(rates)
     return {
-        "command": f"dr-bench perf engines --steps {env_steps} --repeats {repeats}",
         "method": (
             f"{repeats} interleaved rounds of {env_steps} env steps under uniform random actions "
             "(reset on termination); medians. Physics rate: one backend.step call of "

@@ -60,7 +60,6 @@ def run_cli_benchmark(commands: Sequence[Sequence[str]], repeats: int = 3, progr
     goal = {label: GOALS["version_cpu_s_max"] if label == "--version" else GOALS["help_cpu_s_max"] for label in cases}
     heavy = {label: heavy_imports(argv) for label, argv in cases.items()}
     return {
-        "command": f"dr-bench perf cli --repeats {repeats}",
         "method": (f"each case a fresh `python -m dr_bench ARGV` (this interpreter), {repeats} interleaved rounds; CPU: the "
                    "child's user + system seconds (getrusage of the children), medians; heavy imports: one more run "
                    "under -X importtime"),

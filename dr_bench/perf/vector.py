@@ -250,8 +250,6 @@ def run_vector_benchmark(ns: tuple[int, ...] = (16, 64), env_steps: int = 20_000
     ratios = {**ratio_table(env_median, _env_pairs(ns)), **ratio_table(ppo_median, PPO_PAIRS)}
     targets = {label: goal for label, goal in VECTOR_GOALS.items() if label in ratios}
     return {
-        "command": (f"dr-bench perf vector --n-envs {','.join(map(str, ns))} --env-steps {env_steps} "
-                    f"--ppo-timesteps {ppo_timesteps} --zoo-timesteps {zoo_timesteps} --repeats {rounds} --threads {threads}"),
         "method": _method(rounds, env_steps, ppo_timesteps, zoo_timesteps, threads, seed, cores),
         "machine": machine(),
         "threads": threads,

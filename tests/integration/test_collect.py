@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -204,12 +205,12 @@ def test_a_model_file_here_that_gymnasium_looks_for_in_its_assets(tmp_path, caps
 
 def test_sensor_noise_on_a_gymnasium_env(tmp_path):
     out = tmp_path / "gym.npz"
-    assert run_cli(["collect", "--gym-env", "Hopper-v5", "--policy", "smooth", "--episodes", "2", "--seed", "1",
-                    "--max-episode-steps", "50", "--sensor-noise", "0.05", "--out", str(out), "--quiet"]) == 0
+    argv = ["collect", "--gym-env", "Hopper-v5", "--policy", "smooth", "--episodes", "2", "--seed", "1",
+            "--max-episode-steps", "50", "--sensor-noise", "0.05", "--out", str(out), "--quiet"]
+    assert run_cli(argv) == 0
     data = read_transitions(out)
     assert data.meta["sensor_noise"] == 0.05
-    assert data.meta["command"] == (f"dr-bench collect --gym-env Hopper-v5 --gym-kwargs '{{}}' --policy smooth --episodes 2 "
-                                    f"--seed 1 --max-episode-steps 50 --sensor-noise 0.05 --out {out}")
+    assert data.meta["command"] == shlex.join(["dr-bench", *argv])  # the command as given
 
 
 @pytest.mark.parametrize("extra, expected", [
@@ -226,3 +227,12 @@ def test_bad_gymnasium_input_one_line_exit_2_no_file(tmp_path, capsys, extra, ex
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expected in err[0]
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_the_recorded_command_is_the_one_given_with_paths_relative_to_the_working_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "sub" / "real.npz"
+    assert run_cli(["collect", "--policy", "smooth", "--episodes", "1", "--max-episode-steps", "20",
+                    "--out", str(out), "--quiet"]) == 0
+    assert read_transitions(out).meta["command"] == ("dr-bench collect --policy smooth --episodes 1 "
+                                                     "--max-episode-steps 20 --out sub/real.npz --quiet")

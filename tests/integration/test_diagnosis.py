@@ -729,21 +729,23 @@ def test_suite_resumes_and_writes_tables(tmp_path, monkeypatch):
     assert "Cases diagnosed at commit: abcdef1 (2), unknown (2)." in (tmp_path / "s" / "suite.md").read_text()
     assert not (tmp_path / "s" / LOCK_FILE).exists()
     calls.clear()
-    runner.run_suite(20, 0, tmp_path / "w", results_dir=None, progress=False, kinds=["withheld", "multi_withheld"])
+    runner.run_suite(20, 0, tmp_path / "w", results_dir=None, progress=False, kinds=["withheld", "multi_withheld"],
+                     command="dr-bench diagnose-suite --cases 20 --seed 0 --kinds withheld,multi_withheld --out w")
     assert calls == [i for i in range(20) if runner.SCHEDULE[i] in ("withheld", "multi_withheld")]  # whole-suite numbers
-    assert "--kinds withheld,multi_withheld" in (tmp_path / "w" / "suite.md").read_text()
+    assert "`dr-bench diagnose-suite --cases 20 --seed 0 --kinds withheld,multi_withheld --out w`" in (
+        tmp_path / "w" / "suite.md").read_text()  # the command it is given
     # --beside: suite "s" (seed 0) beside suite "w", written with the tables in both folders
     runner.run_suite(4, 0, tmp_path / "s", results_dir=tmp_path / "r", progress=False, beside=tmp_path / "w")
     for folder in ("s", "r"):
         text = (tmp_path / folder / "suite_beside.md").read_text()
-        assert "--beside" in text and "# seed 0 (" in text and "seed 0 (4 cases), side by side" in text
+        assert "beside=" in text and "# seed 0 (" in text and "seed 0 (4 cases), side by side" in text
     # --baseline on a finished suite adds the baseline to each case file, diagnosing nothing again
     added = []
     monkeypatch.setattr(runner, "add_baseline", lambda spec, done, out: added.append(spec.index) or
                         {**done, "baseline": {"status": "no_gap", "verdict_effects": "", "correct": True}})
     runner.run_suite(4, 0, tmp_path / "s", results_dir=None, progress=False, baseline=True)
     assert added == [0, 1, 2, 3] and calls == [i for i in range(20) if runner.SCHEDULE[i] in ("withheld", "multi_withheld")]
-    assert "--baseline" in (tmp_path / "s" / "suite_power.md").read_text()
+    assert "baseline=True" in (tmp_path / "s" / "suite_power.md").read_text()
     with pytest.raises(ValueError, match="unknown case kind.*valid: single"):
         runner.run_suite(20, 0, tmp_path / "x", progress=False, kinds=["withheld", "pairs"])
     assert not (tmp_path / "x").exists()

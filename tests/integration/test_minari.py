@@ -112,7 +112,7 @@ def test_collect_and_inspect_export_write_minari_datasets_that_calibrate_reads(t
                     "--rerun", str(rrd), "--format", "minari", "--out", "real/collect-v1", "--quiet"]) == 0
     assert "wrote Minari dataset real/collect-v1" in capsys.readouterr().out
     collected = load_transitions("real/collect-v1")
-    assert collected.has_state and collected.meta["command"].endswith("--format minari")
+    assert collected.has_state and "--format minari" in collected.meta["command"]
     assert run_cli(["inspect", str(rrd), "--export", str(tmp_path / "exported"), "--format", "minari"]) == 0
     assert run_cli(["inspect", str(rrd), "--export", str(tmp_path / "exported.npz")]) == 0
     exported = load_transitions(tmp_path / "exported")

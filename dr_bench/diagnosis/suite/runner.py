@@ -110,14 +110,15 @@ def check_kinds(kinds: Sequence[str] | None) -> None:
 def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Path | None = None,
               progress: bool = True, on_case: Callable[[dict[str, Any]], None] | None = None,
               kinds: Sequence[str] | None = None, drawing: str = "strength", baseline: bool = False,
-              beside: str | Path | None = None) -> dict[str, Any]:
+              beside: str | Path | None = None, command: str | None = None) -> dict[str, Any]:
     """Run (or resume) ``cases`` cases of suite ``seed``, drawn by ``drawing`` (:func:`.cases.make_case`);
     write the tables; return the summary. ``baseline``: also score the joint-fit baseline on every case (a
     finished case without it gets it, its data made again).
     ``kinds``: only the cases of these kinds among the first ``cases`` (the same cases as in the whole
     suite: after a change that only one path of the verdict takes, rerun the cases that take it).
     ``beside``: the folder of another suite (the development seed's), whose binned rates go beside these in
-    ``suite_beside.md``."""
+    ``suite_beside.md``. ``command``: what made the suite, which its tables name (the command line; default:
+    this call's arguments)."""
     if cases < 1:
         raise ValueError(f"cases must be >= 1, got {cases}")
     check_kinds(kinds)
@@ -125,7 +126,11 @@ def run_suite(cases: int, seed: int, out_dir: str | Path, results_dir: str | Pat
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"suite output {out_dir} exists and is not a folder")
     with locked_folder(out_dir):  # a second suite on this folder is refused, naming this one
-        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds, drawing, baseline, beside)
+        if command is None:
+            command = (f"run_suite(cases={cases}, seed={seed}, out_dir={str(out_dir)!r}, kinds={kinds!r}, "
+                       f"drawing={drawing!r}, baseline={baseline}, beside={beside!r})")
+        return _run_suite(cases, seed, out_dir, results_dir, progress, on_case, kinds, drawing, baseline, beside,
+                          command)
 
 
 def _resume(specs: list[CaseSpec], out_dir: Path, baseline: bool
@@ -151,16 +156,9 @@ def _resume(specs: list[CaseSpec], out_dir: Path, baseline: bool
     return results, todo
 
 
-def _suite_command(cases: int, seed: int, kinds: Sequence[str] | None, drawing: str, baseline: bool,
-                   beside: str | Path | None, out_dir: Path) -> str:
-    return (f"dr-bench diagnose-suite --cases {cases} --seed {seed}" + (f" --kinds {','.join(kinds)}" if kinds else "")
-            + (f" --drawing {drawing}" if drawing != "strength" else "") + (" --baseline" if baseline else "")
-            + (f" --beside {beside}" if beside is not None else "") + f" --out {out_dir}")
-
-
 def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | None, progress: bool,
                on_case: Callable[[dict[str, Any]], None] | None, kinds: Sequence[str] | None,
-               drawing: str, baseline: bool, beside: str | Path | None) -> dict[str, Any]:
+               drawing: str, baseline: bool, beside: str | Path | None, command: str) -> dict[str, Any]:
     specs = [spec for spec in (make_case(i, seed, drawing) for i in range(cases)) if not kinds or spec.kind in kinds]
     results, todo = _resume(specs, out_dir, baseline)
     bar = tqdm(todo, disable=not progress, desc=f"diagnose-suite ({len(results)} done)", unit="case")
@@ -178,7 +176,6 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
             on_case(result)
     results.sort(key=lambda r: r["spec"]["index"])
     summary = summarize(results, seed, drawing)
-    command = _suite_command(cases, seed, kinds, drawing, baseline, beside, out_dir)
     extra = {BESIDE_FILE: beside_table(summary, Path(beside), command)} if beside is not None else {}
     write_tables(results, summary, out_dir, command, extra)
     if results_dir is not None and Path(results_dir).resolve() != out_dir.resolve():
