@@ -913,3 +913,17 @@ def test_states_no_hopper_reaches_are_refused_in_one_line_and_leave_no_engine_lo
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "qpos holds" in err[0], err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["wild.npz"]
+
+
+def test_a_short_case_that_falls_within_steps_is_collected_again_until_it_splits(backend):
+    # a heavy torso on motors at three times their gear: 30 smooth-policy episodes end within about 10 steps
+    spec = CaseSpec(index=0, seed=14734451, kind="pair", backend=backend, exclude=[], noise=0.0, obs_only=False,
+                    short=True, near_limit=False, effects={"torso_mass": {"mass": 10.0}, "actuator_gain": {"gain": 3.0}})
+    first = collect(backend, "target", "smooth", episodes=30, seed=spec.seed % 100_000, effects=spec.effects)
+    data = case_data(spec)
+    split_episodes(prepare(data), spec.seed)  # what failed on the first 30 episodes alone
+    episodes = data.episode_bounds()
+    if len(episodes) > 30:  # the first 30 episodes are the same: their seeds are kept
+        np.testing.assert_array_equal(data.actions[:len(first)], first.actions)
+    else:  # data that split are never made again
+        np.testing.assert_array_equal(data.actions, first.actions)

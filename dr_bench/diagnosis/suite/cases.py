@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from dr_bench.diagnosis.data import prepare, split_episodes
 from dr_bench.diagnosis.suite.strength import draw_targets, effect_params
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
@@ -152,11 +153,28 @@ def observation_only(real: Transitions) -> Transitions:
 
 
 def case_data(spec: CaseSpec) -> Transitions:
-    """The case's "real" data: collected in the target domain with its effects, noise and cuts."""
-    real = collect(spec.backend, "target", "smooth", episodes=SHORT_EPISODES if spec.short else EPISODES,
-                   seed=spec.seed % 100_000, effects=spec.effects or None, backend_options=spec.backend_options)
-    real = add_sensor_noise(real, spec.noise, np.random.default_rng(spec.seed + 1))
-    return observation_only(real) if spec.obs_only else real
+    """The case's "real" data: collected in the target domain with its effects, noise and cuts. A short case
+    whose episodes end so early (a heavy torso on light hinges falls within steps) that the diagnosis could not
+    split them is collected again with twice the episodes, up to a full case's (the first episodes keep their
+    seeds, and data that split are never made again)."""
+    episodes = SHORT_EPISODES if spec.short else EPISODES
+    while True:
+        real = collect(spec.backend, "target", "smooth", episodes=episodes, seed=spec.seed % 100_000,
+                       effects=spec.effects or None, backend_options=spec.backend_options)
+        real = add_sensor_noise(real, spec.noise, np.random.default_rng(spec.seed + 1))
+        real = observation_only(real) if spec.obs_only else real
+        if episodes >= EPISODES or _splits(real, spec.seed):
+            return real
+        episodes = min(2 * episodes, EPISODES)
+
+
+def _splits(real: Transitions, seed: int) -> bool:
+    """Whether the diagnosis (and the case's lambda measurement) can split ``real`` with the case's seed."""
+    try:
+        split_episodes(prepare(real), seed)
+    except ValueError:
+        return False
+    return True
 
 
 def true_value(spec: CaseSpec, name: str) -> float:
