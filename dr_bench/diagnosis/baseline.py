@@ -68,7 +68,7 @@ MAX_NFEV = 50
 #: least squares' relative finite-difference step: the fitter's own (0.02) gives a Jacobian too coarse for the
 #: trust region on PyBullet, where a withheld torso's stand-in fit then crawls 50 iterations without converging
 DIFF_STEP = 3e-3
-#: least squares stops when a step is below this share of the coordinates' norm (about the fitter's STEP_TOL,
+#: least squares stops when a step is below this share of the coordinates' norm (about the fitter's step_tol,
 #: which the intervals are widened by)
 XTOL = 1e-4
 DELAY_RISES = 2  # the delay walk stops after the fitting loss rises this many times in a row
@@ -81,7 +81,7 @@ def _order(names: Iterable[str]) -> tuple[str, ...]:
 def joint_fit(fitter: Fitter, names: list[str], fixed: dict[str, float], start: dict[str, float] | None = None) -> Fit:
     """``names`` (continuous effects) fitted jointly by bounded least squares, ``fixed`` held, started from
     ``start``'s values (default: the fitter's base values)."""
-    coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(fitter.base)) for n in names]
+    coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(fitter.base), fitter.settings) for n in names]
     lows, highs = np.array([c.low for c in coords]), np.array([c.high for c in coords])
     start = start or {}
     u0 = np.clip([c.to_u(start.get(n, c.nominal)) for n, c in zip(names, coords)], lows, highs)
@@ -202,7 +202,7 @@ def joint_fit_baseline(real: Transitions, backend: str, domain: str | Mapping[st
         n_fit = cfg.fit_rows if ctx.replayer.batched else cfg.fit_rows_unbatched
         rng = np.random.default_rng(ctx.seed)  # the kit's search draws its fitting subsample first, so
         fit_sub = np.sort(rng.choice(ctx.fit_rows, min(n_fit, len(ctx.fit_rows)), replace=False))  # the same rows
-        fitter = Fitter(ctx.replayer, ctx.data, base, fit_sub)
+        fitter = Fitter(ctx.replayer, ctx.data, base, fit_sub, cfg.fit)
         fits, nominal_delay = _delay_fits(fitter, names, continuous, base)
         delay, nominal, judge = _test_delay(ctx, cfg, base, fits, nominal_delay)
         fit, gauge = gauged(fitter, fits[delay["best"] if delay["present"] else nominal_delay], continuous)

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from dr_bench.diagnosis.data import HELDOUT_FRACTION
+from dataclasses import dataclass, field
 
 PHASES = ("stance", "flight")
 GAP_METRIC = (
@@ -15,12 +13,57 @@ GAP_METRIC = (
 )
 
 
+@dataclass(frozen=True)
+class DataSettings:
+    """How the data are cut into units and split (:mod:`.data`)."""
+
+    min_episodes: int = 2  # split units (episodes, or blocks) each part of the split needs
+    min_rows: int = 100  # usable transitions each part needs
+    #: rows per block of a long episode, the second clustering of the gap's detection (``data.blocks``). Under
+    #: the simulator as given, when it is right, a row's residual is sensor noise on its own start and on the
+    #: next rows of its horizon (at most 16 in the multi-step test), so blocks this long are nearly
+    #: independent, and a file of a few long episodes still gives enough clusters for its SE. Candidates keep
+    #: whole episodes: where a policy repeats one trajectory, a stand-in's error is alike in every episode but
+    #: not along it, and blocks would let such stand-ins pass. A file of too few episodes to split by episode
+    #: is split, and clustered, by blocks (``data.split_units``).
+    block_rows: int = 64
+    #: a file whose positions move as if its control step differed from the simulator's by more than this
+    #: share gets a caution (well above the estimate's own error on data recorded at the simulator's step)
+    step_tolerance: float = 0.1
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """The fits' search (:mod:`.fit`): a coarse grid, then Gauss-Newton steps in each effect's coordinate."""
+
+    grid_factors: tuple[float, ...] = (0.6, 1.0, 1.6)  # log effects: nominal times these
+    linear_grid: tuple[float, ...] = (0.3, 1.0, 2.5)  # damping, armature: nominal times these
+    gn_steps: int = 6  # Gauss-Newton steps of one effect's fit
+    set_gn_steps: int = 4  # joint steps on a set of effects
+    fd_step: float = 0.02  # finite-difference step of a Jacobian column, in the search coordinate
+    interval_z: float = 1.959964  # two-sided 95 % normal quantile of the reported intervals
+    step_tol: float = 5e-4  # stop when a step changes the (log) parameter by less than this
+    memo_size: int = 64  # residuals a fitter keeps (64 x 720 rows x 11 signals: 4 MB)
+    bound_margin: float = 0.01  # a fitted value within this share of the bounds' span of a bound is "at" it
+
+
+@dataclass(frozen=True)
+class NoiseSettings:
+    """The noise floor's estimate (:mod:`.noise`)."""
+
+    rows_per_feature: int = 20  # the local model uses its full feature set once it has this many rows each
+    replay_floor_rows: int = 600  # held-out rows the simulator's own replay floor is measured on
+    jdiag_range: tuple[float, float] = (0.2, 1.5)  # plausible mean one-step Jacobian diagonal (clipped to it)
+    shift_rounds: int = 2  # re-estimates of the mean shift's lag covariance ...
+    shift_draws: int = 2  # ... with this many perturbed replays each
+
+
 @dataclass
 class DiagnosisConfig:
     """Settings of a diagnosis (the defaults are what the published results use). Why each threshold has
     its value, and the evidence for it: results/diagnosis/thresholds.md."""
 
-    heldout_fraction: float = HELDOUT_FRACTION  # the share of the episodes (or blocks) held out from the fits
+    heldout_fraction: float = 0.3  # the share of the episodes (or blocks) held out from the fits
     heldout_rows_max: int = 20_000  # held-out transitions scored: a larger file's held-out episodes are sampled
     #                                 (seeded, whole ones) to about this many (every candidate replays them all)
     fit_rows: int = 1200  # fitting subsample, engines that batch rollouts
@@ -68,3 +111,6 @@ class DiagnosisConfig:
     #                                 data show ends (below lambda 9 it misses more often than not); a change
     #                                 3 times as large (lambda 90) it sees with power 1 - 4e-11
     threads: int | None = None  # an engine that takes a thread count (MuJoCo's mujoco.rollout)
+    data: DataSettings = field(default_factory=DataSettings)
+    fit: FitSettings = field(default_factory=FitSettings)
+    noise: NoiseSettings = field(default_factory=NoiseSettings)

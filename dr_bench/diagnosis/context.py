@@ -48,7 +48,7 @@ class Context:
     def build(cls, real: Transitions, sim: PhysicsBackend, domain: DomainParameters, names: list[str],
               cfg: DiagnosisConfig, seed: int) -> Context:
         """Prepare and split the data, and read every row's phase in ``sim``."""
-        data = prepare(real)
+        data = prepare(real, cfg.data)
         fit_rows, every_held = split_episodes(data, seed, cfg.heldout_fraction)
         held = sample_units(data, every_held, cfg.heldout_rows_max, seed)
         replayer = Replayer(sim, data.qpos, data.qvel, data.actions, data.t)

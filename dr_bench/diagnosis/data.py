@@ -13,22 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dr_bench.diagnosis.config import DataSettings, DiagnosisConfig
 from dr_bench.envs.hopper import CONTROL_DT, FRAME_SKIP, OBSERVATION_NAMES, VELOCITY_CLIP, state_to_observation
 from dr_bench.rollout.replay import delayed_actions, recorded_states
 from dr_bench.rollout.transitions import Transitions
 
-MIN_EPISODES_PER_SPLIT = 2
-MIN_ROWS_PER_SPLIT = 100
-HELDOUT_FRACTION = 0.3
 N_SIGNALS = len(OBSERVATION_NAMES)
-#: rows per block of a long episode, the second clustering of the gap's detection (:func:`blocks`). Under
-#: the simulator as given, when it is right, a row's residual is sensor noise on its own start and on the
-#: next rows of its horizon (at most 16 in the multi-step test), so blocks this long are nearly independent,
-#: and a file of a few long episodes still gives enough clusters for its SE. Candidates keep whole
-#: episodes: where a policy repeats one trajectory, a stand-in's error is alike in every episode but not
-#: along it, and blocks would let such stand-ins pass. A file of too few episodes to split by episode is
-#: split, and clustered, by blocks (:func:`split_units`).
-BLOCK_ROWS = 64
 
 
 @dataclass
@@ -43,13 +33,14 @@ class Dataset:
     rewards: np.ndarray  # [N]
     episode: np.ndarray  # [N] episode number
     t: np.ndarray  # [N] step within the episode
-    block: np.ndarray  # [N] the episode cut into blocks of BLOCK_ROWS rows (:func:`blocks`)
+    block: np.ndarray  # [N] the episode cut into blocks of ``settings.block_rows`` rows (:func:`blocks`)
     unit: np.ndarray  # [N] the unit of the fit / held-out split and of the SE clusters (:func:`split_units`)
     valid: np.ndarray  # [N] bool, usable in scores
     has_state: bool
     scale: np.ndarray  # [11] each signal's spread (std of the targets over valid rows)
     bounds: list[tuple[int, int]]  # episodes' [start, stop) rows
     state_observations: np.ndarray | None = None  # [N, 11] observations of the recorded states
+    settings: DataSettings = DataSettings()  # how the rows are cut into units and split
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -74,7 +65,7 @@ class Dataset:
         return nxt
 
 
-def prepare(real: Transitions) -> Dataset:
+def prepare(real: Transitions, settings: DataSettings = DataSettings()) -> Dataset:
     """Start states, targets and bookkeeping from a checked transitions file."""
     qpos, qvel = recorded_states(real)
     if real.has_state:
@@ -90,29 +81,25 @@ def prepare(real: Transitions) -> Dataset:
     target = real.next_observations
     scale = target[valid].std(axis=0) if valid.sum() > 1 else np.ones(N_SIGNALS)
     scale = np.where(scale > 1e-12, scale, 1.0)
-    block = blocks(episode, t, bounds)
+    block = blocks(episode, t, bounds, settings.block_rows)
     return Dataset(qpos, qvel, real.actions, target, real.observations, real.rewards, episode, t, block,
-                   split_units(episode, block, len(bounds)), valid, real.has_state, scale, bounds, state_obs)
+                   split_units(episode, block, len(bounds), settings.min_episodes), valid, real.has_state, scale,
+                   bounds, state_obs, settings)
 
 
-def split_units(episode: np.ndarray, block: np.ndarray, episodes: int) -> np.ndarray:
+def split_units(episode: np.ndarray, block: np.ndarray, episodes: int, min_episodes: int) -> np.ndarray:
     """[N] the unit of each row for the fit / held-out split and the SEs: its episode, or, in a file of fewer
-    than ``2 * MIN_EPISODES_PER_SPLIT`` episodes (one or a few long recordings, which could not be split
-    by episode), its block of :data:`BLOCK_ROWS` rows."""
-    return block if _too_few_to_split_by_episode(episodes) else episode
-
-
-def _too_few_to_split_by_episode(episodes: int) -> bool:
-    return episodes < 2 * MIN_EPISODES_PER_SPLIT
+    than ``2 * min_episodes`` episodes (one or a few long recordings, which could not be split by episode),
+    its block."""
+    return block if episodes < 2 * min_episodes else episode
 
 
 def split_by_blocks(data: Dataset) -> bool:
     """Whether the split and the SEs use blocks of long episodes, not whole episodes (:func:`split_units`)."""
-    return _too_few_to_split_by_episode(len(data.bounds))
+    return len(data.bounds) < 2 * data.settings.min_episodes
 
 
-def blocks(episode: np.ndarray, t: np.ndarray, bounds: list[tuple[int, int]],
-           rows: int = BLOCK_ROWS) -> np.ndarray:
+def blocks(episode: np.ndarray, t: np.ndarray, bounds: list[tuple[int, int]], rows: int) -> np.ndarray:
     """[N] the block of each row: its episode cut into consecutive blocks of ``rows`` rows, the last block
     taking the remainder (so every block has at least ``rows`` rows, or the whole episode, and an episode
     shorter than ``2 * rows`` is one block). Numbered from 0 in row order."""
@@ -134,11 +121,6 @@ def sample_units(data: Dataset, rows: np.ndarray, limit: int, seed: int = 0) -> 
     return rows[np.isin(data.unit[rows], units[order[:enough]])]
 
 
-#: a file whose positions move as if its control step differed from the simulator's by more than this share
-#: gets a caution (well above the estimate's own error on data recorded at the simulator's step)
-STEP_TOLERANCE = 0.1
-
-
 def recorded_step(data: Dataset) -> float | None:
     """The control step (s) the recorded observations move by: the least-squares time that turns each row's mean
     velocity (this and the next observation's, trapezoidal) into its change of position, over the observed
@@ -154,16 +136,17 @@ def recorded_step(data: Dataset) -> float | None:
     return float((moved * velocity).sum() / power) if power > 0 else None
 
 
-def step_caution(step: float | None) -> str | None:
-    """A caution when :func:`recorded_step` differs from the simulator's control step by more than
-    :data:`STEP_TOLERANCE`."""
-    if step is None or abs(step / CONTROL_DT - 1) <= STEP_TOLERANCE:
+def step_caution(step: float | None, tolerance: float = DataSettings.step_tolerance) -> str | None:
+    """A caution when :func:`recorded_step` differs from the simulator's control step by more than the share
+    ``tolerance``."""
+    if step is None or abs(step / CONTROL_DT - 1) <= tolerance:
         return None
     return (f"the recorded positions move as if each step lasted {step:.4f} s, not the simulator's {CONTROL_DT} s "
             f"({FRAME_SKIP} physics steps): resample the data to that rate, or the replay is not of the same motion")
 
 
-def split_episodes(data: Dataset, seed: int = 0, heldout_fraction: float = HELDOUT_FRACTION) -> tuple[np.ndarray, np.ndarray]:
+def split_episodes(data: Dataset, seed: int = 0,
+                   heldout_fraction: float = DiagnosisConfig.heldout_fraction) -> tuple[np.ndarray, np.ndarray]:
     """Row indices of the fitting and held-out parts: whole split units (episodes, or blocks of a few long
     ones: :func:`split_units`), in a seeded random order, until the held-out part has ``heldout_fraction``
     of the valid rows. ValueError when the file is too short."""
@@ -171,11 +154,12 @@ def split_episodes(data: Dataset, seed: int = 0, heldout_fraction: float = HELDO
     bounds = list(zip(starts, np.append(starts[1:], len(data))))
     n_units = len(bounds)
     n_valid = int(data.valid.sum())
+    min_units, min_rows = data.settings.min_episodes, data.settings.min_rows
     what = "blocks" if split_by_blocks(data) else "episodes"
-    need = (f"at least {2 * MIN_EPISODES_PER_SPLIT} episodes (or, from fewer and longer ones, "
-            f"{2 * MIN_EPISODES_PER_SPLIT} blocks of {BLOCK_ROWS} rows) and {MIN_ROWS_PER_SPLIT} usable transitions "
+    need = (f"at least {2 * min_units} episodes (or, from fewer and longer ones, "
+            f"{2 * min_units} blocks of {data.settings.block_rows} rows) and {min_rows} usable transitions "
             "in each part")
-    if n_units < 2 * MIN_EPISODES_PER_SPLIT or n_valid < 2 * MIN_ROWS_PER_SPLIT:
+    if n_units < 2 * min_units or n_valid < 2 * min_rows:
         raise ValueError(
             f"too short to split into fitting and held-out parts: {len(data)} transitions "
             f"({n_valid} usable) in {len(data.bounds)} episodes; need {need}"
@@ -184,7 +168,7 @@ def split_episodes(data: Dataset, seed: int = 0, heldout_fraction: float = HELDO
     valid_per_unit = np.array([data.valid[a:b].sum() for a, b in bounds])
     held, count = [], 0
     for k in order:
-        if count >= heldout_fraction * n_valid and len(held) >= MIN_EPISODES_PER_SPLIT:
+        if count >= heldout_fraction * n_valid and len(held) >= min_units:
             break
         held.append(k)
         count += valid_per_unit[k]
@@ -193,8 +177,7 @@ def split_episodes(data: Dataset, seed: int = 0, heldout_fraction: float = HELDO
     rows = lambda units: np.concatenate([np.arange(*bounds[k]) for k in sorted(units)])  # noqa: E731
     fit_rows, held_rows = rows(fit_units), rows(held_set)
     fit_rows, held_rows = fit_rows[data.valid[fit_rows]], held_rows[data.valid[held_rows]]
-    if (len(fit_units) < MIN_EPISODES_PER_SPLIT or len(fit_rows) < MIN_ROWS_PER_SPLIT
-            or len(held_rows) < MIN_ROWS_PER_SPLIT):
+    if len(fit_units) < min_units or len(fit_rows) < min_rows or len(held_rows) < min_rows:
         raise ValueError(
             f"too short to split into fitting and held-out parts: {len(data)} transitions in {n_units} "
             f"{what} give {len(fit_rows)} fitting and {len(held_rows)} held-out usable transitions; need {need}"

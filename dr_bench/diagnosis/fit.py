@@ -21,21 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dr_bench.diagnosis.config import FitSettings
 from dr_bench.diagnosis.data import Dataset
 from dr_bench.domain.effects import EFFECTS, Effect
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.rollout.replay import Replayer, replayed_key
 
 LOG_EFFECTS = {"torso_mass", "thigh_mass", "leg_mass", "foot_mass", "actuator_gain", "ground_friction"}
-GRID_FACTORS = (0.6, 1.0, 1.6)  # log effects: nominal times these
-LINEAR_GRID = (0.3, 1.0, 2.5)  # damping, armature: nominal times these
-GN_STEPS = 6
-SET_GN_STEPS = 4  # joint steps on a set of effects
-FD_STEP = 0.02  # finite-difference step of a Jacobian column, in the search coordinate
-INTERVAL_Z = 1.959964  # two-sided 95 % normal quantile
-STEP_TOL = 5e-4  # stop when a step changes the (log) parameter by less than this
-MEMO_SIZE = 64  # residuals a fitter keeps (64 x 720 rows x 11 signals: 4 MB)
-BOUND_MARGIN = 0.01  # a fitted value within this fraction of the bounds' span of a bound is "at" it
 
 
 @dataclass
@@ -77,8 +69,8 @@ def moved(name: str, value: float, base: DomainParameters, tol: float = 0.01) ->
 class _Coordinate:
     """The search coordinate of one effect: u = log(value) or value, within the bounds."""
 
-    def __init__(self, effect: Effect, nominal: float) -> None:
-        self.effect, self.log = effect, effect.name in LOG_EFFECTS
+    def __init__(self, effect: Effect, nominal: float, settings: FitSettings) -> None:
+        self.effect, self.log, self.settings = effect, effect.name in LOG_EFFECTS, settings
         low, high = effect.bounds
         self.low, self.high = self.to_u(low), self.to_u(high)
         self.nominal = nominal
@@ -93,23 +85,24 @@ class _Coordinate:
 
     def grid(self) -> list[float]:
         if self.log:
-            values = [self.nominal * f for f in GRID_FACTORS]
+            values = [self.nominal * f for f in self.settings.grid_factors]
         elif self.nominal > 0:
-            values = [self.nominal * f for f in LINEAR_GRID]
+            values = [self.nominal * f for f in self.settings.linear_grid]
         else:
             low, high = self.effect.bounds
-            values = list(np.linspace(low, high / 4, len(LINEAR_GRID)))
+            values = list(np.linspace(low, high / 4, len(self.settings.linear_grid)))
         low, high = self.effect.bounds
         clipped = sorted({min(max(v, low), high) for v in values})
         return [self.to_u(v) for v in clipped]
 
     def at_bound(self, u: float) -> bool:
-        return min(u - self.low, self.high - u) <= BOUND_MARGIN * (self.high - self.low)
+        return min(u - self.low, self.high - u) <= self.settings.bound_margin * (self.high - self.low)
 
 
 def _tolerance(coord: _Coordinate, u: float) -> float:
     """The smallest step Gauss-Newton takes in ``coord`` at ``u`` (relative for log effects)."""
-    return STEP_TOL if coord.log else STEP_TOL * max(1.0, abs(u))
+    tol = coord.settings.step_tol
+    return tol if coord.log else tol * max(1.0, abs(u))
 
 
 def residual(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: np.ndarray) -> np.ndarray:
@@ -120,15 +113,16 @@ def residual(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: 
 class Fitter:
     """Fits effects on the fitting rows of a dataset, in one simulator around a base domain."""
 
-    def __init__(self, replayer: Replayer, data: Dataset, base: DomainParameters, rows: np.ndarray) -> None:
-        self.replayer, self.data, self.base, self.rows = replayer, data, base, rows
+    def __init__(self, replayer: Replayer, data: Dataset, base: DomainParameters, rows: np.ndarray,
+                 settings: FitSettings = FitSettings()) -> None:
+        self.replayer, self.data, self.base, self.rows, self.settings = replayer, data, base, rows, settings
         self.evals = 0  # replays run (a residual met again is not replayed)
         self._memo: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._base_key = replayed_key(base)
 
     def residual(self, values: dict[str, float]) -> np.ndarray:
         """The residual of the rows with the effects at ``values`` (read-only: the last
-        ``MEMO_SIZE`` are kept, since fits of nested sets meet the same domains again, often as values
+        ``settings.memo_size`` are kept, since fits of nested sets meet the same domains again, often as values
         that differ only by an effect held at the base's own value)."""
         key = replayed_key(with_values(self.base, values))
         if key in self._memo:
@@ -138,7 +132,7 @@ class Fitter:
         r = self._replay(values)
         r.setflags(write=False)
         self._memo[key] = r
-        if len(self._memo) > MEMO_SIZE:  # the oldest goes, but never the simulator as given
+        if len(self._memo) > self.settings.memo_size:  # the oldest goes, but never the simulator as given
             oldest = next(k for k in self._memo if k != self._base_key)
             del self._memo[oldest]
         return r
@@ -157,7 +151,7 @@ class Fitter:
         if name == "action_delay":
             return self._fit_delay(fixed)
         effect = EFFECTS[name]
-        coord = _Coordinate(effect, effect.value_in(self.base))
+        coord = _Coordinate(effect, effect.value_in(self.base), self.settings)
         start = self.evals
         nominal_u = coord.to_u(coord.nominal) if (coord.nominal > 0 or not coord.log) else None
         points: dict[float, tuple[float, np.ndarray]] = {}
@@ -183,7 +177,7 @@ class Fitter:
         """Secant Gauss-Newton steps on the residual vector within [lo, hi]; ``points`` is updated."""
         fixed = fixed or {}
         tol = _tolerance(coord, u_best)
-        for _ in range(GN_STEPS):
+        for _ in range(self.settings.gn_steps):
             others = [u for u in points if u != u_best]
             if not others:
                 break
@@ -247,7 +241,7 @@ class Fitter:
                 probe = self.residual({**first.values, name: effect.value_in(self.base) + 1})
                 gains.append(max(0.0, loss0 - self.loss(probe)))
                 continue
-            coord = _Coordinate(effect, effect.value_in(self.base))
+            coord = _Coordinate(effect, effect.value_in(self.base), self.settings)
             u0 = coord.to_u(coord.nominal) if (coord.nominal > 0 or not coord.log) else coord.low
             h = 0.1 if coord.log else 0.1 * max(1.0, abs(u0))
             u1 = u0 + h if u0 + h <= coord.high else u0 - h
@@ -295,7 +289,7 @@ class Fitter:
 
     def _joint_gauss_newton(self, values: dict[str, float], names: list[str]) -> Fit:
         """Gauss-Newton steps on ``names`` together (the others held), in the search coordinates."""
-        coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(self.base)) for n in names]
+        coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(self.base), self.settings) for n in names]
         u = np.array([c.to_u(values[n]) for c, n in zip(coords, names)])
         lows, highs = np.array([c.low for c in coords]), np.array([c.high for c in coords])
 
@@ -305,9 +299,9 @@ class Fitter:
         r = self.residual(values_of(u))
         loss = self.loss(r)
         jac, fresh = None, False
-        for _ in range(SET_GN_STEPS):
+        for _ in range(self.settings.set_gn_steps):
             if jac is None:
-                jac, fresh = fd_jacobian(self.residual, values_of, u, r, highs), True
+                jac, fresh = fd_jacobian(self.residual, values_of, u, r, highs, self.settings.fd_step), True
             step = -np.linalg.solve(jac.T @ jac + 1e-9 * np.eye(len(names)), jac.T @ r.ravel())
             improved = False
             for _halving in range(3):
@@ -327,7 +321,7 @@ class Fitter:
             s_u, y = x - u, (r_new - r).ravel()
             jac = jac + np.outer(y - jac @ s_u, s_u) / max(float(s_u @ s_u), 1e-300)
             u, r, loss, fresh = x, r_new, self.loss(r_new), False
-            if np.max(np.abs(step)) < STEP_TOL:
+            if np.max(np.abs(step)) < self.settings.step_tol:
                 break
         final = values_of(u)
         order = tuple(sorted(final, key=list(EFFECTS).index))
@@ -338,13 +332,13 @@ class Fitter:
 
 
 def fd_jacobian(residual: Callable[[dict[str, float]], np.ndarray], values_of: Callable[[np.ndarray], dict[str, float]],
-                u: np.ndarray, r: np.ndarray, highs: np.ndarray) -> np.ndarray:
+                u: np.ndarray, r: np.ndarray, highs: np.ndarray, step: float) -> np.ndarray:
     """Forward-difference Jacobian [r.size, len(u)] of ``residual`` in the search coordinates at ``u``, where
-    it is ``r`` (one replay per column; a column steps down where stepping up would pass ``highs``)."""
+    it is ``r`` (one replay per column of ``step``; a column steps down where stepping up would pass ``highs``)."""
     jac = np.empty((r.size, len(u)))
     for i in range(len(u)):
         x = u.copy()
-        x[i] = x[i] + FD_STEP if x[i] + FD_STEP <= highs[i] else x[i] - FD_STEP
+        x[i] = x[i] + step if x[i] + step <= highs[i] else x[i] - step
         jac[:, i] = ((residual(values_of(x)) - r) / (x[i] - u[i])).ravel()
     return jac
 
@@ -358,8 +352,8 @@ def _cluster_sums(x: np.ndarray, groups: np.ndarray) -> np.ndarray:
 
 
 def confidence_intervals(fitter: Fitter, values: dict[str, float], groups: np.ndarray,
-                         z: float = INTERVAL_Z) -> dict[str, tuple[float, float]]:
-    """95 % intervals of the fitted continuous effects in ``values``, from the Gauss-Newton linearization at
+                         z: float | None = None) -> dict[str, tuple[float, float]]:
+    """Intervals (95 %: ``z`` defaults to the fitter's ``interval_z``) of the fitted continuous effects in ``values``, from the Gauss-Newton linearization at
     the fit with the episode-clustered sandwich covariance (the one-step residuals of an episode are
     correlated; Cameron & Miller 2015, "A practitioner's guide to cluster-robust inference", eq. 11, with
     the G/(G-1) factor). ``groups``: the episode of each of the fitter's rows. Computed in the search
@@ -371,14 +365,16 @@ def confidence_intervals(fitter: Fitter, values: dict[str, float], groups: np.nd
     names = [n for n in values if n not in ("action_delay", "observation_noise")]
     if not names or len(np.unique(groups)) < 2:
         return {}
-    coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(fitter.base)) for n in names]
+    z = fitter.settings.interval_z if z is None else z
+    coords = [_Coordinate(EFFECTS[n], EFFECTS[n].value_in(fitter.base), fitter.settings) for n in names]
     u = np.array([c.to_u(values[n]) for c, n in zip(coords, names)])
     r = fitter.residual(values)  # [rows, 11]
 
     def values_of(x: np.ndarray) -> dict[str, float]:  # the stepped coordinate only: the others stay as given
         return {**values, **{n: c.to_value(float(xi)) for n, c, xi, ui in zip(names, coords, x, u) if xi != ui}}
 
-    flat = fd_jacobian(fitter.residual, values_of, u, r, np.array([c.high for c in coords]))
+    highs = np.array([c.high for c in coords])
+    flat = fd_jacobian(fitter.residual, values_of, u, r, highs, fitter.settings.fd_step)
     jac = flat.reshape(*r.shape, len(names))
     bread = np.linalg.pinv(flat.T @ flat)
     scores = _cluster_sums(np.einsum("rsk,rs->rk", jac, r), groups)  # per-episode J' r

@@ -42,7 +42,7 @@ import math
 import numpy as np
 
 from dr_bench.diagnosis.context import Context
-from dr_bench.diagnosis.fit import FD_STEP, LOG_EFFECTS, with_values
+from dr_bench.diagnosis.fit import LOG_EFFECTS, with_values
 from dr_bench.diagnosis.outcome import Outcome
 from dr_bench.diagnosis.power import PairedLine, line_lambda, paired_lines
 from dr_bench.diagnosis.report import DetectionLimit
@@ -66,8 +66,8 @@ DELAY_STEPS_MAX = 3
 class _Line:
     """One continuous effect's coordinate around the reference: u = log(x) or x, within its bounds."""
 
-    def __init__(self, name: str, x0: float) -> None:
-        self.name, self.log = name, name in LOG_EFFECTS
+    def __init__(self, name: str, x0: float, fd_step: float) -> None:
+        self.name, self.log, self.fd_step = name, name in LOG_EFFECTS, fd_step
         self.low, self.high = (self.u(b) for b in EFFECTS[name].bounds)
         self.u0 = self.u(x0)
         self.x0 = x0
@@ -86,7 +86,7 @@ class _Line:
 
     def probe(self) -> float:
         """The probe's step in u: up, or down where up would pass the bound."""
-        return FD_STEP if self.u0 + FD_STEP <= self.high else -FD_STEP
+        return self.fd_step if self.u0 + self.fd_step <= self.high else -self.fd_step
 
 
 def _miss(lam: float, target: float) -> float:
@@ -168,7 +168,8 @@ class Limits:
 
     def compute(self) -> dict[str, DetectionLimit]:
         target = self.cfg.detection_lambda
-        continuous = [_Line(n, EFFECTS[n].value_in(self.domain)) for n in self.names if n != "action_delay"]
+        continuous = [_Line(n, EFFECTS[n].value_in(self.domain), self.cfg.fit.fd_step) for n in self.names
+                      if n != "action_delay"]
         first = self._first_changes(continuous, target)
         tried = self._replayed(continuous, {i: xi for i, (_, xi) in first.items()}, target)
         out: dict[str, DetectionLimit] = {}

@@ -235,7 +235,8 @@ class HorizonCheck:
         if self._fitter is None:
             rows = horizon_starts(ctx, cfg.multistep_fit_steps, cfg.multistep_starts, ctx.fit_rows)
             if len(rows) >= MIN_STARTS:
-                self._fitter = HorizonFitter(ctx.replayer, ctx.data, ctx.domain, rows, cfg.multistep_fit_steps)
+                self._fitter = HorizonFitter(ctx.replayer, ctx.data, ctx.domain, rows, cfg.multistep_fit_steps,
+                                             cfg.fit)
         return self._fitter
 
     def polish(self, model: Scored, scored: Models, rescore: Callable[[Fit, Models], Scored]) -> Scored:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dr_bench.diagnosis.config import FitSettings
 from dr_bench.diagnosis.data import Dataset
 from dr_bench.diagnosis.fit import Fit, Fitter, with_values
 from dr_bench.domain.parameters import DomainParameters
@@ -19,8 +20,9 @@ class HorizonFitter(Fitter):
     noise enters the prediction and the target alike). Over a few steps the effect's own error grows
     while the start's noise does not, so the bias fades (results/diagnosis/thresholds.md)."""
 
-    def __init__(self, replayer: Replayer, data: Dataset, base: DomainParameters, rows: np.ndarray, steps: int) -> None:
-        super().__init__(replayer, data, base, rows)
+    def __init__(self, replayer: Replayer, data: Dataset, base: DomainParameters, rows: np.ndarray, steps: int,
+                 settings: FitSettings = FitSettings()) -> None:
+        super().__init__(replayer, data, base, rows, settings)
         self.steps = steps
         self._index = rows[:, None] + np.arange(steps)
 

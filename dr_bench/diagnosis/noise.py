@@ -46,35 +46,31 @@ from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import VELOCITY_CLIP, state_to_observation
 from dr_bench.rollout.replay import Replayer
 
-#: the regression needs this many rows per feature before it uses the full feature set
-ROWS_PER_FEATURE = 20
-REPLAY_FLOOR_ROWS = 600
-JDIAG_RANGE = (0.2, 1.5)  # plausible mean one-step Jacobian diagonal (a noisy estimate is clipped to it)
-SHIFT_ROUNDS, SHIFT_DRAWS = 2, 2  # re-estimates of the mean shift's lag covariance, perturbed replays each
 
 
-def local_features(data: Dataset, rows: np.ndarray, stance: np.ndarray) -> np.ndarray:
-    """Features of the flexible local model of the model error: row inputs and their phase products."""
+def local_features(data: Dataset, rows: np.ndarray, stance: np.ndarray, rows_per_feature: int) -> np.ndarray:
+    """Features of the flexible local model of the model error: row inputs and their phase products (fewer
+    where the rows are fewer than ``rows_per_feature`` per feature)."""
     obs = data.observations[rows] / data.scale
     act = data.actions[rows]
     prev = data.delayed_actions(1)[rows]
     s = stance.astype(float)[:, None]
     full = np.hstack([np.ones((len(rows), 1)), obs, act, prev, s, s * obs, s * act, s * prev])
-    if len(rows) >= ROWS_PER_FEATURE * full.shape[1]:
+    if len(rows) >= rows_per_feature * full.shape[1]:
         return full
     small = np.hstack([np.ones((len(rows), 1)), act, prev, s, s * act])
-    if len(rows) >= ROWS_PER_FEATURE * small.shape[1]:
+    if len(rows) >= rows_per_feature * small.shape[1]:
         return small
     return np.ones((len(rows), 1))
 
 
-def lag_noise(resid: np.ndarray, rows: np.ndarray, data: Dataset, stance: np.ndarray,
+def lag_noise(resid: np.ndarray, rows: np.ndarray, data: Dataset, stance: np.ndarray, rows_per_feature: int,
               shifts: list[np.ndarray] | None = None) -> np.ndarray:
     """Per-signal sensor-noise variance times J_ss (standardized units) from the residuals ``resid`` of
     ``rows`` (whole split units: episodes, or blocks of a few long ones), by the lag-1 covariance of the
     residual left after the local model; ``shifts``: prediction changes under perturbed starts (step 1 of
     the module's docstring)."""
-    features = local_features(data, rows, stance)
+    features = local_features(data, rows, stance, rows_per_feature)
     coef, *_ = np.linalg.lstsq(features, resid, rcond=None)
     left = resid - features @ coef
     position = {int(r): i for i, r in enumerate(rows)}
@@ -107,18 +103,18 @@ def propagated_noise(replayer: Replayer, data: Dataset, domain: DomainParameters
     return change, jdiag
 
 
-def replay_floor(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: np.ndarray, seed: int = 0
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """The simulator's warm-versus-replayed discrepancy: (rows used [M], squared standardized
-    difference [M, 11]). Row i is stepped with its action and the next row's without a reset; the
+def replay_floor(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: np.ndarray, seed: int,
+                 max_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """The simulator's warm-versus-replayed discrepancy: (rows used [M], at most ``max_rows`` of ``rows``,
+    squared standardized difference [M, 11]). Row i is stepped with its action and the next row's without a reset; the
     second step is compared with a replay from the first step's result."""
     nxt = data.next_rows()
     usable = rows[nxt[rows] >= 0]
     if len(usable) == 0:
         return usable, np.zeros((0, len(data.scale)))
     rng = np.random.default_rng(seed)
-    if len(usable) > REPLAY_FLOOR_ROWS:
-        usable = np.sort(rng.choice(usable, REPLAY_FLOOR_ROWS, replace=False))
+    if len(usable) > max_rows:
+        usable = np.sort(rng.choice(usable, max_rows, replace=False))
     applied = replayer.applied_actions(domain.action_delay)
     ctrl = np.stack([applied[usable], applied[nxt[usable]]], axis=1)
     qpos, qvel = replayer.rollout(domain, data.qpos[usable], data.qvel[usable], ctrl)
@@ -135,7 +131,7 @@ class NoiseFloor:
     model: tuple[str, ...]  # effects of the model it was estimated from (() for the nominal simulator)
     rows: np.ndarray  # [n_held, 11] floor of each held-out row and signal: the three pieces summed
     sensor: np.ndarray  # [11] sensor-noise variance s^2
-    jacobian_diagonal: np.ndarray  # [11] mean one-step Jacobian diagonal J_ss (clipped to JDIAG_RANGE)
+    jacobian_diagonal: np.ndarray  # [11] mean one-step Jacobian diagonal J_ss (clipped to settings' jdiag_range)
     propagated: dict[str, np.ndarray]  # phase -> [11] noise carried through the start state
     replay: dict[str, np.ndarray]  # phase -> [11] the simulator's own replay floor
 
@@ -153,19 +149,21 @@ def estimate_floor(ctx: Context, effects: tuple[str, ...], domain: DomainParamet
                    pred: np.ndarray) -> NoiseFloor:
     """The floor from a model's held-out residual ``resid`` and predictions ``pred`` (the model: the
     simulator in ``domain``, with ``effects``): the three pieces of the module's docstring."""
-    data, held, seed, replayer = ctx.data, ctx.held, ctx.seed, ctx.replayer
-    lag = lag_noise(resid, held, data, ctx.held_stance)
+    data, held, seed, replayer, settings = ctx.data, ctx.held, ctx.seed, ctx.replayer, ctx.cfg.noise
+    low, high = settings.jdiag_range
+    lag = lag_noise(resid, held, data, ctx.held_stance, settings.rows_per_feature)
     _, jdiag = propagated_noise(replayer, data, domain, held, lag, pred, seed)
-    jdiag = np.clip(jdiag, JDIAG_RANGE[0], JDIAG_RANGE[1])
+    jdiag = np.clip(jdiag, low, high)
     sigma2 = lag / jdiag
-    for round_ in range(SHIFT_ROUNDS):  # the mean shift's share of the lag covariance (module docstring)
+    for round_ in range(settings.shift_rounds):  # the mean shift's share of the lag covariance (module docstring)
         draws = [propagated_noise(replayer, data, domain, held, sigma2, pred, seed + 10 * (round_ + 1) + k)
-                 for k in range(SHIFT_DRAWS)]
-        jdiag = np.clip(np.mean([j for _, j in draws], axis=0), JDIAG_RANGE[0], JDIAG_RANGE[1])
-        sigma2 = lag_noise(resid, held, data, ctx.held_stance, [c for c, _ in draws]) / jdiag
+                 for k in range(settings.shift_draws)]
+        jdiag = np.clip(np.mean([j for _, j in draws], axis=0), low, high)
+        shifts = [c for c, _ in draws]
+        sigma2 = lag_noise(resid, held, data, ctx.held_stance, settings.rows_per_feature, shifts) / jdiag
     change, _ = propagated_noise(replayer, data, domain, held, sigma2, pred, seed + 1)
     v = change**2
-    rows, rf = replay_floor(replayer, data, domain, held, seed)
+    rows, rf = replay_floor(replayer, data, domain, held, seed, settings.replay_floor_rows)
     rf_stance = np.array([ctx.stance[r] for r in rows], dtype=bool) if len(rows) else np.zeros(0, bool)
     floor = np.tile(sigma2, (len(held), 1))
     propagated, replay = {}, {}

@@ -30,9 +30,9 @@ class Search(ForwardSelection):
         ctx, cfg = self.ctx, self.cfg
         n_fit = cfg.fit_rows if ctx.replayer.batched else cfg.fit_rows_unbatched
         fit_sub = np.sort(self.rng.choice(ctx.fit_rows, min(n_fit, len(ctx.fit_rows)), replace=False))
-        fitter = Fitter(ctx.replayer, ctx.data, ctx.domain, fit_sub)
+        fitter = Fitter(ctx.replayer, ctx.data, ctx.domain, fit_sub, cfg.fit)
         set_sub = np.sort(self.rng.choice(fit_sub, max(1, int(cfg.set_rows_fraction * len(fit_sub))), replace=False))
-        set_fitter = Fitter(ctx.replayer, ctx.data, ctx.domain, set_sub)
+        set_fitter = Fitter(ctx.replayer, ctx.data, ctx.domain, set_sub, cfg.fit)
         physical = [n for n in ctx.names if n != "observation_noise"]
         scored = self._singles(fitter, physical)
         selection: list[SearchStep] = []

@@ -8,7 +8,7 @@ import numpy as np
 
 from dr_bench.diagnosis.config import GAP_METRIC, PHASES
 from dr_bench.diagnosis.context import Context
-from dr_bench.diagnosis.data import BLOCK_ROWS, N_SIGNALS, recorded_step, split_by_blocks, step_caution
+from dr_bench.diagnosis.data import N_SIGNALS, recorded_step, split_by_blocks, step_caution
 from dr_bench.diagnosis.fit import Fit
 from dr_bench.diagnosis.multistep import MULTISTEP_DETECTION
 from dr_bench.diagnosis.report import (
@@ -202,8 +202,9 @@ def _data(ctx: Context, outcome: Outcome) -> DataSummary:
         has_state=bool(data.has_state), unusable_transitions=int((~data.valid).sum()),
         stance_fraction=float(ctx.stance.mean()),
         signal_spread={n: float(data.scale[k]) for k, n in enumerate(OBSERVATION_NAMES)},
-        caution=_cautions(_blocks_caution(heldout_blocks, len(data.bounds)) if by_blocks
-                          else _few_episodes_caution(heldout_episodes, len(data.bounds)), step_caution(step)),
+        caution=_cautions(_blocks_caution(heldout_blocks, len(data.bounds), data.settings.block_rows) if by_blocks
+                          else _few_episodes_caution(heldout_episodes, len(data.bounds)),
+                          step_caution(step, data.settings.step_tolerance)),
         split_by="blocks" if by_blocks else "episodes",
         step_seconds=step,
     )
@@ -225,10 +226,10 @@ def _few_episodes_caution(heldout_episodes: int, episodes: int) -> str | None:
             "(short, varied ones, e.g. --policy smooth) before trusting the verdict")
 
 
-def _blocks_caution(heldout_blocks: int, episodes: int) -> str:
+def _blocks_caution(heldout_blocks: int, episodes: int, block_rows: int) -> str:
     """The caution of a file of too few episodes to split by episode: its split and SEs use blocks."""
     return (f"{episodes} episode{'s' if episodes > 1 else ''}: too few to split by episode, so the fit / held-out "
-            f"split and the standard errors use blocks of {BLOCK_ROWS} rows ({heldout_blocks} held out), which "
+            f"split and the standard errors use blocks of {block_rows} rows ({heldout_blocks} held out), which "
             "count an error that differs along the trajectory as noise and may let a stand-in pass; collect "
             "more episodes (short, varied ones, e.g. --policy smooth) before trusting the verdict")
 

@@ -39,14 +39,20 @@ JOBS: dict[str, list[str]] = {
     "collect_target": ["dr-bench", "collect", "--quiet", "--policy", "smooth", "--episodes", "8",
                        "--no-termination", "--max-episode-steps", "150",
                        "--effect", "joint_damping=3.0", "--seed", "3", "--out", "{d}/real.npz"],
+    "collect_delayed": ["dr-bench", "collect", "--quiet", "--policy", "smooth", "--episodes", "40",
+                        "--effect", "actuator_gain=0.8", "--effect", "action_delay=1", "--sensor-noise", "0.01",
+                        "--seed", "5", "--out", "{d}/real_delayed.npz"],
     "calibrate_droid": ["dr-bench", "calibrate", "--quiet", "--real", "{d}/real.npz", "--iterations", "3",
                         "--transitions", "300", "--out", "{d}/calibration.json"],
     "diagnose": ["dr-bench", "diagnose", "--quiet", "--domain", "target", "--effects",
                  "joint_damping,actuator_gain,action_delay", "{d}/real.npz", "--out", "{d}/diagnosis.json"],
+    "diagnose_library": ["dr-bench", "diagnose", "--quiet", "--domain", "target", "{d}/real_delayed.npz",
+                         "--out", "{d}/diagnosis_library.json", "--write-domain", "{d}/fix.json"],
 }
 OUTPUTS = {"reinforce_mujoco": "reinforce", "a2c_pybullet": "a2c", "ppo_zoo_mujoco": "ppo_zoo",
            "ppo_many_env_pybullet": "ppo_many", "collect_target": "real.npz",
-           "calibrate_droid": "calibration.json", "diagnose": "diagnosis.json"}
+           "calibrate_droid": "calibration.json", "diagnose": "diagnosis.json", "collect_delayed": "real_delayed.npz",
+           "diagnose_library": "diagnosis_library.json"}
 
 
 def _stable(value):

@@ -8,7 +8,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dr_bench.diagnosis.data import BLOCK_ROWS, blocks, sample_units, split_units
+from dr_bench.diagnosis.config import DataSettings
+from dr_bench.diagnosis.data import blocks, sample_units, split_units
+
+BLOCK_ROWS, MIN_EPISODES = DataSettings.block_rows, DataSettings.min_episodes
 
 
 def _layout(lengths: list[int]) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int]]]:
@@ -37,23 +40,23 @@ def test_blocks_have_at_least_the_block_length_within_an_episode(lengths, rows):
 
 def test_short_episodes_are_one_block():
     episode, t, bounds = _layout([20, 17, 2 * BLOCK_ROWS - 1, 25])
-    assert (blocks(episode, t, bounds) == episode).all()
+    assert (blocks(episode, t, bounds, BLOCK_ROWS) == episode).all()
 
 
 def test_a_file_of_too_few_episodes_is_split_by_blocks():
     episode, t, bounds = _layout([300, 500])
-    block = blocks(episode, t, bounds)
-    assert (split_units(episode, block, len(bounds)) == block).all()  # 2 episodes: 4 + 7 blocks
+    block = blocks(episode, t, bounds, BLOCK_ROWS)
+    assert (split_units(episode, block, len(bounds), MIN_EPISODES) == block).all()  # 2 episodes: 4 + 7 blocks
     episode, t, bounds = _layout([300, 500, 20, 20])
-    assert (split_units(episode, blocks(episode, t, bounds), len(bounds)) == episode).all()
+    assert (split_units(episode, blocks(episode, t, bounds, BLOCK_ROWS), len(bounds), MIN_EPISODES) == episode).all()
 
 
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.integers(1, 90), min_size=2, max_size=40), st.integers(1, 1500), st.integers(0, 5))
 def test_held_out_rows_are_sampled_by_whole_units_to_about_the_limit(lengths, limit, seed):
     episode, t, bounds = _layout(lengths)
-    block = blocks(episode, t, bounds)
-    data = SimpleNamespace(unit=split_units(episode, block, len(bounds)))
+    block = blocks(episode, t, bounds, BLOCK_ROWS)
+    data = SimpleNamespace(unit=split_units(episode, block, len(bounds), MIN_EPISODES))
     rows = np.arange(len(episode))
     kept = sample_units(data, rows, limit, seed)
     if len(rows) <= limit:
