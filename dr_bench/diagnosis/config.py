@@ -58,6 +58,37 @@ class NoiseSettings:
     shift_draws: int = 2  # ... with this many perturbed replays each
 
 
+@dataclass(frozen=True)
+class ScalingSettings:
+    """When a set of fitted values reads as a common scaling of others (:mod:`.scaling`)."""
+
+    #: spread of the log factors that counts as one (weakly seen ones scatter under noise)
+    tolerance: float = 0.15
+    #: a common factor at least this far from 1 makes a set's shared scaling a possible stand-in (smaller ones,
+    #: such as every link a few per cent heavier in Gymnasium's Hopper-v5, are read as what they are). The
+    #: reading only acts when it needs an effect the library excludes; a larger threshold lets a moderately
+    #: changed withheld effect (the motors' gain) pass as the others' common scaling.
+    stand_in: float = 1.15
+
+
+@dataclass(frozen=True)
+class LimitsSettings:
+    """The search for the smallest change the data would show (:mod:`.limits`)."""
+
+    grid_per_decade: int = 24  # the line search tries this many points per decade of |xi| ...
+    xi_min: float = 1e-9  # ... from this change up
+    bisections: int = 40
+    #: a replayed change whose lambda is off the target by more than this factor is solved again from the
+    #: secant through it, at most ``refine_rounds`` times
+    lambda_tolerance: float = 1.5
+    refine_rounds: int = 2
+    #: the search's single fits serve as probes where they moved the value by this much in u (less: the change
+    #: is rounding; more: far from linear)
+    free_probe: tuple[float, float] = (1e-3, 0.7)
+    #: delays tried each way: a one-step delay moves every row's command, so more is rarely needed
+    delay_steps_max: int = 3
+
+
 @dataclass
 class DiagnosisConfig:
     """Settings of a diagnosis (the defaults are what the published results use). Why each threshold has
@@ -104,6 +135,12 @@ class DiagnosisConfig:
     misfit_floors: float = 10.0  # ... and the sampling error it may claim for what it leaves is at most this many
     #                              noise floors (a stand-in's own wide SE must not excuse a large misfit)
     share_min: float = 0.05  # a signal carries the gap when it holds this share of it
+    gap_share_named: float = 1e-4  # an effect is named (added to a set, or kept in it) only when it removes
+    #                                this share of the simulator's gap: on noise-free data, where any change is
+    #                                significant, this is the resolution
+    noise_free: float = 1e-12  # data whose noise floor is below this share of the simulator's error are noise-free
+    few_heldout_episodes: int = 10  # fewer held-out episodes (the clusters of every SE) make the report caution
+    multistep_min_starts: int = 30  # starts a horizon of the multi-step test (or the refit on it) needs
     return_episodes: int = 10
     detection_lambda: float = 10.0  # a report's detection limits are the changes at which an oracle's paired
     #                                 test has this lambda (:mod:`.power`). Why 10: at the config's z = 3 that
@@ -114,3 +151,5 @@ class DiagnosisConfig:
     data: DataSettings = field(default_factory=DataSettings)
     fit: FitSettings = field(default_factory=FitSettings)
     noise: NoiseSettings = field(default_factory=NoiseSettings)
+    scaling: ScalingSettings = field(default_factory=ScalingSettings)
+    limits: LimitsSettings = field(default_factory=LimitsSettings)

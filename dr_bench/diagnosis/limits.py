@@ -41,6 +41,7 @@ import math
 
 import numpy as np
 
+from dr_bench.diagnosis.config import LimitsSettings
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.fit import LOG_EFFECTS, with_values
 from dr_bench.diagnosis.outcome import Outcome
@@ -50,17 +51,6 @@ from dr_bench.diagnosis.scoring import Scored
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import DomainParameters
 
-#: the line search for the smallest change: this many points per decade of |xi|, from XI_MIN up
-GRID_PER_DECADE, XI_MIN = 24, 1e-9
-BISECTIONS = 40
-#: a replayed change whose lambda is off the target by more than this factor is solved again from the
-#: secant through it, at most REFINE_ROUNDS times
-LAMBDA_TOLERANCE, REFINE_ROUNDS = 1.5, 2
-#: the search's single fits serve as probes where they moved the value by this much in u (less: the change
-#: is rounding; more: far from linear)
-FREE_PROBE = (1e-3, 0.7)
-#: delays tried each way: a one-step delay moves every row's command, so more is rarely needed
-DELAY_STEPS_MAX = 3
 
 
 class _Line:
@@ -95,7 +85,7 @@ def _miss(lam: float, target: float) -> float:
 
 
 def _next_change(tried: list[tuple[float, float]], target: float, secant: list[PairedLine],
-                 reach: float) -> float | None:
+                 reach: float, settings: LimitsSettings) -> float | None:
     """The next change to replay after ``tried`` (xi, lambda replayed), all on one side: between the
     tightest bracket of the target, log-log interpolated, once there is one; else the ``secant`` line
     through the last replay, solved again (the change is not linear that far out)."""
@@ -106,21 +96,24 @@ def _next_change(tried: list[tuple[float, float]], target: float, secant: list[P
         if abs(x0) < abs(x1) and 0 < l0 < l1 < math.inf:
             w = math.log(target / l0) / math.log(l1 / l0)
             return math.copysign(math.exp((1 - w) * math.log(abs(x0)) + w * math.log(abs(x1))), x0)
-    return smallest_change(secant, target, reach)
+    return smallest_change(secant, target, reach, settings)
 
 
-def smallest_change(lines: list[PairedLine], target: float, reach: float) -> float | None:
+def smallest_change(lines: list[PairedLine], target: float, reach: float,
+                    settings: LimitsSettings = LimitsSettings()) -> float | None:
     """The smallest s in (0, ``reach``] (negative ``reach``: [reach, 0)) with lambda(s) >= ``target``, by a
     log grid and bisection; None when lambda stays below it."""
     sign, top = math.copysign(1.0, reach), abs(reach)
-    if top <= XI_MIN:
+    xi_min = settings.xi_min
+    if top <= xi_min:
         return None
-    grid = np.logspace(math.log10(XI_MIN), math.log10(top), max(2, int(GRID_PER_DECADE * math.log10(top / XI_MIN))))
-    below = XI_MIN / 10
+    points = max(2, int(settings.grid_per_decade * math.log10(top / xi_min)))
+    grid = np.logspace(math.log10(xi_min), math.log10(top), points)
+    below = xi_min / 10
     for s in grid:
         if line_lambda(lines, sign * s) >= target:
             lo, hi = below, s
-            for _ in range(BISECTIONS):
+            for _ in range(settings.bisections):
                 mid = math.sqrt(lo * hi)
                 lo, hi = (lo, mid) if line_lambda(lines, sign * mid) >= target else (mid, hi)
             return sign * hi
@@ -183,7 +176,7 @@ class Limits:
                 changes[side], lams[side], replayed[side] = float(c.x(c.u0 + xi) - c.x0), float(lam), True
                 # the other way on the secant through that replay (the probe's is rougher that far out)
                 secant = self._lines(pred, xi)
-                other = smallest_change(secant, target, c.reaches()[1 - side])
+                other = smallest_change(secant, target, c.reaches()[1 - side], self.cfg.limits)
                 if other is not None:
                     changes[1 - side] = float(c.x(c.u0 + other) - c.x0)
                     lams[1 - side] = float(line_lambda(secant, other))
@@ -194,13 +187,14 @@ class Limits:
 
     def _free_probe(self, c: _Line) -> list[PairedLine] | None:
         """The paired lines of the search's own fit of effect ``c`` alone, scored on the held-out rows: the
-        secant from the simulator as given to that fit, when it moved the value by FREE_PROBE in u (a
+        secant from the simulator as given to that fit, when it moved the value by ``limits.free_probe`` in u (a
         replay saved; around the simulator's values, not the verdict's: the check replay is around R's)."""
         single, nominal = self.scored.get((c.name,)), self.scored.get(())
         if single is None or nominal is None or single.fit is None or single.fit.at_bound:
             return None
         du = c.u(single.fit.values[c.name]) - c.u0
-        if not FREE_PROBE[0] <= abs(du) <= FREE_PROBE[1]:
+        low, high = self.cfg.limits.free_probe
+        if not low <= abs(du) <= high:
             return None
         return self._lines(single.pred, du, nominal.pred)
 
@@ -214,7 +208,7 @@ class Limits:
         for i, c in enumerate(continuous):
             lines = free[i] or self._lines(next(replays), c.probe())
             for side in (1, 0):
-                xi = smallest_change(lines, target, c.reaches()[side])
+                xi = smallest_change(lines, target, c.reaches()[side], self.cfg.limits)
                 if xi is not None:
                     first[i] = (side, xi)
                     break
@@ -223,9 +217,10 @@ class Limits:
     def _replayed(self, continuous: list[_Line], pending: dict[int, float], target: float
                   ) -> dict[int, list[tuple[float, float, np.ndarray]]]:
         """Each effect's changes replayed, (xi, lambda, predictions), from ``pending`` on: refined while
-        lambda misses the target by more than LAMBDA_TOLERANCE, at most REFINE_ROUNDS times."""
+        lambda misses the target by more than ``limits.lambda_tolerance``, at most ``limits.refine_rounds`` times."""
         tried: dict[int, list[tuple[float, float, np.ndarray]]] = {i: [] for i in pending}
-        for round_ in range(1 + REFINE_ROUNDS):
+        settings = self.cfg.limits
+        for round_ in range(1 + settings.refine_rounds):
             todo = list(pending.items())
             preds = self._predict([self._with(continuous[i].name, continuous[i].x(continuous[i].u0 + xi))
                                    for i, xi in todo])
@@ -233,9 +228,10 @@ class Limits:
             for (i, xi), pred in zip(todo, preds):
                 lam = line_lambda(self._lines(pred))
                 tried[i].append((xi, lam, pred))
-                if _miss(lam, target) > math.log(LAMBDA_TOLERANCE) and round_ < REFINE_ROUNDS:
+                if _miss(lam, target) > math.log(settings.lambda_tolerance) and round_ < settings.refine_rounds:
                     reach = continuous[i].reaches()[1 if xi > 0 else 0]
-                    again = _next_change([(x, lm) for x, lm, _ in tried[i]], target, self._lines(pred, xi), reach)
+                    again = _next_change([(x, lm) for x, lm, _ in tried[i]], target, self._lines(pred, xi), reach,
+                                         settings)
                     if again is not None and all(again != x for x, _, _ in tried[i]):
                         pending[i] = again
         return tried
@@ -247,7 +243,7 @@ class Limits:
         changes: list[float | None] = [None, None]
         lams: list[float | None] = [None, None]
         for side, (step, end) in enumerate(((-1, low), (1, high))):
-            for k in list(range(d0 + step, end + step, step))[:DELAY_STEPS_MAX]:
+            for k in list(range(d0 + step, end + step, step))[:self.cfg.limits.delay_steps_max]:
                 (pred,) = self._predict([self._with("action_delay", k)])
                 lam = line_lambda(self._lines(pred))
                 if lam >= target:

@@ -35,7 +35,6 @@ from dr_bench.diagnosis.scoring import Scored, cluster_se, detection_se, paired_
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import state_to_observation
 
-MIN_STARTS = 30  # starts a horizon of the test (or the refit on it) needs
 OBSERVATION_NOISE = ("observation_noise",)
 #: the report's ``detected_by`` where only the multi-step test shows the gap
 MULTISTEP_DETECTION = "the multi-step test (the one-step gap is within the floor's uncertainty)"
@@ -211,7 +210,8 @@ class HorizonCheck:
         # horizons with enough of them: the same for every model, so the comparisons are paired
         self._rows = horizon_starts(ctx, min(self.cfg.multistep_steps), self.cfg.multistep_starts)
         lasting = remaining_rows(ctx, self._rows)
-        self._steps = tuple(k for k in self.cfg.multistep_steps if (lasting >= k).sum() >= MIN_STARTS)
+        least = self.cfg.multistep_min_starts
+        self._steps = tuple(k for k in self.cfg.multistep_steps if (lasting >= k).sum() >= least)
 
     def ok(self, model: Scored | None) -> bool | None:
         """Whether ``model`` (None: the simulator as given) passes; None when the held-out episodes are
@@ -234,7 +234,7 @@ class HorizonCheck:
         cfg, ctx = self.cfg, self.ctx
         if self._fitter is None:
             rows = horizon_starts(ctx, cfg.multistep_fit_steps, cfg.multistep_starts, ctx.fit_rows)
-            if len(rows) >= MIN_STARTS:
+            if len(rows) >= cfg.multistep_min_starts:
                 self._fitter = HorizonFitter(ctx.replayer, ctx.data, ctx.domain, rows, cfg.multistep_fit_steps,
                                              cfg.fit)
         return self._fitter

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dr_bench.diagnosis.config import ScalingSettings
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import DomainParameters
 
@@ -15,7 +16,7 @@ from dr_bench.domain.parameters import DomainParameters
 #: solref). So a set that scales all of them but one, X, by k is X scaled by 1/k, and no data tell the two
 #: apart.
 SCALE_INVARIANT = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "armature", "actuator_gain")
-SCALE_TOLERANCE = 0.15  # spread of the log factors that counts as one (weakly seen ones scatter under noise)
+DEFAULT = ScalingSettings()
 
 
 def _log_factors(values: dict[str, float], base: DomainParameters) -> tuple[list[str], dict[str, float]]:
@@ -27,7 +28,7 @@ def _log_factors(values: dict[str, float], base: DomainParameters) -> tuple[list
 
 
 def scale_equivalent(values: dict[str, float], base: DomainParameters, centre: str = "mean",
-                     tolerance: float = SCALE_TOLERANCE) -> tuple[str, float] | None:
+                     tolerance: float = DEFAULT.tolerance) -> tuple[str, float] | None:
     """The one effect X a set of fitted ``values`` amounts to, and X's value, when the set scales every other
     effect of :data:`SCALE_INVARIANT` (those not zero in ``base``) by one factor k (the ``centre``, "mean"
     or "median", of the log factors, each within ``tolerance`` of it): X at its value in ``base`` over k.
@@ -44,34 +45,28 @@ def scale_equivalent(values: dict[str, float], base: DomainParameters, centre: s
     return other, float(EFFECTS[other].value_in(base) * np.exp(-k))
 
 
-#: A common factor at least this far from 1 makes a set's shared scaling a possible stand-in (smaller
-#: ones, such as every link a few per cent heavier in Gymnasium's Hopper-v5, are read as what they are). The
-#: reading only acts when it needs an effect the library excludes; a larger threshold lets a moderately
-#: changed withheld effect (the motors' gain) pass as the others' common scaling.
-STAND_IN_SCALING = 1.15
-
-
-def _shared_factors(logs: dict[str, float]) -> list[tuple[float, list[str]]]:
-    """(k, members) for each member's cluster: the members within :data:`SCALE_TOLERANCE` of its log factor,
-    at least two, whose mean log factor k is at least :data:`STAND_IN_SCALING` from 1 (in log)."""
+def _shared_factors(logs: dict[str, float], settings: ScalingSettings) -> list[tuple[float, list[str]]]:
+    """(k, members) for each member's cluster: the members within ``settings.tolerance`` of its log factor,
+    at least two, whose mean log factor k is at least ``settings.stand_in`` from 1 (in log)."""
     clusters = []
     for centre in filter(np.isfinite, logs.values()):
-        shared = [n for n, f in logs.items() if abs(f - centre) <= SCALE_TOLERANCE]
+        shared = [n for n, f in logs.items() if abs(f - centre) <= settings.tolerance]
         k = float(np.mean([logs[n] for n in shared]))
-        if len(shared) >= 2 and abs(k) >= np.log(STAND_IN_SCALING):
+        if len(shared) >= 2 and abs(k) >= np.log(settings.stand_in):
             clusters.append((k, shared))
     return clusters
 
 
-def scaled_stand_in(values: dict[str, float], base: DomainParameters) -> dict[str, float] | None:
+def scaled_stand_in(values: dict[str, float], base: DomainParameters,
+                    settings: ScalingSettings = DEFAULT) -> dict[str, float] | None:
     """The simplest other reading of ``values`` up to a common scaling, when it needs effects ``values``
     do not have: members of :data:`SCALE_INVARIANT` that share one factor k (at least two, within
-    :data:`SCALE_TOLERANCE`, k at least :data:`STAND_IN_SCALING` from 1) divided by k leave the others
+    ``settings.tolerance``, k at least ``settings.stand_in`` from 1) divided by k leave the others
     at their factor over k and every effect outside the set at its value in ``base`` over k; that reading
     is returned (the effects it moves and their values) when it moves no more effects than ``values`` do
     (a withheld armature fitted as torso, thigh and foot masses and the gain, all about x2)."""
     names, logs = _log_factors(values, base)
-    best = max(_shared_factors(logs), key=lambda c: len(c[1]), default=None)  # the first of the largest
+    best = max(_shared_factors(logs, settings), key=lambda c: len(c[1]), default=None)  # the first of the largest
     if best is None:
         return None
     k, shared = best
@@ -82,11 +77,11 @@ def scaled_stand_in(values: dict[str, float], base: DomainParameters) -> dict[st
     return {n: float(v) for n, v in reading.items()}
 
 
-def partial_readings(values: dict[str, float], base: DomainParameters, library: tuple[str, ...] | list[str]
-                     ) -> list[dict[str, float]]:
+def partial_readings(values: dict[str, float], base: DomainParameters, library: tuple[str, ...] | list[str],
+                     settings: ScalingSettings = DEFAULT) -> list[dict[str, float]]:
     """Smaller readings of ``values`` that hold when the members of :data:`SCALE_INVARIANT` the set leaves
     at ``base`` moved with a cluster of its members (at least two sharing one factor k within
-    :data:`SCALE_TOLERANCE`, k at least :data:`STAND_IN_SCALING` from 1) and the data could not see it:
+    ``settings.tolerance``, k at least ``settings.stand_in`` from 1) and the data could not see it:
     the cluster and those members drop out, the set's other members keep their factor over k, and at most
     one left member of the library, the carrier, stays where it was (so moves by 1/k). Not the same
     dynamics as ``values``: each is a hypothesis for the data to test (for example, under sensor noise, a
@@ -95,7 +90,7 @@ def partial_readings(values: dict[str, float], base: DomainParameters, library: 
     names, logs = _log_factors(values, base)
     carriers = [None, *(n for n in names if n not in values and n in library)]
     readings: list[dict[str, float]] = []
-    for k, cluster in _shared_factors(logs):
+    for k, cluster in _shared_factors(logs, settings):
         rest = {n: EFFECTS[n].value_in(base) * np.exp(f - k) for n, f in logs.items() if n not in cluster}
         for carrier in carriers:
             reading = {**rest, **({carrier: EFFECTS[carrier].value_in(base) * np.exp(-k)} if carrier else {})}
@@ -105,13 +100,14 @@ def partial_readings(values: dict[str, float], base: DomainParameters, library: 
 
 
 def smaller_readings(values: dict[str, float], exact: dict[str, float] | None, base: DomainParameters,
-                     library: tuple[str, ...] | list[str]) -> list[dict[str, float]]:
+                     library: tuple[str, ...] | list[str], settings: ScalingSettings = DEFAULT
+                     ) -> list[dict[str, float]]:
     """The readings of ``values`` in fewer effects: ``exact`` (the same dynamics, from :func:`scale_equivalent`
     or :func:`scaled_stand_in`) and :func:`partial_readings`, each with the effects outside
     :data:`SCALE_INVARIANT` kept; one per set of effects (``exact`` where it gives one); ``exact`` first, then the
     partial ones smallest first."""
     kept = {n: v for n, v in values.items() if n not in SCALE_INVARIANT}
     readings: dict[frozenset[str], dict[str, float]] = {}
-    for reading in [exact] * bool(exact) + sorted(partial_readings(values, base, library), key=len):
+    for reading in [exact] * bool(exact) + sorted(partial_readings(values, base, library, settings), key=len):
         readings.setdefault(frozenset([*kept, *reading]), {**kept, **reading})
     return [r for r in readings.values() if len(r) < len(values)]

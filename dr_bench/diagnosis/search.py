@@ -71,7 +71,7 @@ class Search(ForwardSelection):
         tolerance, the same answer if ``model`` predicts the held-out rows no better (paired) than the common
         scaling of its members at their median factor (one replay)."""
         values, base = model.fit.values, self.ctx.domain
-        equivalent = scale_equivalent(values, base)
+        equivalent = scale_equivalent(values, base, tolerance=self.cfg.scaling.tolerance)
         loose = scale_equivalent(values, base, centre="median", tolerance=np.inf) if equivalent is None else None
         if loose is None:
             return equivalent
@@ -213,7 +213,8 @@ class Search(ForwardSelection):
         scaling that stands in for an excluded effect is not a cause the data can name: ``unexplained``."""
         chosen = scored[chosen.effects]
         alike = self._scaling_alike(chosen, scored)
-        equivalent = {alike[0]: alike[1]} if alike else scaled_stand_in(chosen.fit.values, self.ctx.domain)
+        equivalent = ({alike[0]: alike[1]} if alike
+                      else scaled_stand_in(chosen.fit.values, self.ctx.domain, self.cfg.scaling))
         excluded = equivalent is not None and not set(equivalent) <= set(self.ctx.names)
         simpler = None if excluded else self._simpler_reading(chosen, equivalent, scored)
         larger, first = (chosen.effects, simpler) if simpler is not None else (None, chosen)
@@ -230,7 +231,8 @@ class Search(ForwardSelection):
         true, smaller one."""
         nominal, judge, base, chosen, cap = scored[()], self.judge, self.ctx.domain, None, self.cfg.multistep_candidates
         detection = judge.detected, judge.detected_by  # settled before the verdict: re-scoring must not reset it
-        readings = {effect_key(list(v)): v for v in smaller_readings(model.fit.values, exact, base, self.ctx.names)}
+        smaller = smaller_readings(model.fit.values, exact, base, self.ctx.names, self.cfg.scaling)
+        readings = {effect_key(list(v)): v for v in smaller}
         new = [key for key in readings if key not in scored]
         for key in new:
             scored[key] = self._score_model(Fit(key, {n: readings[key][n] for n in key}, float("nan")))

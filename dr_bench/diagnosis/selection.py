@@ -9,8 +9,8 @@ when the best addition is not significant: it must remove a share of what the se
 with every effect moved from the simulator's value (a group's members the data leave where they were
 drop out of its addition). Backward elimination then drops what later additions made redundant, but
 never a member the set needs to pass the floor or the multi-step test. An effect is named only when it
-removes at least ``GAP_SHARE_NAMED`` of the simulator's gap; on noise-free data, where a right set fits
-exactly, elimination keeps a member whose dropping more than doubles what the set leaves, however small.
+removes at least ``gap_share_named`` (:class:`.config.DiagnosisConfig`) of the simulator's gap; on noise-free
+data, where a right set fits exactly, elimination keeps a member whose dropping more than doubles what the set leaves, however small.
 The noise floor (:mod:`.noise`) is estimated from the best single model and again from each set selection
 accepts.
 """
@@ -28,11 +28,6 @@ from dr_bench.diagnosis.scoring import Judge, Scored, rank
 from dr_bench.domain.effects import EFFECT_GROUPS
 from dr_bench.domain.parameters import DomainParameters
 
-#: an effect is named (added to a set, or kept in it) only when it removes at least this share of the
-#: simulator's gap: on noise-free data, where any change is significant, this is the resolution
-GAP_SHARE_NAMED = 1e-4
-#: data whose noise floor is below this share of the simulator's error count as noise-free
-NOISE_FREE = 1e-12
 
 
 class ScoredModels:
@@ -170,8 +165,8 @@ class ForwardSelection(ScoredModels):
                 break
             reason = ("removed: keeping it is not significant" if gain <= self.cfg.z * se else
                       f"removed: significant, but keeping it gains less than a member must ({self.cfg.detect_min:g} "
-                      f"of the noise floor; {GAP_SHARE_NAMED:g} of the simulator's gap, or on noise-free data what "
-                      "the set leaves)")
+                      f"of the noise floor; {self.cfg.gap_share_named:g} of the simulator's gap, or on noise-free "
+                      "data what the set leaves)")
             steps.append(SearchStep(model.effects, (), dict(model.fit.values) if model.fit else {},
                                        float(model.stats.explained), float(gain), float(se), float(needed), True,
                                        reason, [m.effects for _, m in without], (name,)))
@@ -186,8 +181,8 @@ class ForwardSelection(ScoredModels):
         gain, se = judge.paired(smaller, larger)
         if larger.obs_noise and not smaller.obs_noise:  # modelled noise: no paired evidence
             gain, se = smaller.stats.total - larger.stats.total, larger.stats.se_total
-        named = GAP_SHARE_NAMED * max(scored[()].stats.total, 0.0)
-        if not share and judge.floor.total <= NOISE_FREE * max(scored[()].stats.raw_total, 0.0):
+        named = cfg.gap_share_named * max(scored[()].stats.total, 0.0)
+        if not share and judge.floor.total <= cfg.noise_free * max(scored[()].stats.raw_total, 0.0):
             # noise-free data, where every change is significant and a right set fits exactly: a member
             # stays when dropping it more than doubles what the set leaves, however small a share of the
             # gap that is (a weakly seen mass beside a large change of another effect)

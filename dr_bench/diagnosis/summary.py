@@ -36,8 +36,6 @@ from dr_bench.domain.effects import EFFECTS
 from dr_bench.envs.hopper import OBSERVATION_NAMES
 from dr_bench.envs.hopper import FRAME_SKIP
 
-#: fewer held-out episodes than this (the clusters of every SE) make the report carry a caution
-FEW_HELDOUT_EPISODES = 10
 FLOOR_METHOD = ("sensor noise from the lag-1 covariance of the best model's held-out residual after "
                 "a local linear model; plus that noise propagated through the start state (a "
                 "perturbed replay); plus the simulator's own replay discrepancy")
@@ -203,7 +201,7 @@ def _data(ctx: Context, outcome: Outcome) -> DataSummary:
         stance_fraction=float(ctx.stance.mean()),
         signal_spread={n: float(data.scale[k]) for k, n in enumerate(OBSERVATION_NAMES)},
         caution=_cautions(_blocks_caution(heldout_blocks, len(data.bounds), data.settings.block_rows) if by_blocks
-                          else _few_episodes_caution(heldout_episodes, len(data.bounds)),
+                          else _few_episodes_caution(heldout_episodes, len(data.bounds), ctx.cfg.few_heldout_episodes),
                           step_caution(step, data.settings.step_tolerance)),
         split_by="blocks" if by_blocks else "episodes",
         step_seconds=step,
@@ -215,14 +213,15 @@ def _cautions(*texts: str | None) -> str | None:
     return "; and ".join(t for t in texts if t) or None
 
 
-def _few_episodes_caution(heldout_episodes: int, episodes: int) -> str | None:
+def _few_episodes_caution(heldout_episodes: int, episodes: int, few: int) -> str | None:
     """A caution where the held-out episodes are too few for the episode-clustered standard errors: with
     G clusters such an SE has about G - 1 degrees of freedom, so "z standard errors" overstates the
-    evidence when G is small (results/diagnosis/thresholds.md, "FEW_HELDOUT_EPISODES")."""
-    if heldout_episodes >= FEW_HELDOUT_EPISODES:
+    evidence when G is small (results/diagnosis/thresholds.md, "few_heldout_episodes"); ``few``: the least
+    count without the caution."""
+    if heldout_episodes >= few:
         return None
     return (f"only {heldout_episodes} held-out episodes (of {episodes}): the standard errors are clustered by episode "
-            f"and understate the uncertainty with fewer than {FEW_HELDOUT_EPISODES}; collect more episodes "
+            f"and understate the uncertainty with fewer than {few}; collect more episodes "
             "(short, varied ones, e.g. --policy smooth) before trusting the verdict")
 
 
