@@ -10,12 +10,13 @@ from typing import Any
 
 import numpy as np
 
-from dr_bench.cli.common import backend_options_arg, domain_arg, output_file, transitions_output, write_transitions_as
+from dr_bench.cli.common import backend_options_arg, domain_arg, output_file, transitions_output
 from dr_bench.cli.options import CLIError
 from dr_bench.domain.effects import apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.recording import EpisodeLog, RerunRecorder
 from dr_bench.rollout.collection import BUILTIN_POLICIES, collect, collect_gym
+from dr_bench.rollout.datasets import write_transitions_as
 from dr_bench.rollout.sensor_noise import add_sensor_noise, check_sensor_noise
 from dr_bench.rollout.transitions import Transitions
 

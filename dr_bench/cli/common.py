@@ -13,8 +13,7 @@ from dr_bench.domain.parameters import PRESETS as DOMAIN_PRESETS, load_domain_fi
 from dr_bench.errors import SettingError
 from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.names import MANY_ENV_DEFAULT, PPO_PRESETS
-from dr_bench.rollout.datasets import minari_target, write_minari
-from dr_bench.rollout.transitions import Transitions, write_transitions
+from dr_bench.rollout.datasets import minari_target
 
 BUDGET_ERROR = "give exactly one budget: --timesteps N or --episodes N"
 
@@ -54,14 +53,6 @@ def transitions_output(text: str, data_format: str, flag: str) -> str | Path:
     except ValueError as exc:
         raise CLIError(f"{flag}: {exc}") from None
     return text
-
-
-def write_transitions_as(target: str | Path, data: Transitions, data_format: str) -> tuple[Transitions, str]:
-    """Write ``data`` where :func:`transitions_output` said; what was written and a name for it."""
-    if data_format == "npz":
-        return write_transitions(target, data), str(target)
-    folder, dataset_id = write_minari(target, data)
-    return data, f"Minari dataset {dataset_id} ({folder})"
 
 
 def backend_options_arg(backend: str, pairs: Sequence[str]) -> dict[str, object]:

@@ -6,7 +6,8 @@ import argparse
 import json
 from typing import Any
 
-from dr_bench.cli.common import transitions_output, write_transitions_as
+from dr_bench.cli.common import transitions_output
+from dr_bench.rollout.datasets import write_transitions_as
 from dr_bench.cli.options import CLIError
 from dr_bench.recording import compare_recordings, read_recording, recorded_transitions, summarize_recording
 

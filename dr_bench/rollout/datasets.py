@@ -41,7 +41,8 @@ from gymnasium.envs.registration import EnvSpec
 
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.io import check_output_folder, folder_built_beside
-from dr_bench.rollout.transitions import ACT_DIM, OBS_DIM, STATE_DIM, Transitions, read_transitions, validate
+from dr_bench.rollout.transitions import (ACT_DIM, OBS_DIM, STATE_DIM, Transitions, read_transitions, validate,
+                                         write_transitions)
 
 #: the dataset metadata key that holds the Transitions' meta
 META_KEY = "dr_bench"
@@ -337,3 +338,11 @@ def _make_namespace(namespace: str) -> None:
     if namespace not in list_local_namespaces():
         create_namespace(namespace)
 
+
+def write_transitions_as(target: str | Path, data: Transitions, data_format: str) -> tuple[Transitions, str]:
+    """Write ``data`` as a transitions file (``data_format`` "npz") or a Minari dataset ("minari", ``target`` a
+    folder or an id: :func:`minari_target`); what was written and a name for it."""
+    if data_format == "npz":
+        return write_transitions(target, data), str(target)
+    folder, dataset_id = write_minari(target, data)
+    return data, f"Minari dataset {dataset_id} ({folder})"
