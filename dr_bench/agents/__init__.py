@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import zipfile
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -34,7 +35,8 @@ from dr_bench.agents.ppo_settings import PPOConfig
 from dr_bench.agents.reinforce import ReinforceAgent, ReinforceConfig, reinforce_weights
 from dr_bench.agents.sb3_policy import SB3PolicyAgent, load_sb3_policy
 from dr_bench.agents.vec_env import SB3VecEnv
-from dr_bench.names import ALGORITHMS
+from dr_bench.errors import SettingError
+from dr_bench.names import ALGORITHMS, MANY_ENV_DEFAULT, PPO_PRESETS
 
 #: algorithm name -> Agent class, in name order (the names the command line offers before it loads an agent)
 AGENTS: dict[str, type[Agent]] = {name: Agent.registry[name] for name in ALGORITHMS}
@@ -45,6 +47,34 @@ def agent_class(name: str) -> type[Agent]:
     if name not in AGENTS:
         raise ValueError(f"unknown algorithm {name!r}; valid: {', '.join(AGENTS)}")
     return AGENTS[name]
+
+
+def with_env_count(algo: str, config: Mapping[str, Any], n_envs: int | None = None,
+                   preset: str | None = None) -> dict[str, Any]:
+    """``config`` (the algorithm's overrides) to train in ``n_envs`` envs at once with PPO's ``preset``: a preset
+    named is kept; more than one env without one takes the many-env default (:data:`dr_bench.names.MANY_ENV_DEFAULT`;
+    rl-zoo3's one-env entry is PPO's own default). SettingError, naming ``n_envs`` or ``preset``, where they do
+    not apply."""
+    klass = agent_class(algo)
+    if n_envs is not None and n_envs < 1:
+        raise SettingError("n_envs", f"n_envs must be >= 1, got {n_envs}")
+    if preset is not None and not klass.vector_env:
+        raise SettingError("preset", f"preset is for ppo; {algo} has no presets")
+    if preset is not None and preset not in PPO_PRESETS:
+        raise SettingError("preset", f"unknown preset {preset!r}; valid: {', '.join(PPO_PRESETS)}")
+    if n_envs is not None and n_envs > 1 and not klass.vector_env:
+        valid = ", ".join(name for name, other in AGENTS.items() if other.vector_env)
+        raise SettingError("n_envs", f"n_envs {n_envs} needs an algorithm that trains in many envs at once: {valid} "
+                                     f"({algo} trains in one)")
+    config = dict(config)
+    if klass.vector_env:
+        if preset is not None:
+            config["preset"] = preset
+        elif n_envs is not None and n_envs > 1:
+            config.setdefault("preset", MANY_ENV_DEFAULT)
+        if n_envs is not None:
+            config["n_envs"] = n_envs
+    return config
 
 
 def make_agent(name: str, env: gym.Env | VectorEnv, config: Any = None, seed: int = 0, threads: int = 1) -> Agent:
@@ -120,4 +150,5 @@ __all__ = [
     "make_agent",
     "reinforce_weights",
     "seed_everything",
+    "with_env_count",
 ]

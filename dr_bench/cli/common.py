@@ -7,12 +7,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from backends.registry import backend_settings, check_settings
-from dr_bench.agents import AGENTS, agent_class
+from dr_bench.agents import with_env_count
 from dr_bench.cli.options import CLIError, parse_settings
 from dr_bench.domain.parameters import PRESETS as DOMAIN_PRESETS, load_domain_file
 from dr_bench.errors import SettingError
 from dr_bench.io import atomic_write_json, check_output_file
-from dr_bench.names import MANY_ENV_DEFAULT, PPO_PRESETS
 from dr_bench.rollout.datasets import minari_target
 
 BUDGET_ERROR = "give exactly one budget: --timesteps N or --episodes N"
@@ -92,27 +91,12 @@ def report_ratios_and_write(result: dict, default_out: Path, out: str | None) ->
 
 
 def many_env_config(algo: str, config: dict[str, object], n_envs: int | None, preset: str | None) -> dict[str, object]:
-    """The algorithm's hyperparameter overrides with --n-envs and --preset applied (checked)."""
-    klass = agent_class(algo)
-    if n_envs is not None and (n_envs < 1):
-        raise CLIError(f"--n-envs must be >= 1, got {n_envs}")
-    if preset is not None and not klass.vector_env:
-        raise CLIError(f"--preset is for ppo; {algo} has no presets")
-    if preset is not None and preset not in PPO_PRESETS:
-        raise CLIError(f"unknown --preset {preset!r}; valid: {', '.join(PPO_PRESETS)}")
-    if n_envs is not None and n_envs > 1 and not klass.vector_env:
-        valid = ", ".join(name for name, klass in AGENTS.items() if klass.vector_env)
-        raise CLIError(f"--n-envs {n_envs} needs an algorithm that trains in many envs at once: {valid} "
-                       f"({algo} trains in one)")
-    config = dict(config)
-    if klass.vector_env:
-        if preset is not None:
-            config["preset"] = preset
-        elif n_envs is not None and n_envs > 1:
-            config.setdefault("preset", MANY_ENV_DEFAULT)
-        if n_envs is not None:
-            config["n_envs"] = n_envs
-    return config
+    """The algorithm's hyperparameter overrides with --n-envs and --preset applied
+    (:func:`dr_bench.agents.with_env_count`)."""
+    try:
+        return with_env_count(algo, config, n_envs, preset)
+    except SettingError as exc:
+        raise CLIError(flagged(exc, {"n_envs": "--n-envs", "preset": "--preset"})) from None
 
 
 def threads_arg(threads: int | None) -> int | None:

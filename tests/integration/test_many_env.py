@@ -139,7 +139,7 @@ def _cli(*args: str, cwd) -> subprocess.CompletedProcess:
     (["--algo", "reinforce", "--n-envs", "4"], "--n-envs 4 needs an algorithm that trains in many envs at once: ppo"),
     (["--algo", "ppo", "--n-envs", "0"], "--n-envs must be >= 1"),
     (["--algo", "ppo", "--threads", "0"], "--threads must be >= 1"),
-    (["--algo", "ppo", "--preset", "fast"], "unknown --preset 'fast'; valid: zoo, many-env, many-env-lin, many-env-lin-64"),
+    (["--algo", "ppo", "--preset", "fast"], "--preset: unknown preset 'fast'; valid: zoo, many-env, many-env-lin, many-env-lin-64"),
     (["--algo", "a2c", "--preset", "many-env"], "--preset is for ppo"),
 ])
 def test_bad_many_env_arguments_get_one_line_and_exit_2(tmp_path, args, message):
