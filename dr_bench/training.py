@@ -130,9 +130,9 @@ class RunSpec:
 class _Run:
     """State of one run while it trains (the callback, the curve, the checkpoints)."""
 
-    def __init__(self, spec: RunSpec, out: Path, progress: bool, threads: int) -> None:
+    def __init__(self, spec: RunSpec, out: Path, progress: bool, threads: int, n_envs: int) -> None:
         self.spec, self.out = spec, out
-        self.n_envs = agent_class(spec.algo).env_count(spec.config)
+        self.n_envs = n_envs
         self.threads = threads
         self.randomized: RandomizedDomain | DomainSampler | None = None
         if self.n_envs > 1:
@@ -269,7 +269,7 @@ def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, t
            trust_model: bool) -> dict[str, Any]:
     n_envs = agent_class(spec.algo).env_count(spec.config)
     threads = (threads or default_threads()) if n_envs > 1 else 1
-    run = _Run(spec, out, progress, threads)  # validates the engine and domains before anything is written
+    run = _Run(spec, out, progress, threads, n_envs)  # validates the engine and domains before anything is written
     try:
         atomic_write_json(out / "spec.json", {**spec.as_dict(), PROVENANCE_KEY: provenance()})
         agent, resumed_from = _resume_or_start(run, threads, trust_model)
