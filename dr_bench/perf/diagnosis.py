@@ -23,7 +23,8 @@ from dr_bench.domain.parameters import TARGET
 from dr_bench.perf.timer import interleaved_rounds, machine
 from dr_bench.rollout.transitions import Transitions
 
-#: issue 13: 10,000 transitions with the full library and forward selection in at most 20 s on this machine
+#: the speed goal: 10,000 transitions with the full library and forward selection in at most 20 s on a 2-core host,
+#: in less than 2 GiB
 GOALS = {"total_s_max": 20, "peak_rss_mib_max": 2048}
 #: label, the simulator's domain, effects added to the real (target) data, effects left out of the library
 BENCH_CASES = (
