@@ -927,3 +927,28 @@ def test_a_short_case_that_falls_within_steps_is_collected_again_until_it_splits
         np.testing.assert_array_equal(data.actions[:len(first)], first.actions)
     else:  # data that split are never made again
         np.testing.assert_array_equal(data.actions, first.actions)
+
+
+def test_a_case_the_kit_refuses_is_recorded_and_the_suite_goes_on(tmp_path, monkeypatch):
+    calls = []
+
+    def fake(spec, out_dir, baseline=False):
+        calls.append(spec.index)
+        if spec.index == 1:
+            raise ValueError("too short to split into fitting and held-out parts: 309 transitions")
+        report = {"verdict": {"status": "no_gap", "effects": [], "params": {}, "explained": 0.0}, "candidates": []}
+        result = {"spec": runner.asdict(spec), "transitions": 100, "score": {**runner.score_case(spec, report),
+                                                                            "visibility": {}},
+                  "data_seconds": 0.0, "diagnosis_seconds": 0.1, "report": report}
+        runner.atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
+        return result
+
+    monkeypatch.setattr(runner, "run_case", fake)
+    summary = runner.run_suite(3, 0, tmp_path / "s", results_dir=None, progress=False)
+    assert calls == [0, 1, 2] and summary["cases"] == 2
+    assert summary["refused"] == {"1": "too short to split into fitting and held-out parts: 309 transitions"}
+    assert "case 1: too short to split" in (tmp_path / "s" / "suite.md").read_text()
+    assert [row.split(",")[0] for row in (tmp_path / "s" / "suite_cases.csv").read_text().splitlines()[1:]] == ["0", "2"]
+    calls.clear()
+    runner.run_suite(3, 0, tmp_path / "s", results_dir=None, progress=False)  # resumed: nothing made again
+    assert calls == []

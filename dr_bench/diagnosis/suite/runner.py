@@ -18,7 +18,7 @@ from dr_bench.diagnosis.core import diagnose
 from dr_bench.diagnosis.power import oracle_power, report_alpha
 from dr_bench.diagnosis.suite.cases import SCHEDULE, CaseSpec, case_data, make_case, score_case, true_value
 from dr_bench.diagnosis.suite.strength import size_case
-from dr_bench.diagnosis.suite.tables import BESIDE_FILE, beside_table, summarize, write_tables
+from dr_bench.diagnosis.suite.tables import BESIDE_FILE, REFUSED, beside_table, summarize, write_tables
 from dr_bench.diagnosis.visibility import floor_shares
 from dr_bench.domain.parameters import TARGET
 from dr_bench.io import atomic_write_json, locked_folder
@@ -50,6 +50,14 @@ def run_case(spec: CaseSpec, out_dir: Path, baseline: bool = False) -> dict[str,
     result["report"]["candidates"] = report["candidates"][:5]
     if baseline:
         result["baseline"] = baseline_score(sized, real, strength["lambda"])
+    atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
+    return result
+
+
+def refused_case(spec: CaseSpec, out_dir: Path, error: ValueError) -> dict[str, Any]:
+    """The record of a case the kit refused (its one-line error), written as a finished case: the tables
+    count it apart, and a resumed suite does not make it again."""
+    result = {"spec": asdict(spec), REFUSED: str(error), "provenance": provenance()}
     atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
     return result
 
@@ -145,7 +153,7 @@ def _resume(specs: list[CaseSpec], out_dir: Path, baseline: bool
             try:
                 done = json.loads(path.read_text())
                 if {"target_lambdas": {}, **done.get("spec", {})} == asdict(spec):  # older files lack it
-                    if "visibility" in done["score"] and (not baseline or "baseline" in done):
+                    if REFUSED in done or ("visibility" in done["score"] and (not baseline or "baseline" in done)):
                         results.append(done)
                     else:
                         todo.append((spec, done))
@@ -166,7 +174,10 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
         missing = "" if done is None else "visibility" if "visibility" not in done["score"] else "baseline"
         bar.set_postfix_str(f"{spec.name} {spec.kind} {spec.backend} {missing}".rstrip())
         if done is None:
-            result = run_case(spec, out_dir, baseline)
+            try:
+                result = run_case(spec, out_dir, baseline)
+            except ValueError as exc:  # the kit's one-line refusals (data it cannot split, ...): the suite goes on
+                result = refused_case(spec, out_dir, exc)
         else:
             result = add_visibility(spec, done, out_dir) if missing == "visibility" else done
             if baseline and "baseline" not in result:

@@ -20,9 +20,16 @@ from dr_bench.domain.effects import EFFECTS
 from dr_bench.io import atomic_write_json, atomic_write_text, written_together
 
 
+#: the key of a case file whose case the kit refused (its one-line error): counted apart, in no table row
+REFUSED = "refused"
+
+
 def case_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per scored case (refused ones have none)."""
     rows = []
     for r in results:
+        if REFUSED in r:
+            continue
         spec, score = r["spec"], r["score"]
         rows.append({
             "case": spec["index"], "kind": spec["kind"], "backend": spec["backend"],
@@ -147,7 +154,8 @@ def summarize(results: list[dict[str, Any]], seed: int, drawing: str = "strength
             "visibility_added": _commits(results, "visibility_provenance"), "goals": goals(rows),
             "overall": _group(rows),
             "by_kind": by_kind, "by_effect": by_effect, "by_noise": by_noise,
-            "by_condition": {k: v for k, v in by_condition.items() if v["cases"]}}
+            "by_condition": {k: v for k, v in by_condition.items() if v["cases"]},
+            "refused": {str(r["spec"]["index"]): r[REFUSED] for r in results if REFUSED in r}}
 
 
 def _commits(results: list[dict[str, Any]], key: str = "provenance") -> dict[str, int]:
@@ -190,6 +198,10 @@ def summary_markdown(summary: dict[str, Any], command: str) -> str:
              "true, median over in-library cases; shrinkage: held-out explained fraction of the true "
              "candidate, median; missed: verdict no_gap although there is an effect; withheld false rate: an effect was named "
              "(explained) although the true one was withheld.", ""]
+    refused = summary.get("refused", {})
+    if refused:
+        lines += [f"Refused by the kit, in no row below: {len(refused)} case{'s' if len(refused) > 1 else ''} ("
+                  + "; ".join(f"case {k}: {why}" for k, why in refused.items()) + ").", ""]
     lines += _goals_markdown(summary.get("goals", {}))
     header = "| group | " + " | ".join(COLUMNS) + " |"
     rule = "|" + "---|" * (len(COLUMNS) + 1)
