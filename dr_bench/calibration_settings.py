@@ -13,26 +13,32 @@ from typing import Any
 
 import numpy as np
 
+from dr_bench.described import param
 from dr_bench.names import DROID_RESULTS
+
+AVERAGE_ITERATES = 5  # DROID's "average" and "best" results: the mean of this many last iterates
 
 
 @dataclass(frozen=True)
 class CalibrationSettings:
     """How a calibration runs; fields a method does not use are ignored by it."""
 
-    iterations: int = 15  # DROID: gradient iterations M; CMA-ES: at most this many generations
-    step: float = 0.05  # DROID: finite-difference probe step, in the parameters' units (kg for masses)
-    lr: float = 0.5  # DROID: learning rate, parameter units per unit of distance gradient
-    difference: str = "central"  # DROID: "central" (2 probes per parameter) or "forward" (1 probe + nominal)
-    # DROID: which point is the result. "last": the final iterate (the seed report's Algorithm 3); "average":
-    # the mean of the last ``average_iterates`` iterates (Polyak averaging); "best": the lowest distance among
-    # every iterate and that mean (neither of the others wins at every learning rate).
-    result: str = "best"
-    average_iterates: int = 5  # DROID with result "average": how many of the last iterates are averaged
-    sigma: float = 0.2  # CMA-ES: initial step size, relative to the start values
-    popsize: int | None = None  # CMA-ES: candidates per generation (None: cma's default, 8 for 4 parameters)
-    transitions: int | None = None  # replay: real transitions replayed, a fixed random subset (None: all)
-    rollout_episodes: int | None = None  # rollout: simulated episodes per candidate (None: the real file's count)
+    iterations: int = param(15, help="DROID iterations M / CMA-ES generations (at most)")
+    step: float = param(0.05, help="DROID finite-difference probe step, in the parameters' units (kg for masses)")
+    lr: float = param(0.5, help="DROID learning rate, parameter units per unit of distance gradient")
+    difference: str = param("central", choices=("central", "forward"),
+                            help="DROID finite difference: central (2 probes per parameter) or forward (1 probe "
+                                 "and the nominal)")
+    # "last" is the seed report's Algorithm 3; "average" is Polyak averaging; neither wins at every learning rate
+    result: str = param("best", choices=DROID_RESULTS,
+                        help=f"DROID's result: best (the lowest distance among the iterates and the mean of the last "
+                             f"{AVERAGE_ITERATES}), last (the final iterate) or average (that mean)")
+    average_iterates: int = AVERAGE_ITERATES  # DROID with result "average": how many of the last iterates are averaged
+    sigma: float = param(0.2, help="CMA-ES initial step, relative to the start values")
+    popsize: int | None = param(None, help="CMA-ES candidates per generation (default cma's, 8 for 4 parameters)")
+    transitions: int | None = param(None, help="replay: real transitions replayed, a fixed random subset (default all)")
+    rollout_episodes: int | None = param(None, help="rollout: simulated episodes per candidate (default the real "
+                                                    "file's count)")
     max_episode_steps: int = 1000  # rollout: episode cut, as the env's time limit
     stochastic: bool | None = None  # rollout: sample a model policy's actions (None: as the real file's meta says)
     threads: int | None = None  # an engine that takes a thread count (MuJoCo's mujoco.rollout): None, one per CPU, at most 8

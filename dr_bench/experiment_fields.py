@@ -8,11 +8,12 @@ line builds an option from each field, with its default and help, before a comma
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import MISSING, dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from dr_bench.calibration_settings import CalibrationSettings
+from dr_bench.described import param
 from dr_bench.names import EVAL_EVERY_EPISODES, PRIMARY_SCORE, SCENARIO_NAMES, SCORES
 
 CONFIGS = ("lower", "upper", "udr", "droid")
@@ -26,18 +27,6 @@ TUNE_SEEDS = (100, 101, 102)
 #: the plain mean
 SELECTIONS = ("lcb", "iqm", "mean")
 SEARCHES = ("grid", "optuna")
-
-
-def param(default: Any = MISSING, *, help: str, default_factory: Any = MISSING, choices: Sequence[str] = (),
-          one_of: str = "") -> Any:
-    """A dataclass field that says what it is (``help``), where it is one of a few names which (``choices``),
-    and the group of fields of which exactly one is given (``one_of``: the budget, timesteps or episodes)."""
-    metadata: dict[str, Any] = {"help": help}
-    if choices:
-        metadata["choices"] = tuple(choices)
-    if one_of:
-        metadata["one_of"] = one_of
-    return field(default=default, default_factory=default_factory, metadata=metadata)
 
 
 @dataclass(frozen=True)

@@ -3,22 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from dr_bench.calibration import CalibrationSettings, calibrate
 from dr_bench.cli.common import backend_options_arg, domain_arg, output_file
 from dr_bench.cli.options import CLIError
+from dr_bench.cli.parsers.calibrate import SETTINGS_NOT_OPTIONS
 from dr_bench.io import atomic_write_json
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.rollout.collection import BUILTIN_POLICIES
 from dr_bench.rollout.datasets import load_transitions
 
 def _settings(args: argparse.Namespace) -> dict[str, object]:
-    fields = {"iterations": args.iterations, "step": args.step, "lr": args.lr, "difference": args.difference,
-              "result": args.result,
-              "sigma": args.sigma, "popsize": args.popsize, "transitions": args.transitions,
-              "rollout_episodes": args.rollout_episodes, "stochastic": args.stochastic}
-    return {k: v for k, v in fields.items() if v is not None}
+    """The calibration settings the options give (those not given are at their defaults)."""
+    names = [f.name for f in dataclasses.fields(CalibrationSettings) if f.name not in SETTINGS_NOT_OPTIONS]
+    return {name: getattr(args, name) for name in names} | ({"stochastic": args.stochastic}
+                                                           if args.stochastic is not None else {})
 
 
 def cmd_calibrate(args: argparse.Namespace) -> None:

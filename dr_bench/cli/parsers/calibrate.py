@@ -6,12 +6,15 @@ import argparse
 
 from backends.registry import BACKENDS
 from dr_bench.calibration_settings import CalibrationSettings
+from dr_bench.cli.fields import add_fields
 from dr_bench.cli.options import add_backend_option, seed
 from dr_bench.domain.parameters import MASS_PARAMETERS
-from dr_bench.names import CALIBRATION_METHODS, CALIBRATION_MODES, DROID_RESULTS
+from dr_bench.names import CALIBRATION_METHODS, CALIBRATION_MODES
 
 DEFAULT_PARAMETERS = ",".join(MASS_PARAMETERS)  # the four link masses, as the seed report identifies
-DEFAULTS = CalibrationSettings()
+#: the calibration settings that are no option of the command (the env's time limit, the engine's threads and
+#: batching; --stochastic is one of three states, below)
+SETTINGS_NOT_OPTIONS = ("average_iterates", "max_episode_steps", "stochastic", "threads", "batched")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,21 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--parameters", default=DEFAULT_PARAMETERS,
                    help="comma-separated domain parameters to identify")
     p.add_argument("--start", default="source", help="start domain: preset or a parameters JSON file")
-    p.add_argument("--iterations", type=int,
-                   help=f"DROID iterations M / CMA-ES generations (default {DEFAULTS.iterations})")
-    p.add_argument("--step", type=float, help=f"DROID finite-difference probe step (default {DEFAULTS.step})")
-    p.add_argument("--lr", type=float, help=f"DROID learning rate (default {DEFAULTS.lr})")
-    p.add_argument("--difference", choices=("central", "forward"),
-                   help=f"DROID finite difference (default {DEFAULTS.difference})")
-    p.add_argument("--result", choices=DROID_RESULTS,
-                   help=f"DROID's result (default {DEFAULTS.result}): best (the lowest distance among the iterates "
-                        f"and the mean of the last {DEFAULTS.average_iterates}), last (the final iterate, the seed "
-                        "report's) or average (that mean)")
-    p.add_argument("--sigma", type=float,
-                   help=f"CMA-ES initial step, relative to the start values (default {DEFAULTS.sigma})")
-    p.add_argument("--popsize", type=int, help="CMA-ES population (default cma's, 8 for 4 parameters)")
-    p.add_argument("--transitions", type=int, help="replay: real transitions used, a fixed random subset (default all)")
-    p.add_argument("--rollout-episodes", type=int, help="rollout: simulated episodes per candidate (default as real)")
+    add_fields(p, CalibrationSettings, skip=SETTINGS_NOT_OPTIONS)
     p.add_argument("--policy", help="rollout: model file, random or smooth (default: the real file's meta)")
     p.add_argument("--stochastic", action="store_true", default=None,
                    help="rollout: sample the model policy's actions (default: as the real file was recorded)")

@@ -1,0 +1,23 @@
+"""Dataclass fields that describe themselves, so that the command line builds an option from each
+(:func:`dr_bench.cli.fields.add_fields`): its help, its choices, the group it is one of."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import MISSING, field
+from typing import Any
+
+
+def param(default: Any = MISSING, *, help: str, default_factory: Any = MISSING, choices: Sequence[str] = (),
+          one_of: str = "") -> Any:
+    """A dataclass field that says what it is (``help``), where it is one of a few names which (``choices``),
+    and the group of fields of which exactly one is given (``one_of``: the budget, timesteps or episodes)."""
+    metadata: dict[str, Any] = {"help": help}
+    if choices:
+        metadata["choices"] = tuple(choices)
+    if one_of:
+        metadata["one_of"] = one_of
+    return field(default=default, default_factory=default_factory, metadata=metadata)
+
+
+__all__ = ["param"]
