@@ -77,8 +77,10 @@ def _summary_line(written: Transitions, where: str, args: argparse.Namespace, ef
     effect_text = ", ".join(f"{k}={next(iter(v.values()))}" for k, v in effects.items()) or "none"
     return (f"collected {len(written)} transitions in {len(lengths)} episodes "
             f"(length {sum(lengths) / len(lengths):.1f} mean, {min(lengths)}-{max(lengths)}; "
-            f"return {written.meta['return_mean']:.1f} ± {written.meta['return_std']:.1f}) on {args.backend}, domain {args.domain}, policy {args.policy}, "
-            f"effects {effect_text}" + (f", sensor noise {sensor_noise}" if sensor_noise else "") + f"; wrote {where}")
+            f"return {written.meta['return_mean']:.1f} ± {written.meta['return_std']:.1f}) on {args.backend}, "
+            f"domain {args.domain}, policy {args.policy}, effects {effect_text}"
+            + (f", sensor noise {sensor_noise}" if sensor_noise else "") + f"; wrote {where}")
+
 
 def _sensor_noise_arg(level: float) -> float:
     try:

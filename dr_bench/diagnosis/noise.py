@@ -47,7 +47,6 @@ from dr_bench.envs.hopper import VELOCITY_CLIP, state_to_observation
 from dr_bench.rollout.replay import Replayer
 
 
-
 def local_features(data: Dataset, rows: np.ndarray, stance: np.ndarray, rows_per_feature: int) -> np.ndarray:
     """Features of the flexible local model of the model error: row inputs and their phase products (fewer
     where the rows are fewer than ``rows_per_feature`` per feature)."""
@@ -106,8 +105,8 @@ def propagated_noise(replayer: Replayer, data: Dataset, domain: DomainParameters
 def replay_floor(replayer: Replayer, data: Dataset, domain: DomainParameters, rows: np.ndarray, seed: int,
                  max_rows: int) -> tuple[np.ndarray, np.ndarray]:
     """The simulator's warm-versus-replayed discrepancy: (rows used [M], at most ``max_rows`` of ``rows``,
-    squared standardized difference [M, 11]). Row i is stepped with its action and the next row's without a reset; the
-    second step is compared with a replay from the first step's result."""
+    squared standardized difference [M, 11]). Row i is stepped with its action and the next row's without a
+    reset; the second step is compared with a replay from the first step's result."""
     nxt = data.next_rows()
     usable = rows[nxt[rows] >= 0]
     if len(usable) == 0:

@@ -10,7 +10,8 @@ with every effect moved from the simulator's value (a group's members the data l
 drop out of its addition). Backward elimination then drops what later additions made redundant, but
 never a member the set needs to pass the floor or the multi-step test. An effect is named only when it
 removes at least ``gap_share_named`` (:class:`.config.DiagnosisConfig`) of the simulator's gap; on noise-free
-data, where a right set fits exactly, elimination keeps a member whose dropping more than doubles what the set leaves, however small.
+data, where a right set fits exactly, elimination keeps a member whose dropping more than doubles what the set
+leaves, however small.
 The noise floor (:mod:`.noise`) is estimated from the best single model and again from each set selection
 accepts.
 """
