@@ -11,12 +11,13 @@ replayer and contact phase of one diagnosis; simulation goes through :mod:`dr_be
 against the floor), :mod:`.search` (singles, forward selection, verdict), :mod:`.horizon`, :mod:`.returns`,
 :mod:`.summary` and :mod:`.report` (the typed report and its generated schema), :mod:`.schema`
 (checking a report), :mod:`.core` (the diagnosis), :mod:`.outputs` (plots, Rerun recording),
-:mod:`.pipeline` (a diagnosis with its files), :mod:`.cases` (two real-world-shaped cases),
+:mod:`.pipeline` (a diagnosis with its files), :mod:`.real_world_cases` (two real-world-shaped cases),
 :mod:`.suite` (blind validation), :mod:`.power` (lambda: how strongly data show a change, and an oracle's
 power), :mod:`.limits` (the report's detection limits). Speed and memory: :mod:`dr_bench.perf.diagnosis`.
 """
 
-from dr_bench.diagnosis.config import GAP_METRIC, DiagnosisConfig
+from dr_bench.diagnosis.config import (GAP_METRIC, DataSettings, DiagnosisConfig, FitSettings, LimitsSettings,
+                                       NoiseSettings, ScalingSettings)
 from dr_bench.diagnosis.core import Diagnosis, candidate_names, diagnose, run_diagnosis
 from dr_bench.diagnosis.data import Dataset, prepare, split_episodes
 from dr_bench.diagnosis.report import REPORT_SCHEMA, Report
@@ -25,10 +26,15 @@ from dr_bench.diagnosis.schema import validate_report
 __all__ = [
     "GAP_METRIC",
     "REPORT_SCHEMA",
+    "DataSettings",
     "Dataset",
     "Diagnosis",
     "DiagnosisConfig",
+    "FitSettings",
+    "LimitsSettings",
+    "NoiseSettings",
     "Report",
+    "ScalingSettings",
     "candidate_names",
     "diagnose",
     "prepare",
