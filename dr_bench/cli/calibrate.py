@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 from dr_bench.calibration import CalibrationSettings, calibrate
 from dr_bench.cli.common import backend_options_arg, domain_arg, output_file
+from dr_bench.cli.fields import option_fields
 from dr_bench.cli.options import CLIError
 from dr_bench.cli.parsers.calibrate import SETTINGS_NOT_OPTIONS
 from dr_bench.io import atomic_write_json
@@ -17,9 +17,8 @@ from dr_bench.rollout.datasets import load_transitions
 
 def _settings(args: argparse.Namespace) -> dict[str, object]:
     """The calibration settings the options give (those not given are at their defaults)."""
-    names = [f.name for f in dataclasses.fields(CalibrationSettings) if f.name not in SETTINGS_NOT_OPTIONS]
-    return {name: getattr(args, name) for name in names} | ({"stochastic": args.stochastic}
-                                                           if args.stochastic is not None else {})
+    given = {f.name: getattr(args, f.name) for f, _ in option_fields(CalibrationSettings, SETTINGS_NOT_OPTIONS)}
+    return given | ({"stochastic": args.stochastic} if args.stochastic is not None else {})
 
 
 def cmd_calibrate(args: argparse.Namespace) -> None:

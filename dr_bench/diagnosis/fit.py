@@ -354,11 +354,12 @@ def _cluster_sums(x: np.ndarray, groups: np.ndarray) -> np.ndarray:
 def confidence_intervals(fitter: Fitter, values: dict[str, float], groups: np.ndarray,
                          z: float | None = None) -> dict[str, tuple[float, float]]:
     """Intervals (95 %: ``z`` defaults to the fitter's ``interval_z``) of the fitted continuous effects in
-    ``values``, from the Gauss-Newton linearization at the fit with the episode-clustered sandwich covariance (the one-step residuals of an episode are
-    correlated; Cameron & Miller 2015, "A practitioner's guide to cluster-robust inference", eq. 11, with
-    the G/(G-1) factor). ``groups``: the episode of each of the fitter's rows. Computed in the search
-    coordinate (log for masses, gain and friction: intervals are then multiplicative) and clipped to the
-    effect's bounds. An integer delay and the observation noise get none. k replays for k effects.
+    ``values``, from the Gauss-Newton linearization at the fit with the episode-clustered sandwich covariance
+    (the one-step residuals of an episode are correlated; Cameron & Miller 2015, "A practitioner's guide to
+    cluster-robust inference", eq. 11, with the G/(G-1) factor). ``groups``: the episode of each of the
+    fitter's rows. Computed in the search coordinate (log for masses, gain and friction: intervals are then
+    multiplicative) and clipped to the effect's bounds. An integer delay and the observation noise get none. k
+    replays for k effects.
 
     They cover the fit's sampling error, not a bias: sensor noise on the recorded start states biases the
     fit itself (errors in variables), and so would an engine that replays a recorded state inexactly."""

@@ -52,7 +52,6 @@ from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import DomainParameters
 
 
-
 class _Line:
     """One continuous effect's coordinate around the reference: u = log(x) or x, within its bounds."""
 
@@ -187,8 +186,8 @@ class Limits:
 
     def _free_probe(self, c: _Line) -> list[PairedLine] | None:
         """The paired lines of the search's own fit of effect ``c`` alone, scored on the held-out rows: the
-        secant from the simulator as given to that fit, when it moved the value by ``limits.free_probe`` in u (a
-        replay saved; around the simulator's values, not the verdict's: the check replay is around R's)."""
+        secant from the simulator as given to that fit, when it moved the value by ``limits.free_probe`` in u
+        (a replay saved; around the simulator's values, not the verdict's: the check replay is around R's)."""
         single, nominal = self.scored.get((c.name,)), self.scored.get(())
         if single is None or nominal is None or single.fit is None or single.fit.at_bound:
             return None
@@ -217,7 +216,8 @@ class Limits:
     def _replayed(self, continuous: list[_Line], pending: dict[int, float], target: float
                   ) -> dict[int, list[tuple[float, float, np.ndarray]]]:
         """Each effect's changes replayed, (xi, lambda, predictions), from ``pending`` on: refined while
-        lambda misses the target by more than ``limits.lambda_tolerance``, at most ``limits.refine_rounds`` times."""
+        lambda misses the target by more than ``limits.lambda_tolerance``, at most ``limits.refine_rounds``
+        times."""
         tried: dict[int, list[tuple[float, float, np.ndarray]]] = {i: [] for i in pending}
         settings = self.cfg.limits
         for round_ in range(1 + settings.refine_rounds):

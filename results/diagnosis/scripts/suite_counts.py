@@ -1,6 +1,7 @@
 """The counts a suite folder's README quotes, from its ``suite_cases.csv``: verdicts right per weakest-lambda
-bin (Wilson 95 % intervals; the bins of the kit's ``suite_power.md`` summed from 30 up), the effect set named on in-library cases, false verdicts on clean and on withheld
-cases, each engine's rate, the joint-fit baseline beside the kit, the misses and the median time per case.
+bin (Wilson 95 % intervals; the bins of the kit's ``suite_power.md`` summed from 30 up), the effect set named on
+in-library cases, false verdicts on clean and on withheld cases, each engine's rate, the joint-fit baseline
+beside the kit, the misses and the median time per case.
 
 Usage: python results/diagnosis/scripts/suite_counts.py SUITE_DIR [--first N]
 """
@@ -8,21 +9,13 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import statistics
 from pathlib import Path
 
+from dr_bench.diagnosis.suite.power_tables import wilson
+
 IN_LIBRARY = ("single", "pair", "multi")
 WITHHELD = ("withheld", "multi_withheld")
-
-
-def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    if n == 0:
-        return math.nan, math.nan
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return centre - half, centre + half
 
 
 def rate(rows: list[dict[str, str]], key: str = "correct") -> str:
@@ -59,7 +52,7 @@ def main() -> None:
     seen = [r for r in with_lambda if r["kind"] in WITHHELD and lam(r) >= 10]
     false = [r["case"] for r in seen if r["false_verdict"] == "True"]
     print(f"withheld, weakest lambda >= 10: {rate(seen, 'false_verdict')} false verdicts (cases {', '.join(false)})")
-    print(f"misses at lambda >= 30: " + "; ".join(
+    print("misses at lambda >= 30: " + "; ".join(
         f"{r['case']} {r['kind']} {r['backend']} noise {r['noise']} {r['effects']} -> {r['status']} {r['verdict']}"
         for r in strong if r["correct"] != "True"))
     print(f"cases with a lambda: baseline {sum(r['baseline_correct'] == 'True' for r in with_lambda)} right, "
