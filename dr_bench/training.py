@@ -33,6 +33,7 @@ import shutil
 import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -46,11 +47,11 @@ from dr_bench.agents.zoo_folder import write_zoo_folder, zoo_env_kwargs
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.randomization import DomainSampler, RandomizedDomain, make_randomizer
 from dr_bench.errors import SettingError
-from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean, non_finite_score
-from dr_bench.names import EVAL_EVERY_EPISODES
 from dr_bench.io import (
     LOCK_FILE, atomic_write_json, atomic_write_text, check_output_file, check_output_folder, locked_folder,
 )
+from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean, non_finite_score
+from dr_bench.names import EVAL_EVERY_EPISODES
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
 from dr_bench.recording import RerunRecorder
 from dr_bench.rollout.evaluation import Evaluator
@@ -86,7 +87,9 @@ class RunSpec:
     eval_every_timesteps: int | None = None
     eval_episodes: int = 50  # deterministic episodes per evaluation (the seed report's E)
     final_episodes: int | None = None  # episodes of the last curve point, after training (None: eval_episodes)
-    config: dict[str, Any] = field(default_factory=dict)  # algorithm hyperparameter overrides
+    # Algorithm hyperparameter overrides as spec.json records them (the run's identity); ``settings`` is the
+    # typed config they give, with n_envs and the PPO preset resolved by the algorithm (dr_bench.agents).
+    config: dict[str, Any] = field(default_factory=dict)
     backend_options: dict[str, Any] = field(default_factory=dict)
     # Domain randomization of the training episodes (dr_bench.domain.randomization description, e.g.
     # udr(0.5).describe()); None: every training episode runs in train_domain. Evaluation never randomizes.
@@ -105,9 +108,19 @@ class RunSpec:
                                f"eval_every_timesteps must be a positive integer, got {every!r}")
         resolve_domain(self.train_domain)
         resolve_domain(self.eval_domain)
-        agent_class(self.algo)._coerce_config(self.config)  # bad hyperparameters: refused before any file
+        self.settings  # bad hyperparameters: refused before any file
         if self.randomizer is not None:
             make_randomizer(self.randomizer)  # validates
+
+    @cached_property
+    def settings(self) -> Any:
+        """The algorithm's typed config (PPOConfig, ReinforceConfig or A2CConfig) that ``config`` gives."""
+        return agent_class(self.algo).config_from(self.config)
+
+    @property
+    def n_envs(self) -> int:
+        """Envs the run trains in at once (more than one: a vector env), as its algorithm resolves them."""
+        return agent_class(self.algo).env_count(self.settings)
 
     def budget(self) -> Budget:
         return Budget(timesteps=self.timesteps, episodes=self.episodes)
@@ -267,7 +280,7 @@ def _remove_new_files(out: Path, before: set[Path]) -> None:
 
 def _train(spec: RunSpec, out: Path, progress: bool, rerun: str | Path | None, threads: int | None,
            trust_model: bool) -> dict[str, Any]:
-    n_envs = agent_class(spec.algo).env_count(spec.config)
+    n_envs = spec.n_envs
     threads = (threads or default_threads()) if n_envs > 1 else 1
     run = _Run(spec, out, progress, threads, n_envs)  # validates the engine and domains before anything is written
     try:
@@ -337,7 +350,7 @@ def _resume_or_start(run: _Run, threads: int, trust_model: bool) -> tuple[Agent,
                 from None
         agent = load_agent(out / CHECKPOINT, env=run.env, threads=threads, trust_model=trust_model)
         return agent, agent.episodes
-    agent = make_agent(spec.algo, run.env, spec.config, seed=spec.seed, threads=threads)
+    agent = make_agent(spec.algo, run.env, spec.settings, seed=spec.seed, threads=threads)
     run.evaluate_point(agent)
     return agent, None
 

@@ -118,7 +118,7 @@ class Agent(LogsTraining, abc.ABC):
         obs_space, act_space = _check_spaces(env)
         if isinstance(env, VectorEnv) and not self.vector_env:
             raise ValueError(f"{self.algo} trains in one env, not a vector env of {env.num_envs}")
-        self._setup_common(env, self._coerce_config(config), seed, obs_space, act_space, threads)
+        self._setup_common(env, self.config_from(config), seed, obs_space, act_space, threads)
         self._build()
 
     # -- construction -------------------------------------------------------------------
@@ -148,7 +148,9 @@ class Agent(LogsTraining, abc.ABC):
         self._generator = torch.Generator().manual_seed(self.seed)  # action noise
 
     @classmethod
-    def _coerce_config(cls, config: Any) -> Any:
+    def config_from(cls, config: Any) -> Any:
+        """The typed config (``config_class``) of ``config``: None (the defaults), an instance, or a dict of
+        overrides; ValueError naming an unknown key or a value of the wrong type."""
         if config is None:
             return cls.config_class()
         if isinstance(config, cls.config_class):
@@ -170,13 +172,13 @@ class Agent(LogsTraining, abc.ABC):
     @classmethod
     def env_count(cls, config: Any = None) -> int:
         """How many envs an agent with this config trains in at once (a vector env when more than one)."""
-        cls._coerce_config(config)
+        cls.config_from(config)
         return 1
 
     @classmethod
     def hyperparameters(cls, config: Any = None) -> dict[str, Any]:
         """Every hyperparameter an agent with this config trains with, resolved (as JSON values)."""
-        return json.loads(json.dumps(dataclasses.asdict(cls._coerce_config(config))))
+        return json.loads(json.dumps(dataclasses.asdict(cls.config_from(config))))
 
     @abc.abstractmethod
     def _build(self) -> None:
@@ -321,7 +323,7 @@ class Agent(LogsTraining, abc.ABC):
             _check_env_fits(path, env, obs_space, act_space)
         try:
             agent = klass.__new__(klass)
-            agent._setup_common(env, klass._coerce_config(meta["config"]), meta["seed"], obs_space, act_space, threads)
+            agent._setup_common(env, klass.config_from(meta["config"]), meta["seed"], obs_space, act_space, threads)
             agent._episodes = int(meta["episodes"])
             agent._timesteps = int(meta["timesteps"])
             agent._rng.bit_generator.state = meta["numpy_rng"]

@@ -27,11 +27,11 @@ from typing import Any
 
 import numpy as np
 import torch
+from gymnasium.vector import VectorEnv
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
-from gymnasium.vector import VectorEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
 from dr_bench.agents.base import RNG_FILE, Agent
@@ -113,8 +113,8 @@ class PPOAgent(Agent):
     vec_normalize: VecNormalize | None
 
     @classmethod
-    def _coerce_config(cls, config: Any) -> PPOConfig:
-        """As :meth:`Agent._coerce_config`; keys that are not PPOConfig fields are zoo keys and go into
+    def config_from(cls, config: Any) -> PPOConfig:
+        """As :meth:`Agent.config_from`; keys that are not PPOConfig fields are zoo keys and go into
         ``overrides`` (``--set n_steps=256`` as rl-zoo3's ``--hyperparams n_steps:256``)."""
         if isinstance(config, Mapping):
             check_value_type("ppo hyperparameter overrides", config.get("overrides"), dict[str, Any] | None)
@@ -123,7 +123,7 @@ class PPOAgent(Agent):
             if zoo_keys:
                 config = {k: v for k, v in config.items() if k in fields}
                 config["overrides"] = {**dict(config.get("overrides") or {}), **zoo_keys}
-        config = super()._coerce_config(config)
+        config = super().config_from(config)
         arguments = inspect.signature(PPO.__init__).parameters
         for key, value in config.overrides.items():  # SB3 would fail on them later, after files are written
             if key in arguments and key not in _ZOO_KEYS:
@@ -133,12 +133,12 @@ class PPOAgent(Agent):
 
     @classmethod
     def env_count(cls, config: Any = None) -> int:
-        return process_zoo_hyperparams(cls._coerce_config(config).entry()).n_envs
+        return process_zoo_hyperparams(cls.config_from(config).entry()).n_envs
 
     @classmethod
     def hyperparameters(cls, config: Any = None) -> dict[str, Any]:
         """The preset's entry with the overrides applied: what the run trains with (the spec names only the preset)."""
-        return json.loads(json.dumps(cls._coerce_config(config).entry()))
+        return json.loads(json.dumps(cls.config_from(config).entry()))
 
     def _zoo_setup(self) -> ZooSetup:
         setup = process_zoo_hyperparams(self.config.entry())

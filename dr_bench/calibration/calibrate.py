@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-
 from backends.registry import backend_class
 from dr_bench.calibration.objectives import Objective, ReplayObjective, RolloutObjective
 from dr_bench.calibration.optimizers import cmaes, droid
@@ -16,8 +15,8 @@ from dr_bench.calibration_settings import CalibrationSettings
 from dr_bench.domain.parameters import MASS_PARAMETERS, DomainParameters, resolve_domain
 from dr_bench.envs.hopper import FRAME_SKIP
 from dr_bench.names import CALIBRATION_METHODS, CALIBRATION_MODES
-from dr_bench.rollout.transitions import Transitions, check_plausible
 from dr_bench.seeds import check_seed
+from dr_bench.transitions.npz import Transitions, check_plausible
 
 METHODS = CALIBRATION_METHODS
 MODES = CALIBRATION_MODES
@@ -94,7 +93,7 @@ def check_real_data(real: Transitions) -> None:
 
 def _check_arguments(real: Transitions, backend: str, method: str, mode: str) -> None:
     if not isinstance(real, Transitions):
-        raise ValueError(f"real must be Transitions (see dr_bench.rollout.transitions.read_transitions), got {type(real).__name__}")
+        raise ValueError(f"real must be Transitions (see dr_bench.transitions.npz.read_transitions), got {type(real).__name__}")
     check_real_data(real)
     backend_class(backend)  # unknown engine: a ValueError listing the valid ones
     if method not in METHODS:

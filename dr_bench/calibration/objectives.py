@@ -29,7 +29,7 @@ from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import FRAME_SKIP, INIT_QPOS, HopperEnv, state_to_observation
 from dr_bench.rollout.collection import BUILTIN_POLICIES, RandomPolicy
 from dr_bench.rollout.replay import Replayer, batches, make_simulator
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 ROLLOUT_SEED_BASE = 1_000_000  # simulated episodes' reset seeds start here (collect uses seed + episode)
 

@@ -13,7 +13,8 @@ from dr_bench.cli.parsers.calibrate import SETTINGS_NOT_OPTIONS
 from dr_bench.io import atomic_write_json
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.rollout.collection import BUILTIN_POLICIES
-from dr_bench.rollout.datasets import load_transitions
+from dr_bench.transitions.datasets import load_transitions
+
 
 def _settings(args: argparse.Namespace) -> dict[str, object]:
     """The calibration settings the options give (those not given are at their defaults)."""

@@ -16,9 +16,9 @@ from dr_bench.domain.effects import apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.recording import EpisodeLog, RerunRecorder
 from dr_bench.rollout.collection import BUILTIN_POLICIES, collect, collect_gym
-from dr_bench.rollout.datasets import write_transitions_as
 from dr_bench.rollout.sensor_noise import add_sensor_noise, check_sensor_noise
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.datasets import write_transitions_as
+from dr_bench.transitions.npz import Transitions
 
 #: the collection's meta its recording keeps, beside domain and effects: what an export of the recording
 #: needs to name the env that made it (``inspect --export --format minari``, its ``recover_environment``)

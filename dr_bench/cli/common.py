@@ -9,10 +9,11 @@ from pathlib import Path
 from backends.registry import backend_settings, check_settings
 from dr_bench.agents import with_env_count
 from dr_bench.cli.options import CLIError, parse_settings
-from dr_bench.domain.parameters import PRESETS as DOMAIN_PRESETS, load_domain_file
+from dr_bench.domain.parameters import PRESETS as DOMAIN_PRESETS
+from dr_bench.domain.parameters import load_domain_file
 from dr_bench.errors import SettingError
 from dr_bench.io import atomic_write_json, check_output_file
-from dr_bench.rollout.datasets import minari_target
+from dr_bench.transitions.datasets import minari_target
 
 BUDGET_ERROR = "give exactly one budget: --timesteps N or --episodes N"
 

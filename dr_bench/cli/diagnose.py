@@ -12,14 +12,14 @@ from tqdm import tqdm
 from dr_bench.cli.common import backend_options_arg, domain_arg, output_file
 from dr_bench.cli.options import CLIError
 from dr_bench.diagnosis import candidate_names
-from dr_bench.diagnosis.real_world_cases import real_world_cases
 from dr_bench.diagnosis.fix import fix_line, write_simulator_fix
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
+from dr_bench.diagnosis.real_world_cases import real_world_cases
 from dr_bench.diagnosis.suite import check_kinds, run_suite
 from dr_bench.diagnosis.suite.tables import BESIDE_FILE, SUITE_FILES, finished_cases
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.io import check_output_file, check_output_folder
-from dr_bench.rollout.datasets import load_transitions
+from dr_bench.transitions.datasets import load_transitions
 
 
 # ------------------------------------------------------------------------------------- helpers

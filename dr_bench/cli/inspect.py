@@ -7,9 +7,10 @@ import json
 from typing import Any
 
 from dr_bench.cli.common import transitions_output
-from dr_bench.rollout.datasets import write_transitions_as
 from dr_bench.cli.options import CLIError
-from dr_bench.recording import compare_recordings, read_recording, recorded_transitions, summarize_recording
+from dr_bench.recording import compare_recordings, read_recording, summarize_recording
+from dr_bench.transitions.datasets import write_transitions_as
+from dr_bench.transitions.recordings import recorded_transitions
 
 
 def cmd_inspect(args: argparse.Namespace) -> None:

@@ -18,8 +18,8 @@ from dr_bench.perf.engines import run_engine_benchmark
 from dr_bench.perf.pool import bench_pool
 from dr_bench.perf.recording import benchmark_overhead
 from dr_bench.perf.startup import run_cli_benchmark
-from dr_bench.rollout.transitions import read_transitions
 from dr_bench.perf.vector import run_vector_benchmark
+from dr_bench.transitions.npz import read_transitions
 
 
 def _table(title: str, rates: dict[str, float], width: int = 40) -> None:

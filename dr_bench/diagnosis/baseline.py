@@ -56,7 +56,7 @@ from dr_bench.diagnosis.summary import params
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import DomainParameters, resolve_domain
 from dr_bench.rollout.replay import make_simulator
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 METHOD = ("joint bounded least squares over the library (every continuous effect at once, trust-region "
           "reflective in the fitter's search coordinate, from the simulator's values; the integer action "

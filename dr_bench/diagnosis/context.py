@@ -17,7 +17,7 @@ from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.data import Dataset, prepare, sample_units, split_episodes
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.rollout.replay import Replayer
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 CONTACT_BODY = "foot"  # stance: this body touches the ground
 

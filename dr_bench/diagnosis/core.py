@@ -54,7 +54,7 @@ from dr_bench.diagnosis.summary import build_report
 from dr_bench.domain.effects import EFFECTS, get_effect
 from dr_bench.domain.parameters import DomainParameters, resolve_domain
 from dr_bench.rollout.replay import make_simulator
-from dr_bench.rollout.transitions import Transitions, check_plausible, read_transitions
+from dr_bench.transitions.npz import Transitions, check_plausible, read_transitions
 
 #: the method as the report states it: this module's docstring from "Method" on
 METHOD = __doc__.split("Method (the report's ``method`` key says the same):")[1].strip()

@@ -16,7 +16,7 @@ import numpy as np
 from dr_bench.diagnosis.config import DataSettings, DiagnosisConfig
 from dr_bench.envs.hopper import CONTROL_DT, FRAME_SKIP, OBSERVATION_NAMES, VELOCITY_CLIP, state_to_observation
 from dr_bench.rollout.replay import delayed_actions, recorded_states
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 N_SIGNALS = len(OBSERVATION_NAMES)
 

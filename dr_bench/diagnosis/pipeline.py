@@ -20,7 +20,7 @@ from dr_bench.diagnosis.report import Plots
 from dr_bench.diagnosis.schema import validate_report
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.io import temp_file_beside
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 
 def plot_paths(out: Path) -> tuple[Path, Path]:

@@ -51,7 +51,7 @@ from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.fit import with_values
 from dr_bench.diagnosis.scoring import ordinary_rows
 from dr_bench.domain.parameters import DomainParameters
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 
 def report_alpha(z: float) -> float:

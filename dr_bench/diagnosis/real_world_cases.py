@@ -16,7 +16,7 @@ import numpy as np
 from dr_bench.diagnosis.pipeline import diagnose_to_files
 from dr_bench.io import locked_folder
 from dr_bench.rollout.collection import collect
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 NO_ARMATURE = {"emulate_armature": False}
 #: name, what, (real's backend, domain, options), (simulator's backend, domain, options)

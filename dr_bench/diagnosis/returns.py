@@ -16,7 +16,7 @@ from dr_bench.diagnosis.fit import with_values
 from dr_bench.diagnosis.report import ReturnGap
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.rollout.evaluation import Evaluator
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 
 def _env_options(backend_options: Mapping[str, Any]) -> dict[str, Any]:

@@ -18,7 +18,7 @@ from dr_bench.diagnosis.data import prepare
 from dr_bench.diagnosis.fit import with_values
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.rollout.replay import Replayer, make_simulator
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 
 def one_step_visibility(real: Transitions, sim: PhysicsBackend, base: DomainParameters,

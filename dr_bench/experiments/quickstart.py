@@ -30,7 +30,7 @@ from dr_bench.experiments.scores import PRIMARY_SCORE, SCORE_DESCRIPTIONS
 from dr_bench.io import atomic_write_json, atomic_write_text, check_output_folder
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.rollout.collection import collect
-from dr_bench.rollout.transitions import read_transitions, write_transitions
+from dr_bench.transitions.npz import read_transitions, write_transitions
 
 #: the committed benchmarks the quick start shows, newest first (the first with a summary.csv is shown)
 BENCHMARK_FOLDERS = ("benchmark_1m_lin", "benchmark_1m")

@@ -22,9 +22,9 @@ from dr_bench.diagnosis.fix import simulator_fix
 from dr_bench.io import atomic_write_json
 from dr_bench.provenance import PROVENANCE_KEY, provenance
 from dr_bench.rollout.collection import collect
-from dr_bench.rollout.transitions import write_transitions
 from dr_bench.rollout.model_evaluation import evaluate_model
 from dr_bench.training import EVAL_SEED_OFFSET, RunSpec, train
+from dr_bench.transitions.npz import write_transitions
 
 RUN_TASK = "dr_bench.experiments.tasks:execute_run"
 CALIBRATION_TASK = "dr_bench.experiments.tasks:execute_calibration"

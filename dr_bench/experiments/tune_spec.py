@@ -19,14 +19,7 @@ from dr_bench.domain.scenarios import get_scenario
 from dr_bench.errors import SettingError
 from dr_bench.experiment_fields import SEARCHES, SELECTIONS, TUNE_SEEDS, TuneSpecFields
 from dr_bench.experiments.grid import (
-    DroidSetup,
-    algorithms,
-    check_algo_config,
-    check_budget,
-    check_names,
-    check_positive_int,
-    check_seeds,
-    engines,
+    DroidSetup, algorithms, check_algo_config, check_budget, check_names, check_positive_int, check_seeds, engines,
 )
 from dr_bench.experiments.scores import SCORES
 from dr_bench.training import RunSpec
@@ -167,7 +160,6 @@ def trial_spec(tune: TuneSpec, algo: str, setting: Mapping[str, Any], seed: int,
                droid_domain: Mapping[str, Any] | None) -> RunSpec:
     """The run of one setting on one seed (``eta``: trained in DROID's domain for that η)."""
     config = _algo_config(algo, setting, tune.algo_config.get(algo))
-    agent_class(algo)._coerce_config(config)  # unknown hyperparameter names: a clear error now
     train_domain: str | dict[str, Any] = tune.domain(tune.train_domain)
     if "eta" in setting:
         train_domain = dict(droid_domain) if droid_domain is not None else (

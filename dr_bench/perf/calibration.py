@@ -15,10 +15,10 @@ import numpy as np
 
 from dr_bench.calibration import CalibrationSettings, ReplayObjective
 from dr_bench.domain.parameters import SOURCE
+from dr_bench.envs.hopper import FRAME_SKIP
 from dr_bench.perf.timer import interleaved_rounds, machine, medians
 from dr_bench.rollout.collection import collect
-from dr_bench.envs.hopper import FRAME_SKIP
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 RATIO_TARGET = 1.5  # batched replay should beat the plain loop by this much
 

@@ -16,12 +16,12 @@ from typing import Any
 import mujoco
 
 from backends.base import HOPPER_ASSET
-from dr_bench.diagnosis.real_world_cases import collect_transitions
 from dr_bench.diagnosis.core import diagnose
+from dr_bench.diagnosis.real_world_cases import collect_transitions
 from dr_bench.domain.effects import EFFECTS, apply_effects
 from dr_bench.domain.parameters import TARGET
 from dr_bench.perf.timer import interleaved_rounds, machine
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 #: the speed goal: 10,000 transitions with the full library and forward selection in at most 20 s on a 2-core host,
 #: in less than 2 GiB

@@ -58,12 +58,13 @@ e.g. a diagnosis's ``real``, ``sim_before`` and ``sim_after``):
 
 Modules: :mod:`~dr_bench.recording.episode` (the arrays and the buffer), :mod:`~dr_bench.recording.writer`
 (the recorder and the link geometry it draws), :mod:`~dr_bench.recording.reader` (reading, summary,
-comparison, export) and :mod:`~dr_bench.recording.observer` (recording an evaluation). The overhead of
+comparison) and :mod:`~dr_bench.recording.observer` (recording an evaluation). The overhead of
 recording is measured by :func:`dr_bench.perf.recording.benchmark_overhead`.
 
 :func:`read_recording` reads a file back into :class:`RecordedEpisode` objects (per recording, root
 and episode) with Rerun's own reader (``rerun.chunk.RrdReader``, which needs only pyarrow);
-:func:`compare_recordings` and :func:`export_transitions` work on them. Only rerun-sdk 0.41.0 is
+:func:`compare_recordings` works on them, and :mod:`dr_bench.transitions.recordings` exports them as
+transitions. Only rerun-sdk 0.41.0 is
 supported: ``.rrd`` files are only readable by neighbouring SDK versions, so the version is pinned.
 """
 
@@ -74,13 +75,12 @@ from dr_bench.recording.episode import (
 )
 from dr_bench.recording.observer import RecordingObserver
 from dr_bench.recording.reader import (
-    compare_recordings, export_transitions, read_recording, recorded_transitions, summarize_recording,
+    compare_recordings, read_recording, summarize_recording,
 )
 from dr_bench.recording.writer import APP_ID, FORMAT, LINKS, RerunRecorder, link_capsules, link_poses
 
 __all__ = [
     "ACTION_NAMES", "APP_ID", "CONTROL_DT", "FORMAT", "LINKS", "OBSERVATION_NAMES", "QPOS_NAMES", "QVEL_NAMES",
     "REWARD_TERMS", "EpisodeBuffer", "EpisodeLog", "RecordedEpisode", "RecordingObserver", "RerunRecorder",
-    "compare_recordings", "export_transitions", "link_capsules", "link_poses", "read_recording", "recorded_transitions",
-    "summarize_recording",
+    "compare_recordings", "link_capsules", "link_poses", "read_recording", "summarize_recording",
 ]

@@ -1,2 +1,2 @@
-"""Policies run in the engines, and the data they make: collection, evaluation, the replay of recorded
-states, transitions files (npz and Minari), sensor noise and video."""
+"""Policies run in the engines: collection of transitions, evaluation, the replay of recorded states,
+sensor noise and video (the transitions' formats are :mod:`dr_bench.transitions`)."""

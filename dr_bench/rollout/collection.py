@@ -25,8 +25,8 @@ from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import load_agent
 from dr_bench.domain.effects import EffectsArg, apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
-from dr_bench.rollout.transitions import Transitions, validate
 from dr_bench.seeds import check_seed
+from dr_bench.transitions.npz import Transitions, validate
 
 Policy = Callable[[np.ndarray], np.ndarray]
 BUILTIN_POLICIES = ("random", "smooth")

@@ -25,8 +25,7 @@ from backends.base import PhysicsBackend
 from backends.registry import backend_class, backend_settings, make_backend
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import FRAME_SKIP, observation_to_state, state_to_observation
-from dr_bench.rollout.transitions import Transitions
-
+from dr_bench.transitions.npz import Transitions
 
 
 def batches(backend: PhysicsBackend | type[PhysicsBackend] | str) -> bool:

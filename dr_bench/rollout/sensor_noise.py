@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from dr_bench.envs.hopper import state_to_observation
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 
 def check_sensor_noise(level: float) -> float:

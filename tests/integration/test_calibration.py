@@ -13,18 +13,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dr_bench.calibration import (
-    CalibrationSettings,
-    ReplayObjective,
-    RolloutObjective,
-    WassersteinDistance,
-    calibrate,
-    wasserstein_1d,
+    CalibrationSettings, ReplayObjective, RolloutObjective, WassersteinDistance, calibrate, wasserstein_1d,
 )
 from dr_bench.cli import main
+from dr_bench.domain.parameters import SOURCE, TARGET, resolve_domain
 from dr_bench.perf.calibration import replay_speed
 from dr_bench.rollout.collection import collect
-from dr_bench.domain.parameters import SOURCE, TARGET, resolve_domain
-from dr_bench.rollout.transitions import Transitions, write_transitions
+from dr_bench.transitions.npz import Transitions, write_transitions
 
 TRUE_TORSO = TARGET.torso_mass
 

@@ -12,7 +12,7 @@ import pytest
 from dr_bench.cli import main
 from dr_bench.diagnosis.suite import observation_only
 from dr_bench.rollout.sensor_noise import add_sensor_noise
-from dr_bench.rollout.transitions import read_transitions
+from dr_bench.transitions.npz import read_transitions
 
 
 def run_cli(argv: list[str]) -> int:
@@ -157,8 +157,9 @@ def test_out_must_be_npz(tmp_path, capsys):
 
 def test_collect_rerun_records_the_same_episodes(backend, tmp_path):
     from dr_bench.cli import main
-    from dr_bench.recording import export_transitions, read_recording
-    from dr_bench.rollout.transitions import read_transitions
+    from dr_bench.recording import read_recording
+    from dr_bench.transitions.npz import read_transitions
+    from dr_bench.transitions.recordings import export_transitions
 
     npz, rrd = tmp_path / "real.npz", tmp_path / "real.rrd"
     assert main(["collect", "--backend", backend, "--episodes", "3", "--effect", "joint_damping=2",

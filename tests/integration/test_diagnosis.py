@@ -17,13 +17,14 @@ import pytest
 
 from dr_bench.cli import main
 from dr_bench.cli.common import domain_arg
-from dr_bench.rollout.collection import collect
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, prepare, split_episodes, validate_report
+from dr_bench.diagnosis.suite import (
+    CaseSpec, case_data, make_case, make_case_by_size, observation_only, runner, score_case,
+)
 from dr_bench.io import LOCK_FILE
-from dr_bench.diagnosis.suite import (CaseSpec, case_data, make_case, make_case_by_size, observation_only, runner,
-                                      score_case)
+from dr_bench.rollout.collection import collect
 from dr_bench.rollout.sensor_noise import add_sensor_noise
-from dr_bench.rollout.transitions import Transitions, validate, write_transitions
+from dr_bench.transitions.npz import Transitions, validate, write_transitions
 
 # Small and quick: a few hundred fitting rows, short horizons (the defaults are for real data sizes).
 FAST = DiagnosisConfig(fit_rows=300, fit_rows_unbatched=150, horizon_starts=30, horizon_steps=(1, 2, 4, 8))

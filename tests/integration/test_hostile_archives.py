@@ -27,7 +27,7 @@ MEASURE = """
 import json, resource, sys
 kind, path = sys.argv[1:]
 if kind == "transitions":
-    from dr_bench.rollout.transitions import read_transitions as read
+    from dr_bench.transitions.npz import read_transitions as read
 else:
     from dr_bench.agents import load_agent as read
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

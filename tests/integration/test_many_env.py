@@ -113,7 +113,7 @@ def test_domain_sampler_state_round_trip():
 def test_many_envs_without_a_preset_get_the_linear_learning_rate_decay():
     config = many_env_config("ppo", {}, 4, None)
     assert config == {"preset": MANY_ENV_DEFAULT, "n_envs": 4}
-    entry = PPOAgent._coerce_config(config).entry()
+    entry = PPOAgent.config_from(config).entry()
     assert entry["learning_rate"] == "lin_5e-4" and entry["n_envs"] == 4
     # the default is the constant-rate entry otherwise unchanged
     assert {k: v for k, v in entry.items() if k not in ("learning_rate", "n_envs")} == \

@@ -14,8 +14,8 @@ import pytest
 
 from dr_bench.cli import main
 from dr_bench.rollout.collection import collect
-from dr_bench.rollout.datasets import META_KEY, dataset_size, load_transitions, write_minari
-from dr_bench.rollout.transitions import read_transitions, write_transitions
+from dr_bench.transitions.datasets import META_KEY, dataset_size, load_transitions, write_minari
+from dr_bench.transitions.npz import read_transitions, write_transitions
 
 
 @pytest.fixture(autouse=True)

@@ -16,7 +16,7 @@ from stable_baselines3 import PPO
 
 import dr_bench  # noqa: F401  (registers dr_bench/Hopper-v0)
 from dr_bench.rollout.collection import collect
-from dr_bench.rollout.transitions import write_transitions
+from dr_bench.transitions.npz import write_transitions
 
 REPO = Path(__file__).resolve().parents[2]
 

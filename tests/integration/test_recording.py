@@ -18,11 +18,12 @@ from backends.registry import make_backend
 from dr_bench.cli import main
 from dr_bench.perf.recording import benchmark_overhead
 from dr_bench.recording import (
-    EpisodeBuffer, EpisodeLog, RecordingObserver, RerunRecorder, compare_recordings, export_transitions,
-    link_capsules, link_poses, read_recording,
+    EpisodeBuffer, EpisodeLog, RecordingObserver, RerunRecorder, compare_recordings, link_capsules, link_poses,
+    read_recording,
 )
 from dr_bench.rollout.evaluation import EpisodeObserver, Evaluator
-from dr_bench.rollout.transitions import read_transitions
+from dr_bench.transitions.npz import read_transitions
+from dr_bench.transitions.recordings import export_transitions
 
 
 @pytest.fixture(autouse=True)

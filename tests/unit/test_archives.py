@@ -19,7 +19,7 @@ from stable_baselines3 import PPO
 import dr_bench  # noqa: F401  (registers dr_bench/Hopper-v0)
 from dr_bench.agents import load_agent, make_agent
 from dr_bench.archives import JSON_LIMIT, LIMIT_VARIABLE, MAX_SPACE_SIZE, ArchiveError, read_npz
-from dr_bench.rollout.transitions import read_transitions
+from dr_bench.transitions.npz import read_transitions
 
 
 @pytest.mark.parametrize("make, words", [

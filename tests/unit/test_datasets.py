@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from dr_bench.rollout.datasets import is_dataset_id, load_transitions, minari_target, write_minari
-from dr_bench.rollout.transitions import validate
+from dr_bench.transitions.datasets import is_dataset_id, load_transitions, minari_target, write_minari
+from dr_bench.transitions.npz import validate
 
 
 @pytest.fixture(autouse=True)
@@ -69,7 +69,7 @@ def test_synthetic_transitions_come_back_identical(state, tmp_path):
 
 
 def test_a_failed_write_leaves_nothing(tmp_path, datasets_root, monkeypatch):
-    import dr_bench.rollout.datasets as datasets
+    import dr_bench.transitions.datasets as datasets
 
     def broken(*args, **kwargs):
         raise RuntimeError("disk on fire")

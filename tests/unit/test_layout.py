@@ -4,7 +4,7 @@ it should not.
 
 Layers, top to bottom (a module imports its own layer or those below it):
 
-    cli -> experiments, perf -> training, calibration, diagnosis -> rollout, recording
+    cli -> experiments, perf -> training, calibration, diagnosis -> rollout, recording, transitions
         -> agents, envs, domain, io, provenance -> backends
 """
 
@@ -23,7 +23,7 @@ LAYERS = {
     "backends": 0,
     "dr_bench": 1, "dr_bench.io": 1, "dr_bench.provenance": 1, "dr_bench.domain": 1, "dr_bench.envs": 1,
     "dr_bench.agents": 1,
-    "dr_bench.rollout": 2, "dr_bench.recording": 2,
+    "dr_bench.rollout": 2, "dr_bench.recording": 2, "dr_bench.transitions": 2,
     "dr_bench.training": 3, "dr_bench.calibration": 3, "dr_bench.diagnosis": 3,
     "dr_bench.experiments": 4, "dr_bench.perf": 4,
     "dr_bench.cli": 5, "dr_bench.__main__": 5,

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import pytest
 
+from dr_bench.agents import with_env_count
+from dr_bench.agents.a2c import A2CConfig
 from dr_bench.agents.ppo import PPOAgent
-from dr_bench.agents.ppo_settings import PRESETS, process_zoo_hyperparams
+from dr_bench.agents.ppo_settings import PRESETS, PPOConfig, process_zoo_hyperparams
 from dr_bench.agents.sb3_files import ZooLinearSchedule
+from dr_bench.training import RunSpec
 
 
 @pytest.mark.parametrize("key, value, wanted", [
@@ -17,12 +20,12 @@ from dr_bench.agents.sb3_files import ZooLinearSchedule
 ])
 def test_out_of_range_ppo_values_are_refused(key, value, wanted):
     with pytest.raises(ValueError, match=f"ppo hyperparameter {key} .*{wanted}"):
-        PPOAgent._coerce_config({key: value})
+        PPOAgent.config_from({key: value})
 
 
 def test_one_step_per_rollout_is_refused():
     with pytest.raises(ValueError, match="n_steps \\* n_envs must be at least 2"):
-        PPOAgent._coerce_config({"n_steps": 1})
+        PPOAgent.config_from({"n_steps": 1})
 
 
 def test_the_presets_pass_the_checks():
@@ -31,7 +34,7 @@ def test_the_presets_pass_the_checks():
 
 
 def test_a_learning_rate_schedule_is_the_zoos_linear_one():
-    config = PPOAgent._coerce_config({"learning_rate": "lin_5e-4", "preset": "many-env"})
+    config = PPOAgent.config_from({"learning_rate": "lin_5e-4", "preset": "many-env"})
     setup = process_zoo_hyperparams(config.entry())
     schedule = setup.ppo_kwargs["learning_rate"]
     assert isinstance(schedule, ZooLinearSchedule)
@@ -42,7 +45,7 @@ def test_a_learning_rate_schedule_is_the_zoos_linear_one():
                                            ("lin_x", "unsupported schedule"), (True, "wrong type")])
 def test_a_bad_learning_rate_schedule_is_refused(value, wanted):
     with pytest.raises(ValueError, match=wanted):
-        PPOAgent._coerce_config({"learning_rate": value})
+        PPOAgent.config_from({"learning_rate": value})
 
 
 #: every preset's entry as the kit's ppo.yml gave it when the presets were named; a results folder records the
@@ -67,3 +70,16 @@ def test_every_preset_name_keeps_its_hyperparameters():
     assert sorted(PRESETS) == sorted(FROZEN_PRESETS)
     for preset, frozen in FROZEN_PRESETS.items():
         assert PPOAgent.hyperparameters({"preset": preset}) == frozen, preset
+
+
+def test_a_run_spec_holds_its_algorithm_config_typed_and_records_only_the_overrides():
+    overrides = with_env_count("ppo", {}, n_envs=32)
+    spec = RunSpec(algo="ppo", timesteps=1000, config=overrides)
+    assert isinstance(spec.settings, PPOConfig)
+    assert (spec.settings.preset, spec.settings.n_envs, spec.n_envs) == ("many-env-lin", 32, 32)
+    assert spec.as_dict()["config"] == {"preset": "many-env-lin", "n_envs": 32}  # spec.json: the run's identity
+    assert RunSpec(algo="ppo", timesteps=1000).n_envs == 1  # rl-zoo3's one-env entry
+    a2c = RunSpec(algo="a2c", episodes=2, config={"gamma": 0.9})
+    assert isinstance(a2c.settings, A2CConfig) and a2c.settings.gamma == 0.9 and a2c.n_envs == 1
+    with pytest.raises(ValueError, match="unknown a2c config key"):
+        RunSpec(algo="a2c", episodes=2, config={"gamma_typo": 0.9})

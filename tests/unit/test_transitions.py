@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dr_bench.rollout.collection import collect
-from dr_bench.rollout.transitions import REQUIRED, STATE_KEYS, read_transitions, validate, write_transitions
+from dr_bench.transitions.npz import REQUIRED, STATE_KEYS, read_transitions, validate, write_transitions
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ Read a Rerun recording written by dr-bench (--rerun on train, evaluate, ...) wit
   dr-bench inspect A.rrd                       summary: recordings, roots, episodes, steps, returns, parameters
   dr-bench inspect A.rrd --compare B.rrd       how B's trajectories differ from A's (episodes paired by root
                                                and number; by number when each file has one root)
-  dr-bench inspect A.rrd --export out.npz      A's episodes as a transitions file (dr_bench.rollout.transitions),
+  dr-bench inspect A.rrd --export out.npz      A's episodes as a transitions file (dr_bench.transitions.npz),
        [--root NAME]                           e.g. for diagnose; --root picks one root of several
   dr-bench inspect A.rrd --export DATASET      the same as a Minari dataset (a folder or an id namespace/name-vN)
        --format minari

@@ -12,10 +12,9 @@ were first tuned on."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
-
-import math
 
 import numpy as np
 
@@ -25,7 +24,7 @@ from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.sensor_noise import add_sensor_noise
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 #: sensor noise levels: std of the noise on every recorded state signal, as a fraction of its spread
 NOISE_LEVELS = (0.0, 0.005, 0.01, 0.02, 0.05)

@@ -23,7 +23,7 @@ from dr_bench.diagnosis.visibility import floor_shares
 from dr_bench.domain.parameters import TARGET
 from dr_bench.io import atomic_write_json, locked_folder
 from dr_bench.provenance import provenance
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 
 def run_case(spec: CaseSpec, out_dir: Path, baseline: bool = False) -> dict[str, Any]:

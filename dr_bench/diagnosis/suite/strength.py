@@ -32,7 +32,7 @@ from dr_bench.diagnosis.power import case_lambdas
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 from dr_bench.rollout.replay import make_simulator
-from dr_bench.rollout.transitions import Transitions
+from dr_bench.transitions.npz import Transitions
 
 CaseSpec = Any  # a :class:`.cases.CaseSpec` (cases draws its targets here: no import back)
 #: the span of the weakest effect's target lambda (log-uniform)

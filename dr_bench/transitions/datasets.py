@@ -1,4 +1,4 @@
-"""Transitions in two forms: the kit's ``.npz`` files (:mod:`dr_bench.rollout.transitions`) and Minari
+"""Transitions in two forms: the kit's ``.npz`` files (:mod:`dr_bench.transitions.npz`) and Minari
 datasets (Farama's standard for offline RL data, https://minari.farama.org; the optional extra
 ``minari``). :func:`load_transitions` reads either; :func:`write_minari` writes the second.
 
@@ -17,7 +17,7 @@ observations only, with its episodes' seeds in ``meta["reset_seeds"]``.
 
 Within an episode the stored observations are shared by consecutive rows, so a row's
 ``next_observations`` comes back as the next row's ``observations`` (the readers accept rows that
-differ by up to :data:`~dr_bench.rollout.transitions.CONTINUITY_TOL`; the kit's collectors write them
+differ by up to :data:`~dr_bench.transitions.npz.CONTINUITY_TOL`; the kit's collectors write them
 equal).
 """
 
@@ -41,14 +41,15 @@ from gymnasium.envs.registration import EnvSpec
 
 from dr_bench import HOPPER_ENV_ID
 from dr_bench.io import check_output_folder, folder_built_beside
-from dr_bench.rollout.transitions import (ACT_DIM, OBS_DIM, STATE_DIM, Transitions, read_transitions, validate,
-                                         write_transitions)
+from dr_bench.transitions.npz import (
+    ACT_DIM, OBS_DIM, STATE_DIM, Transitions, read_transitions, validate, write_transitions,
+)
 
 #: the dataset metadata key that holds the Transitions' meta
 META_KEY = "dr_bench"
 #: Minari's default storage (minari/dataset/minari_storage.py, MinariStorage.new)
 DATA_FORMAT = "hdf5"
-#: the meta sources of the kit's own Hopper data (collection.collect, recording.reader.recorded_transitions)
+#: the meta sources of the kit's own Hopper data (collection.collect, transitions.recordings.recorded_transitions)
 _KIT_SOURCES = ("dr-bench collect", "dr-bench inspect --export")
 INSTALL_HINT = "reading or writing Minari datasets needs the minari extra: pip install 'dr-bench[minari]'"
 #: a dataset id with its version, as minari/dataset/minari_dataset.py's DATASET_ID_RE reads it (kept here
