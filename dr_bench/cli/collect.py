@@ -74,7 +74,7 @@ def _checked_args(args: argparse.Namespace) -> tuple[Any, float, Any, dict[str, 
 def _summary_line(written: Transitions, where: str, args: argparse.Namespace, effects: dict[str, Any],
                   sensor_noise: float) -> str:
     lengths = [b - a for a, b in written.episode_bounds()]
-    effect_text = ", ".join(f"{k}={next(iter(v.values()))}" for k, v in effects.items()) or "none"
+    effect_text = ", ".join(f"{k}={v}" for k, v in effects.items()) or "none"
     return (f"collected {len(written)} transitions in {len(lengths)} episodes "
             f"(length {sum(lengths) / len(lengths):.1f} mean, {min(lengths)}-{max(lengths)}; "
             f"return {written.meta['return_mean']:.1f} ± {written.meta['return_std']:.1f}) on {args.backend}, "

@@ -28,14 +28,14 @@ def _names(text: str | None) -> list[str] | None:
 
 
 def _params_text(part: dict[str, Any]) -> str:
-    """``torso_mass mass=3.53 [3.52, 3.54]``: fitted values with their 95 % intervals when the report has them."""
+    """``torso_mass=3.53 [3.52, 3.54]``: fitted values with their 95 % intervals when the report has them."""
     intervals = part.get("intervals") or {}
 
-    def one(name: str, key: str, value: float) -> str:
+    def one(name: str, value: float) -> str:
         low_high = intervals.get(name)
-        return f"{name} {key}={value:.4g}" + (f" [{low_high[0]:.4g}, {low_high[1]:.4g}]" if low_high else "")
+        return f"{name}={value:.4g}" + (f" [{low_high[0]:.4g}, {low_high[1]:.4g}]" if low_high else "")
 
-    return ", ".join(one(n, k, val) for n, p in part["params"].items() for k, val in p.items())
+    return ", ".join(one(n, value) for n, value in part["params"].items())
 
 
 def _ways(name: str, limit: dict[str, Any]) -> list[tuple[str, float | None]]:
@@ -112,7 +112,7 @@ def _test_lines(report: dict[str, Any]) -> list[str]:
         lines.append(f"multi-step test, {' + '.join(m['effects']) or 'simulator as given'}: "
                      f"{'passes' if m['passes'] else 'fails'} (excess over the simulated floor by steps: {points})")
     for c in report["candidates"][:4]:
-        params = ", ".join(f"{k}={val:.4g}" for p in c["params"].values() for k, val in p.items())
+        params = ", ".join(f"{n}={value:.4g}" for n, value in c["params"].items())
         lines.append(f"  candidate {' + '.join(c['effects']):32s} {params:28s} explains {100 * c['explained']:6.1f}%")
     return lines
 

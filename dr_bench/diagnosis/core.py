@@ -148,7 +148,7 @@ def _diagnose(sim: PhysicsBackend, real: Transitions, domain: DomainParameters, 
     after_values: dict[str, float] = {}
     for cand in report.candidates:
         if cand.effects == report.gap.after_effects:
-            after_values = {n: next(iter(p.values())) for n, p in cand.params.items()}
+            after_values = dict(cand.params)
     return report, ctx, after_values
 
 

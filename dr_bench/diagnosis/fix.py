@@ -15,7 +15,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.io import atomic_write_json
 from dr_bench.provenance import PROVENANCE_KEY, provenance
@@ -36,11 +35,10 @@ def simulator_fix(report: Mapping[str, Any]) -> dict[str, Any]:
     domain = dict(report["simulator"]["domain"])
     intervals: dict[str, list[float]] = {}
     for name in part["effects"]:
-        effect = EFFECTS[name]
-        domain[effect.domain_field] = part["params"][name][effect.key]
+        domain[name] = part["params"][name]
         low_high = (part.get("intervals") or {}).get(name)
         if low_high is not None:
-            intervals[effect.domain_field] = [float(low_high[0]), float(low_high[1])]
+            intervals[name] = [float(low_high[0]), float(low_high[1])]
     resolve_domain(domain)  # a report whose values leave the parameters' bounds is refused here
     return {"kind": FIX_KIND, "domain": domain, "intervals": intervals, "effects": list(part["effects"]),
             "basis": basis, "stand_in": basis == "stand_in", "verdict": verdict["status"],
@@ -56,7 +54,7 @@ def write_simulator_fix(report: Mapping[str, Any], path: str | Path) -> dict[str
 
 def fix_line(fix: Mapping[str, Any], path: str | Path) -> str:
     """One line saying what the fix file holds, and plainly when it is a stand-in or no change at all."""
-    changed = ", ".join(f"{EFFECTS[n].domain_field} = {fix['domain'][EFFECTS[n].domain_field]:.4g}"
+    changed = ", ".join(f"{n} = {fix['domain'][n]:.4g}"
                         for n in fix["effects"])
     if fix["basis"] == "explained":
         return f"simulator fix: {changed}; wrote {path}"

@@ -254,8 +254,7 @@ class Limits:
     @staticmethod
     def _limit(name: str, x0: float, changes: list[float | None], lams: list[float | None],
                replayed: list[bool]) -> DetectionLimit:
-        effect = EFFECTS[name]
-        return DetectionLimit(effect.key, effect.unit, float(x0), changes, lams, replayed)
+        return DetectionLimit(name, EFFECTS[name].unit, float(x0), changes, lams, replayed)
 
 
 def detection_limits(ctx: Context, outcome: Outcome) -> tuple[dict[str, DetectionLimit], int]:

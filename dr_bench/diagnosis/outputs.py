@@ -10,7 +10,6 @@ from matplotlib.figure import Figure
 
 from dr_bench.diagnosis.core import Diagnosis
 from dr_bench.diagnosis.fit import with_values
-from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import CONTROL_DT, OBSERVATION_NAMES, observation_to_state, state_to_observation
 from dr_bench.recording import EpisodeLog, RerunRecorder
@@ -87,7 +86,7 @@ def record_rerun(path: str | Path, diagnosis: Diagnosis, episodes: int = 5) -> i
             recorder.log_episode(EpisodeLog(qpos, qvel, data.actions[a:b], data.rewards[a:b], observations=obs,
                                             domain={}, episode=k, dt=CONTROL_DT, meta=meta), root="real")
             for root, dom in (("sim_before", domain), ("sim_after", after)):
-                effects = {} if root == "sim_before" else {n: {EFFECTS[n].key: v} for n, v in after_values.items()}
+                effects = {} if root == "sim_before" else dict(after_values)
                 recorder.log_episode(_replayed_episode(diagnosis, dom, a, b, qpos[:1], qvel[:1], k, effects, meta),
                                      root=root)
     return len(held_episodes)

@@ -21,13 +21,12 @@ from dr_bench.domain.effects import EFFECTS
 from dr_bench.envs.hopper import OBSERVATION_NAMES
 
 STATUSES = ("explained", "unexplained", "no_gap")
-#: effect name -> {its parameter's key: value}, e.g. {"torso_mass": {"mass": 3.53}}
-Params = dict[str, dict[str, float]]
+#: effect name -> its fitted value, e.g. {"torso_mass": 3.53}
+Params = dict[str, float]
 PARAMS_SCHEMA: dict[str, Any] = {
     "type": "object",
     "propertyNames": {"enum": list(EFFECTS)},
-    "additionalProperties": {"type": "object", "additionalProperties": {"type": "number"}, "minProperties": 1,
-                             "maxProperties": 1},
+    "additionalProperties": {"type": "number"},
 }
 EFFECT_LIST = {"items": {"enum": list(EFFECTS)}, "uniqueItems": True}
 #: effect name -> [low, high], the 95 % confidence interval of its parameter (continuous effects)
@@ -253,7 +252,7 @@ class DetectionLimit(_ReportPart):
     """The smallest change of an effect's parameter these data would have shown: the change at which the
     oracle's paired test has lambda = ``DiagnosisConfig.detection_lambda`` (:mod:`.limits`)."""
 
-    parameter: str = _field()  # the effect's parameter key, e.g. "mass"
+    parameter: str = _field()  # the effect's parameter, e.g. "torso_mass"
     unit: str = _field()
     reference: float = _field()  # its value in the model the change is from (the verdict's, or the simulator's)
     # [down, up] in the parameter's unit (down negative); None: no change within the effect's bounds shows

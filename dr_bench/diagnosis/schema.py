@@ -11,7 +11,6 @@ import math
 from typing import Any
 
 from dr_bench.diagnosis.report import REPORT_SCHEMA, STATUSES
-from dr_bench.domain.effects import EFFECTS
 
 _TYPES = {"number": "a number", "integer": "an integer", "string": "a string", "boolean": "true or false",
           "array": "a list", "object": "an object", "null": "null"}
@@ -80,10 +79,9 @@ def _finite(value: Any) -> bool:
 
 
 def _check_params(params: dict[str, Any], where: str, effects: list[str]) -> None:
-    for name, inner in params.items():
-        key = EFFECTS[name].key
-        if set(inner) != {key} or not _finite(inner[key]):
-            raise ValueError(f"{where}: params[{name!r}] must be {{{key!r}: number}}")
+    for name, value in params.items():
+        if not _finite(value):
+            raise ValueError(f"{where}: params[{name!r}] must be a finite number")
     if set(params) != set(effects):
         raise ValueError(f"{where}: params name {sorted(params)} but effects are {sorted(effects)}")
 

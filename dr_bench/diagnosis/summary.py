@@ -42,14 +42,14 @@ FLOOR_METHOD = ("sensor noise from the lag-1 covariance of the best model's held
 
 
 def params(fit: Fit | None) -> Params:
-    """The report's form of fitted values: effect -> {its parameter's key: value}."""
+    """The report's form of fitted values: effect -> value (an integer effect as an int)."""
     if fit is None:
         return {}
     out = {}
     for name in fit.effects:
         effect = EFFECTS[name]
         value = fit.values[name]
-        out[name] = {effect.key: int(round(value)) if effect.integer else float(value)}
+        out[name] = int(round(value)) if effect.integer else float(value)
     return out
 
 
@@ -86,7 +86,7 @@ def _candidate(outcome: Outcome, m: Scored) -> Candidate:
 
 
 def _equivalence(reading: dict[str, float]) -> str:
-    values = ", ".join(f"{name} at {EFFECTS[name].key}={value:.4g}" for name, value in reading.items())
+    values = ", ".join(f"{name} at {value:.4g}" for name, value in reading.items())
     if len(reading) == 1:
         (name,) = reading
         return (f"it scales the link masses, joint damping, armature and motor gain, all but {name}, by one "

@@ -87,7 +87,7 @@ def diagnosis_of_the_gap(out: Path, echo: Callable[[str], None]) -> dict[str, An
     verdict = report["verdict"]
     text = verdict["status"]
     for name in verdict.get("effects", []):
-        value = next(iter(verdict["params"][name].values()))
+        value = verdict["params"][name]
         low_high = (verdict.get("intervals") or {}).get(name)
         interval = f" [{low_high[0]:.3f}, {low_high[1]:.3f}]" if low_high else ""
         text += f" by {name} = {value:.3f}{interval}"

@@ -29,7 +29,7 @@ class EpisodeLog:
     reward_terms: dict[str, np.ndarray] = field(default_factory=dict)  # name -> [T]
     observations: np.ndarray | None = None  # [T+1, 11]
     domain: dict[str, Any] = field(default_factory=dict)  # domain parameters (static over the episode)
-    effects: dict[str, Any] = field(default_factory=dict)  # unmodelled effects, {name: {key: value}}
+    effects: dict[str, Any] = field(default_factory=dict)  # unmodelled effects, {name: value}
     episode: int = 0
     dt: float = CONTROL_DT  # control step, s
     terminated: bool = False

@@ -18,6 +18,9 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "diagnosis" / "scripts"))
+from effect_values import upgrade  # noqa: E402  (records of either effect format compare by their values)
+
 # Keys whose values change from run to run without the behaviour changing (SB3's saved data: its start time,
 # pickles, whose bytes vary with the interpreter's state; the policy's tensors are hashed beside) and the
 # diagnosis' timings.
@@ -56,11 +59,15 @@ OUTPUTS = {"reinforce_mujoco": "reinforce", "a2c_pybullet": "a2c", "ppo_zoo_mujo
 
 
 def _stable(value):
-    """``value`` with its volatile keys dropped, recursively."""
+    """``value`` in the current effect format, with its volatile keys dropped, recursively."""
+    return _without_volatile(upgrade(value))
+
+
+def _without_volatile(value):
     if isinstance(value, dict):
-        return {k: _stable(v) for k, v in sorted(value.items()) if k not in VOLATILE}
+        return {k: _without_volatile(v) for k, v in sorted(value.items()) if k not in VOLATILE}
     if isinstance(value, list):
-        return [_stable(v) for v in value]
+        return [_without_volatile(v) for v in value]
     return value
 
 

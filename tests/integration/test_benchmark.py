@@ -19,7 +19,6 @@ from scipy import stats
 from dr_bench.cli import main
 from dr_bench.experiments.benchmark import _StatusFile, run_benchmark
 from dr_bench.experiments.executors import LocalExecutor, ray_available
-from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import resolve_domain
 from dr_bench.domain.scenarios import SCENARIOS
 from dr_bench.experiments.grid import (
@@ -431,7 +430,7 @@ def test_multi_scenario_diagnosed_configurations_train_on_the_diagnosis_fix(tmp_
     spec = lambda config: json.loads((run_folder(out, RunKey(config, "mujoco", "reinforce", 0)) / "spec.json").read_text())  # noqa: E731
     assert spec("lower")["eval_domain"] == SCENARIOS["multi"].target and spec("lower")["train_domain"] == "source"
     assert spec("diagnosed")["train_domain"] == fix["domain"] and spec("diagnosed").get("randomizer") is None
-    named = {EFFECTS[n].domain_field for n in fix["effects"]}
+    named = set(fix["effects"])
     assert {"actuator_gain", "action_delay"} <= named  # the diagnosis names effects no mass stands in for
     assert abs(fix["domain"]["actuator_gain"] - target.actuator_gain) < 0.05 and fix["domain"]["action_delay"] == 1
     bounds = spec("diagnosed-dr")["randomizer"]["bounds"]

@@ -52,10 +52,10 @@ def test_domain_file_and_effects_reach_meta_and_change_the_data(tmp_path):
     base, changed = tmp_path / "base.npz", tmp_path / "changed.npz"
     common = ["collect", "--domain", str(domain), "--policy", "smooth", "--episodes", "2", "--seed", "0", "--quiet"]
     assert run_cli([*common, "--out", str(base)]) == 0
-    assert run_cli([*common, "--effect", "armature=2.0", "--effect", "actuator_gain=0.8", "--out", str(changed)]) == 0
+    assert run_cli([*common, "--effect", "joint_armature=2.0", "--effect", "actuator_gain=0.8", "--out", str(changed)]) == 0
     a, b = read_transitions(base), read_transitions(changed)
     assert a.meta["effects"] == {} and a.meta["domain"]["foot_mass"] == 5.5 and a.meta["domain"]["torso_mass"] == pytest.approx(2.53429174)
-    assert b.meta["effects"] == {"armature": {"armature": 2.0}, "actuator_gain": {"gain": 0.8}}
+    assert b.meta["effects"] == {"joint_armature": 2.0, "actuator_gain": 0.8}
     assert b.meta["domain"]["joint_armature"] == 2.0 and b.meta["domain"]["actuator_gain"] == 0.8
     np.testing.assert_array_equal(a.observations[0], b.observations[0])  # same reset (same seed)
     assert np.abs(a.next_observations[0] - b.next_observations[0]).max() > 1e-4  # different dynamics
@@ -86,9 +86,9 @@ def test_model_policy_deterministic_and_stochastic(tmp_path):
         (["--episodes", "0"], "--episodes must be >= 1"),
         (["--domain", "moon"], "unknown domain 'moon'"),
         (["--domain", "missing.json"], "domain file missing.json does not exist"),
-        (["--effect", "armature"], "an effect is NAME=VALUE"),
+        (["--effect", "joint_armature"], "an effect is NAME=VALUE"),
         (["--effect", "gravity=2"], "unknown effect 'gravity'"),
-        (["--effect", "armature=-1"], "must be in"),
+        (["--effect", "joint_armature=-1"], "must be in"),
         (["--policy", "no_such_model.zip"], "neither a model file"),
         (["--stochastic"], "--stochastic applies to a model policy"),
         (["--backend", "bullet"], "invalid choice"),
@@ -167,7 +167,7 @@ def test_collect_rerun_records_the_same_episodes(backend, tmp_path):
     data = read_transitions(npz)
     episodes = read_recording(rrd)
     assert [e.length for e in episodes] == [b - a for a, b in data.episode_bounds()]
-    assert episodes[0].effects == {"joint_damping": {"damping": 2.0}}
+    assert episodes[0].effects == {"joint_damping": 2.0}
     assert set(episodes[0].reward_terms) == {"reward_forward", "reward_ctrl", "reward_survive"}
     export_transitions(rrd, tmp_path / "again.npz")
     again = read_transitions(tmp_path / "again.npz")
@@ -218,7 +218,7 @@ def test_sensor_noise_on_a_gymnasium_env(tmp_path):
     (["--gym-env", "CartPole-v1"], "Hopper's are (11,) and (3,)"),
     (["--gym-env", "Nosuch-v0"], "cannot make Gymnasium env 'Nosuch-v0'"),
     (["--gym-env", "Hopper-v5", "--gym-kwargs", "[1]"], "--gym-kwargs must be a JSON object"),
-    (["--gym-env", "Hopper-v5", "--effect", "armature=2"], "--effect do not apply to --gym-env"),
+    (["--gym-env", "Hopper-v5", "--effect", "joint_armature=2"], "--effect do not apply to --gym-env"),
     (["--gym-env", "Hopper-v5", "--no-termination"], "--no-termination do not apply to --gym-env"),
     (["--gym-env", "Hopper-v5", "--max-episode-steps", "0"], "--max-episode-steps must be >= 1"),
 ])

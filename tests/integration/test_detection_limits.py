@@ -49,7 +49,7 @@ def test_limits_grow_with_noise_and_bound_what_is_named(backend):
         assert ("torso_mass" in report["verdict"]["effects"]) == named, (factor, report["verdict"])
         if named:
             assert report["verdict"]["status"] == "explained"
-            assert abs(report["verdict"]["params"]["torso_mass"]["mass"] - mass) < abs(limit["change"][1])
+            assert abs(report["verdict"]["params"]["torso_mass"] - mass) < abs(limit["change"][1])
         else:
             assert "torso_mass" in report["detection_limits"]
 

@@ -72,10 +72,10 @@ def test_recovers_a_known_effect(backend):
     validate_report(report)
     verdict = report["verdict"]
     assert verdict["status"] == "explained" and verdict["effects"] == ["actuator_gain"]
-    assert abs(verdict["params"]["actuator_gain"]["gain"] - 0.7) < 0.035
+    assert abs(verdict["params"]["actuator_gain"] - 0.7) < 0.035
     # The 95 % interval holds the fit and, on clean data (both engines replay exactly), the truth.
     low, high = verdict["intervals"]["actuator_gain"]
-    assert low < verdict["params"]["actuator_gain"]["gain"] < high and low < 0.7 < high
+    assert low < verdict["params"]["actuator_gain"] < high and low < 0.7 < high
     assert high - low < 0.05
     assert report["candidates"][0]["effects"] == ["actuator_gain"] and verdict["explained"] > 0.8
     assert report["gap"]["after"] < 0.2 * report["gap"]["before"]
@@ -85,11 +85,11 @@ def test_recovers_a_known_effect(backend):
 
 def test_withheld_effect_gives_unexplained(backend):
     real = data(backend, ["actuator_gain=0.7"])
-    report = diagnose(real, backend, "target", effects=["armature", "torso_mass"], config=FAST)
+    report = diagnose(real, backend, "target", effects=["joint_armature", "torso_mass"], config=FAST)
     validate_report(report)
     assert report["verdict"]["status"] == "unexplained" and report["verdict"]["effects"] == []
     # armature stands in for the gain: it removes most of the gap, and the report names it as a stand-in
-    assert "armature" in report["stand_in"]["effects"] and report["stand_in"]["explained"] > 0.5
+    assert "joint_armature" in report["stand_in"]["effects"] and report["stand_in"]["explained"] > 0.5
     assert report["stand_in"]["reasons"]
 
 
@@ -108,7 +108,7 @@ def test_clean_noisy_data_gives_no_gap(backend):
 
 def test_observation_only_file():
     real = observation_only(data("mujoco", ["actuator_gain=0.7"]))
-    report = diagnose(real, "mujoco", "target", effects=["actuator_gain", "armature"], config=FAST)
+    report = diagnose(real, "mujoco", "target", effects=["actuator_gain", "joint_armature"], config=FAST)
     assert not report["data"]["has_state"]
     assert report["verdict"]["effects"] == ["actuator_gain"]
 
@@ -139,8 +139,8 @@ def test_delay_and_a_pair():
                       config=FAST)
     verdict = report["verdict"]
     assert verdict["status"] == "explained" and set(verdict["effects"]) == {"action_delay", "torso_mass"}
-    assert verdict["params"]["action_delay"]["steps"] == 2
-    assert abs(verdict["params"]["torso_mass"]["mass"] - 5.0) < 0.25
+    assert verdict["params"]["action_delay"] == 2
+    assert abs(verdict["params"]["torso_mass"] - 5.0) < 0.25
 
 
 THREE = ["torso_mass=5.0", "actuator_gain=0.8", "joint_damping=2.0"]
@@ -149,13 +149,13 @@ THREE = ["torso_mass=5.0", "actuator_gain=0.8", "joint_damping=2.0"]
 def test_three_effects_at_once_are_selected_one_by_one():
     real = data("mujoco", THREE, episodes=40)
     report = diagnose(real, "mujoco", "target",
-                      effects=["torso_mass", "actuator_gain", "joint_damping", "armature", "foot_mass"], config=FAST)
+                      effects=["torso_mass", "actuator_gain", "joint_damping", "joint_armature", "foot_mass"], config=FAST)
     validate_report(report)
     verdict = report["verdict"]
     assert verdict["status"] == "explained"
     assert set(verdict["effects"]) == {"torso_mass", "actuator_gain", "joint_damping"}
-    assert abs(verdict["params"]["torso_mass"]["mass"] - 5.0) < 0.25
-    assert abs(verdict["params"]["actuator_gain"]["gain"] - 0.8) < 0.04
+    assert abs(verdict["params"]["torso_mass"] - 5.0) < 0.25
+    assert abs(verdict["params"]["actuator_gain"] - 0.8) < 0.04
     steps = report["selection"]
     kept = [s for s in steps if s["accepted"]]
     assert len(kept) >= 1 and set(kept[-1]["effects"]) == set(verdict["effects"])
@@ -166,7 +166,7 @@ def test_three_effects_at_once_are_selected_one_by_one():
 def test_one_of_three_withheld_is_unexplained():
     real = data("mujoco", THREE, episodes=40)
     report = diagnose(real, "mujoco", "target",
-                      effects=["torso_mass", "joint_damping", "armature", "foot_mass", "leg_mass"], config=FAST)
+                      effects=["torso_mass", "joint_damping", "joint_armature", "foot_mass", "leg_mass"], config=FAST)
     validate_report(report)
     assert report["verdict"]["status"] == "unexplained" and report["stand_in"]["effects"]
 
@@ -181,7 +181,7 @@ def test_gymnasium_hopper_v5_is_the_kit_s_target_with_its_compiled_masses():
     assert verdict["status"] == "explained"
     assert set(verdict["effects"]) == {"torso_mass", "thigh_mass", "leg_mass", "foot_mass"}
     for name, mass in {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}.items():
-        assert abs(verdict["params"][name]["mass"] / mass - 1) < 0.02, name
+        assert abs(verdict["params"][name] / mass - 1) < 0.02, name
     assert verdict["explained"] > 0.95
 
 
@@ -192,7 +192,7 @@ def test_a_long_recording_on_the_kit_s_engine_is_split_by_blocks(backend):
     assert report["data"]["split_by"] == "blocks" and report["data"]["caution"].startswith("1 episode: too few")
     assert abs(report["data"]["step_seconds"] / 0.008 - 1) < 0.03 and "step lasted" not in report["data"]["caution"]
     assert report["verdict"]["effects"] == ["torso_mass"]
-    assert abs(report["verdict"]["params"]["torso_mass"]["mass"] / 2.5 - 1) < 0.01
+    assert abs(report["verdict"]["params"]["torso_mass"] / 2.5 - 1) < 0.01
 
 
 def test_data_recorded_at_another_rate_carry_a_caution():
@@ -231,7 +231,7 @@ def test_two_long_recordings_are_split_by_blocks():
     verdict = report["verdict"]
     assert verdict["status"] == "explained"
     assert set(verdict["effects"]) == {"torso_mass", "thigh_mass", "leg_mass", "foot_mass"}
-    assert abs(verdict["params"]["torso_mass"]["mass"] / 3.66519 - 1) < 0.02
+    assert abs(verdict["params"]["torso_mass"] / 3.66519 - 1) < 0.02
 
 
 @pytest.mark.parametrize("old, new", [
@@ -262,9 +262,9 @@ def test_a_uniformly_heavier_robot_is_not_named_for_a_withheld_gain():
     real = data("mujoco", ["actuator_gain=0.75"], episodes=40)
     report = diagnose(real, "mujoco", "target", exclude=["actuator_gain", "observation_noise"], config=FAST)
     validate_report(report)
-    assert report["verdict"]["status"] == "unexplained" and "actuator_gain alone at gain=0.75" in report["verdict"]["reason"]
+    assert report["verdict"]["status"] == "unexplained" and "actuator_gain alone at 0.75" in report["verdict"]["reason"]
     stand_in = report["stand_in"]
-    assert {"torso_mass", "joint_damping", "armature"} <= set(stand_in["effects"]) and stand_in["explained"] > 0.999
+    assert {"torso_mass", "joint_damping", "joint_armature"} <= set(stand_in["effects"]) and stand_in["explained"] > 0.999
 
 
 def test_scale_equivalent_of_a_common_scaling():
@@ -272,15 +272,15 @@ def test_scale_equivalent_of_a_common_scaling():
     from dr_bench.domain.parameters import TARGET
 
     scaled = {n: 1.25 * getattr(TARGET, n) for n in ("torso_mass", "thigh_mass", "leg_mass", "foot_mass")}
-    scaled |= {"joint_damping": 1.25 * TARGET.joint_damping, "armature": 1.25 * TARGET.joint_armature}
+    scaled |= {"joint_damping": 1.25 * TARGET.joint_damping, "joint_armature": 1.25 * TARGET.joint_armature}
     name, value = scale_equivalent(scaled, TARGET)
     assert name == "actuator_gain" and value == pytest.approx(0.8)
     assert scale_equivalent({**scaled, "ground_friction": 2.0}, TARGET)[0] == "actuator_gain"
     # all but the armature scaled, the gain too: the armature over k
-    no_armature = {**{k: v for k, v in scaled.items() if k != "armature"}, "actuator_gain": 1.25}
+    no_armature = {**{k: v for k, v in scaled.items() if k != "joint_armature"}, "actuator_gain": 1.25}
     name, value = scale_equivalent(no_armature, TARGET)
-    assert name == "armature" and value == pytest.approx(TARGET.joint_armature / 1.25)
-    assert scale_equivalent({**scaled, "armature": TARGET.joint_armature}, TARGET) is None  # not one factor
+    assert name == "joint_armature" and value == pytest.approx(TARGET.joint_armature / 1.25)
+    assert scale_equivalent({**scaled, "joint_armature": TARGET.joint_armature}, TARGET) is None  # not one factor
     masses_only = {k: v for k, v in scaled.items() if k.endswith("_mass")}
     assert scale_equivalent(masses_only, TARGET) is None  # two of the scale-invariant effects unscaled
 
@@ -294,11 +294,11 @@ def test_a_shared_scaling_of_part_of_a_set_is_read_as_a_stand_in():
     k = 2.1
     fitted = {n: k * getattr(TARGET, n) for n in ("torso_mass", "thigh_mass", "foot_mass")}
     reading = scaled_stand_in({**fitted, "actuator_gain": 1.6, "ground_friction": 3.9}, TARGET)
-    assert set(reading) == {"leg_mass", "joint_damping", "armature", "actuator_gain"}
-    assert reading["armature"] == pytest.approx(TARGET.joint_armature / k)
+    assert set(reading) == {"leg_mass", "joint_damping", "joint_armature", "actuator_gain"}
+    assert reading["joint_armature"] == pytest.approx(TARGET.joint_armature / k)
     assert reading["actuator_gain"] == pytest.approx(1.6 / k)
     # a withheld gain of 1.20 fitted as three masses and the armature, all about x0.79 (suite case 121)
-    case_121 = {"torso_mass": 2.9168, "thigh_mass": 3.0625, "foot_mass": 3.9975, "armature": 0.8280}
+    case_121 = {"torso_mass": 2.9168, "thigh_mass": 3.0625, "foot_mass": 3.9975, "joint_armature": 0.8280}
     assert scaled_stand_in(case_121, TARGET)["actuator_gain"] == pytest.approx(1.24, abs=0.01)
     # every link 2.5-4.4 % heavier (Gymnasium's Hopper-v5) is read as the masses: the factor is small
     small = {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}
@@ -312,12 +312,12 @@ def test_every_link_heavier_is_the_link_masses_group(backend):
     # the masses MuJoCo >= 2.1.1 compiles for Gymnasium's Hopper-v5 (2.5-4.4 % above the kit's target)
     masses = {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}
     real = data(backend, [f"{k}={v}" for k, v in masses.items()], episodes=40)
-    report = diagnose(real, backend, "target", effects=[*masses, "actuator_gain", "armature"], config=FAST)
+    report = diagnose(real, backend, "target", effects=[*masses, "actuator_gain", "joint_armature"], config=FAST)
     top, verdict = report["candidates"][0], report["verdict"]
     # both engines replay exactly: the group first, each mass within 2 %, the verdict names the four
     assert set(top["effects"]) == set(masses) and top["explained"] > 0.95
     for name, true in masses.items():
-        assert abs(top["params"][name]["mass"] / true - 1) < 0.02, name
+        assert abs(top["params"][name] / true - 1) < 0.02, name
     assert verdict["status"] == "explained" and set(verdict["effects"]) == set(masses)
 
 
@@ -327,11 +327,11 @@ def test_on_noise_free_data_a_small_member_beside_a_large_effect_is_kept(backend
     # keeps a member whose dropping more than doubles what the set leaves (it used to need 1e-4 of the gap)
     masses = {"torso_mass": 3.66519, "thigh_mass": 4.05789, "leg_mass": 2.78136, "foot_mass": 5.31557}
     real = data(backend, [*(f"{k}={v}" for k, v in masses.items()), "actuator_gain=0.8"], episodes=40)
-    report = diagnose(real, backend, "target", effects=[*masses, "actuator_gain", "armature"], config=FAST)
+    report = diagnose(real, backend, "target", effects=[*masses, "actuator_gain", "joint_armature"], config=FAST)
     verdict = report["verdict"]
     assert verdict["status"] == "explained" and set(verdict["effects"]) == {*masses, "actuator_gain"}
     for name, true in masses.items():
-        assert abs(verdict["params"][name]["mass"] / true - 1) < 0.02, name
+        assert abs(verdict["params"][name] / true - 1) < 0.02, name
 
 
 def test_a_group_s_unmoved_members_leave_the_addition():
@@ -340,11 +340,11 @@ def test_a_group_s_unmoved_members_leave_the_addition():
     # the three effects (the whole group failed "not moved" and the set was never found)
     real = data("mujoco", ["thigh_mass=3.03", "foot_mass=4.14", "actuator_gain=1.38"], episodes=40)
     masses = ["torso_mass", "thigh_mass", "leg_mass", "foot_mass"]
-    report = diagnose(real, "mujoco", "target", effects=[*masses, "actuator_gain", "armature"], config=FAST)
+    report = diagnose(real, "mujoco", "target", effects=[*masses, "actuator_gain", "joint_armature"], config=FAST)
     verdict = report["verdict"]
     assert verdict["status"] == "explained", verdict["reason"]
     assert set(verdict["effects"]) == {"thigh_mass", "foot_mass", "actuator_gain"}
-    assert abs(verdict["params"]["foot_mass"]["mass"] / 4.14 - 1) < 0.03
+    assert abs(verdict["params"]["foot_mass"] / 4.14 - 1) < 0.03
 
 
 # ------------------------------------------------------------------------------- the multi-step test
@@ -403,13 +403,13 @@ def test_a_cause_under_sensor_noise_is_named_and_a_withheld_one_is_not():
     # a 5 % weaker motor under 2 % sensor noise hides in the one-step floor's uncertainty; the multi-step
     # test shows the gap over the horizon, the gain removes it there, armature (its stand-in) does not
     real = add_sensor_noise(data("mujoco", ["actuator_gain=0.95"], episodes=60), 0.02, np.random.default_rng(0))
-    report = diagnose(real, "mujoco", "target", effects=["actuator_gain", "armature", "torso_mass"], config=FAST)
+    report = diagnose(real, "mujoco", "target", effects=["actuator_gain", "joint_armature", "torso_mass"], config=FAST)
     validate_report(report)
     tests = {tuple(m["effects"]): m for m in report["multistep"]}
     assert not tests[()]["passes"]
     assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["actuator_gain"]
     assert tests[("actuator_gain",)]["passes"]
-    withheld = diagnose(real, "mujoco", "target", effects=["armature", "torso_mass"], config=FAST)
+    withheld = diagnose(real, "mujoco", "target", effects=["joint_armature", "torso_mass"], config=FAST)
     validate_report(withheld)
     assert withheld["verdict"]["status"] == "unexplained"
     stand_in = {tuple(m["effects"]): m for m in withheld["multistep"]}[tuple(withheld["stand_in"]["effects"])]
@@ -421,11 +421,11 @@ def test_a_cause_under_sensor_noise_is_named_on_pybullet_and_a_withheld_one_is_n
     # the same weaker motor on PyBullet, whose smooth-policy episodes are short: 200 episodes give about
     # 3,500 rows (60 gave 958, on which the withheld gain's stand-in, armature, was named)
     real = add_sensor_noise(data("pybullet", ["actuator_gain=0.95"], episodes=200), 0.02, np.random.default_rng(0))
-    report = diagnose(real, "pybullet", "target", effects=["actuator_gain", "armature", "torso_mass"], config=FAST)
+    report = diagnose(real, "pybullet", "target", effects=["actuator_gain", "joint_armature", "torso_mass"], config=FAST)
     validate_report(report)
     assert report["verdict"]["status"] == "explained" and report["verdict"]["effects"] == ["actuator_gain"]
-    assert abs(report["verdict"]["params"]["actuator_gain"]["gain"] / 0.95 - 1) < 0.03
-    withheld = diagnose(real, "pybullet", "target", effects=["armature", "torso_mass"], config=FAST)
+    assert abs(report["verdict"]["params"]["actuator_gain"] / 0.95 - 1) < 0.03
+    withheld = diagnose(real, "pybullet", "target", effects=["joint_armature", "torso_mass"], config=FAST)
     assert withheld["verdict"]["status"] == "unexplained"
 
 
@@ -436,7 +436,7 @@ def test_selection_on_the_multistep_error_finds_what_one_step_noise_hides():
     spec = make_case_by_size(10, 0)
     assert set(spec.effects) == {"torso_mass", "thigh_mass"} and spec.noise == 0.05
     report = diagnose(case_data(spec), "mujoco", "target", effects=["torso_mass", "thigh_mass", "actuator_gain",
-                      "armature"], config=FAST, seed=spec.seed)
+                      "joint_armature"], config=FAST, seed=spec.seed)
     validate_report(report)
     grown = [s for s in report["selection"] if s["reason"] == "significant on the multi-step error"]
     assert grown and grown[0]["added"] == ["thigh_mass"] and grown[0]["z"] > 3
@@ -451,13 +451,13 @@ def test_the_verdict_names_the_set_selection_kept_not_a_subset_that_also_reaches
     # foot mass is significant (paired), but both sets reach the floor, so both explain 100 % and the
     # ranking alone would name the armature by itself
     spec = make_case_by_size(25, 0)
-    assert set(spec.effects) == {"armature", "foot_mass"} and spec.noise == 0.05 and spec.short
+    assert set(spec.effects) == {"joint_armature", "foot_mass"} and spec.noise == 0.05 and spec.short
     report = diagnose(case_data(spec), "mujoco", "target", seed=spec.seed)
     validate_report(report)
     added = [s for s in report["selection"] if s["accepted"] and s["added"] == ["foot_mass"]]
     assert added and added[0]["z"] > 3
     assert report["verdict"]["status"] == "explained"
-    assert set(report["verdict"]["effects"]) == {"armature", "foot_mass"}
+    assert set(report["verdict"]["effects"]) == {"joint_armature", "foot_mass"}
 
 
 def test_the_verdict_names_the_set_selection_kept_on_pybullet():
@@ -561,14 +561,14 @@ def test_of_two_readings_up_to_a_common_scaling_the_smaller_is_named():
     # every mass and the gain, which is the same dynamics scaled by one factor (scaling.SCALE_INVARIANT);
     # the four-effect reading passes the same tests and is named, at the true values
     spec = make_case_by_size(138, 0)
-    assert set(spec.effects) == {"torso_mass", "thigh_mass", "joint_damping", "armature"} and spec.noise == 0.0
+    assert set(spec.effects) == {"torso_mass", "thigh_mass", "joint_damping", "joint_armature"} and spec.noise == 0.0
     report = diagnose(case_data(spec), spec.backend, "target", seed=spec.seed)
     validate_report(report)
     verdict = report["verdict"]
     assert verdict["status"] == "explained" and set(verdict["effects"]) == set(spec.effects)
     assert "actuator_gain" in verdict["reason"] and "common scaling" in verdict["reason"]
     for name, true in spec.effects.items():
-        assert next(iter(verdict["params"][name].values())) == pytest.approx(next(iter(true.values())), rel=0.05)
+        assert verdict["params"][name] == pytest.approx(true, rel=0.05)
 
 
 def test_a_cause_need_not_remove_most_of_the_gap_at_every_horizon_that_shows_it():
@@ -622,7 +622,7 @@ def test_report_schema_rejects_broken_reports():
     with pytest.raises(ValueError, match="sorted"):
         validate_report(bad)
     bad = copy.deepcopy(report)
-    bad["candidates"][0]["params"] = {"actuator_gain": {"mass": 1.0}}
+    bad["candidates"][0]["params"] = {"actuator_gain": {"gain": 1.0}}  # a value wrapped as it once was
     with pytest.raises(ValueError):
         validate_report(bad)
     bad = copy.deepcopy(report)
@@ -641,7 +641,7 @@ def test_cli_writes_report_and_plots(tmp_path, capsys):
     report = json.loads(out.read_text())
     validate_report(report)
     assert report["verdict"]["effects"] == ["torso_mass"]
-    assert abs(report["verdict"]["params"]["torso_mass"]["mass"] - 2.534) < 0.1
+    assert abs(report["verdict"]["params"]["torso_mass"] - 2.534) < 0.1
     assert (tmp_path / "out" / "report_where.png").stat().st_size > 1000
     assert (tmp_path / "out" / "report_horizon.png").stat().st_size > 1000
     printed = capsys.readouterr().out
@@ -669,7 +669,7 @@ def test_cli_bad_input_one_line_nothing_written(tmp_path, capsys, case):
     elif case == "unknown":
         args += ["--effects", "torso_mass,warp_drive"]
     elif case == "exclude_all":
-        args += ["--effects", "armature", "--exclude", "armature"]
+        args += ["--effects", "joint_armature", "--exclude", "joint_armature"]
     elif case == "suffix":
         args[-1] = str(tmp_path / "res" / "report.txt")
     elif case == "option":
@@ -700,7 +700,7 @@ def test_suite_cases_are_deterministic_and_scored():
         assert len(multi.exclude) == (1 if multi.kind == "multi_withheld" else 0)
         assert set(multi.exclude) <= set(multi.effects)
     report = {"verdict": {"status": "unexplained", "effects": [], "params": {}, "explained": 0.0},
-              "candidates": [{"effects": ["armature"], "params": {"armature": {"armature": 1.3}}, "explained": 0.9}]}
+              "candidates": [{"effects": ["joint_armature"], "params": {"joint_armature": 1.3}, "explained": 0.9}]}
     score = score_case(withheld, report)
     assert score["correct"] and not score["false_verdict"]
 
@@ -841,7 +841,7 @@ def test_report_types_give_the_report_and_its_schema():
     assert REPORT_SCHEMA["properties"]["verdict"]["properties"]["status"]["enum"] == ["explained", "unexplained",
                                                                                       "no_gap"]
     assert diagnosis.context.held is not None and diagnosis.after_values == {
-        "actuator_gain": report.verdict.params["actuator_gain"]["gain"]}
+        "actuator_gain": report.verdict.params["actuator_gain"]}
     results = Path(__file__).resolve().parents[2] / "results"
     written = [results / "quickstart" / "diagnosis.json", *sorted((results / "diagnosis").glob("*gap*.json"))]
     for path in written:  # the reports the kit wrote still pass
@@ -880,13 +880,13 @@ def test_diagnosis_writes_a_simulator_fix_that_train_and_envs_read(tmp_path, cap
     assert fix["basis"] == report["verdict"]["status"] == "explained" and not fix["stand_in"]
     assert "simulator fix: " in capsys.readouterr().out
     params = report["verdict"]["params"]
-    assert fix["domain"]["torso_mass"] == params["torso_mass"]["mass"] and fix["domain"]["action_delay"] == 1
+    assert fix["domain"]["torso_mass"] == params["torso_mass"] and fix["domain"]["action_delay"] == 1
     low, high = fix["intervals"]["torso_mass"]
     assert low <= fix["domain"]["torso_mass"] <= high
     env = gym.make("dr_bench/Hopper-v0", backend=backend, domain=domain_arg(str(fix_path)))
     try:
         env.reset(seed=0)
-        assert env.unwrapped.domain.torso_mass == params["torso_mass"]["mass"]
+        assert env.unwrapped.domain.torso_mass == params["torso_mass"]
         assert env.unwrapped.domain.action_delay == 1
     finally:
         env.close()
@@ -919,7 +919,7 @@ def test_states_no_hopper_reaches_are_refused_in_one_line_and_leave_no_engine_lo
 def test_a_short_case_that_falls_within_steps_is_collected_again_until_it_splits(backend):
     # a heavy torso on motors at three times their gear: 30 smooth-policy episodes end within about 10 steps
     spec = CaseSpec(index=0, seed=14734451, kind="pair", backend=backend, exclude=[], noise=0.0, obs_only=False,
-                    short=True, near_limit=False, effects={"torso_mass": {"mass": 10.0}, "actuator_gain": {"gain": 3.0}})
+                    short=True, near_limit=False, effects={"torso_mass": 10.0, "actuator_gain": 3.0})
     first = collect(backend, "target", "smooth", episodes=30, seed=spec.seed % 100_000, effects=spec.effects)
     data = case_data(spec)
     split_episodes(prepare(data), spec.seed)  # what failed on the first 30 episodes alone

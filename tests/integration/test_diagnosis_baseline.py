@@ -35,7 +35,7 @@ def test_clean_data_show_no_gap(backend):
 
 @pytest.mark.slow
 def test_a_heavier_torso_is_named_with_an_interval_covering_it(backend):
-    real = collect(backend, "target", "smooth", episodes=40, seed=11, effects={"torso_mass": {"mass": TORSO}})
+    real = collect(backend, "target", "smooth", episodes=40, seed=11, effects={"torso_mass": TORSO})
     report = joint_fit_baseline(real, backend)
     assert report["verdict"]["status"] == "explained"
     assert report["verdict"]["effects"] == ["torso_mass"]
@@ -45,13 +45,13 @@ def test_a_heavier_torso_is_named_with_an_interval_covering_it(backend):
     top = report["candidates"][0]
     assert top["effects"] == ["torso_mass"] and top["explained"] > 0.99
     assert set(report["candidates"][1]["effects"]) == set(EFFECTS) - {"observation_noise"}  # the whole library
-    scores = score_case(_spec(backend, "single", {"torso_mass": {"mass": TORSO}}), report)
+    scores = score_case(_spec(backend, "single", {"torso_mass": TORSO}), report)
     assert scores["correct"] and scores["top1"] and scores["param_error"] < 0.01
 
 
 @pytest.mark.slow
 def test_excluded_effects_are_never_named(backend):
-    real = collect(backend, "target", "smooth", episodes=30, seed=11, effects={"torso_mass": {"mass": TORSO}})
+    real = collect(backend, "target", "smooth", episodes=30, seed=11, effects={"torso_mass": TORSO})
     excluded = ["torso_mass", "action_delay"]
     report = joint_fit_baseline(real, backend, exclude=excluded)
     assert not set(excluded) & set(report["library"])
@@ -63,4 +63,4 @@ def test_excluded_effects_are_never_named(backend):
     assert report["verdict"]["status"] == "explained"
     assert {"thigh_mass", "leg_mass", "foot_mass"} <= set(report["verdict"]["effects"])
     assert report["scale_gauge"] is None  # the excluded torso pins the scale
-    assert score_case(_spec(backend, "withheld", {"torso_mass": {"mass": TORSO}}, excluded), report)["false_verdict"]
+    assert score_case(_spec(backend, "withheld", {"torso_mass": TORSO}, excluded), report)["false_verdict"]

@@ -14,7 +14,7 @@ from dr_bench.domain.parameters import TARGET
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.replay import make_simulator
 
-TRUTH = {"torso_mass": 4.3, "armature": 1.6}
+TRUTH = {"torso_mass": 4.3, "joint_armature": 1.6}
 
 
 @pytest.fixture
@@ -43,17 +43,17 @@ def test_a_residual_met_again_is_not_replayed(fitter):
 def test_an_effect_held_at_the_base_value_is_the_same_replay(fitter):
     first = fitter.residual({"torso_mass": 4.0})
     replays = fitter.evals
-    armature = EFFECTS["armature"].value_in(fitter.base)
-    again = fitter.residual({"torso_mass": 4.0, "armature": armature})  # what a set's fit meets again
+    armature = EFFECTS["joint_armature"].value_in(fitter.base)
+    again = fitter.residual({"torso_mass": 4.0, "joint_armature": armature})  # what a set's fit meets again
     assert fitter.evals == replays and again is first
-    fitter.residual({"torso_mass": 4.0, "armature": armature * 1.5})
+    fitter.residual({"torso_mass": 4.0, "joint_armature": armature * 1.5})
     assert fitter.evals == replays + 1
 
 
 def test_a_set_is_fitted_jointly_to_both_effects(fitter):
     single = fitter.fit_single("torso_mass")
-    joint = fitter.fit_set(single, ("armature",))
-    assert joint.effects == ("torso_mass", "armature")
+    joint = fitter.fit_set(single, ("joint_armature",))
+    assert joint.effects == ("torso_mass", "joint_armature")
     for name, value in TRUTH.items():
         assert joint.values[name] == pytest.approx(value, rel=0.02), (name, joint.values)
     assert joint.fit_loss < single.fit_loss

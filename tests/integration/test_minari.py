@@ -42,7 +42,7 @@ def assert_same(a, b) -> None:
 
 
 def test_round_trip_keeps_every_array_and_the_meta(backend, tmp_path, datasets_root):
-    data = collect(backend, "target", "smooth", episodes=4, seed=7, max_episode_steps=60, effects=["armature=2.0"])
+    data = collect(backend, "target", "smooth", episodes=4, seed=7, max_episode_steps=60, effects=["joint_armature=2.0"])
     folder, dataset_id = write_minari("dr_bench/real-v0", data)
     assert dataset_id == "dr_bench/real-v0" and folder == datasets_root / "dr_bench" / "real-v0"
     for source in ("dr_bench/real-v0", folder, folder / "data"):
@@ -132,7 +132,7 @@ _OPTION = {"mujoco": "threads=1", "pybullet": "solver_iterations=30"}
 def test_an_exported_recording_recovers_the_env_of_the_collection(backend, tmp_path, datasets_root):
     rrd = tmp_path / "real.rrd"
     assert run_cli(["collect", "--backend", backend, "--policy", "smooth", "--episodes", "2", "--seed", "4",
-                    "--effect", "armature=2.0", "--backend-option", _OPTION[backend], "--max-episode-steps", "40",
+                    "--effect", "joint_armature=2.0", "--backend-option", _OPTION[backend], "--max-episode-steps", "40",
                     "--no-termination", "--rerun", str(rrd), "--format", "minari", "--out", "real/collect-v0",
                     "--quiet"]) == 0
     assert run_cli(["inspect", str(rrd), "--export", "real/exported-v0", "--format", "minari"]) == 0

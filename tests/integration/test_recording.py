@@ -66,7 +66,7 @@ def _assert_same(got: EpisodeLog, want: EpisodeLog) -> None:
 
 def test_write_then_read_gives_the_same_trajectories(backend, make_env, tmp_path):
     env = make_env(domain="source")
-    logs = [_rollout(env, k, effects={"armature": {"armature": 2.0}} if k else None) for k in range(3)]
+    logs = [_rollout(env, k, effects={"joint_armature": 2.0} if k else None) for k in range(3)]
     path = tmp_path / "run.rrd"
     with RerunRecorder(path) as recorder:
         for log in logs:

@@ -58,8 +58,8 @@ def test_a_resumed_suite_adds_visibility_to_older_case_files(backend, tmp_path, 
     """A case file from before visibility was recorded gets it on resume, without a new diagnosis."""
     singles = [spec for spec in (suite.make_case_by_size(i, 0) for i in range(10)) if spec.kind == "single"]
     spec = next(s for s in singles if s.backend == backend and "observation_noise" not in s.effects)
-    (name, params), = spec.effects.items()
-    real = collect(backend, "target", "smooth", episodes=4, seed=1, effects=[f"{name}={next(iter(params.values()))}"])
+    (name, value), = spec.effects.items()
+    real = collect(backend, "target", "smooth", episodes=4, seed=1, effects=[f"{name}={value}"])
     report = {"verdict": {"status": "no_gap", "effects": [], "params": {}, "explained": 0.0}, "candidates": [],
               "noise_floor": {"total": 1e-3}}
     folder = tmp_path / "suite"
@@ -74,7 +74,7 @@ def test_a_resumed_suite_adds_visibility_to_older_case_files(backend, tmp_path, 
     saved = json.loads((folder / "cases" / f"{spec.name}.json").read_text())
     sim = make_simulator(backend)
     try:
-        moved = one_step_visibility(real, sim, TARGET, {name: next(iter(params.values()))})[name]
+        moved = one_step_visibility(real, sim, TARGET, {name: value})[name]
     finally:
         sim.close()
     assert moved > 0 and saved["score"]["visibility"] == {name: pytest.approx(moved / 1e-3, rel=1e-9)}
@@ -95,10 +95,10 @@ def test_a_resumed_suite_adds_visibility_to_older_case_files(backend, tmp_path, 
 @pytest.mark.slow
 def test_a_case_is_sized_towards_its_target_lambda_and_records_what_it_measured(backend):
 
-    base = CaseSpec(0, 5, "single", backend, {"torso_mass": {"mass": 4.2}}, [], 0.02, False, True, False)
+    base = CaseSpec(0, 5, "single", backend, {"torso_mass": 4.2}, [], 0.02, False, True, False)
     weak, weak_record = size_case(replace(base, target_lambdas={"torso_mass": 3.0}), case_data)
     strong, strong_record = size_case(replace(base, target_lambdas={"torso_mass": 60.0}), case_data)
-    weak_mass, strong_mass = weak.effects["torso_mass"]["mass"], strong.effects["torso_mass"]["mass"]
+    weak_mass, strong_mass = weak.effects["torso_mass"], strong.effects["torso_mass"]
     assert TARGET.torso_mass < weak_mass < strong_mass  # the direction kept, the stronger target larger
     assert weak_record["lambda"]["torso_mass"] < strong_record["lambda"]["torso_mass"]
     assert 3.0 / 4 < weak_record["weakest_lambda"] < 3.0 * 4

@@ -174,8 +174,8 @@ def test_every_parameter_s_bounds_hold_in_the_randomizer(name, phi, where):
 def test_an_effect_s_search_range_must_lie_within_its_parameter():
     for effect in EFFECTS.values():
         assert all(effect.parameter.contains(end) for end in effect.bounds)
-    with pytest.raises(ValueError, match=r"effect heavy: its bounds .* leave torso_mass's \(0, 100\] kg"):
-        Effect("heavy", "mass", PARAMETERS["torso_mass"], (1.0, 500.0))
+    with pytest.raises(ValueError, match=r"effect torso_mass: its bounds .* leave the parameter's \(0, 100\] kg"):
+        Effect(PARAMETERS["torso_mass"], (1.0, 500.0))
 
 
 def test_the_command_line_s_scenario_names_are_the_scenarios():

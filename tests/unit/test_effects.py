@@ -1,4 +1,4 @@
-"""The effect library: names and keys, parsing, and on both engines each effect moves the dynamics the
+"""The effect library: names, parsing, and on both engines each effect moves the dynamics the
 way physics says it should."""
 
 from __future__ import annotations
@@ -11,46 +11,47 @@ from dr_bench.domain.parameters import PARAMETERS, TARGET
 from dr_bench.domain.effects import EFFECTS, apply_effects, get_effect, normalize_effects, parse_effect
 from dr_bench.envs.hopper import INIT_QPOS, state_to_observation
 
-NAMES = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "armature", "actuator_gain",
+NAMES = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "joint_armature", "actuator_gain",
          "ground_friction", "action_delay", "observation_noise")
 
 
-def test_library_names_and_keys_are_the_issues():
+def test_library_names_are_the_parameters_names():
     assert tuple(EFFECTS) == NAMES
-    keys = {n: EFFECTS[n].key for n in NAMES}
-    assert keys == {"torso_mass": "mass", "thigh_mass": "mass", "leg_mass": "mass", "foot_mass": "mass",
-                    "joint_damping": "damping", "armature": "armature", "actuator_gain": "gain",
-                    "ground_friction": "friction", "action_delay": "steps", "observation_noise": "std"}
+    assert all(EFFECTS[n].name == n == EFFECTS[n].parameter.name for n in NAMES)
     assert EFFECTS["action_delay"].integer and not EFFECTS["action_delay"].physical
     assert not EFFECTS["observation_noise"].physical
 
 
 def test_parse_and_normalize():
-    assert parse_effect("armature=2.0") == ("armature", {"armature": 2.0})
-    assert parse_effect("action_delay.steps=2") == ("action_delay", {"steps": 2})
-    assert normalize_effects({"torso_mass": 3.0}) == {"torso_mass": {"mass": 3.0}}
-    assert normalize_effects(["actuator_gain=0.8"]) == {"actuator_gain": {"gain": 0.8}}
+    assert parse_effect("joint_armature=2.0") == ("joint_armature", 2.0)
+    assert parse_effect("action_delay=2") == ("action_delay", 2)
+    assert normalize_effects({"torso_mass": 3.0}) == {"torso_mass": 3.0}
+    assert normalize_effects(["actuator_gain=0.8"]) == {"actuator_gain": 0.8}
     domain = apply_effects(TARGET, ["torso_mass=4", "action_delay=2", "observation_noise=0.01"])
     assert (domain.torso_mass, domain.action_delay, domain.observation_noise) == (4.0, 2, 0.01)
 
 
-@pytest.mark.parametrize("text", ["bogus=1", "armature", "armature=abc", "action_delay=1.5", "torso_mass=-1",
-                                  "armature.mass=1", "actuator_gain=nan"])
+@pytest.mark.parametrize("text", ["bogus=1", "joint_armature", "joint_armature=abc", "action_delay=1.5",
+                                  "torso_mass=-1", "armature=1", "torso_mass.mass=1", "actuator_gain=nan"])
 def test_bad_effects_are_refused(text):
     with pytest.raises(ValueError):
         parse_effect(text)
 
 
+@pytest.mark.parametrize("effects", [{"torso_mass": {"mass": 3.0}}, {"armature": 1.0}, {"torso_mass": "3"}])
+def test_an_effect_value_is_a_plain_number_under_its_parameters_name(effects):
+    with pytest.raises(ValueError):
+        normalize_effects(effects)
+
+
 def test_an_effect_takes_its_unit_and_kind_from_the_parameter_table():
     for effect in EFFECTS.values():
-        parameter = PARAMETERS[effect.domain_field]
+        parameter = PARAMETERS[effect.name]
         assert effect.parameter is parameter and effect.unit == parameter.unit
         assert effect.integer == parameter.integer and effect.physical == (parameter.applied_by == "engine")
-    assert EFFECTS["armature"].domain_field == "joint_armature"
-    with pytest.raises(ValueError, match=r"^effect armature \(joint_armature\): armature must be in "
-                                         r"\[0.0, 10.0\] kg m\^2, got 11.0$"):
-        parse_effect("armature=11")
-    with pytest.raises(ValueError, match=r"^effect torso_mass: mass must be in \[0.3, 15.0\] kg, got 1e\+308$"):
+    with pytest.raises(ValueError, match=r"^effect joint_armature must be in \[0.0, 10.0\] kg m\^2, got 11.0$"):
+        parse_effect("joint_armature=11")
+    with pytest.raises(ValueError, match=r"^effect torso_mass must be in \[0.3, 15.0\] kg, got 1e\+308$"):
         parse_effect("torso_mass=1e308")
 
 
@@ -89,7 +90,7 @@ FLIGHT_CASES = [
     ("foot_mass=10", 5, [0, 0, 1], "slower"),
     ("joint_damping=10", 3, [-1, 0, 0], "slower"),
     ("joint_damping=10", 5, [0, 0, 1], "slower"),
-    ("armature=3", 3, [-1, 0, 0], "slower"),
+    ("joint_armature=3", 3, [-1, 0, 0], "slower"),
     ("actuator_gain=2", 3, [-1, 0, 0], "faster"),
 ]
 

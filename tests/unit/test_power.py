@@ -75,7 +75,7 @@ def test_the_command_names_the_three_largest_limits_against_their_values():
 
     report = {"detection_limits": {
         "torso_mass": limit("kg", 3.5, [-0.47, 0.71]), "leg_mass": limit("kg", 2.7, [-0.69, 1.66]),
-        "joint_damping": limit("N m s/rad", 1.0, [None, 2.16]), "armature": limit("kg m^2", 1.0, [-0.055, 0.066]),
+        "joint_damping": limit("N m s/rad", 1.0, [None, 2.16]), "joint_armature": limit("kg m^2", 1.0, [-0.055, 0.066]),
         "ground_friction": limit("factor", 1.0, [-0.0035, 0.0039]),
         "action_delay": limit("control steps", 0.0, [None, 1.0])}}  # one step shows: nothing to say
     assert limits_line(report) == (

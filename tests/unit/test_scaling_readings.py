@@ -23,9 +23,9 @@ def test_a_set_whose_unseen_members_moved_with_a_cluster_has_the_smaller_set_amo
     # a torso mass, the armature and the gain x1.18 (suite case 90) is every other mass, the damping and the
     # armature x1/1.18; fitted with the leg and the damping unseen, it is torso, thigh, foot and armature
     k = math.log(1.18)
-    truth = {"torso_mass": nominal("torso_mass") * 0.82, "armature": 0.42, "actuator_gain": nominal("actuator_gain") * 1.18}
+    truth = {"torso_mass": nominal("torso_mass") * 0.82, "joint_armature": 0.42, "actuator_gain": nominal("actuator_gain") * 1.18}
     fitted = {"torso_mass": truth["torso_mass"] * math.exp(-k), "thigh_mass": nominal("thigh_mass") * math.exp(-k),
-              "foot_mass": nominal("foot_mass") * math.exp(-k), "armature": truth["armature"] * math.exp(-k)}
+              "foot_mass": nominal("foot_mass") * math.exp(-k), "joint_armature": truth["joint_armature"] * math.exp(-k)}
     readings = partial_readings(fitted, TARGET, LIBRARY)
     match = next(r for r in readings if set(r) == set(truth))
     for name, value in truth.items():
@@ -55,11 +55,11 @@ def test_a_member_fitted_at_zero_shares_no_factor_and_raises_no_warning():
     doubled = {n: 2.0 * getattr(TARGET, n) for n in ("torso_mass", "thigh_mass", "leg_mass", "foot_mass")}
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # log(0) and the mean of an empty cluster warned before
-        assert scale_equivalent({**doubled, "joint_damping": 0.0, "armature": 2.0 * TARGET.joint_armature},
+        assert scale_equivalent({**doubled, "joint_damping": 0.0, "joint_armature": 2.0 * TARGET.joint_armature},
                                 TARGET) is None
         reading = scaled_stand_in({**doubled, "joint_damping": 0.0}, TARGET)
         readings = partial_readings({**doubled, "joint_damping": 0.0}, TARGET, ["actuator_gain"])
     # the four masses share x2: read as the armature and the gain halved; the damping stays at zero
     assert reading is not None and reading["joint_damping"] == 0.0
-    assert reading["armature"] == pytest.approx(TARGET.joint_armature / 2)
+    assert reading["joint_armature"] == pytest.approx(TARGET.joint_armature / 2)
     assert all(r.get("joint_damping", 0.0) == 0.0 for r in readings)

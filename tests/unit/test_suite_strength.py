@@ -18,9 +18,9 @@ from dr_bench.domain.parameters import TARGET
 
 @given(st.integers(0, 10_000))
 def test_targets_put_the_weakest_effect_log_uniform_and_the_others_above_it(seed):
-    names = ["torso_mass", "joint_damping", "action_delay", "observation_noise", "armature"]
+    names = ["torso_mass", "joint_damping", "action_delay", "observation_noise", "joint_armature"]
     targets = draw_targets(names, np.random.default_rng(seed))
-    assert set(targets) == {"torso_mass", "joint_damping", "armature"}  # a delay and the noise keep their size
+    assert set(targets) == {"torso_mass", "joint_damping", "joint_armature"}  # a delay and the noise keep their size
     weakest = min(targets.values())
     assert LAMBDA_RANGE[0] <= weakest <= LAMBDA_RANGE[1]
     assert all(weakest <= t <= LAMBDA_RANGE[1] for t in targets.values())
@@ -62,7 +62,7 @@ def test_a_withheld_effect_too_weak_to_show_is_scored_apart():
     withheld = next(c for c in (make_case(i, 1) for i in range(40)) if c.kind == "withheld"
                     and c.exclude[0] not in FIXED_SIZE)
     name = withheld.exclude[0]
-    report = {"verdict": {"status": "explained", "effects": ["armature"], "params": {}, "explained": 1.0},
+    report = {"verdict": {"status": "explained", "effects": ["joint_armature"], "params": {}, "explained": 1.0},
               "candidates": []}
     weak = score_case(withheld, report, {"set": 3.0, name: DETECTABLE_LAMBDA / 2})
     strong = score_case(withheld, report, {"set": 300.0, name: 300.0})

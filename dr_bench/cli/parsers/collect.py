@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=seed, default=0, help="episode k resets with seed + k")
     p.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
-                   help="an unmodelled effect added to the domain, e.g. armature=2.0 (repeatable)")
+                   help="an unmodelled effect added to the domain, e.g. joint_armature=2.0 (repeatable)")
     p.add_argument("--stochastic", action="store_true", help="sample a model policy's actions (default: its mean)")
     p.add_argument("--max-episode-steps", type=int, default=1000, help="time limit per episode")
     p.add_argument("--no-termination", action="store_true",

@@ -56,7 +56,7 @@ class CaseSpec:
     seed: int
     kind: str
     backend: str
-    effects: dict[str, dict[str, float]]
+    effects: dict[str, float]
     exclude: list[str]
     noise: float
     obs_only: bool
@@ -85,7 +85,7 @@ def effect_value(name: str, rng: np.random.Generator, near_limit: bool = False) 
             name, rng.uniform(1.03, 1.08))
     else:
         factor = {"ground_friction": rng.uniform(2.0, 4.0), "joint_damping": rng.uniform(2.0, 4.0),
-                  "actuator_gain": rng.uniform(1.15, 1.4), "armature": rng.uniform(1.4, 2.5)}.get(
+                  "actuator_gain": rng.uniform(1.15, 1.4), "joint_armature": rng.uniform(1.4, 2.5)}.get(
             name, rng.uniform(1.2, 1.6))
     value = nominal * factor if up else nominal / factor
     low, high = effect.bounds
@@ -178,7 +178,7 @@ def _splits(real: Transitions, seed: int) -> bool:
 
 def true_value(spec: CaseSpec, name: str) -> float:
     """The size the case gave effect ``name``."""
-    return float(next(iter(spec.effects[name].values())))
+    return float(spec.effects[name])
 
 
 #: a withheld effect whose own lambda is below this cannot be told apart from the named set by any test
@@ -203,7 +203,7 @@ def score_case(spec: CaseSpec, report: dict[str, Any], lambdas: dict[str, float]
             errors = []
             for name in truth:
                 true = true_value(spec, name)
-                fitted = float(next(iter(match["params"][name].values())))
+                fitted = float(match["params"][name])
                 errors.append(abs(fitted - true) / abs(true) if true else abs(fitted))
             out["param_error"] = float(max(errors))
             out["shrinkage"] = float(match["explained"])

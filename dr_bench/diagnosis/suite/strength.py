@@ -81,12 +81,12 @@ def _step(name: str, old: float, new: float) -> float:
 
 
 def _values(spec: CaseSpec) -> dict[str, float]:
-    return {n: float(next(iter(p.values()))) for n, p in spec.effects.items()}
+    return {n: float(v) for n, v in spec.effects.items()}
 
 
-def effect_params(values: dict[str, float]) -> dict[str, dict[str, float]]:
-    """A case's effects as the library takes them: name -> {key: value} (an integer effect as an int)."""
-    return {n: {EFFECTS[n].key: int(v) if EFFECTS[n].integer else float(v)} for n, v in values.items()}
+def effect_params(values: dict[str, float]) -> dict[str, float]:
+    """A case's effects as the library takes them: name -> value (an integer effect as an int)."""
+    return {n: int(v) if EFFECTS[n].integer else float(v) for n, v in values.items()}
 
 
 def _with_values(spec: CaseSpec, values: dict[str, float]) -> CaseSpec:
