@@ -10,14 +10,16 @@ from typing import Any
 from tqdm import tqdm
 
 from dr_bench.cli.common import backend_options_arg, domain_arg, output_file
-from dr_bench.cli.options import CLIError
+from dr_bench.cli.options import CLIError, parse_settings
 from dr_bench.diagnosis import candidate_names
+from dr_bench.diagnosis.config import with_settings
 from dr_bench.diagnosis.fix import fix_line, write_simulator_fix
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.real_world_cases import real_world_cases
 from dr_bench.diagnosis.suite import check_kinds, run_suite
 from dr_bench.diagnosis.suite.tables import BESIDE_FILE, SUITE_FILES, finished_cases
 from dr_bench.domain.effects import EFFECTS
+from dr_bench.errors import SettingError
 from dr_bench.io import check_output_file, check_output_folder
 from dr_bench.transitions.datasets import load_transitions
 
@@ -161,6 +163,10 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
         raise CLIError(f"--effects/--exclude: {exc}") from None
     if args.policy and not Path(args.policy).exists():
         raise CLIError(f"policy model {args.policy} does not exist")
+    try:
+        config = with_settings(parse_settings(args.set))
+    except SettingError as exc:
+        raise CLIError(f"--set: {exc}") from None
     options = backend_options_arg(args.backend, args.backend_option)
     domain = domain_arg(args.domain)
     real = load_transitions(args.real)
@@ -170,7 +176,7 @@ def cmd_diagnose(args: argparse.Namespace) -> None:
               disable=True if args.quiet else None) as bar:
         report = diagnose_to_files(real, args.backend, domain, out, _names(args.effects), _names(args.exclude),
                                    args.policy, options, args.seed, rerun, command=args.command_line,
-                                   trust_model=args.trust_model, progress=bar.update)
+                                   trust_model=args.trust_model, progress=bar.update, config=config)
     for line in summary_lines(report):
         print(line)
     written = [str(out), *[str(out.parent / p) for p in report["plots"].values()]]

@@ -17,7 +17,7 @@ power), :mod:`.limits` (the report's detection limits). Speed and memory: :mod:`
 """
 
 from dr_bench.diagnosis.config import (GAP_METRIC, DataSettings, DiagnosisConfig, FitSettings, LimitsSettings,
-                                       NoiseSettings, ScalingSettings)
+                                       NoiseSettings, ScalingSettings, with_settings)
 from dr_bench.diagnosis.core import Diagnosis, candidate_names, diagnose, run_diagnosis
 from dr_bench.diagnosis.data import Dataset, prepare, split_episodes
 from dr_bench.diagnosis.report import REPORT_SCHEMA, Report
@@ -41,4 +41,5 @@ __all__ = [
     "run_diagnosis",
     "split_episodes",
     "validate_report",
+    "with_settings",
 ]

@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
+
+from dr_bench.errors import SettingError
 
 PHASES = ("stance", "flight")
 GAP_METRIC = (
@@ -153,3 +160,90 @@ class DiagnosisConfig:
     noise: NoiseSettings = field(default_factory=NoiseSettings)
     scaling: ScalingSettings = field(default_factory=ScalingSettings)
     limits: LimitsSettings = field(default_factory=LimitsSettings)
+
+
+#: the groups of :class:`DiagnosisConfig`, whose settings are named ``group.setting`` (``fit.interval_z``)
+GROUPS = ("data", "fit", "noise", "scaling", "limits")
+
+
+def with_settings(settings: Mapping[str, Any], config: DiagnosisConfig | None = None) -> DiagnosisConfig:
+    """``config`` (the defaults) with ``settings`` changed: ``{"z": 2.5, "fit.interval_z": 2.576}``, a value as
+    its type or as text (``"2.5"``, ``"4,8,16"`` for a tuple, ``"none"``). SettingError (field ``settings``)
+    naming an unknown setting or a value of the wrong type or sign."""
+    config = config or DiagnosisConfig()
+    top: dict[str, Any] = {}
+    grouped: dict[str, dict[str, Any]] = {}
+    for key, value in settings.items():
+        group, _, name = key.rpartition(".")
+        owner = getattr(config, group) if group in GROUPS else config if not group else None
+        fields = {} if owner is None else {f.name: f for f in dataclasses.fields(owner)}
+        if name not in fields or (owner is config and name in GROUPS):
+            raise SettingError("settings", f"unknown diagnosis setting {key!r}; settings: {', '.join(setting_names())}")
+        kind = typing.get_type_hints(type(owner))[name]
+        parsed = _parsed(key, value, kind, getattr(owner, name))
+        (grouped.setdefault(group, {}) if group else top)[name] = parsed
+    return dataclasses.replace(config, **top, **{g: dataclasses.replace(getattr(config, g), **v)
+                                                 for g, v in grouped.items()})
+
+
+def setting_names() -> list[str]:
+    """Every setting :func:`with_settings` takes."""
+    config = DiagnosisConfig()
+    names = [f.name for f in dataclasses.fields(config) if f.name not in GROUPS]
+    return names + [f"{g}.{f.name}" for g in GROUPS for f in dataclasses.fields(getattr(config, g))]
+
+
+def changed_settings(config: DiagnosisConfig) -> dict[str, Any]:
+    """The settings of ``config`` that differ from the defaults, named as :func:`with_settings` takes them
+    (``threads`` aside: it changes no result)."""
+    default = DiagnosisConfig()
+    out: dict[str, Any] = {}
+    for name in setting_names():
+        if name == "threads":
+            continue
+        group, _, leaf = name.rpartition(".")
+        ours, theirs = ((getattr(getattr(c, group), leaf) if group else getattr(c, leaf)) for c in (config, default))
+        if ours != theirs:
+            out[name] = list(ours) if isinstance(ours, tuple) else ours
+    return out
+
+
+def _parsed(key: str, value: Any, kind: Any, default: Any) -> Any:
+    """``value`` as the setting's type, checked against the sign of its default; SettingError naming ``key``."""
+    args = typing.get_args(kind)
+    if type(None) in args:  # int | None: "none" or the number
+        if value is None or (isinstance(value, str) and value.strip().lower() == "none"):
+            return None
+        kind = next(a for a in args if a is not type(None))
+    if typing.get_origin(kind) is tuple:
+        elements = typing.get_args(kind)
+        items = value.split(",") if isinstance(value, str) else list(value) if isinstance(value, (list, tuple)) else []
+        parsed = tuple(_number(key, item, elements[0]) for item in items)
+        size = None if Ellipsis in elements else len(elements)
+        if not parsed or any(not v > 0 for v in parsed) or (size is not None and len(parsed) != size):
+            raise SettingError("settings", f"{key} must be a comma-separated list of {size or 'some'} positive "
+                                           f"numbers, got {value!r}")
+        return parsed
+    number = _number(key, value, kind)
+    if default is not None and default > 0 and not number > 0:
+        raise SettingError("settings", f"{key} must be positive, got {value!r}")
+    if key.endswith("_fraction") and not number < 1:
+        raise SettingError("settings", f"{key} must be below 1, got {value!r}")
+    return number
+
+
+def _number(key: str, value: Any, kind: type) -> Any:
+    try:
+        if isinstance(value, str):
+            number = kind(value.strip()) if kind is int else float(value)
+        elif isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and value != int(value)):
+            raise ValueError
+        else:
+            number = kind(value)
+    except (ValueError, OverflowError):
+        raise SettingError("settings", f"{key} must be {'an integer' if kind is int else 'a number'}, "
+                                       f"got {value!r}") from None
+    if isinstance(number, float) and math.isnan(number):
+        raise SettingError("settings", f"{key} must be a number, got {value!r}")
+    return number
+

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from backends.base import PhysicsBackend
+from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.core import Diagnosis, run_diagnosis
 from dr_bench.diagnosis.outputs import plot_horizon, plot_where, record_rerun
 from dr_bench.diagnosis.report import Plots
@@ -66,15 +67,16 @@ def diagnose_to_files(real: Transitions | str | os.PathLike[str], backend: str |
                       effects: Iterable[str] | None = None, exclude: Iterable[str] | None = None,
                       policy: str | None = None, backend_options: Mapping[str, Any] | None = None, seed: int = 0,
                       rerun: Path | None = None, command: str = "", trust_model: bool = False,
-                      progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+                      progress: Callable[[int], None] | None = None,
+                      config: DiagnosisConfig | None = None) -> dict[str, Any]:
     """Diagnose, then write the report (``out``), its two plots (:func:`plot_paths`) and, with
     ``rerun``, a recording of held-out episodes, all or nothing; returns the report as written.
     ``trust_model``: the policy's pickled parts may be read (see :func:`dr_bench.agents.load_agent`);
-    ``progress``: see :func:`.core.run_diagnosis`."""
+    ``progress``, ``config``: see :func:`.core.run_diagnosis`."""
     out = Path(out)
     with run_diagnosis(real, backend, domain, effects=effects, exclude=exclude, policy=policy,
                        backend_options=backend_options, seed=seed, keep_simulator=rerun is not None,
-                       trust_model=trust_model, progress=progress) as diagnosis:
+                       trust_model=trust_model, progress=progress, config=config) as diagnosis:
         report = diagnosis.report
         report.command = command or None
         validate_report(report.to_dict())

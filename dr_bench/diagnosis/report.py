@@ -299,6 +299,8 @@ class Report(_ReportPart):
     detection_limits: dict[str, DetectionLimit] | None = _field({"propertyNames": {"enum": list(EFFECTS)}},
                                                                 omit_none=True)
     command: str | None = _field(omit_none=True)
+    # the settings that differ from DiagnosisConfig's defaults, named as with_settings takes them (absent: none)
+    settings: dict[str, Any] | None = _field(omit_none=True)
     plots: Plots | None = _field(omit_none=True)
     rerun: str | None = _field(omit_none=True)
 

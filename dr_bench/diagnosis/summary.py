@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from dr_bench.diagnosis.config import GAP_METRIC, PHASES
+from dr_bench.diagnosis.config import GAP_METRIC, PHASES, changed_settings
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.data import N_SIGNALS, recorded_step, split_by_blocks, step_caution
 from dr_bench.diagnosis.fit import Fit
@@ -269,5 +269,5 @@ def build_report(ctx: Context, outcome: Outcome, horizon: list[HorizonPoint], ti
         simulator=Simulator(ctx.sim.name, ctx.domain.as_dict(), FRAME_SKIP, dict(backend_options)),
         library=list(ctx.names), selection=_selection(outcome), sets_fitted=int(outcome.sets_fitted),
         multistep=_multistep(outcome), method=method, seed=int(ctx.seed),
-        timing=timing,
+        timing=timing, settings=changed_settings(ctx.cfg) or None,
     )

@@ -637,9 +637,10 @@ def test_cli_writes_report_and_plots(tmp_path, capsys):
     write_transitions(path, data("mujoco", ["torso_mass=2.53429174"]))
     out = tmp_path / "out" / "report.json"
     assert main(["diagnose", str(path), "--backend", "mujoco", "--domain", "target", "--effects",
-                 "torso_mass,actuator_gain", "--out", str(out)]) == 0
+                 "torso_mass,actuator_gain", "--set", "z=3.5", "--set", "fit.gn_steps=5", "--out", str(out)]) == 0
     report = json.loads(out.read_text())
     validate_report(report)
+    assert report["settings"] == {"z": 3.5, "fit.gn_steps": 5}
     assert report["verdict"]["effects"] == ["torso_mass"]
     assert abs(report["verdict"]["params"]["torso_mass"] - 2.534) < 0.1
     assert (tmp_path / "out" / "report_where.png").stat().st_size > 1000
@@ -648,7 +649,8 @@ def test_cli_writes_report_and_plots(tmp_path, capsys):
     assert "verdict: explained by torso_mass" in printed and "simulation" in printed
 
 
-@pytest.mark.parametrize("case", ["missing", "broken", "short", "unknown", "exclude_all", "suffix", "option"])
+@pytest.mark.parametrize("case", ["missing", "broken", "short", "unknown", "exclude_all", "suffix", "option",
+                                  "setting", "setting_value"])
 def test_cli_bad_input_one_line_nothing_written(tmp_path, capsys, case):
     good = tmp_path / "real.npz"
     real = data("mujoco")
@@ -674,6 +676,10 @@ def test_cli_bad_input_one_line_nothing_written(tmp_path, capsys, case):
         args[-1] = str(tmp_path / "res" / "report.txt")
     elif case == "option":
         args += ["--backend-option", "no_such_option=1"]
+    elif case == "setting":
+        args += ["--set", "fit.no_such_setting=1"]
+    elif case == "setting_value":
+        args += ["--set", "heldout_fraction=1.5"]
     assert main(["diagnose", *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("dr-bench: error: ")

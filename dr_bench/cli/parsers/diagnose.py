@@ -28,6 +28,9 @@ def _diagnose(sub: argparse._SubParsersAction) -> None:
                    help="a saved model (dr-bench, SB3 PPO zip or rl-zoo3 folder): also measure the return gap")
     add_trust_model_argument(p)
     p.add_argument("--seed", type=seed, default=0, help="split and subsampling seed")
+    p.add_argument("--set", action="append", default=[], metavar="SETTING=VALUE",
+                   help="change a setting of DiagnosisConfig (dr_bench/diagnosis/config.py), e.g. z=2.5 or "
+                        "fit.interval_z=2.576 (repeatable; the report lists what was changed)")
     p.add_argument("--out", required=True, help="report JSON; plots go beside it (<stem>_where.png, <stem>_horizon.png)")
     p.add_argument("--rerun", metavar="FILE.rrd",
                    help="record held-out episodes: real, sim_before and sim_after (Rerun .rrd)")
