@@ -201,11 +201,16 @@ def changed_settings(config: DiagnosisConfig) -> dict[str, Any]:
     for name in setting_names():
         if name == "threads":
             continue
-        group, _, leaf = name.rpartition(".")
-        ours, theirs = ((getattr(getattr(c, group), leaf) if group else getattr(c, leaf)) for c in (config, default))
-        if ours != theirs:
+        ours = _setting(config, name)
+        if ours != _setting(default, name):
             out[name] = list(ours) if isinstance(ours, tuple) else ours
     return out
+
+
+def _setting(config: DiagnosisConfig, name: str) -> Any:
+    """The value of setting ``name`` (``z``, ``fit.interval_z``) in ``config``."""
+    group, _, leaf = name.rpartition(".")
+    return getattr(getattr(config, group) if group else config, leaf)
 
 
 def _parsed(key: str, value: Any, kind: Any, default: Any) -> Any:

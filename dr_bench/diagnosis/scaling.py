@@ -15,7 +15,8 @@ from dr_bench.domain.parameters import DomainParameters
 #: depend on mass, Coulomb friction scales with the normal force and MuJoCo's contacts are mass-normalized,
 #: solref). So a set that scales all of them but one, X, by k is X scaled by 1/k, and no data tell the two
 #: apart.
-SCALE_INVARIANT = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "joint_armature", "actuator_gain")
+SCALE_INVARIANT = ("torso_mass", "thigh_mass", "leg_mass", "foot_mass", "joint_damping", "joint_armature",
+                   "actuator_gain")
 DEFAULT = ScalingSettings()
 
 

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from dr_bench.envs.hopper import VELOCITY_CLIP
+from dr_bench.envs.hopper import state_to_observation
 from dr_bench.recording.episode import RecordedEpisode
 from dr_bench.recording.reader import read_recording
 from dr_bench.transitions.npz import Transitions, validate, write_transitions
@@ -19,7 +19,7 @@ from dr_bench.transitions.npz import Transitions, validate, write_transitions
 def _observations(ep: RecordedEpisode) -> np.ndarray:
     if ep.observations is not None:
         return ep.observations
-    return np.concatenate((ep.qpos[:, 1:], np.clip(ep.qvel, -VELOCITY_CLIP, VELOCITY_CLIP)), axis=1)
+    return state_to_observation(ep.qpos, ep.qvel)
 
 
 def export_transitions(path: str | Path, out_npz: str | Path, root: str | None = None) -> dict[str, Any]:

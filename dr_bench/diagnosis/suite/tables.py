@@ -33,7 +33,8 @@ def case_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         spec, score = r["spec"], r["score"]
         rows.append({
             "case": spec["index"], "kind": spec["kind"], "backend": spec["backend"],
-            "effects": "+".join(f"{n}={value:.4g}" for n, value in r.get("effects", spec["effects"]).items()),  # as sized
+            "effects": "+".join(f"{n}={value:.4g}"
+                                for n, value in r.get("effects", spec["effects"]).items()),  # as sized
             "exclude": "+".join(spec["exclude"]), "noise": spec["noise"], "obs_only": spec["obs_only"],
             "short": spec["short"], "near_limit": spec["near_limit"], "transitions": r["transitions"],
             "status": score["status"], "verdict": score["verdict_effects"], "top": score["top"],

@@ -25,6 +25,7 @@ OLD_KEYS = {"torso_mass": "mass", "thigh_mass": "mass", "leg_mass": "mass", "foo
             "joint_damping": "damping", "armature": "armature", "actuator_gain": "gain",
             "ground_friction": "friction", "action_delay": "steps", "observation_noise": "std"}
 RENAMED = {"armature": "joint_armature"}
+NEW_NAMES = {RENAMED.get(name, name) for name in OLD_KEYS}
 _NAME = "|".join(sorted(OLD_KEYS, key=len, reverse=True))
 _NAMES_TEXT = re.compile(rf"^(?:{_NAME})(?:\+(?:{_NAME}))*$")  # "armature+torso_mass"
 _VALUES_TEXT = re.compile(rf"^(?:{_NAME})=[^+]+(?:\+(?:{_NAME})=[^+]+)*$")  # "armature=0.83+torso_mass=2.9"
@@ -44,7 +45,8 @@ def _text(value: str) -> str:
 
 
 def _wrapped(name: str, value: Any) -> bool:
-    return isinstance(value, dict) and list(value) == [OLD_KEYS[name]] and isinstance(value[OLD_KEYS[name]], (int, float))
+    key = OLD_KEYS[name]
+    return isinstance(value, dict) and list(value) == [key] and isinstance(value[key], (int, float))
 
 
 def upgrade(record: Any, key: str | None = None) -> Any:
@@ -56,7 +58,7 @@ def upgrade(record: Any, key: str | None = None) -> Any:
         for k, v in record.items():
             new_key = _name(k) if k in OLD_KEYS else k
             out[new_key] = upgrade(v, new_key)
-        if _LIMIT_KEYS <= set(out) and key in {_name(n) for n in OLD_KEYS}:
+        if _LIMIT_KEYS <= set(out) and key in NEW_NAMES:
             out["parameter"] = key  # a detection limit: its parameter is the effect's own name
         return out
     if isinstance(record, list):
