@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import MISSING, field
+from dataclasses import MISSING, field, fields
 from typing import Any
 
 
@@ -20,4 +20,11 @@ def param(default: Any = MISSING, *, help: str, default_factory: Any = MISSING, 
     return field(default=default, default_factory=default_factory, metadata=metadata)
 
 
-__all__ = ["param"]
+def same_as(cls: type, name: str) -> Any:
+    """A new field with the default and description of ``cls``'s field ``name``: a field that two settings
+    classes share is written once."""
+    (source,) = [f for f in fields(cls) if f.name == name]
+    return field(default=source.default, default_factory=source.default_factory, metadata=source.metadata)
+
+
+__all__ = ["param", "same_as"]

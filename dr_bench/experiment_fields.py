@@ -13,8 +13,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from dr_bench.calibration_settings import CalibrationSettings
-from dr_bench.described import param
-from dr_bench.names import EVAL_EVERY_EPISODES, PRIMARY_SCORE, SCENARIO_NAMES, SCORES
+from dr_bench.described import param, same_as
+from dr_bench.names import PRIMARY_SCORE, SCENARIO_NAMES, SCORES
+from dr_bench.run_fields import RunSpecFields
 
 CONFIGS = ("lower", "upper", "udr", "droid")
 #: DROID's calibration settings unless told, written into every grid's settings: calibrate()'s learning rate (the
@@ -50,13 +51,12 @@ class RunFields:
     """What every run of a benchmark grid or a tuning shares: its budget, its evaluations, the scenario, the
     algorithms' overrides and how DROID's masses are identified."""
 
-    timesteps: int | None = param(None, help="budget per run: total env steps", one_of="budget")
-    episodes: int | None = param(None, help="budget per run: total training episodes", one_of="budget")
-    eval_every: int = param(EVAL_EVERY_EPISODES, help="training episodes between evaluations (K)")
-    eval_every_timesteps: int | None = param(
-        None, help="evaluate every this many env steps instead of every K episodes (evenly spread points)")
-    eval_episodes: int = param(50, help="deterministic episodes per evaluation (E)")
-    final_episodes: int | None = param(None, help="episodes of each run's last point, after training (default: E)")
+    timesteps: int | None = same_as(RunSpecFields, "timesteps")
+    episodes: int | None = same_as(RunSpecFields, "episodes")
+    eval_every: int = same_as(RunSpecFields, "eval_every")
+    eval_every_timesteps: int | None = same_as(RunSpecFields, "eval_every_timesteps")
+    eval_episodes: int = same_as(RunSpecFields, "eval_episodes")
+    final_episodes: int | None = same_as(RunSpecFields, "final_episodes")
     scenario: str = param("seed", choices=SCENARIO_NAMES,
                           help="the simulator (source) and the real system (target): seed (the seed report's) or multi")
     algo_config: dict[str, dict[str, Any]] = param(help="per algorithm: hyperparameter overrides",

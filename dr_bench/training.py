@@ -32,7 +32,7 @@ import re
 import shutil
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -51,11 +51,11 @@ from dr_bench.io import (
     LOCK_FILE, atomic_write_json, atomic_write_text, check_output_file, check_output_folder, locked_folder,
 )
 from dr_bench.learning_curve import LATE_SHARE, curve_csv, late_eval_mean, non_finite_score
-from dr_bench.names import EVAL_EVERY_EPISODES
 from dr_bench.provenance import PROVENANCE_KEY, provenance, without_provenance
 from dr_bench.recording import RerunRecorder
 from dr_bench.rollout.evaluation import Evaluator
 from dr_bench.rollout.model_evaluation import deterministic, evaluate_model, record_evaluation
+from dr_bench.run_fields import RunSpecFields
 from dr_bench.run_files import (
     CHECKPOINT, PREVIOUS_CHECKPOINT, PROGRESS, RESTART_HINT, check_model, committed_progress, file_sha256,
     read_run_file,
@@ -71,35 +71,16 @@ RUN_FILES = (CHECKPOINT, PROGRESS, "curve.csv", "spec.json", "metrics.json", "mo
 
 
 @dataclass(frozen=True)
-class RunSpec:
-    """Everything that defines a training run (and so whether a folder can be resumed)."""
-
-    algo: str  # "reinforce", "a2c" or "ppo"
-    backend: str = "mujoco"  # engine to train and evaluate on
-    train_domain: str | dict[str, float] = "source"  # preset name or parameter overrides
-    eval_domain: str | dict[str, float] = "target"
-    timesteps: int | None = None  # budget: total env steps ...
-    episodes: int | None = None  # ... or total training episodes (exactly one)
-    seed: int = 0
-    eval_every: int = EVAL_EVERY_EPISODES  # training episodes between evaluations (the seed report's K)
-    # Evaluate at the first episode end past every this many env steps instead (None: every eval_every episodes):
-    # points evenly spread in steps, so the last 20 % of training holds a fixed number of them.
-    eval_every_timesteps: int | None = None
-    eval_episodes: int = 50  # deterministic episodes per evaluation (the seed report's E)
-    final_episodes: int | None = None  # episodes of the last curve point, after training (None: eval_episodes)
-    # Algorithm hyperparameter overrides as spec.json records them (the run's identity); ``settings`` is the
-    # typed config they give, with n_envs and the PPO preset resolved by the algorithm (dr_bench.agents).
-    config: dict[str, Any] = field(default_factory=dict)
-    backend_options: dict[str, Any] = field(default_factory=dict)
-    # Domain randomization of the training episodes (dr_bench.domain.randomization description, e.g.
-    # udr(0.5).describe()); None: every training episode runs in train_domain. Evaluation never randomizes.
-    randomizer: dict[str, Any] | None = None
+class RunSpec(RunSpecFields):
+    """Everything that defines a training run (and so whether a folder can be resumed): the fields of
+    :class:`~dr_bench.run_fields.RunSpecFields`, checked as the spec is made."""
 
     def __post_init__(self) -> None:
         check_seed(self.seed)
         self.budget()  # validates
-        if self.eval_every < 1 or self.eval_episodes < 1:
-            raise ValueError(f"eval_every and eval_episodes must be >= 1, got {self.eval_every}, {self.eval_episodes}")
+        for name in ("eval_every", "eval_episodes"):
+            if getattr(self, name) < 1:
+                raise SettingError(name, f"{name} must be >= 1, got {getattr(self, name)}")
         if self.final_episodes is not None and self.final_episodes < 1:
             raise SettingError("final_episodes", f"final_episodes must be >= 1, got {self.final_episodes}")
         every = self.eval_every_timesteps

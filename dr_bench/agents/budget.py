@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dr_bench.errors import SettingError
+
 
 @dataclass(frozen=True)
 class Budget:
@@ -24,13 +26,11 @@ class Budget:
     def __post_init__(self) -> None:
         given = [(n, v) for n, v in (("timesteps", self.timesteps), ("episodes", self.episodes)) if v is not None]
         if len(given) != 1:
-            raise ValueError(
-                "Budget needs exactly one of timesteps or episodes, "
-                f"got timesteps={self.timesteps!r}, episodes={self.episodes!r}"
-            )
+            raise SettingError("budget", "Budget needs exactly one of timesteps or episodes, "
+                                         f"got timesteps={self.timesteps!r}, episodes={self.episodes!r}")
         name, value = given[0]
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-            raise ValueError(f"Budget {name} must be a positive integer, got {value!r}")
+            raise SettingError(name, f"{name} must be a positive integer, got {value!r}")
         object.__setattr__(self, name, int(value))
 
     def reached(self, episodes: int, timesteps: int) -> bool:

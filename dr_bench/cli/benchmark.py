@@ -4,20 +4,18 @@ The options of a configuration object (:class:`~dr_bench.experiments.grid.Grid`,
 :class:`~dr_bench.experiments.tune_spec.TuneSpec`, :class:`~dr_bench.experiments.grid.DroidSetup`) come
 from its fields: ``--eval-every`` is the field ``eval_every``, with the field's default and help
 (:func:`dr_bench.cli.fields.add_fields`); a library error that names a field is reported with its
-option (:func:`build`).
+option (:func:`dr_bench.cli.common.build`).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dr_bench.cli.common import flagged, many_env_config, threads_arg
-from dr_bench.cli.fields import flag, option_fields
+from dr_bench.cli.common import build, fields_from_args, flagged, items, many_env_config, seeds_arg, threads_arg
 from dr_bench.cli.options import CLIError, parse_settings, parse_value
 from dr_bench.cli.parsers.benchmark import CALIBRATION_BY_HAND, CALIBRATION_PREFIX, GRID_BY_HAND, TUNE_BY_HAND
 from dr_bench.experiments.benchmark import BenchmarkReport, run_benchmark
@@ -27,44 +25,6 @@ from dr_bench.experiments.quickstart import run_quickstart
 from dr_bench.experiments.tune import run_tune
 from dr_bench.experiments.tune_spec import TuneSpec
 
-
-
-def _items(text: str, flag: str) -> list[str]:
-    items = [t.strip() for t in text.split(",") if t.strip()]
-    if not items:
-        raise CLIError(f"{flag} needs at least one value")
-    return items
-
-
-def _seeds(text: str, flag: str = "--seeds") -> tuple[int, ...]:
-    try:
-        return tuple(int(s) for s in _items(text, flag))
-    except ValueError:
-        raise CLIError(f"{flag} takes comma-separated integers, got {text!r}") from None
-
-
-def fields_from_args(cls: type, args: argparse.Namespace, skip: Sequence[str] = (), prefix: str = "") -> dict[str, Any]:
-    """The values of :func:`add_fields`' options, as ``cls`` takes them."""
-    values = {}
-    for f, kind in option_fields(cls, skip):
-        option = flag(f.name, prefix)
-        value = getattr(args, option[2:].replace("-", "_"))
-        if typing.get_origin(kind) is tuple:
-            if typing.get_args(kind)[0] is int:
-                value = _seeds(value, option)
-            else:  # an empty list where the field's default is one
-                value = tuple(_items(value, option)) if value.strip() or f.default else ()
-        values[f.name] = value
-    return values
-
-
-def build(cls: type, values: Mapping[str, Any], skip: Sequence[str] = (), prefix: str = "") -> Any:
-    """``cls(**values)``; an error about a field names its option (``eval_every ...`` -> ``--eval-every ...``)."""
-    try:
-        return cls(**values)
-    except ValueError as exc:
-        raise CLIError(flagged(exc, {f.name: flag(f.name, prefix) for f, _ in option_fields(cls, skip)})) \
-            from None
 
 
 def _calibration(args: argparse.Namespace) -> DroidSetup:
@@ -146,8 +106,8 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
 
 
 def cmd_quickstart(args: argparse.Namespace) -> None:
-    seeds = _seeds(args.seeds)
-    backends = tuple(_items(args.backends, "--backends"))
+    seeds = seeds_arg(args.seeds)
+    backends = tuple(items(args.backends, "--backends"))
     for flag_name, check in (("--seeds", lambda: check_seeds(seeds)),
                              ("--backends", lambda: check_names("backend", backends, engines()))):
         try:
@@ -166,7 +126,7 @@ def _stages(params: list[str]) -> tuple[dict[str, tuple[Any, ...]], ...] | None:
     """--param NAME=V1,V2,... (repeatable): one stage of those values, or None for the built-in grids."""
     if not params:
         return None
-    return ({name: tuple(parse_value(v) for v in _items(text, f"--param {name}"))
+    return ({name: tuple(parse_value(v) for v in items(text, f"--param {name}"))
              for name, text in _pairs(params, "--param").items()},)
 
 

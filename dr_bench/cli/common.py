@@ -3,11 +3,15 @@ parsers share is in :mod:`dr_bench.cli.options`)."""
 
 from __future__ import annotations
 
+import argparse
+import typing
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from backends.registry import backend_settings, check_settings
 from dr_bench.agents import with_env_count
+from dr_bench.cli.fields import flag, option_fields
 from dr_bench.cli.options import CLIError, parse_settings
 from dr_bench.domain.parameters import PRESETS as DOMAIN_PRESETS
 from dr_bench.domain.parameters import load_domain_file
@@ -30,6 +34,46 @@ def flagged(exc: Exception, flags: Mapping[str, str]) -> str:
         return message
     name, _, rest = message.partition(" ")
     return f"{flags[field]} {rest}" if name == field else f"{flags[field]}: {message}"
+
+
+def items(text: str, flag: str) -> list[str]:
+    """A comma-separated option's items; at least one."""
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise CLIError(f"{flag} needs at least one value")
+    return items
+
+
+def seeds_arg(text: str, flag: str = "--seeds") -> tuple[int, ...]:
+    """A comma-separated option's integers."""
+    try:
+        return tuple(int(s) for s in items(text, flag))
+    except ValueError:
+        raise CLIError(f"{flag} takes comma-separated integers, got {text!r}") from None
+
+
+def fields_from_args(cls: type, args: argparse.Namespace, skip: Sequence[str] = (), prefix: str = "") -> dict[str, Any]:
+    """The values of :func:`add_fields`' options, as ``cls`` takes them."""
+    values = {}
+    for f, kind in option_fields(cls, skip):
+        option = flag(f.name, prefix)
+        value = getattr(args, option[2:].replace("-", "_"))
+        if typing.get_origin(kind) is tuple:
+            if typing.get_args(kind)[0] is int:
+                value = seeds_arg(value, option)
+            else:  # an empty list where the field's default is one
+                value = tuple(items(value, option)) if value.strip() or f.default else ()
+        values[f.name] = value
+    return values
+
+
+def build(cls: type, values: Mapping[str, Any], skip: Sequence[str] = (), prefix: str = "") -> Any:
+    """``cls(**values)``; an error about a field names its option (``eval_every ...`` -> ``--eval-every ...``)."""
+    try:
+        return cls(**values)
+    except ValueError as exc:
+        raise CLIError(flagged(exc, {f.name: flag(f.name, prefix) for f, _ in option_fields(cls, skip)})) \
+            from None
 
 
 def output_file(path: str | Path, flag: str, suffix: str | None = None) -> Path:

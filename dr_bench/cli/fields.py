@@ -34,13 +34,17 @@ def _scalar(kind: Any) -> Any:
 
 def add_fields(parser: argparse.ArgumentParser, cls: type, skip: Sequence[str] = (), prefix: str = "") -> None:
     """One option per field of ``cls``: its flag, default and help from the field (tuples: comma-separated;
-    the fields of a ``one_of`` group: mutually exclusive options)."""
+    the fields of a ``one_of`` group: mutually exclusive options; a field without a default: a required one)."""
     groups: dict[str, Any] = {}
     for f, kind in option_fields(cls, skip):
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
         kwargs: dict[str, Any] = {"help": f.metadata["help"].replace("%", "%%")}
         if "choices" in f.metadata:
             kwargs["choices"] = f.metadata["choices"]
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            kwargs["required"] = True
+            default = None
+        else:
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
         if kind is bool:
             kwargs["action"] = "store_true"
         elif typing.get_origin(kind) is tuple:

@@ -5,32 +5,22 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dr_bench.cli.common import domain_arg, flagged, many_env_config, threads_arg
+from dr_bench.cli.common import build, domain_arg, fields_from_args, many_env_config, threads_arg
 from dr_bench.cli.options import CLIError, parse_settings
+from dr_bench.cli.parsers.train import TRAIN_BY_HAND
 from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.rollout.video import check_video_path
 from dr_bench.rollout.model_evaluation import evaluate_model
+from dr_bench.run_fields import RunSpecFields
 from dr_bench.training import RunSpec, train
 
 
-#: RunSpec fields whose errors name them, and the option that sets each
-SPEC_FLAGS = {"seed": "--seed", "eval_every_timesteps": "--eval-every-timesteps"}
-
-
 def cmd_train(args: argparse.Namespace) -> None:
-    if (args.timesteps is None) == (args.episodes is None):
-        raise CLIError("give exactly one budget: --timesteps N or --episodes N")
     config = many_env_config(args.algo, parse_settings(args.set), args.n_envs, args.preset)
     threads = threads_arg(args.threads)
-    try:
-        spec = RunSpec(
-            algo=args.algo, backend=args.backend, train_domain=domain_arg(args.train_domain),
-            eval_domain=domain_arg(args.eval_domain), timesteps=args.timesteps, episodes=args.episodes,
-            seed=args.seed, eval_every=args.eval_every, eval_every_timesteps=args.eval_every_timesteps,
-            eval_episodes=args.eval_episodes, config=config,
-        )
-    except ValueError as exc:
-        raise CLIError(flagged(exc, SPEC_FLAGS)) from None
+    values = fields_from_args(RunSpecFields, args, skip=TRAIN_BY_HAND)
+    values.update(train_domain=domain_arg(args.train_domain), eval_domain=domain_arg(args.eval_domain))
+    spec = build(RunSpec, {**values, "config": config}, TRAIN_BY_HAND)
     metrics = train(spec, args.out, progress=not args.quiet, rerun=args.rerun, threads=threads,
                     trust_model=args.trust_model)
     print(f"{spec.algo} on {spec.backend}, seed {spec.seed}: {metrics['episodes']} episodes, "

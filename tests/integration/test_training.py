@@ -107,8 +107,8 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     "args, message",
     [
         (["train", "--algo", "sac", "--episodes", "2", "--out", "{tmp}/a"], "invalid choice: 'sac'"),
-        (["train", "--algo", "a2c", "--episodes", "0", "--out", "{tmp}/a"], "Budget episodes must be a positive integer"),
-        (["train", "--algo", "a2c", "--timesteps", "-5", "--out", "{tmp}/a"], "Budget timesteps must be a positive integer"),
+        (["train", "--algo", "a2c", "--episodes", "0", "--out", "{tmp}/a"], "--episodes must be a positive integer"),
+        (["train", "--algo", "a2c", "--timesteps", "-5", "--out", "{tmp}/a"], "--timesteps must be a positive integer"),
         (["train", "--algo", "a2c", "--out", "{tmp}/a"], "give exactly one budget"),
         (["train", "--algo", "a2c", "--episodes", "2", "--train-domain", "mars", "--out", "{tmp}/a"], "unknown domain 'mars'"),
         (["evaluate", "{tmp}/missing.zip", "--out", "{tmp}/e.json"], "no such file"),

@@ -1,28 +1,22 @@
-"""``dr-bench train``'s and ``dr-bench evaluate``'s options."""
+"""``dr-bench train``'s and ``dr-bench evaluate``'s options: train's settings are the fields of the run it makes
+(:class:`dr_bench.run_fields.RunSpecFields`)."""
 
 from __future__ import annotations
 
 import argparse
 
 from backends.registry import BACKENDS
+from dr_bench.cli.fields import add_fields
 from dr_bench.cli.options import add_many_env_arguments, add_trust_model_argument, seed
-from dr_bench.names import ALGORITHMS, EVAL_EVERY_EPISODES
+from dr_bench.run_fields import RunSpecFields
+
+#: RunSpec fields that train sets by other options (--set, --n-envs, --preset) or not at all
+TRAIN_BY_HAND = ("config", "backend_options", "randomizer")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train an agent in one domain, evaluating it in another")
-    p.add_argument("--algo", required=True, choices=ALGORITHMS)
-    p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
-    p.add_argument("--train-domain", default="source", help="preset (source, target) or a parameters JSON file")
-    p.add_argument("--eval-domain", default="target", help="preset or a parameters JSON file")
-    budget = p.add_mutually_exclusive_group()
-    budget.add_argument("--timesteps", type=int, help="total env steps")
-    budget.add_argument("--episodes", type=int, help="total training episodes")
-    p.add_argument("--seed", type=seed, default=0)
-    p.add_argument("--eval-every", type=int, default=EVAL_EVERY_EPISODES, help="training episodes between evaluations (K)")
-    p.add_argument("--eval-every-timesteps", type=int, metavar="N",
-                   help="evaluate every N env steps instead of every K episodes (evenly spread points)")
-    p.add_argument("--eval-episodes", type=int, default=50, help="deterministic episodes per evaluation (E)")
+    add_fields(p, RunSpecFields, skip=TRAIN_BY_HAND)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="hyperparameter override, e.g. baseline=whitened or learning_rate=3e-4 (repeatable)")
     add_many_env_arguments(p)
