@@ -106,9 +106,15 @@ def smaller_readings(values: dict[str, float], exact: dict[str, float] | None, b
     """The readings of ``values`` in fewer effects: ``exact`` (the same dynamics, from :func:`scale_equivalent`
     or :func:`scaled_stand_in`) and :func:`partial_readings`, each with the effects outside
     :data:`SCALE_INVARIANT` kept; one per set of effects (``exact`` where it gives one); ``exact`` first, then the
-    partial ones smallest first."""
+    partial ones smallest first. A reading that puts an effect outside its bounds is none the library can
+    make (no fit reaches it), so it is left out."""
     kept = {n: v for n, v in values.items() if n not in SCALE_INVARIANT}
     readings: dict[frozenset[str], dict[str, float]] = {}
     for reading in [exact] * bool(exact) + sorted(partial_readings(values, base, library, settings), key=len):
         readings.setdefault(frozenset([*kept, *reading]), {**kept, **reading})
-    return [r for r in readings.values() if len(r) < len(values)]
+    return [r for r in readings.values() if len(r) < len(values) and within_bounds(r)]
+
+
+def within_bounds(values: dict[str, float]) -> bool:
+    """Whether every effect of ``values`` lies within its bounds."""
+    return all(EFFECTS[n].bounds[0] <= v <= EFFECTS[n].bounds[1] for n, v in values.items())

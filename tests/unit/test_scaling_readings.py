@@ -49,6 +49,18 @@ def test_every_reading_is_smaller_and_in_the_library(logs, excluded):
         assert len(reading) < len(values) and set(reading) <= set(library)
         assert reading["observation_noise"] == 0.01  # effects outside the scaling are kept as fitted
         assert all(v > 0 and math.isfinite(v) for v in reading.values())
+        assert all(EFFECTS[n].bounds[0] <= v <= EFFECTS[n].bounds[1] for n, v in reading.items())
+
+
+def test_a_reading_that_needs_a_value_outside_its_bounds_is_left_out():
+    # two masses at a quarter and the armature x2.2: their cluster's factor 1/4 would carry the foot to 4 x 5.09 kg,
+    # past the library's 15 kg; the diagnosis must not try to make that domain (it was refused before)
+    fitted = {"leg_mass": nominal("leg_mass") / 4, "thigh_mass": nominal("thigh_mass") / 4, "joint_armature": 2.23}
+    partial = partial_readings(fitted, TARGET, LIBRARY)
+    assert any(r.get("foot_mass", 0.0) > EFFECTS["foot_mass"].bounds[1] for r in partial)
+    readings = smaller_readings(fitted, None, TARGET, LIBRARY)
+    assert readings and not any("foot_mass" in r for r in readings)
+    assert all(EFFECTS[n].bounds[0] <= v <= EFFECTS[n].bounds[1] for r in readings for n, v in r.items())
 
 
 def test_a_member_fitted_at_zero_shares_no_factor_and_raises_no_warning():
