@@ -137,3 +137,19 @@ def case_lambdas(real: Transitions, sim: PhysicsBackend, base: DomainParameters,
     groups, blocks = data.unit[held], data.block[held]
     lams = [paired_lambda(m, truth, data.target[held], data.scale, groups, blocks, cfg.tail_cut) for m in others]
     return dict(zip(["set", *replayed], lams))
+
+
+def reading_lambda(real: Transitions, sim: PhysicsBackend, base: DomainParameters, effects: Mapping[str, float],
+                   reading: Mapping[str, float], cfg: DiagnosisConfig | None = None, seed: int = 0) -> float:
+    """lambda of a case (as :func:`case_lambdas`) with M a reading of it: ``base`` with ``reading``'s values
+    (a report's named set, as fitted). Below ``DiagnosisConfig.detection_lambda`` no test at the report's
+    level tells that reading from the truth on these rows: a withheld effect's stand-in the data cannot
+    refuse. The observation noise is in neither model (it is in the data's noise)."""
+    cfg = cfg or DiagnosisConfig()
+    ctx = Context.build(real, sim, base, list(effects), cfg, seed)
+    data, held = ctx.data, ctx.held
+    truth, named = ctx.replayer.predict_many(
+        [with_values(base, {n: float(v) for n, v in values.items() if n != "observation_noise"})
+         for values in (effects, reading)], held)
+    return paired_lambda(named, truth, data.target[held], data.scale, data.unit[held], data.block[held],
+                         cfg.tail_cut)

@@ -8,7 +8,7 @@ import numpy as np
 
 from dr_bench.cli.diagnose import summary_lines
 from dr_bench.diagnosis import DiagnosisConfig, diagnose, validate_report
-from dr_bench.diagnosis.power import case_lambdas, oracle_power, report_alpha
+from dr_bench.diagnosis.power import case_lambdas, oracle_power, reading_lambda, report_alpha
 from dr_bench.domain.parameters import TARGET
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.replay import make_simulator
@@ -65,3 +65,20 @@ def test_a_case_s_lambda_grows_with_its_effect(backend):
     assert set(lams[0.9]) == {"set", "actuator_gain", "torso_mass"}  # the noise is not replayed
     assert lams[0.9]["actuator_gain"] > 10 * lams[0.99]["actuator_gain"] > 0
     assert lams[0.9]["set"] > 1 and oracle_power(lams[0.9]["set"], report_alpha(FAST.z)) > 0.5
+
+
+def test_a_reading_s_lambda_is_zero_for_the_truth_and_the_set_s_for_the_simulator(backend):
+    truth = {"actuator_gain": 0.9, "torso_mass": 4.0, "observation_noise": 0.02}
+    real = _data(backend, ["actuator_gain=0.9", "torso_mass=4.0"])
+    sim = make_simulator(backend)
+    try:
+        lams = case_lambdas(real, sim, TARGET, truth, FAST)
+        same = reading_lambda(real, sim, TARGET, truth, {"actuator_gain": 0.9, "torso_mass": 4.0}, FAST)
+        nominal = reading_lambda(real, sim, TARGET, truth, {}, FAST)
+        gain_alone = reading_lambda(real, sim, TARGET, truth, {"actuator_gain": 0.9}, FAST)
+    finally:
+        sim.close()
+    assert same == 0.0  # the same predictions: no change to test
+    assert nominal == lams["set"]
+    assert gain_alone == lams["torso_mass"]  # the truth with the torso back at the simulator's
+

@@ -11,7 +11,8 @@ from dr_bench.diagnosis.power import oracle_power, report_alpha
 from dr_bench.diagnosis.suite.cases import DETECTABLE_LAMBDA, make_case, make_case_by_size, score_case
 from dr_bench.diagnosis.suite.power_tables import (baseline_comparison, baseline_markdown, beside_markdown,
                                                    oracle_lambda, power_figure, power_markdown, power_summary, wilson)
-from dr_bench.diagnosis.suite.strength import FIXED_SIZE, LAMBDA_RANGE, MAX_FACTOR, _from_offset, draw_targets
+from dr_bench.diagnosis.suite.strength import (BOUND_MARGIN, FIXED_SIZE, LAMBDA_RANGE, MAX_FACTOR, _from_offset,
+                                               draw_targets, sizing_range)
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 
@@ -36,11 +37,16 @@ def test_the_weakest_target_spans_the_range_log_uniformly():
 
 
 @given(st.sampled_from([n for n in EFFECTS if n not in FIXED_SIZE]), st.floats(-50, 50))
-def test_a_resized_effect_stays_within_its_bounds_and_the_factor(name, offset):
+def test_a_resized_effect_stays_within_its_bounds_less_the_margin_and_the_factor(name, offset):
     nominal = EFFECTS[name].value_in(TARGET)
     value = _from_offset(name, offset, nominal)
     low, high = EFFECTS[name].bounds
-    assert low <= value <= high
+    inner_low, inner_high = sizing_range(name)
+    assert low < inner_low <= value <= inner_high < high
+    # the margin is BOUND_MARGIN of the way from the nominal to each bound, in the fit's coordinate
+    u = math.log if name.endswith("_mass") or name in ("actuator_gain", "ground_friction") else (lambda x: x)
+    for end, inner in ((low, inner_low), (high, inner_high)):
+        assert u(end) - u(inner) == pytest.approx(BOUND_MARGIN * (u(end) - u(nominal)))
     if name.endswith("_mass") or name in ("actuator_gain", "ground_friction"):
         assert nominal / MAX_FACTOR - 1e-9 <= value <= nominal * MAX_FACTOR + 1e-9
 
@@ -58,7 +64,7 @@ def test_strength_cases_cover_both_engines_and_size_drawn_ones_are_the_suites_be
         make_case(0, 1, "sizes")
 
 
-def test_a_withheld_effect_too_weak_to_show_is_scored_apart():
+def test_a_withheld_effect_too_weak_to_show_or_a_stand_in_too_close_to_refuse_is_scored_apart():
     withheld = next(c for c in (make_case(i, 1) for i in range(40)) if c.kind == "withheld"
                     and c.exclude[0] not in FIXED_SIZE)
     name = withheld.exclude[0]
@@ -68,6 +74,11 @@ def test_a_withheld_effect_too_weak_to_show_is_scored_apart():
     strong = score_case(withheld, report, {"set": 300.0, name: 300.0})
     assert weak["false_verdict"] and weak["below_limit"]
     assert strong["false_verdict"] and not strong["below_limit"]
+    # strong on its own, but the named set as fitted is as close to the truth as these data can tell
+    alike = score_case(withheld, report, {"set": 300.0, name: 300.0}, stand_in_lambda=DETECTABLE_LAMBDA / 2)
+    apart = score_case(withheld, report, {"set": 300.0, name: 300.0}, stand_in_lambda=3 * DETECTABLE_LAMBDA)
+    assert alike["false_verdict"] and alike["below_limit"] and alike["stand_in_lambda"] == DETECTABLE_LAMBDA / 2
+    assert apart["false_verdict"] and not apart["below_limit"]
 
 
 def test_wilson_intervals_match_the_published_values():

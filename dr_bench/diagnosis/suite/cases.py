@@ -181,14 +181,18 @@ def true_value(spec: CaseSpec, name: str) -> float:
     return float(spec.effects[name])
 
 
-#: a withheld effect whose own lambda is below this cannot be told apart from the named set by any test
-#: at the report's level (an oracle's power there is about 0.5 at z = 3): such cases are scored apart
+#: a withheld effect whose own lambda is below this, or a named set whose lambda against the truth is, cannot be
+#: told apart from the named set by any test at the report's level (an oracle's power there is about 0.5 at
+#: z = 3): such cases are scored apart
 DETECTABLE_LAMBDA = 10.0
 
 
-def score_case(spec: CaseSpec, report: dict[str, Any], lambdas: dict[str, float] | None = None) -> dict[str, Any]:
+def score_case(spec: CaseSpec, report: dict[str, Any], lambdas: dict[str, float] | None = None,
+               stand_in_lambda: float | None = None) -> dict[str, Any]:
     """What a case's report got right; ``lambdas``: the case's measured lambda of each effect
-    (:func:`.strength.measure`), which marks a withheld effect too weak to show as ``below_limit``."""
+    (:func:`.strength.measure`), which marks a withheld effect too weak to show as ``below_limit``;
+    ``stand_in_lambda``: on a withheld case explained, the named set's lambda against the truth
+    (:func:`dr_bench.diagnosis.power.reading_lambda`), which marks a stand-in the data cannot refuse so too."""
     verdict = report["verdict"]
     cands = report["candidates"]
     truth = set(spec.effects)
@@ -212,8 +216,11 @@ def score_case(spec: CaseSpec, report: dict[str, Any], lambdas: dict[str, float]
     elif spec.kind in WITHHELD:
         out["correct"] = verdict["status"] == "unexplained"
         out["false_verdict"] = verdict["status"] == "explained"  # named a wrong effect
-        if lambdas:
-            out["below_limit"] = any(lambdas.get(n, math.inf) < DETECTABLE_LAMBDA for n in spec.exclude)
+        weak = bool(lambdas) and any(lambdas.get(n, math.inf) < DETECTABLE_LAMBDA for n in spec.exclude)
+        if stand_in_lambda is not None:
+            out["stand_in_lambda"] = float(stand_in_lambda)
+        if lambdas or stand_in_lambda is not None:
+            out["below_limit"] = weak or (stand_in_lambda is not None and stand_in_lambda < DETECTABLE_LAMBDA)
     else:
         out["correct"] = verdict["status"] == "no_gap"
         out["false_verdict"] = not out["correct"]

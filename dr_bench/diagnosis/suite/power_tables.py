@@ -127,8 +127,8 @@ def power_markdown(summary: dict[str, Any]) -> str:
              "over it (1 = an oracle's power; '<=' where the kit got every case and '>=' where it got none: bounds from "
              "the Wilson limits).",
              "", f"Clean cases (no effect, no lambda): {summary['clean']['false_verdicts']} false verdicts in "
-             f"{summary['clean']['cases']}. Withheld effects whose own lambda is below 10 (no test can tell them "
-             f"from the named set): {summary['withheld_below_limit']['cases']} cases, "
+             f"{summary['clean']['cases']}. Withheld effects that no test can tell from the named set (their own lambda, "
+             f"or the named set's against the truth, below 10): {summary['withheld_below_limit']['cases']} cases, "
              f"{summary['withheld_below_limit']['explained']} named another effect; reported here, not counted as "
              "false verdicts. Cases whose effects are only the observation noise, which is not replayed and has no "
              f"lambda: {summary['no_lambda']['cases']}, {summary['no_lambda']['right']} right.", ""]

@@ -15,14 +15,16 @@ from tqdm import tqdm
 from dr_bench.diagnosis.baseline import joint_fit_baseline
 from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.core import diagnose
-from dr_bench.diagnosis.power import oracle_power, report_alpha
-from dr_bench.diagnosis.suite.cases import SCHEDULE, CaseSpec, case_data, make_case, score_case, true_value
+from dr_bench.diagnosis.power import oracle_power, reading_lambda, report_alpha
+from dr_bench.diagnosis.suite.cases import (SCHEDULE, WITHHELD, CaseSpec, case_data, make_case, score_case,
+                                            true_value)
 from dr_bench.diagnosis.suite.strength import size_case
 from dr_bench.diagnosis.suite.tables import BESIDE_FILE, REFUSED, beside_table, summarize, write_tables
 from dr_bench.diagnosis.visibility import floor_shares
 from dr_bench.domain.parameters import TARGET
 from dr_bench.io import atomic_write_json, locked_folder
 from dr_bench.provenance import provenance
+from dr_bench.rollout.replay import make_simulator
 from dr_bench.transitions.npz import Transitions
 
 
@@ -37,7 +39,7 @@ def run_case(spec: CaseSpec, out_dir: Path, baseline: bool = False) -> dict[str,
     report = diagnose(real, spec.backend, "target", exclude=spec.exclude or None,
                       backend_options=spec.backend_options, seed=spec.seed)
     t_diag = time.perf_counter() - t1
-    score = score_case(sized, report, strength["lambda"])
+    score = score_case(sized, report, strength["lambda"], stand_in_lambda(sized, real, report))
     score["visibility"] = case_visibility(sized, real, report["noise_floor"]["total"])
     weakest = strength["weakest_lambda"]  # None without a replayed effect
     score["oracle_power"] = None if weakest is None else oracle_power(weakest, report_alpha(DiagnosisConfig().z))
@@ -67,8 +69,23 @@ def baseline_score(sized: CaseSpec, real: Transitions, lambdas: dict[str, float]
     t0 = time.perf_counter()
     report = joint_fit_baseline(real, sized.backend, "target", exclude=sized.exclude or None,
                                 backend_options=sized.backend_options, seed=sized.seed)
-    return {**score_case(sized, report, lambdas), "seconds": time.perf_counter() - t0,
-            "replayed_transitions": report["replayed_transitions"]}
+    return {**score_case(sized, report, lambdas, stand_in_lambda(sized, real, report)),
+            "seconds": time.perf_counter() - t0, "replayed_transitions": report["replayed_transitions"]}
+
+
+def stand_in_lambda(sized: CaseSpec, real: Transitions, report: dict[str, Any]) -> float | None:
+    """On a withheld case the report explained: lambda of its named set, as fitted, against the truth
+    (:func:`dr_bench.diagnosis.power.reading_lambda`); None on any other."""
+    verdict = report["verdict"]
+    if sized.kind not in WITHHELD or verdict["status"] != "explained":
+        return None
+    named = verdict.get("params") or next(c["params"] for c in report["candidates"]
+                                          if c["effects"] == verdict["effects"])
+    sim = make_simulator(sized.backend, sized.backend_options)
+    try:
+        return reading_lambda(real, sim, TARGET, sized.effects, named, seed=sized.seed)
+    finally:
+        sim.close()
 
 
 def add_baseline(spec: CaseSpec, result: dict[str, Any], out_dir: Path) -> dict[str, Any]:

@@ -7,7 +7,8 @@ log-uniform between that and the range's top (:func:`draw_targets`). :func:`size
 effects on the case's own data: lambda grows about as the square of a small change where the sensor noise
 dominates its standard error, so each round scales every resizable effect's change from the target domain
 (in the fit's coordinate: the log of a mass, gain or friction; the value of damping and armature) by
-sqrt(target / lambda), clipped to :data:`MAX_FACTOR` and the effect's bounds, and measures again.
+sqrt(target / lambda), clipped to :data:`MAX_FACTOR` and to the effect's bounds less a margin
+(:func:`sizing_range`), and measures again.
 
 What is not resized: an integer action delay (its smallest change is one step) and the observation noise
 (not replayed, it is part of the data's noise) keep their drawn size; so does every effect of a case
@@ -42,6 +43,10 @@ ROUNDS, CLOSE_ENOUGH = 3, 1.3
 #: a resized effect stays within this factor of the target domain's value (log effects) or this many
 #: times its value as an offset (damping, armature): a case stays a plausible robot
 MAX_FACTOR = 4.0
+#: a resized effect also stays this share of the way short of its effect's bounds, from the target domain's
+#: value (in the fit's coordinate): a fit's search ends at the bounds, so a truth on one measures the bound
+#: (its interval and tests cut there), not the diagnosis
+BOUND_MARGIN = 0.25
 FIXED_SIZE = ("action_delay", "observation_noise")
 
 
@@ -62,6 +67,18 @@ def _offset(name: str, value: float, nominal: float) -> float:
     return math.log(value / nominal) if name in LOG_EFFECTS else value - nominal
 
 
+def sizing_range(name: str) -> tuple[float, float]:
+    """The values a resized effect may take: its bounds, each brought :data:`BOUND_MARGIN` of the way in
+    towards the target domain's value, in the fit's coordinate."""
+    nominal = EFFECTS[name].value_in(TARGET)
+    inside = 1.0 - BOUND_MARGIN
+    if name in LOG_EFFECTS:
+        low, high = (float(nominal * (end / nominal) ** inside) for end in EFFECTS[name].bounds)
+    else:
+        low, high = (float(nominal + inside * (end - nominal)) for end in EFFECTS[name].bounds)
+    return low, high
+
+
 def _from_offset(name: str, offset: float, nominal: float) -> float:
     if name in LOG_EFFECTS:
         offset = max(-math.log(MAX_FACTOR), min(math.log(MAX_FACTOR), offset))
@@ -69,7 +86,7 @@ def _from_offset(name: str, offset: float, nominal: float) -> float:
     else:
         reach = MAX_FACTOR * max(nominal, 1.0)
         value = nominal + max(-reach, min(reach, offset))
-    low, high = EFFECTS[name].bounds
+    low, high = sizing_range(name)
     return float(min(max(value, low), high))
 
 

@@ -45,6 +45,7 @@ def case_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "weakest_visibility": min((v for v in score.get("visibility", {}).values() if v is not None), default=""),
             "weakest_lambda": _blank((r.get("strength") or {}).get("weakest_lambda")),
             "oracle_power": _blank(score.get("oracle_power")), "below_limit": score.get("below_limit", False),
+            "stand_in_lambda": _blank(score.get("stand_in_lambda")),
             **_baseline_columns(r.get("baseline")),
         })
     return rows
