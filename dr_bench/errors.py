@@ -1,5 +1,7 @@
-"""The error of a wrong setting, which names the setting as data: a command line turns ``field`` into its
-option (``eval_every`` -> ``--eval-every``) without reading the message."""
+"""The kit's refusals as types: a wrong setting names the setting as data (a command line turns ``field`` into
+its option, ``eval_every`` -> ``--eval-every``, without reading the message); data a computation cannot use
+is a :class:`DataError`, which a caller going through many inputs (the diagnosis suite) records and passes,
+where any other error is a fault to see."""
 
 from __future__ import annotations
 
@@ -13,4 +15,9 @@ class SettingError(ValueError):
         self.field = field
 
 
-__all__ = ["SettingError"]
+class DataError(ValueError):
+    """Data that a computation cannot use as they are (too short to split into fitting and held-out parts,
+    ...): a refusal of the input, not a fault of the code."""
+
+
+__all__ = ["DataError", "SettingError"]

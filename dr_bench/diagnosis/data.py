@@ -15,6 +15,7 @@ import numpy as np
 
 from dr_bench.diagnosis.config import DataSettings, DiagnosisConfig
 from dr_bench.envs.hopper import CONTROL_DT, FRAME_SKIP, OBSERVATION_NAMES, VELOCITY_CLIP, state_to_observation
+from dr_bench.errors import DataError
 from dr_bench.rollout.replay import delayed_actions, recorded_states
 from dr_bench.transitions.npz import Transitions
 
@@ -149,7 +150,7 @@ def split_episodes(data: Dataset, seed: int = 0,
                    heldout_fraction: float = DiagnosisConfig.heldout_fraction) -> tuple[np.ndarray, np.ndarray]:
     """Row indices of the fitting and held-out parts: whole split units (episodes, or blocks of a few long
     ones: :func:`split_units`), in a seeded random order, until the held-out part has ``heldout_fraction``
-    of the valid rows. ValueError when the file is too short."""
+    of the valid rows. DataError when the file is too short."""
     starts = np.flatnonzero(np.diff(data.unit, prepend=-1))  # units are runs of consecutive rows
     bounds = list(zip(starts, np.append(starts[1:], len(data))))
     n_units = len(bounds)
@@ -160,7 +161,7 @@ def split_episodes(data: Dataset, seed: int = 0,
             f"{2 * min_units} blocks of {data.settings.block_rows} rows) and {min_rows} usable transitions "
             "in each part")
     if n_units < 2 * min_units or n_valid < 2 * min_rows:
-        raise ValueError(
+        raise DataError(
             f"too short to split into fitting and held-out parts: {len(data)} transitions "
             f"({n_valid} usable) in {len(data.bounds)} episodes; need {need}"
         )
@@ -178,7 +179,7 @@ def split_episodes(data: Dataset, seed: int = 0,
     fit_rows, held_rows = rows(fit_units), rows(held_set)
     fit_rows, held_rows = fit_rows[data.valid[fit_rows]], held_rows[data.valid[held_rows]]
     if len(fit_units) < min_units or len(fit_rows) < min_rows or len(held_rows) < min_rows:
-        raise ValueError(
+        raise DataError(
             f"too short to split into fitting and held-out parts: {len(data)} transitions in {n_units} "
             f"{what} give {len(fit_rows)} fitting and {len(held_rows)} held-out usable transitions; need {need}"
         )

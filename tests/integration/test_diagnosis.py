@@ -21,6 +21,7 @@ from dr_bench.diagnosis import DiagnosisConfig, diagnose, prepare, split_episode
 from dr_bench.diagnosis.suite import (
     CaseSpec, case_data, make_case, make_case_by_size, observation_only, runner, score_case,
 )
+from dr_bench.errors import DataError
 from dr_bench.io import LOCK_FILE
 from dr_bench.rollout.collection import collect
 from dr_bench.rollout.sensor_noise import add_sensor_noise
@@ -942,7 +943,7 @@ def test_a_case_the_kit_refuses_is_recorded_and_the_suite_goes_on(tmp_path, monk
     def fake(spec, out_dir, baseline=False):
         calls.append(spec.index)
         if spec.index == 1:
-            raise ValueError("too short to split into fitting and held-out parts: 309 transitions")
+            raise DataError("too short to split into fitting and held-out parts: 309 transitions")
         report = {"verdict": {"status": "no_gap", "effects": [], "params": {}, "explained": 0.0}, "candidates": []}
         result = {"spec": runner.asdict(spec), "transitions": 100, "score": {**runner.score_case(spec, report),
                                                                             "visibility": {}},
@@ -959,3 +960,14 @@ def test_a_case_the_kit_refuses_is_recorded_and_the_suite_goes_on(tmp_path, monk
     calls.clear()
     runner.run_suite(3, 0, tmp_path / "s", results_dir=None, progress=False)  # resumed: nothing made again
     assert calls == []
+
+
+def test_a_fault_of_the_kit_stops_the_suite_instead_of_being_scored_as_a_refusal(tmp_path, monkeypatch):
+    def fault(spec, out_dir, baseline=False):
+        raise ValueError("effect foot_mass must be in [0.3, 15.0] kg, got 20.48")  # a bug's error, not the data's
+
+    monkeypatch.setattr(runner, "run_case", fault)
+    with pytest.raises(ValueError, match="foot_mass"):
+        runner.run_suite(2, 0, tmp_path / "s", results_dir=None, progress=False)
+    assert not list((tmp_path / "s" / "cases").glob("*.json"))  # nothing recorded as if the case were refused
+

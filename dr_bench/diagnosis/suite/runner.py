@@ -22,6 +22,7 @@ from dr_bench.diagnosis.suite.strength import size_case
 from dr_bench.diagnosis.suite.tables import BESIDE_FILE, REFUSED, beside_table, summarize, write_tables
 from dr_bench.diagnosis.visibility import floor_shares
 from dr_bench.domain.parameters import TARGET
+from dr_bench.errors import DataError
 from dr_bench.io import atomic_write_json, locked_folder
 from dr_bench.provenance import provenance
 from dr_bench.rollout.replay import make_simulator
@@ -56,7 +57,7 @@ def run_case(spec: CaseSpec, out_dir: Path, baseline: bool = False) -> dict[str,
     return result
 
 
-def refused_case(spec: CaseSpec, out_dir: Path, error: ValueError) -> dict[str, Any]:
+def refused_case(spec: CaseSpec, out_dir: Path, error: DataError) -> dict[str, Any]:
     """The record of a case the kit refused (its one-line error), written as a finished case: the tables
     count it apart, and a resumed suite does not make it again."""
     result = {"spec": asdict(spec), REFUSED: str(error), "provenance": provenance()}
@@ -193,7 +194,7 @@ def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | N
         if done is None:
             try:
                 result = run_case(spec, out_dir, baseline)
-            except ValueError as exc:  # the kit's one-line refusals (data it cannot split, ...): the suite goes on
+            except DataError as exc:  # data the kit refuses (too short to split, ...): the suite goes on
                 result = refused_case(spec, out_dir, exc)
         else:
             result = add_visibility(spec, done, out_dir) if missing == "visibility" else done
