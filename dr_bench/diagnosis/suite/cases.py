@@ -7,7 +7,8 @@ sizes themselves drawn (factors of 1.2 to 1.6, a fifth of single cases near the 
 drawing of the suites before, kept so that their cases (and the tests built on them) stay the same.
 
 Suite seeds: :data:`DEV_SEED` is the one thresholds and settings are chosen on; :data:`TEST_SEED` is run
-once per release of the diagnosis, after they are frozen. Seed 0 was the size-drawn suite the thresholds
+once per release of the diagnosis (or of the suite's drawing), after they are frozen, and is a new seed for
+each release (results/diagnosis names the release of each). Seed 0 was the size-drawn suite the thresholds
 were first tuned on."""
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ SCHEDULE = ("single", "withheld", "single", "clean", "single", "pair", "single",
 IN_LIBRARY = ("single", "pair", "multi")
 WITHHELD = ("withheld", "multi_withheld")
 EPISODES, SHORT_EPISODES = 120, 30
-DEV_SEED, TEST_SEED = 1, 2
+DEV_SEED, TEST_SEED = 1, 3
 DRAWINGS = ("strength", "size")
 #: a true effect that moves the one-step predictions by less than this share of the noise floor is weak
 #: (:mod:`dr_bench.diagnosis.visibility`); the tables count such cases apart
