@@ -12,7 +12,7 @@ registered one, so ``python -m rl_zoo3.train --env dr_bench/Hopper-v0-many-env .
 
 from gymnasium.envs.registration import register, registry
 
-from dr_bench.names import PPO_PRESETS
+from dr_bench.names import MAX_EPISODE_STEPS, PPO_PRESETS
 
 __version__ = "0.1.0"
 
@@ -21,5 +21,6 @@ HOPPER_ENV_ID = "dr_bench/Hopper-v0"
 for _env_id in dict.fromkeys([HOPPER_ENV_ID, *PPO_PRESETS.values()]):
     if _env_id not in registry:
         register(id=_env_id, entry_point="dr_bench.envs.hopper:HopperEnv",
-                 vector_entry_point="dr_bench.envs.vector:make_vector_env", max_episode_steps=1000)
+                 vector_entry_point="dr_bench.envs.vector:make_vector_env",
+                 max_episode_steps=MAX_EPISODE_STEPS)
 del _env_id

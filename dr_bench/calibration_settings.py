@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from dr_bench.described import param
-from dr_bench.names import DROID_RESULTS
+from dr_bench.names import DROID_RESULTS, MAX_EPISODE_STEPS
 
 AVERAGE_ITERATES = 5  # DROID's "average" and "best" results: the mean of this many last iterates
 
@@ -39,7 +39,7 @@ class CalibrationSettings:
     transitions: int | None = param(None, help="replay: real transitions replayed, a fixed random subset (default all)")
     rollout_episodes: int | None = param(None, help="rollout: simulated episodes per candidate (default the real "
                                                     "file's count)")
-    max_episode_steps: int = 1000  # rollout: episode cut, as the env's time limit
+    max_episode_steps: int = MAX_EPISODE_STEPS  # rollout: episode cut, as the env's time limit
     stochastic: bool | None = None  # rollout: sample a model policy's actions (None: as the real file's meta says)
     threads: int | None = None  # an engine that takes a thread count (MuJoCo's mujoco.rollout): None, one per CPU, at most 8
     batched: bool = True  # batch the simulations where the engine batches (False: the seam's plain loop, rollout through the env)

@@ -20,6 +20,10 @@ MANY_ENV_DEFAULT = "many-env-lin"
 
 #: training episodes between two evaluations of a run unless told (the seed report's K)
 EVAL_EVERY_EPISODES = 100
+#: deterministic episodes of one evaluation unless told (the seed report's E)
+EVAL_EPISODES = 50
+#: an episode's time limit in control steps, as Gymnasium's Hopper has it
+MAX_EPISODE_STEPS = 1000
 
 #: calibration methods and modes (:func:`dr_bench.calibration.calibrate`)
 CALIBRATION_METHODS = ("droid", "cmaes")
@@ -43,5 +47,6 @@ SCENARIO_NAMES = ("seed", "multi")
 #: where an experiment's runs execute (:mod:`dr_bench.experiments.executors`)
 EXECUTORS = ("local", "ray")
 
-__all__ = ["ALGORITHMS", "CALIBRATION_METHODS", "CALIBRATION_MODES", "DROID_RESULTS", "EVAL_EVERY_EPISODES", "EXECUTORS", "LATE_SHARE",
-           "MANY_ENV_DEFAULT", "PPO_PRESETS", "PRIMARY_SCORE", "SCENARIO_NAMES", "SCORES", "SCORE_DESCRIPTIONS"]
+__all__ = ["ALGORITHMS", "CALIBRATION_METHODS", "CALIBRATION_MODES", "DROID_RESULTS", "EVAL_EPISODES", "EVAL_EVERY_EPISODES",
+           "EXECUTORS", "LATE_SHARE", "MANY_ENV_DEFAULT", "MAX_EPISODE_STEPS", "PPO_PRESETS", "PRIMARY_SCORE",
+           "SCENARIO_NAMES", "SCORES", "SCORE_DESCRIPTIONS"]

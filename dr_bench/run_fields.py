@@ -14,7 +14,7 @@ from typing import Any
 
 from backends.registry import BACKENDS
 from dr_bench.described import param
-from dr_bench.names import ALGORITHMS, EVAL_EVERY_EPISODES
+from dr_bench.names import ALGORITHMS, EVAL_EPISODES, EVAL_EVERY_EPISODES
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class RunSpecFields:
     # Points evenly spread in steps, so the last 20 % of training holds a fixed number of them.
     eval_every_timesteps: int | None = param(
         None, help="evaluate at the first episode end past every this many env steps instead of every K episodes")
-    eval_episodes: int = param(50, help="deterministic episodes per evaluation (the seed report's E)")
+    eval_episodes: int = param(EVAL_EPISODES, help="deterministic episodes per evaluation (the seed report's E)")
     final_episodes: int | None = param(None, help="episodes of the last curve point, after training (default: E)")
     # Overrides as spec.json records them (the run's identity); RunSpec.settings is the typed config they give,
     # with n_envs and the PPO preset resolved by the algorithm (dr_bench.agents).

@@ -39,6 +39,7 @@ from backends.registry import make_backend, make_batch
 from dr_bench.domain.effects import apply_effects
 from dr_bench.domain.parameters import DomainParameters, resolve_domain
 from dr_bench.envs.hopper import INIT_QPOS, RENDER_MODES, HopperTask, render_settings, state_to_observation
+from dr_bench.names import MAX_EPISODE_STEPS
 
 DomainArg = str | Mapping[str, float] | DomainParameters
 _MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
@@ -101,7 +102,7 @@ class HopperVectorEnv(VectorEnv):
         effects: Any = None,
         backend_options: Mapping[str, Any] | None = None,
         threads: int | None = None,
-        max_episode_steps: int | None = 1000,
+        max_episode_steps: int | None = MAX_EPISODE_STEPS,
         autoreset_mode: str | AutoresetMode = "next_step",
         domain_sampler: Callable[[], DomainArg] | None = None,
         render_mode: str | None = None,

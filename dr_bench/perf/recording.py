@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from dr_bench.extras import has_extra, needs_extra
+from dr_bench.names import EVAL_EPISODES
 from dr_bench.perf.timer import interleaved_rounds, machine
 from dr_bench.rollout.model_evaluation import evaluate_model
 
@@ -66,7 +67,7 @@ def _rerun_import_seconds() -> float:
     return float(done.stdout.strip().splitlines()[-1])
 
 
-def benchmark_overhead(model: str | Path, backend: str = "mujoco", domain: Any = "target", episodes: int = 50,
+def benchmark_overhead(model: str | Path, backend: str = "mujoco", domain: Any = "target", episodes: int = EVAL_EPISODES,
                        repeats: int = 5, seed: int = 0, workdir: str | Path | None = None,
                        progress: bool = False) -> dict[str, Any]:
     """Time ``evaluate_model`` with and without a recording, ``repeats`` interleaved rounds of both.

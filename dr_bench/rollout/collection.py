@@ -25,6 +25,7 @@ from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import load_agent
 from dr_bench.domain.effects import EffectsArg, apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
+from dr_bench.names import MAX_EPISODE_STEPS
 from dr_bench.seeds import check_seed
 from dr_bench.transitions.npz import Transitions, validate
 
@@ -70,7 +71,7 @@ def collect(
     seed: int = 0,
     effects: EffectsArg = None,
     deterministic: bool = True,
-    max_episode_steps: int = 1000,
+    max_episode_steps: int = MAX_EPISODE_STEPS,
     backend_options: Mapping[str, Any] | None = None,
     progress: bool = False,
     on_step: Callable[[int, dict[str, Any]], None] | None = None,
@@ -159,7 +160,7 @@ def _one_line(exc: BaseException) -> str:
 
 
 def collect_gym(env_id: str, env_kwargs: Mapping[str, Any] | None = None, policy: str = "smooth", episodes: int = 10,
-                seed: int = 0, max_episode_steps: int = 1000, progress: bool = False) -> Transitions:
+                seed: int = 0, max_episode_steps: int = MAX_EPISODE_STEPS, progress: bool = False) -> Transitions:
     """Run a built-in policy for ``episodes`` episodes in the Gymnasium env ``env_id`` (made with
     ``env_kwargs``), episode k reset with ``seed + k``; its transitions, with the full state when the env
     is a MuJoCo one (``env.unwrapped.data``), observations only otherwise. ValueError for an env whose

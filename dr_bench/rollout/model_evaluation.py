@@ -11,6 +11,7 @@ from typing import Any
 
 from dr_bench.agents import Agent, load_agent
 from dr_bench.domain.parameters import resolve_domain
+from dr_bench.names import EVAL_EPISODES
 from dr_bench.recording import RecordingObserver, RerunRecorder
 from dr_bench.rollout.evaluation import EpisodeObserver, Evaluator, Observers, Policy
 from dr_bench.rollout.video import VideoObserver
@@ -38,7 +39,7 @@ def evaluate_model(
     model: str | Path,
     backend: str,
     domain: str | Mapping[str, float] = "target",
-    episodes: int = 50,
+    episodes: int = EVAL_EPISODES,
     seed: int = 0,
     backend_options: Mapping[str, Any] | None = None,
     rerun: str | Path | None = None,

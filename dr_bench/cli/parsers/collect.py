@@ -6,6 +6,7 @@ import argparse
 
 from backends.registry import BACKENDS
 from dr_bench.cli.options import add_backend_option, add_format_option, add_trust_model_argument, seed
+from dr_bench.names import MAX_EPISODE_STEPS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
                    help="an unmodelled effect added to the domain, e.g. joint_armature=2.0 (repeatable)")
     p.add_argument("--stochastic", action="store_true", help="sample a model policy's actions (default: its mean)")
-    p.add_argument("--max-episode-steps", type=int, default=1000, help="time limit per episode")
+    p.add_argument("--max-episode-steps", type=int, default=MAX_EPISODE_STEPS, help="time limit per episode")
     p.add_argument("--no-termination", action="store_true",
                    help="run every episode to --max-episode-steps, on after the hopper falls (long recordings; with "
                         "--gym-env use the env's keyword, e.g. --gym-kwargs '{\"terminate_when_unhealthy\": false}')")

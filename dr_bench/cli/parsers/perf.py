@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from dr_bench.cli.options import RESULTS_DIR, add_agent_arguments, add_engine_arguments, seed
+from dr_bench.names import EVAL_EPISODES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,7 +51,7 @@ def _recording(what: argparse._SubParsersAction) -> None:
     q.add_argument("model", help="a saved model to evaluate")
     q.add_argument("--backend", default="mujoco")
     q.add_argument("--domain", default="target", help="preset or a parameters JSON file")
-    q.add_argument("--episodes", type=int, default=50)
+    q.add_argument("--episodes", type=int, default=EVAL_EPISODES)
     q.add_argument("--seed", type=seed, default=0)
     q.add_argument("--repeats", type=int, default=5, help="timed runs of each kind")
     q.add_argument("--out", default=str(RESULTS_DIR / "recording.json"), help="output JSON")

@@ -8,6 +8,7 @@ import argparse
 from backends.registry import BACKENDS
 from dr_bench.cli.fields import add_fields
 from dr_bench.cli.options import add_many_env_arguments, add_trust_model_argument, seed
+from dr_bench.names import EVAL_EPISODES
 from dr_bench.run_fields import RunSpecFields
 
 #: RunSpec fields that train sets by other options (--set, --n-envs, --preset) or not at all
@@ -32,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_trust_model_argument(p)
     p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
     p.add_argument("--domain", default="target", help="preset or a parameters JSON file")
-    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--episodes", type=int, default=EVAL_EPISODES, help="deterministic episodes")
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", help="output JSON (default: beside the model)")
     p.add_argument("--rerun", metavar="FILE.rrd", help="record every episode (root 'eval') to a Rerun file")
