@@ -971,3 +971,26 @@ def test_a_fault_of_the_kit_stops_the_suite_instead_of_being_scored_as_a_refusal
         runner.run_suite(2, 0, tmp_path / "s", results_dir=None, progress=False)
     assert not list((tmp_path / "s" / "cases").glob("*.json"))  # nothing recorded as if the case were refused
 
+
+def test_a_case_sized_with_other_settings_is_made_again_on_resume(tmp_path, monkeypatch):
+    calls = []
+
+    def fake(spec, out_dir, baseline=False):
+        calls.append(spec.index)
+        report = {"verdict": {"status": "no_gap", "effects": [], "params": {}, "explained": 0.0}, "candidates": []}
+        result = {"spec": runner.asdict(spec), "transitions": 100, "strength": {"settings": runner.sizing_settings()},
+                  "score": {**runner.score_case(spec, report), "visibility": {}}, "data_seconds": 0.0,
+                  "diagnosis_seconds": 0.1, "report": report}
+        runner.atomic_write_json(out_dir / "cases" / f"{spec.name}.json", result)
+        return result
+
+    monkeypatch.setattr(runner, "run_case", fake)
+    runner.run_suite(2, 0, tmp_path / "s", results_dir=None, progress=False)
+    first = tmp_path / "s" / "cases" / "case_0001.json"
+    case = json.loads(first.read_text())
+    case["strength"]["settings"] = {**case["strength"]["settings"], "bound_margin": 0.0}  # sized before the margin
+    first.write_text(json.dumps(case))
+    calls.clear()
+    runner.run_suite(2, 0, tmp_path / "s", results_dir=None, progress=False)
+    assert calls == [1]  # case 0, sized as today, is kept
+

@@ -18,7 +18,7 @@ from dr_bench.diagnosis.core import diagnose
 from dr_bench.diagnosis.power import oracle_power, reading_lambda, report_alpha
 from dr_bench.diagnosis.suite.cases import (SCHEDULE, WITHHELD, CaseSpec, case_data, make_case, score_case,
                                             true_value)
-from dr_bench.diagnosis.suite.strength import size_case
+from dr_bench.diagnosis.suite.strength import size_case, sizing_settings
 from dr_bench.diagnosis.suite.tables import BESIDE_FILE, REFUSED, beside_table, summarize, write_tables
 from dr_bench.diagnosis.visibility import floor_shares
 from dr_bench.domain.parameters import TARGET
@@ -170,7 +170,8 @@ def _resume(specs: list[CaseSpec], out_dir: Path, baseline: bool
         if path.is_file():
             try:
                 done = json.loads(path.read_text())
-                if {"target_lambdas": {}, **done.get("spec", {})} == asdict(spec):  # older files lack it
+                same_spec = {"target_lambdas": {}, **done.get("spec", {})} == asdict(spec)  # older files lack it
+                if same_spec and _sized_alike(done):
                     if REFUSED in done or ("visibility" in done["score"] and (not baseline or "baseline" in done)):
                         results.append(done)
                     else:
@@ -180,6 +181,13 @@ def _resume(specs: list[CaseSpec], out_dir: Path, baseline: bool
                 pass
         todo.append((spec, None))
     return results, todo
+
+
+def _sized_alike(done: dict[str, Any]) -> bool:
+    """Whether a finished case was sized with today's settings (a file that does not record them was written
+    before they were recorded and is taken as it is)."""
+    recorded = (done.get("strength") or {}).get("settings")
+    return recorded is None or recorded == sizing_settings()
 
 
 def _run_suite(cases: int, seed: int, out_dir: Path, results_dir: str | Path | None, progress: bool,

@@ -50,6 +50,12 @@ BOUND_MARGIN = 0.25
 FIXED_SIZE = ("action_delay", "observation_noise")
 
 
+def sizing_settings() -> dict[str, float]:
+    """The settings a case is sized with, recorded in its file: a suite resumed under other ones makes the
+    case again rather than keep sizes these settings would not give."""
+    return {"rounds": ROUNDS, "close_enough": CLOSE_ENOUGH, "max_factor": MAX_FACTOR, "bound_margin": BOUND_MARGIN}
+
+
 def draw_targets(names: list[str], rng: np.random.Generator) -> dict[str, float]:
     """Target lambdas for a case's effects: the weakest (a random one of them) log-uniform over
     :data:`LAMBDA_RANGE`, each other log-uniform between it and the range's top."""
@@ -125,9 +131,8 @@ def measure(spec: CaseSpec, case_data: Callable[[CaseSpec], Transitions]) -> dic
 
 def size_case(spec: CaseSpec, case_data: Callable[[CaseSpec], Transitions]) -> tuple[CaseSpec, dict[str, Any]]:
     """The case with its effects resized towards their target lambdas (its data made by ``case_data``,
-    :func:`.cases.case_data`), and a record of the sizing: the
-    targets, the lambdas measured on the final data (``"set"``: the whole set's), the rounds run and the
-    sizes as drawn."""
+    :func:`.cases.case_data`), and a record of the sizing: the targets, the lambdas measured on the final
+    data (``"set"``: the whole set's), the rounds run, the sizes as drawn and :func:`sizing_settings`."""
     drawn = _values(spec)
     values = dict(drawn)
     resizable = [n for n in spec.target_lambdas if n in values]
@@ -161,4 +166,4 @@ def size_case(spec: CaseSpec, case_data: Callable[[CaseSpec], Transitions]) -> t
             lams = measure(spec, case_data)
     weakest = min((lams[n] for n in lams if n != "set"), default=None)
     return spec, {"target": dict(spec.target_lambdas), "lambda": lams, "weakest_lambda": weakest,
-                  "rounds": rounds, "drawn": drawn}
+                  "rounds": rounds, "drawn": drawn, "settings": sizing_settings()}
