@@ -7,7 +7,7 @@ import argparse
 import dataclasses
 import types
 import typing
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 
@@ -32,9 +32,12 @@ def _scalar(kind: Any) -> Any:
     return kind
 
 
-def add_fields(parser: argparse.ArgumentParser, cls: type, skip: Sequence[str] = (), prefix: str = "") -> None:
+def add_fields(parser: argparse.ArgumentParser, cls: type, skip: Sequence[str] = (), prefix: str = "",
+               types: Mapping[str, Callable[[str], Any]] | None = None) -> None:
     """One option per field of ``cls``: its flag, default and help from the field (tuples: comma-separated;
-    the fields of a ``one_of`` group: mutually exclusive options; a field without a default: a required one)."""
+    the fields of a ``one_of`` group: mutually exclusive options; a field without a default: a required one).
+    ``types``: a field's argparse type where the command line checks more than the field's type (a seed's
+    range, refused as the line is read, as every command refuses it)."""
     groups: dict[str, Any] = {}
     for f, kind in option_fields(cls, skip):
         kwargs: dict[str, Any] = {"help": f.metadata["help"].replace("%", "%%")}
@@ -51,7 +54,9 @@ def add_fields(parser: argparse.ArgumentParser, cls: type, skip: Sequence[str] =
             kwargs["default"] = ",".join(map(str, default))
         else:
             kwargs["default"] = default
-            if _scalar(kind) is not str:
+            if f.name in (types or {}):
+                kwargs["type"] = types[f.name]  # type: ignore[index]
+            elif _scalar(kind) is not str:
                 kwargs["type"] = _scalar(kind)
         one_of = f.metadata.get("one_of")
         if one_of and one_of not in groups:

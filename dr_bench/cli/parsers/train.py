@@ -17,7 +17,7 @@ TRAIN_BY_HAND = ("config", "backend_options", "randomizer")
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train an agent in one domain, evaluating it in another")
-    add_fields(p, RunSpecFields, skip=TRAIN_BY_HAND)
+    add_fields(p, RunSpecFields, skip=TRAIN_BY_HAND, types={"seed": seed})
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="hyperparameter override, e.g. baseline=whitened or learning_rate=3e-4 (repeatable)")
     add_many_env_arguments(p)
