@@ -14,17 +14,14 @@ named set (its best candidate where nothing is named).
 from __future__ import annotations
 
 import argparse
-import json
-from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
+from case_files import case_data, diagnosed_cases, named_values, sized_case
 
 from dr_bench.diagnosis.config import DiagnosisConfig
 from dr_bench.diagnosis.context import Context
 from dr_bench.diagnosis.fit import with_values
 from dr_bench.diagnosis.scoring import detection_se
-from dr_bench.diagnosis.suite.cases import case_data, make_case
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.domain.parameters import TARGET
 from dr_bench.rollout.replay import make_simulator
@@ -75,15 +72,9 @@ def main() -> None:
     parser.add_argument("--ridge", type=float, default=1e-2, help="ridge penalty of the residual regression")
     parser.add_argument("--squares", action="store_true", help="the observations' squares as instruments too")
     args = parser.parse_args()
-    first, last = (int(x) for x in args.cases.split("-")) if args.cases else (0, 10**9)
     print("case,kind,backend,noise,obs_only,status,correct,weakest_lambda,z_truth,z_named,named")
-    for path in sorted(Path(args.folder, "cases").glob("case_*.json")):
-        case = json.loads(path.read_text())
-        spec = case["spec"]
-        if not first <= spec["index"] <= last or "report" not in case:
-            continue
-        command = case["provenance"]["command"]
-        sized = replace(make_case(spec["index"], int(command[command.index("--seed") + 1])), effects=case["effects"])
+    for case in diagnosed_cases(args.folder, args.cases):
+        spec, sized = case["spec"], sized_case(case)
         real = case_data(sized)
         sim = make_simulator(sized.backend, sized.backend_options)
         try:
@@ -92,9 +83,7 @@ def main() -> None:
             fit_rows = lagged(ctx, ctx.fit_rows, args.lag)
             fit_rows = np.sort(rng.choice(fit_rows, min(FIT_ROWS, len(fit_rows)), replace=False))
             held = lagged(ctx, ctx.held, args.lag)
-            verdict = case["report"]["verdict"]
-            named = verdict.get("params") if verdict["status"] == "explained" else \
-                (case["report"]["candidates"][0]["params"] if case["report"]["candidates"] else {})
+            verdict, named = case["report"]["verdict"], named_values(case)
             z_truth = misfit_z(ctx, _domain(sized.effects), fit_rows, held, args)
             z_named = misfit_z(ctx, _domain(named), fit_rows, held, args)
         finally:

@@ -12,6 +12,7 @@ import math
 import sys
 from pathlib import Path
 
+from case_files import suite_seed
 from dr_bench.diagnosis.suite.cases import case_data, make_case
 from dr_bench.diagnosis.suite.strength import size_case
 
@@ -22,8 +23,7 @@ def main(folder: str) -> None:
         case = json.loads(path.read_text())
         if "effects" not in case:
             continue
-        command = case["provenance"]["command"]
-        spec = make_case(case["spec"]["index"], int(command[command.index("--seed") + 1]))
+        spec = make_case(case["spec"]["index"], suite_seed(case))
         sized, _ = size_case(spec, case_data)
         same = set(sized.effects) == set(case["effects"]) and all(
             math.isclose(sized.effects[n], case["effects"][n], rel_tol=1e-9, abs_tol=1e-12) for n in sized.effects)

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
 from pathlib import Path
 
+from case_files import sized_case
 from dr_bench.diagnosis.power import reading_lambda
-from dr_bench.diagnosis.suite.cases import WITHHELD, case_data, make_case
+from dr_bench.diagnosis.suite.cases import WITHHELD, case_data
 from dr_bench.domain.parameters import TARGET
 from dr_bench.rollout.replay import make_simulator
 
@@ -34,8 +34,7 @@ def main() -> None:
         own = min(case["strength"]["lambda"].get(n, float("inf")) for n in spec["exclude"])
         if own < args.min_lambda:
             continue
-        drawn = make_case(spec["index"], _suite_seed(case))
-        sized = replace(drawn, effects=case["effects"])
+        sized = sized_case(case)
         real = case_data(sized)
         sim = make_simulator(sized.backend, sized.backend_options)
         try:
@@ -45,12 +44,6 @@ def main() -> None:
         verdict = "+".join(case["report"]["verdict"]["effects"])
         print(f"{spec['index']} | {spec['kind']} | {spec['backend']} | {spec['noise']:g} | {','.join(spec['exclude'])} | "
               f"{own:.0f} | {verdict} | {lam:.1f}", flush=True)
-
-
-def _suite_seed(case: dict) -> int:
-    """The suite seed a case file was made with, read from its recorded command (``--seed N``)."""
-    command = case["provenance"]["command"]
-    return int(command[command.index("--seed") + 1])
 
 
 if __name__ == "__main__":
