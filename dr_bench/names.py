@@ -24,6 +24,8 @@ EVAL_EVERY_EPISODES = 100
 EVAL_EPISODES = 50
 #: an episode's time limit in control steps, as Gymnasium's Hopper has it
 MAX_EPISODE_STEPS = 1000
+#: the policies that need no model (:class:`dr_bench.rollout.collection.RandomPolicy`): i.i.d. uniform, AR(1)
+BUILTIN_POLICIES = ("random", "smooth")
 
 #: calibration methods and modes (:func:`dr_bench.calibration.calibrate`)
 CALIBRATION_METHODS = ("droid", "cmaes")
@@ -47,6 +49,6 @@ SCENARIO_NAMES = ("seed", "multi")
 #: where an experiment's runs execute (:mod:`dr_bench.experiments.executors`)
 EXECUTORS = ("local", "ray")
 
-__all__ = ["ALGORITHMS", "CALIBRATION_METHODS", "CALIBRATION_MODES", "DROID_RESULTS", "EVAL_EPISODES", "EVAL_EVERY_EPISODES",
+__all__ = ["ALGORITHMS", "BUILTIN_POLICIES", "CALIBRATION_METHODS", "CALIBRATION_MODES", "DROID_RESULTS", "EVAL_EPISODES", "EVAL_EVERY_EPISODES",
            "EXECUTORS", "LATE_SHARE", "MANY_ENV_DEFAULT", "MAX_EPISODE_STEPS", "PPO_PRESETS", "PRIMARY_SCORE",
            "SCENARIO_NAMES", "SCORES", "SCORE_DESCRIPTIONS"]

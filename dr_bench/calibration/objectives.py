@@ -27,7 +27,8 @@ from dr_bench.calibration.distance import WassersteinDistance
 from dr_bench.calibration_settings import CalibrationSettings
 from dr_bench.domain.parameters import DomainParameters
 from dr_bench.envs.hopper import FRAME_SKIP, INIT_QPOS, HopperEnv, state_to_observation
-from dr_bench.rollout.collection import BUILTIN_POLICIES, RandomPolicy
+from dr_bench.names import BUILTIN_POLICIES
+from dr_bench.rollout.collection import RandomPolicy
 from dr_bench.rollout.replay import Replayer, batches, make_simulator
 from dr_bench.transitions.npz import Transitions
 

@@ -11,8 +11,8 @@ from dr_bench.cli.fields import option_fields
 from dr_bench.cli.options import CLIError
 from dr_bench.cli.parsers.calibrate import SETTINGS_NOT_OPTIONS
 from dr_bench.io import atomic_write_json
+from dr_bench.names import BUILTIN_POLICIES
 from dr_bench.provenance import PROVENANCE_KEY, provenance
-from dr_bench.rollout.collection import BUILTIN_POLICIES
 from dr_bench.transitions.datasets import load_transitions
 
 

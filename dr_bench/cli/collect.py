@@ -10,13 +10,16 @@ from typing import Any
 
 import numpy as np
 
-from dr_bench.cli.common import backend_options_arg, domain_arg, output_file, transitions_output
+from dr_bench.cli.common import (backend_options_arg, build, domain_arg, fields_from_args, output_file,
+                                 transitions_output)
 from dr_bench.cli.options import CLIError
 from dr_bench.domain.effects import apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
+from dr_bench.names import BUILTIN_POLICIES
 from dr_bench.recording import EpisodeLog, RerunRecorder
-from dr_bench.rollout.collection import BUILTIN_POLICIES, collect, collect_gym
-from dr_bench.rollout.sensor_noise import add_sensor_noise, check_sensor_noise
+from dr_bench.rollout.collection import collect, collect_gym
+from dr_bench.rollout.sensor_noise import add_sensor_noise
+from dr_bench.rollout_settings import CollectionSettings
 from dr_bench.transitions.datasets import write_transitions_as
 from dr_bench.transitions.npz import Transitions
 
@@ -26,67 +29,53 @@ _RECORDED_META = ("policy", "backend", "backend_options", "max_episode_steps", "
 
 
 def cmd_collect(args: argparse.Namespace) -> None:
+    settings = build(CollectionSettings, fields_from_args(CollectionSettings, args))
     if args.gym_env:
-        _collect_gym(args)
+        _collect_gym(args, settings)
         return
-    out, sensor_noise, domain, backend_options, effects = _checked_args(args)
-    policy = args.policy
+    out, domain, backend_options, effects = _checked_args(args, settings)
     reward_terms: list[dict[str, float]] = []
     on_step = (lambda episode, row: reward_terms.append(
         {k: float(v) for k, v in row["info"].items() if k.startswith("reward_")})) if args.rerun else None
     data = collect(
-        backend=args.backend, domain=domain, policy=policy, episodes=args.episodes, seed=args.seed,
-        effects=effects, deterministic=not args.stochastic, max_episode_steps=args.max_episode_steps,
-        backend_options=backend_options, progress=not args.quiet, on_step=on_step, trust_model=args.trust_model,
-        terminate_when_unhealthy=not args.no_termination,
+        backend=settings.backend, domain=domain, policy=settings.policy, episodes=settings.episodes,
+        seed=settings.seed, effects=effects, deterministic=not settings.stochastic,
+        max_episode_steps=settings.max_episode_steps, backend_options=backend_options, progress=not args.quiet,
+        on_step=on_step, trust_model=args.trust_model, terminate_when_unhealthy=not settings.no_termination,
     )
-    data = add_sensor_noise(data, sensor_noise, np.random.default_rng(args.seed + 1))
+    data = add_sensor_noise(data, settings.sensor_noise, np.random.default_rng(settings.seed + 1))
     data.meta["command"] = args.command_line
     if args.rerun:
         _record(data, reward_terms, Path(args.rerun))
     written, where = write_transitions_as(out, data, args.format)
-    print(_summary_line(written, where, args, effects, sensor_noise))
+    print(_summary_line(written, where, settings, effects))
 
-def _checked_args(args: argparse.Namespace) -> tuple[Any, float, Any, dict[str, Any], dict[str, Any]]:
-    """The output, sensor noise, domain, engine options and effects of ``collect``, each refused before any
-    work where it is wrong."""
+
+def _checked_args(args: argparse.Namespace, settings: CollectionSettings
+                  ) -> tuple[Any, Any, dict[str, Any], dict[str, Any]]:
+    """The output, domain, engine options and effects of ``collect``, each refused before any work where it
+    is wrong."""
     out = transitions_output(args.out, args.format, "--out")
-    if args.episodes < 1:
-        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.max_episode_steps < 1:
-        raise CLIError(f"--max-episode-steps must be >= 1, got {args.max_episode_steps}")
-    sensor_noise = _sensor_noise_arg(args.sensor_noise)
-    domain = domain_arg(args.domain)
-    backend_options = backend_options_arg(args.backend, args.backend_option)
+    domain = domain_arg(settings.domain)
+    backend_options = backend_options_arg(settings.backend, args.backend_option)
     effects = normalize_effects(args.effect)  # bad NAME=VALUE: ValueError, one line
     apply_effects(resolve_domain(domain), effects)  # unknown preset or parameter: refused before any work
-    if args.policy not in BUILTIN_POLICIES:
-        if not Path(args.policy).exists():
-            raise CLIError(f"--policy {args.policy!r} is neither a model file nor one of: "
-                           f"{', '.join(BUILTIN_POLICIES)}")
-    elif args.stochastic:
-        raise CLIError(f"--stochastic applies to a model policy; {args.policy!r} is random already")
+    if settings.policy not in BUILTIN_POLICIES and not Path(settings.policy).exists():
+        raise CLIError(f"--policy {settings.policy!r} is neither a model file nor one of: "
+                       f"{', '.join(BUILTIN_POLICIES)}")
     if args.rerun:
         output_file(args.rerun, "--rerun", ".rrd")
-    return out, sensor_noise, domain, backend_options, effects
+    return out, domain, backend_options, effects
 
 
-def _summary_line(written: Transitions, where: str, args: argparse.Namespace, effects: dict[str, Any],
-                  sensor_noise: float) -> str:
+def _summary_line(written: Transitions, where: str, settings: CollectionSettings, effects: dict[str, Any]) -> str:
     lengths = [b - a for a, b in written.episode_bounds()]
     effect_text = ", ".join(f"{k}={v}" for k, v in effects.items()) or "none"
     return (f"collected {len(written)} transitions in {len(lengths)} episodes "
             f"(length {sum(lengths) / len(lengths):.1f} mean, {min(lengths)}-{max(lengths)}; "
-            f"return {written.meta['return_mean']:.1f} ± {written.meta['return_std']:.1f}) on {args.backend}, "
-            f"domain {args.domain}, policy {args.policy}, effects {effect_text}"
-            + (f", sensor noise {sensor_noise}" if sensor_noise else "") + f"; wrote {where}")
-
-
-def _sensor_noise_arg(level: float) -> float:
-    try:
-        return check_sensor_noise(level)
-    except ValueError as exc:
-        raise CLIError(f"--sensor-noise: {exc}") from None
+            f"return {written.meta['return_mean']:.1f} ± {written.meta['return_std']:.1f}) on {settings.backend}, "
+            f"domain {settings.domain}, policy {settings.policy}, effects {effect_text}"
+            + (f", sensor noise {settings.sensor_noise}" if settings.sensor_noise else "") + f"; wrote {where}")
 
 
 def _gym_kwargs(text: str) -> dict:
@@ -99,34 +88,29 @@ def _gym_kwargs(text: str) -> dict:
     return kwargs
 
 
-def _collect_gym(args: argparse.Namespace) -> None:
+def _collect_gym(args: argparse.Namespace, settings: CollectionSettings) -> None:
     """``collect --gym-env``: a Gymnasium env as the real system (the kit's own options do not apply)."""
     out = transitions_output(args.out, args.format, "--out")
     ignored = [flag for flag, used in (("--effect", args.effect), ("--backend-option", args.backend_option),
-                                       ("--stochastic", args.stochastic), ("--rerun", args.rerun),
+                                       ("--stochastic", settings.stochastic), ("--rerun", args.rerun),
                                        ("--trust-model", args.trust_model),
-                                       ("--no-termination", args.no_termination)) if used]
+                                       ("--no-termination", settings.no_termination)) if used]
     if ignored:
         raise CLIError(f"{', '.join(ignored)} do not apply to --gym-env (the env is collected as it is)")
-    if args.policy not in BUILTIN_POLICIES:
-        raise CLIError(f"--policy with --gym-env must be one of {', '.join(BUILTIN_POLICIES)}, got {args.policy!r}")
+    if settings.policy not in BUILTIN_POLICIES:
+        raise CLIError(f"--policy with --gym-env must be one of {', '.join(BUILTIN_POLICIES)}, "
+                       f"got {settings.policy!r}")
     kwargs = _gym_kwargs(args.gym_kwargs)
-    if args.episodes < 1:
-        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.max_episode_steps < 1:
-        raise CLIError(f"--max-episode-steps must be >= 1, got {args.max_episode_steps}")
-    sensor_noise = _sensor_noise_arg(args.sensor_noise)
-    data = collect_gym(args.gym_env, kwargs, policy=args.policy, episodes=args.episodes, seed=args.seed,
-                       max_episode_steps=args.max_episode_steps, progress=not args.quiet)
+    data = collect_gym(args.gym_env, kwargs, policy=settings.policy, episodes=settings.episodes,
+                       seed=settings.seed, max_episode_steps=settings.max_episode_steps, progress=not args.quiet)
     # an env without MuJoCo's state: add_sensor_noise refuses it (ValueError, one line, nothing written)
-    data = add_sensor_noise(data, sensor_noise, np.random.default_rng(args.seed + 1))
+    data = add_sensor_noise(data, settings.sensor_noise, np.random.default_rng(settings.seed + 1))
     data.meta["command"] = args.command_line
     written, where = write_transitions_as(out, data, args.format)
     state = "full state" if data.qpos is not None else "observations only"
     print(f"collected {len(written)} transitions in {len(written.episode_bounds())} episodes from {args.gym_env} "
           f"({state}; return {written.meta['return_mean']:.1f} ± {written.meta['return_std']:.1f}), policy "
-          f"{args.policy}; wrote {where}")
-
+          f"{settings.policy}; wrote {where}")
 
 
 def _record(data: Transitions, reward_terms: list[dict[str, float]], path: Path) -> None:

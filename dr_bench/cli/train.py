@@ -6,11 +6,12 @@ import argparse
 from pathlib import Path
 
 from dr_bench.cli.common import build, domain_arg, fields_from_args, many_env_config, threads_arg
-from dr_bench.cli.options import CLIError, parse_settings
+from dr_bench.cli.options import parse_settings
 from dr_bench.cli.parsers.train import TRAIN_BY_HAND
 from dr_bench.io import atomic_write_json, check_output_file
 from dr_bench.rollout.video import check_video_path
 from dr_bench.rollout.model_evaluation import evaluate_model
+from dr_bench.rollout_settings import EvaluationSettings
 from dr_bench.run_fields import RunSpecFields
 from dr_bench.training import RunSpec, train
 
@@ -29,25 +30,19 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
-    _check_episodes(args)
-    out = Path(args.out) if args.out else Path(args.model).with_name(f"eval_{args.backend}_{Path(args.domain).stem}.json")
+    settings = build(EvaluationSettings, fields_from_args(EvaluationSettings, args))
+    out = (Path(args.out) if args.out
+           else Path(args.model).with_name(f"eval_{settings.backend}_{Path(settings.domain).stem}.json"))
     check_output_file(out, "--out" if args.out else "output file (beside the model; choose another with --out)")
     if args.rerun:
         check_output_file(args.rerun, "--rerun")
     if args.video:
         check_video_path(args.video, "--video")
-    if args.video_episodes < 1:
-        raise CLIError(f"--video-episodes must be >= 1, got {args.video_episodes}")
-    result = evaluate_model(args.model, args.backend, domain_arg(args.domain), args.episodes, args.seed,
-                            rerun=args.rerun, trust_model=args.trust_model, video=args.video,
-                            video_episodes=args.video_episodes)
+    result = evaluate_model(args.model, settings.backend, domain_arg(settings.domain), settings.episodes,
+                            settings.seed, rerun=args.rerun, trust_model=args.trust_model, video=args.video,
+                            video_episodes=settings.video_episodes)
     atomic_write_json(out, result)
     wrote = ", ".join(str(path) for path in (out, args.rerun, args.video) if path)
     print(f"return {result['return_mean']:.1f} ± {result['return_std']:.1f} (min {result['return_min']:.1f}, "
           f"max {result['return_max']:.1f}), length {result['length_mean']:.0f} over {result['episodes']} episodes; "
           f"wrote {wrote}")
-
-
-def _check_episodes(args: argparse.Namespace) -> None:
-    if args.episodes < 1:
-        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")

@@ -39,9 +39,9 @@ from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, IntervalRandomiz
 from dr_bench.domain.scenarios import get_scenario
 from dr_bench.errors import SettingError
 from dr_bench.experiment_fields import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetupFields, GridFields
-from dr_bench.learning_curve import non_finite_score
-from dr_bench.rollout.collection import BUILTIN_POLICIES
 from dr_bench.io import check_output_folder
+from dr_bench.learning_curve import non_finite_score
+from dr_bench.names import BUILTIN_POLICIES
 from dr_bench.seeds import MAX_SEED, check_seed, seed_error
 from dr_bench.training import CHECKPOINT, PROGRESS, RunSpec
 

@@ -25,12 +25,11 @@ from dr_bench import HOPPER_ENV_ID
 from dr_bench.agents import load_agent
 from dr_bench.domain.effects import EffectsArg, apply_effects, normalize_effects
 from dr_bench.domain.parameters import resolve_domain
-from dr_bench.names import MAX_EPISODE_STEPS
+from dr_bench.names import BUILTIN_POLICIES, MAX_EPISODE_STEPS
 from dr_bench.seeds import check_seed
 from dr_bench.transitions.npz import Transitions, validate
 
 Policy = Callable[[np.ndarray], np.ndarray]
-BUILTIN_POLICIES = ("random", "smooth")
 SMOOTH_RHO = 0.8
 ROW_KEYS = ("observations", "actions", "next_observations", "rewards", "terminals", "timeouts",
             "infos/qpos", "infos/qvel", "infos/next_qpos", "infos/next_qvel")

@@ -5,20 +5,11 @@ made outside the suite."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from dr_bench.envs.hopper import state_to_observation
+from dr_bench.rollout_settings import check_sensor_noise
 from dr_bench.transitions.npz import Transitions
-
-
-def check_sensor_noise(level: float) -> float:
-    """``level`` as a float, or ValueError naming why it is no noise level (NaN, negative, >= 1)."""
-    level = float(level)
-    if not math.isfinite(level) or not 0.0 <= level < 1.0:
-        raise ValueError(f"sensor noise must be a fraction of each signal's spread in [0, 1), got {level}")
-    return level
 
 
 def add_sensor_noise(real: Transitions, level: float, rng: np.random.Generator) -> Transitions:

@@ -14,5 +14,12 @@ run_engine() {  # engine, seeds, configurations
     --tuned-in "$TUNE/ppo_lr_mujoco" --tuned-in "$TUNE/udr_$engine" --tuned-in "$TUNE/droid_$engine" \
     --out "results/benchmark_1m_lin/$engine"
 }
-run_engine mujoco 0,1,2,3,4,5,6,7,8,9 lower,upper,udr,udr-torso,droid,droid-rollout,diagnosed
-run_engine pybullet 0,1,2,3,4 lower,upper,udr,udr-torso,droid,diagnosed
+# In rounds of seeds, so that a stopped grid holds every configuration on the same seeds; the runs and their
+# results are the same as in one call.
+MUJOCO=lower,upper,udr,udr-torso,droid,droid-rollout,diagnosed
+PYBULLET=lower,upper,udr,udr-torso,droid,diagnosed
+run_engine mujoco 0,1,2 "$MUJOCO"
+run_engine pybullet 0,1,2 "$PYBULLET"
+run_engine mujoco 3,4,5 "$MUJOCO"
+run_engine pybullet 3,4 "$PYBULLET"
+run_engine mujoco 6,7,8,9 "$MUJOCO"

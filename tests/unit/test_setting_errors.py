@@ -6,6 +6,7 @@ from dr_bench.cli.common import BUDGET_ERROR, flagged
 from dr_bench.errors import SettingError
 from dr_bench.experiments.grid import Grid
 from dr_bench.experiments.tune_spec import TuneSpec
+from dr_bench.rollout_settings import CollectionSettings, EvaluationSettings
 from dr_bench.seeds import check_seed
 
 
@@ -17,6 +18,11 @@ from dr_bench.seeds import check_seed
     (lambda: TuneSpec(algos=("ppo",), timesteps=10, search="random"), "search"),
     (lambda: TuneSpec(algos=("ppo",), timesteps=10, run_score="best"), "run_score"),
     (lambda: check_seed(-1, "calibration_seed"), "calibration_seed"),
+    (lambda: CollectionSettings(episodes=0), "episodes"),
+    (lambda: CollectionSettings(max_episode_steps=0), "max_episode_steps"),
+    (lambda: CollectionSettings(sensor_noise=float("nan")), "sensor_noise"),
+    (lambda: CollectionSettings(policy="smooth", stochastic=True), "stochastic"),
+    (lambda: EvaluationSettings(video_episodes=0), "video_episodes"),
 ])
 def test_each_check_names_the_field_it_refuses(make, field):
     with pytest.raises(SettingError) as caught:

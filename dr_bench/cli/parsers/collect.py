@@ -4,33 +4,18 @@ from __future__ import annotations
 
 import argparse
 
-from backends.registry import BACKENDS
+from dr_bench.cli.fields import add_fields
 from dr_bench.cli.options import add_backend_option, add_format_option, add_trust_model_argument, seed
-from dr_bench.names import MAX_EPISODE_STEPS
+from dr_bench.rollout_settings import CollectionSettings
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("collect", help="record transitions (the target domain stands in for the real robot)")
-    p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
-    p.add_argument("--domain", default="target", help="preset (source, target) or a parameters JSON file")
+    add_fields(p, CollectionSettings, types={"seed": seed})
     add_backend_option(p)
-    p.add_argument("--policy", default="random",
-                   help="a saved model (dr-bench, SB3 PPO zip or rl-zoo3 folder), 'random' (uniform actions) or "
-                        "'smooth' (AR(1) noise)")
     add_trust_model_argument(p)
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=seed, default=0, help="episode k resets with seed + k")
     p.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
                    help="an unmodelled effect added to the domain, e.g. joint_armature=2.0 (repeatable)")
-    p.add_argument("--stochastic", action="store_true", help="sample a model policy's actions (default: its mean)")
-    p.add_argument("--max-episode-steps", type=int, default=MAX_EPISODE_STEPS, help="time limit per episode")
-    p.add_argument("--no-termination", action="store_true",
-                   help="run every episode to --max-episode-steps, on after the hopper falls (long recordings; with "
-                        "--gym-env use the env's keyword, e.g. --gym-kwargs '{\"terminate_when_unhealthy\": false}')")
-    p.add_argument("--sensor-noise", type=float, default=0.0, metavar="LEVEL",
-                   help="Gaussian noise of LEVEL times each state signal's spread on every recorded state, and the "
-                        "observations made from the noisy states (what the diagnosis suite's noisy cases have; "
-                        "drawn from --seed + 1); with --gym-env too")
     p.add_argument("--out", required=True, help="output transitions file (.npz), or with --format minari a Minari "
                                                 "dataset (folder or id)")
     add_format_option(p, "--out")

@@ -1,14 +1,14 @@
 """``dr-bench train``'s and ``dr-bench evaluate``'s options: train's settings are the fields of the run it makes
-(:class:`dr_bench.run_fields.RunSpecFields`)."""
+(:class:`dr_bench.run_fields.RunSpecFields`), evaluate's those of an evaluation
+(:class:`dr_bench.rollout_settings.EvaluationSettings`)."""
 
 from __future__ import annotations
 
 import argparse
 
-from backends.registry import BACKENDS
 from dr_bench.cli.fields import add_fields
 from dr_bench.cli.options import add_many_env_arguments, add_trust_model_argument, seed
-from dr_bench.names import EVAL_EPISODES
+from dr_bench.rollout_settings import EvaluationSettings
 from dr_bench.run_fields import RunSpecFields
 
 #: RunSpec fields that train sets by other options (--set, --n-envs, --preset) or not at all
@@ -30,14 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("evaluate", help="evaluate a saved model deterministically")
     p.add_argument("model", help="a dr-bench model, a Stable-Baselines3 PPO zip or an rl-zoo3 model folder")
+    add_fields(p, EvaluationSettings, types={"seed": seed})
     add_trust_model_argument(p)
-    p.add_argument("--backend", default="mujoco", choices=sorted(BACKENDS))
-    p.add_argument("--domain", default="target", help="preset or a parameters JSON file")
-    p.add_argument("--episodes", type=int, default=EVAL_EPISODES, help="deterministic episodes")
-    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--out", help="output JSON (default: beside the model)")
     p.add_argument("--rerun", metavar="FILE.rrd", help="record every episode (root 'eval') to a Rerun file")
     p.add_argument("--video", metavar="FILE.mp4", help="write a video of the first episode(s) (MuJoCo needs "
                                                      "an OpenGL backend: MUJOCO_GL=egl or osmesa, see README)")
-    p.add_argument("--video-episodes", type=int, default=1, help="--video: how many episodes, one after the other")
     p.set_defaults(run="dr_bench.cli.train:cmd_evaluate", needs=(("rerun", "dr-bench evaluate --rerun", "rerun"),))
