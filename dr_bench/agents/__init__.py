@@ -27,7 +27,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
 from dr_bench.agents.a2c import A2CAgent, A2CConfig
-from dr_bench.agents.base import META_FILE, Agent, UntrustedModelError
+from dr_bench.agents.agent import META_FILE, Agent, UntrustedModelError
 from dr_bench.agents.budget import Budget, EpisodeCallback, TrainingProgress
 from dr_bench.agents.networks import GaussianMLPPolicy, seed_everything
 from dr_bench.agents.ppo import PPOAgent

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dr_bench.agents.base import Agent, check_loss, tensor_from_bytes, tensor_to_bytes
+from dr_bench.agents.agent import Agent, check_loss, tensor_from_bytes, tensor_to_bytes
 from dr_bench.agents.budget import Budget, EpisodeCallback
 from dr_bench.agents.networks import GaussianMLPPolicy, mlp
 

@@ -10,7 +10,7 @@ with GAE advantages, a value loss and an entropy bonus (eq. 9).
 Its settings (the presets, rl-zoo3 entries processed as rl-zoo3 does) are :mod:`dr_bench.agents.ppo_settings`.
 
 A PPO model file is a plain SB3 zip (``PPO.load`` opens it) with the kit's entries beside SB3's:
-``meta.json`` and ``rng.pt`` (:class:`dr_bench.agents.base.Agent`) and ``vecnormalize.npz`` (the
+``meta.json`` and ``rng.pt`` (:class:`dr_bench.agents.agent.Agent`) and ``vecnormalize.npz`` (the
 VecNormalize statistics as arrays). The kit reads it without unpickling (``sb3_files``, ``vecnormalize_files``);
 ``sb3_policy.load_sb3_policy`` reads plain SB3 zips and rl-zoo3 model folders, to act.
 """
@@ -34,7 +34,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
-from dr_bench.agents.base import RNG_FILE, Agent
+from dr_bench.agents.agent import RNG_FILE, Agent
 from dr_bench.agents.budget import Budget, EpisodeCallback
 from dr_bench.agents.ppo_settings import PPOConfig, ZooSetup, process_zoo_hyperparams
 from dr_bench.agents.sb3_files import UntrustedModelError, load_sb3_zip

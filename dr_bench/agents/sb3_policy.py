@@ -13,7 +13,7 @@ import gymnasium as gym
 from gymnasium.vector import VectorEnv
 from stable_baselines3 import PPO
 
-from dr_bench.agents.base import _check_spaces
+from dr_bench.agents.agent import _check_spaces
 from dr_bench.agents.budget import Budget, EpisodeCallback
 from dr_bench.agents.ppo import PPOAgent
 from dr_bench.agents.sb3_files import UntrustedModelError, load_sb3_zip, locate_sb3_model, untrusted

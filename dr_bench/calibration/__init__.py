@@ -50,7 +50,7 @@ Cost is counted in physics steps (``sim_steps``; one control step is ``frame_ski
 Modules: :mod:`.distance` (the distance), :mod:`dr_bench.calibration_settings`, :mod:`.objectives`
 (replay and rollout, on :mod:`dr_bench.rollout.replay`), :mod:`.optimizers` (DROID, CMA-ES), :mod:`.calibrate`
 (the entry point). The replay speed measurement (``dr-bench calibrate --bench``) is
-:mod:`dr_bench.perf.calibration`.
+:mod:`dr_bench.perf.calibration_speed`.
 """
 
 

@@ -17,7 +17,7 @@ from dr_bench.diagnosis.fix import fix_line, write_simulator_fix
 from dr_bench.diagnosis.pipeline import diagnose_to_files, plot_paths
 from dr_bench.diagnosis.real_world_cases import real_world_cases
 from dr_bench.diagnosis.suite import check_kinds, run_suite
-from dr_bench.diagnosis.suite.tables import BESIDE_FILE, SUITE_FILES, finished_cases
+from dr_bench.diagnosis.suite.case_tables import BESIDE_FILE, SUITE_FILES, finished_cases
 from dr_bench.domain.effects import EFFECTS
 from dr_bench.errors import SettingError
 from dr_bench.io import check_output_file, check_output_folder

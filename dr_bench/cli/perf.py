@@ -11,14 +11,14 @@ from dr_bench.cli import command_paths
 from dr_bench.cli.common import domain_arg, flagged, report_ratios_and_write, threads_arg
 from dr_bench.cli.options import RESULTS_DIR, CLIError
 from dr_bench.io import atomic_write_json, check_output_file
-from dr_bench.perf.agents import run_agent_benchmark
-from dr_bench.perf.calibration import RATIO_TARGET, bench_transitions, replay_speed
-from dr_bench.perf.diagnosis import GOALS, run_bench
-from dr_bench.perf.engines import run_engine_benchmark
-from dr_bench.perf.pool import bench_pool
-from dr_bench.perf.recording import benchmark_overhead
-from dr_bench.perf.startup import run_cli_benchmark
-from dr_bench.perf.vector import run_vector_benchmark
+from dr_bench.perf.agent_speed import run_agent_benchmark
+from dr_bench.perf.calibration_speed import RATIO_TARGET, bench_transitions, replay_speed
+from dr_bench.perf.diagnosis_speed import GOALS, run_bench
+from dr_bench.perf.engine_speed import run_engine_benchmark
+from dr_bench.perf.pool_speed import bench_pool
+from dr_bench.perf.recording_speed import benchmark_overhead
+from dr_bench.perf.startup_speed import run_cli_benchmark
+from dr_bench.perf.vector_speed import run_vector_benchmark
 from dr_bench.transitions.npz import read_transitions
 
 

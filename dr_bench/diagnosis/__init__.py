@@ -13,7 +13,7 @@ against the floor), :mod:`.search` (singles, forward selection, verdict), :mod:`
 (checking a report), :mod:`.core` (the diagnosis), :mod:`.outputs` (plots, Rerun recording),
 :mod:`.pipeline` (a diagnosis with its files), :mod:`.real_world_cases` (two real-world-shaped cases),
 :mod:`.suite` (blind validation), :mod:`.power` (lambda: how strongly data show a change, and an oracle's
-power), :mod:`.limits` (the report's detection limits). Speed and memory: :mod:`dr_bench.perf.diagnosis`.
+power), :mod:`.limits` (the report's detection limits). Speed and memory: :mod:`dr_bench.perf.diagnosis_speed`.
 """
 
 from dr_bench.diagnosis.config import (GAP_METRIC, DataSettings, DiagnosisConfig, FitSettings, LimitsSettings,

@@ -59,7 +59,7 @@ e.g. a diagnosis's ``real``, ``sim_before`` and ``sim_after``):
 Modules: :mod:`~dr_bench.recording.episode` (the arrays and the buffer), :mod:`~dr_bench.recording.writer`
 (the recorder and the link geometry it draws), :mod:`~dr_bench.recording.reader` (reading, summary,
 comparison) and :mod:`~dr_bench.recording.observer` (recording an evaluation). The overhead of
-recording is measured by :func:`dr_bench.perf.recording.benchmark_overhead`.
+recording is measured by :func:`dr_bench.perf.recording_speed.benchmark_overhead`.
 
 :func:`read_recording` reads a file back into :class:`RecordedEpisode` objects (per recording, root
 and episode) with Rerun's own reader (``rerun.chunk.RrdReader``, which needs only pyarrow);

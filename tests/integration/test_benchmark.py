@@ -29,7 +29,7 @@ from dr_bench.experiments.tasks import SMALL_FILES
 from dr_bench.experiments.quickstart import committed_benchmark
 from dr_bench.experiments.tune import run_tune
 from dr_bench.experiments.tune_spec import TuneSpec
-from dr_bench.perf.pool import bench_pool
+from dr_bench.perf.pool_speed import bench_pool
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = dict(algos=("reinforce",), backends=("mujoco",), seeds=(0,), episodes=2, eval_every=2, eval_episodes=2)

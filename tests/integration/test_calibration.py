@@ -17,7 +17,7 @@ from dr_bench.calibration import (
 )
 from dr_bench.cli import main
 from dr_bench.domain.parameters import SOURCE, TARGET, resolve_domain
-from dr_bench.perf.calibration import replay_speed
+from dr_bench.perf.calibration_speed import replay_speed
 from dr_bench.rollout.collection import collect
 from dr_bench.transitions.npz import Transitions, write_transitions
 

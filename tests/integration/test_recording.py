@@ -16,7 +16,7 @@ import rerun as rr
 
 from backends.registry import make_backend
 from dr_bench.cli import main
-from dr_bench.perf.recording import benchmark_overhead
+from dr_bench.perf.recording_speed import benchmark_overhead
 from dr_bench.recording import (
     EpisodeBuffer, EpisodeLog, RecordingObserver, RerunRecorder, compare_recordings, link_capsules, link_poses,
     read_recording,
@@ -304,7 +304,7 @@ def test_perf_recording_writes_its_figures(tiny_run, tmp_path):
     assert result["ratio"] > 0 and result["bytes_per_1000_steps"] > 0 and "perf recording" in result["command"]
 
 
-#: the keys of results/recording.json before the measurement moved to dr_bench.perf.recording
+#: the keys of results/recording.json before the measurement moved to dr_bench.perf.recording_speed
 RECORDING_JSON_KEYS = {
     "model", "backend", "episodes", "repeats", "steps_per_evaluation", "mean_episode_length",
     "seconds_without_rerun", "seconds_with_rerun", "ratio", "cpu_seconds_without_rerun", "cpu_seconds_with_rerun",

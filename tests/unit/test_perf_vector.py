@@ -3,7 +3,7 @@ speed is measured by ``dr-bench perf vector``, side by side, not by timed tests)
 
 import math
 
-from dr_bench.perf.vector import env_candidates
+from dr_bench.perf.vector_speed import env_candidates
 
 
 def test_every_env_candidate_of_the_vector_benchmark_returns_a_rate():

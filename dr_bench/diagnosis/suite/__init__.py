@@ -24,7 +24,7 @@ from dr_bench.diagnosis.suite.cases import (CASE_ENGINES, IN_LIBRARY, NOISE_LEVE
                                             CaseSpec, case_data, make_case, make_case_by_size, observation_only,
                                             score_case)
 from dr_bench.diagnosis.suite.runner import check_kinds, run_case, run_suite
-from dr_bench.diagnosis.suite.tables import case_rows, summarize, write_tables
+from dr_bench.diagnosis.suite.case_tables import case_rows, summarize, write_tables
 
 __all__ = [
     "CASE_ENGINES",

@@ -19,7 +19,7 @@ from dr_bench.diagnosis.power import oracle_power, reading_lambda, report_alpha
 from dr_bench.diagnosis.suite.cases import (SCHEDULE, WITHHELD, CaseSpec, case_data, make_case, score_case,
                                             true_value)
 from dr_bench.diagnosis.suite.strength import size_case, sizing_settings
-from dr_bench.diagnosis.suite.tables import BESIDE_FILE, REFUSED, beside_table, summarize, write_tables
+from dr_bench.diagnosis.suite.case_tables import BESIDE_FILE, REFUSED, beside_table, summarize, write_tables
 from dr_bench.diagnosis.visibility import floor_shares
 from dr_bench.domain.parameters import TARGET
 from dr_bench.errors import DataError

@@ -9,7 +9,7 @@ import sys
 import traceback
 
 from dr_bench.diagnosis.core import diagnose
-from dr_bench.perf.diagnosis import BENCH_CASES, _case_data
+from dr_bench.perf.diagnosis_speed import BENCH_CASES, _case_data
 from dr_bench.rollout import replay
 
 STEPS = ("_singles", "_forward_selection", "polish", "screen", "grow", "first_cause", "ok", "_simpler_reading",

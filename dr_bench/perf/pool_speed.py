@@ -27,7 +27,7 @@ from dr_bench.io import atomic_write_json
 from dr_bench.perf.timer import interleaved_rounds, machine
 from dr_bench.training import RunSpec
 
-POOL_TASK = "dr_bench.perf.pool:timed_execute_run"
+POOL_TASK = "dr_bench.perf.pool_speed:timed_execute_run"
 GOAL = 0.6  # pool wall / sequential wall on two cores
 
 
