@@ -45,8 +45,9 @@ def _diagnose_suite(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("diagnose-suite", help="blind validation of the diagnosis on generated cases")
     p.add_argument("--cases", type=int, required=True, help="number of cases")
     p.add_argument("--seed", type=seed, default=1,
-                   help="suite seed: 1 is the development seed settings are chosen on, 2 the test seed, run once "
-                        "per release after they are frozen (default 1)")
+                   help="suite seed: 1 is the development seed settings are chosen on; each release of the "
+                        "diagnosis takes a fresh test seed (2, then 3), run once after its settings are frozen "
+                        "(default 1)")
     p.add_argument("--drawing", choices=("strength", "size"), default="strength",
                    help="effects sized by signal strength (a target lambda, the default) or by drawn sizes (the "
                         "drawing of the suites before)")
