@@ -1,13 +1,15 @@
 """The counts a suite folder's README quotes, from its ``suite_cases.csv``: verdicts right per weakest-lambda
 bin (Wilson 95 % intervals; the bins of the kit's ``suite_power.md`` summed from 30 up), the effect set named on
-in-library cases, false verdicts on clean and on withheld cases, each engine's rate, the joint-fit baseline
-beside the kit, the misses and the median time per case.
+in-library cases, false verdicts on clean and on withheld cases (also per sensor-noise level), each engine's
+rate, the joint-fit baseline beside the kit (once every case has it), the misses (and what they answered) and
+the median time per case.
 
 Usage: python results/diagnosis/scripts/suite_counts.py SUITE_DIR [--first N]
 """
 from __future__ import annotations
 
 import argparse
+import collections
 import csv
 import statistics
 from pathlib import Path
@@ -52,10 +54,21 @@ def main() -> None:
     seen = [r for r in with_lambda if r["kind"] in WITHHELD and lam(r) >= 10]
     false = [r["case"] for r in seen if r["false_verdict"] == "True"]
     print(f"withheld, weakest lambda >= 10: {rate(seen, 'false_verdict')} false verdicts (cases {', '.join(false)})")
+    for noise in sorted({r["noise"] for r in rows}, key=float):
+        at = [r for r in clean + seen if r["noise"] == noise]
+        print(f"false verdicts at noise {noise} (clean, and withheld with lambda >= 10): {rate(at, 'false_verdict')}")
+    misses = [r for r in strong if r["correct"] != "True"]
+    answered = collections.Counter(
+        f"{r['kind']}: {'a false explained' if r['false_verdict'] == 'True' else r['status'] if r['status'] != 'explained' else 'explained, a wrong set'}"
+        for r in misses)
+    print("misses at lambda >= 30 by what they answered: " + "; ".join(f"{k} {n}" for k, n in sorted(answered.items())))
     print("misses at lambda >= 30: " + "; ".join(
         f"{r['case']} {r['kind']} {r['backend']} noise {r['noise']} {r['effects']} -> {r['status']} {r['verdict']}"
         for r in strong if r["correct"] != "True"))
-    print(f"cases with a lambda: baseline {sum(r['baseline_correct'] == 'True' for r in with_lambda)} right, "
+    if any(r["baseline_correct"] == "" for r in rows):
+        print(f"baseline: {sum(r['baseline_correct'] != '' for r in rows)} of {len(rows)} cases scored so far")
+    else:
+        print(f"cases with a lambda: baseline {sum(r['baseline_correct'] == 'True' for r in with_lambda)} right, "
           f"the kit {sum(r['correct'] == 'True' for r in with_lambda)}, of {len(with_lambda)}; clean false verdicts: "
           f"baseline {sum(r['baseline_false_verdict'] == 'True' for r in clean)}, "
           f"the kit {sum(r['false_verdict'] == 'True' for r in clean)}, of {len(clean)}")
