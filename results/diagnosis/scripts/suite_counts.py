@@ -1,8 +1,8 @@
 """The counts a suite folder's README quotes, from its ``suite_cases.csv``: verdicts right per weakest-lambda
 bin (Wilson 95 % intervals; the bins of the kit's ``suite_power.md`` summed from 30 up), the effect set named on
 in-library cases, false verdicts on clean and on withheld cases (also per sensor-noise level), each engine's
-rate, the joint-fit baseline beside the kit (once every case has it), the misses (and what they answered) and
-the median time per case.
+rate (and on observation-only files apart), the joint-fit baseline beside the kit (once every case has it), the
+misses (and what they answered) and the median time per case.
 
 Usage: python results/diagnosis/scripts/suite_counts.py SUITE_DIR [--first N]
 """
@@ -49,6 +49,8 @@ def main() -> None:
     print(f"set named, in-library, lambda >= 30: {rate([r for r in strong if r['kind'] in IN_LIBRARY])}")
     for engine in ("mujoco", "pybullet"):
         print(f"{engine} at lambda >= 30: {rate([r for r in strong if r['backend'] == engine])}")
+        for obs_only, files in (("True", "observation-only files"), ("False", "files with states")):
+            print(f"  {files}: {rate([r for r in strong if r['backend'] == engine and r['obs_only'] == obs_only])}")
     clean = [r for r in rows if r["kind"] == "clean"]
     print(f"clean: {rate(clean, 'false_verdict')} false verdicts")
     seen = [r for r in with_lambda if r["kind"] in WITHHELD and lam(r) >= 10]
