@@ -18,6 +18,9 @@ from dr_bench.names import PRIMARY_SCORE, SCENARIO_NAMES, SCORES
 from dr_bench.run_fields import RunSpecFields
 
 CONFIGS = ("lower", "upper", "udr", "droid")
+#: every configuration a grid may name: CONFIGS (the default grid), UDR with the torso randomized too, the seed
+#: report's own DROID procedure and the diagnosis' fix, alone or randomized over its intervals
+ALL_CONFIGS = (*CONFIGS, "udr-torso", "droid-rollout", "diagnosed", "diagnosed-dr")
 #: DROID's calibration settings unless told, written into every grid's settings: calibrate()'s learning rate (the
 #: seed report's rates barely move the torso on the kit's standardized distance: results/tune_droid_1m)
 DEFAULT_CALIBRATION_SETTINGS: dict[str, Any] = {"lr": CalibrationSettings.lr}
@@ -69,7 +72,7 @@ class RunFields:
 class GridFields(RunFields):
     """A benchmark grid. Lists name what to run; the other fields define every run."""
 
-    configs: tuple[str, ...] = param(CONFIGS, help=f"comma-separated, of {', '.join(CONFIGS)}")
+    configs: tuple[str, ...] = param(CONFIGS, help=f"comma-separated, of {', '.join(ALL_CONFIGS)}")
     backends: tuple[str, ...] = param(("mujoco", "pybullet"), help="comma-separated engines")
     algos: tuple[str, ...] = param(("ppo",), help="comma-separated, of reinforce, a2c, ppo")
     seeds: tuple[int, ...] = param((0, 1, 2), help="comma-separated training seeds")
@@ -103,5 +106,5 @@ class TuneSpecFields(RunFields):
                            help="a run's score: late (mean of the evaluations in the last 20 % of training) or final")
 
 
-__all__ = ["CONFIGS", "DEFAULT_CALIBRATION_SETTINGS", "SEARCHES", "SELECTIONS", "TUNE_SEEDS", "DroidSetupFields",
+__all__ = ["ALL_CONFIGS", "CONFIGS", "DEFAULT_CALIBRATION_SETTINGS", "SEARCHES", "SELECTIONS", "TUNE_SEEDS", "DroidSetupFields",
            "GridFields", "RunFields", "TuneSpecFields", "param"]

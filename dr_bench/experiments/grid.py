@@ -38,16 +38,13 @@ from dr_bench.domain.parameters import PARAMETERS, load_domain_file
 from dr_bench.domain.randomization import UDR_TORSO_PARAMETERS, IntervalRandomizer, udr
 from dr_bench.domain.scenarios import get_scenario
 from dr_bench.errors import SettingError
-from dr_bench.experiment_fields import CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetupFields, GridFields
+from dr_bench.experiment_fields import ALL_CONFIGS, CONFIGS, DEFAULT_CALIBRATION_SETTINGS, DroidSetupFields, GridFields
 from dr_bench.io import check_output_folder
 from dr_bench.learning_curve import non_finite_score
 from dr_bench.names import BUILTIN_POLICIES
 from dr_bench.seeds import MAX_SEED, check_seed, seed_error
 from dr_bench.training import CHECKPOINT, PROGRESS, RunSpec
 
-#: every configuration a grid may name: CONFIGS (the default grid), UDR with the torso randomized too and
-#: the seed report's own DROID procedure
-ALL_CONFIGS = (*CONFIGS, "udr-torso", "droid-rollout", "diagnosed", "diagnosed-dr")
 #: the configurations that randomize with UDR's spread phi
 UDR_CONFIGS = {"udr": None, "udr-torso": UDR_TORSO_PARAMETERS}  # None: the seed report's masses
 CONFIG_DESCRIPTIONS = {
