@@ -13,11 +13,13 @@ task, so a score matrix is [runs, 1]. Bootstraps are seeded, so the same runs gi
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.text import Text
 from rliable import library as rly
 from rliable import metrics
 from scipy import stats
@@ -120,6 +122,12 @@ def performance_profiles(groups: Mapping[str, Sequence[float]], taus: np.ndarray
     return {k: np.asarray(v) for k, v in profiles.items()}, {k: np.asarray(v) for k, v in bands.items()}
 
 
+def suptitle(figure: Figure, title: str) -> Text:
+    """The figure's title, broken into lines that fit its width (a long title on one narrow panel is cut off)."""
+    per_inch = 9  # characters per inch, about, at matplotlib's default suptitle size
+    return figure.suptitle(textwrap.fill(title, width=max(20, int(figure.get_figwidth() * per_inch))))
+
+
 def plot_intervals(panels: Mapping[str, Sequence[Mapping[str, float]]], path: str | Path, title: str) -> Path:
     """One panel per key (an engine), one row per entry: IQM (dot) with its 95 % interval (bar) and the mean
     (cross). Entries are dicts with ``label``, ``iqm``, ``iqm_ci_low``, ``iqm_ci_high``, ``mean`` and optionally
@@ -137,7 +145,7 @@ def plot_intervals(panels: Mapping[str, Sequence[Mapping[str, float]]], path: st
         ax.set_title(panel)
         ax.set_xlabel("return (IQM, 95 % CI; x = mean)")
         ax.grid(axis="x", alpha=0.3)
-    figure.suptitle(title)
+    suptitle(figure, title)
     figure.tight_layout()
     return atomic_write(path, lambda tmp: figure.savefig(tmp, format="png", dpi=120))
 
@@ -160,6 +168,6 @@ def plot_profiles(panels: Mapping[str, Mapping[str, Sequence[float]]], path: str
         ax.set_ylabel("fraction of runs with return > tau")
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
-    figure.suptitle(title)
+    suptitle(figure, title)
     figure.tight_layout()
     return atomic_write(path, lambda tmp: figure.savefig(tmp, format="png", dpi=120))

@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 from scipy import stats
 
 from dr_bench.experiments.scores import PRIMARY_SCORE, SCORE_DESCRIPTIONS, run_score
-from dr_bench.experiments.statistics import improvement_probability, iqm
+from dr_bench.experiments.statistics import improvement_probability, iqm, suptitle
 from dr_bench.io import atomic_write, atomic_write_text
 from dr_bench.learning_curve import non_finite_score, read_curve
 
@@ -213,7 +213,7 @@ def plot_curves(
         ax.legend(fontsize=8)
     axes[0][0].set_ylabel(ylabel + " (mean, 95 % CI over seeds)")
     if title:
-        fig.suptitle(title)
+        suptitle(fig, title)
     fig.tight_layout()
     out = Path(out)
     atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))

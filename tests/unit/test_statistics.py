@@ -11,9 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rliable import library as rly
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 from rliable import metrics
 
-from dr_bench.experiments.statistics import improvement_probability, iqm, iqm_ratio, performance_profiles
+from dr_bench.experiments.statistics import improvement_probability, iqm, iqm_ratio, performance_profiles, suptitle
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
@@ -81,3 +83,15 @@ def test_the_vectorized_bootstraps_give_rliables_intervals():
     poi = improvement_probability(x, y, reps=4000)
     assert (poi["p_ci_low"], poi["p_ci_high"]) == pytest.approx(tuple(np.ravel(poi_ref["xy"])), abs=0.04)
     assert poi["p"] == pytest.approx(metrics.probability_of_improvement(x.reshape(-1, 1), y.reshape(-1, 1)))
+
+
+@settings(max_examples=15, deadline=None)
+@given(width=st.floats(3.0, 12.0), words=st.lists(st.sampled_from(["the", "evaluations", "return", "20 %", "of",
+                                                                   "training", "domain", "PPO:"]), max_size=40))
+def test_a_figure_title_is_broken_into_lines_that_fit_the_figure(width, words):
+    figure = Figure(figsize=(width, 3.0))
+    canvas = FigureCanvasAgg(figure)
+    title = suptitle(figure, " ".join(words))
+    canvas.draw()
+    extent = title.get_window_extent(canvas.get_renderer())
+    assert 0 <= extent.x0 and extent.x1 <= figure.bbox.width
