@@ -6,7 +6,7 @@ excess <= z SE + tolerance x floor, and where it leaves at most ``leave`` of the
 where that excess is significant. Two stricter readings, for a later release to measure:
 - ``max``: the tolerance and the sampling error as alternatives, not a sum: excess <= max(z SE, tolerance x floor);
 - ``every``: at most ``leave`` of the simulator's excess left at every horizon where it is significant.
-Each case is scored as the suite scored it (``suite_cases.csv``): right, a false verdict (a withheld effect
+Each case is scored as the suite scored it (its case file's ``score``, so a suite still running can be read): right, a false verdict (a withheld effect
 explained away), or another miss (a wrong set). A right answer refused is a cost; a false verdict refused is a
 gain (the search might then name another set: this reading cannot say which).
 
@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import csv
-from pathlib import Path
 
 from case_files import diagnosed_cases
 
@@ -52,8 +50,6 @@ def main() -> None:
         counts: dict[str, collections.Counter] = {name: collections.Counter() for name in rules}
         refused: dict[str, list[str]] = collections.defaultdict(list)
         totals: collections.Counter = collections.Counter()
-        with (Path(folder) / "suite_cases.csv").open() as handle:
-            scored = {int(r["case"]): r for r in csv.DictReader(handle)}
         for case in diagnosed_cases(folder):
             report = case["report"]
             if report["verdict"]["status"] != "explained":
@@ -62,9 +58,8 @@ def main() -> None:
             tests = {tuple(m["effects"]): m["points"] for m in report["multistep"]}
             if tuple(named) not in tests or () not in tests:
                 continue
-            row = scored[case["spec"]["index"]]
-            outcome = ("right" if row["correct"] == "True" else "false verdict" if row["false_verdict"] == "True"
-                       else "another miss")
+            score = case["score"]
+            outcome = "right" if score["correct"] else "false verdict" if score.get("false_verdict") else "another miss"
             totals[outcome] += 1
             for name, (combine, every) in rules.items():
                 if not kit_rule(tests[tuple(named)], tests[()], cfg, combine, every):
