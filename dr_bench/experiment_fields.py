@@ -106,5 +106,5 @@ class TuneSpecFields(RunFields):
                            help="a run's score: late (mean of the evaluations in the last 20 % of training) or final")
 
 
-__all__ = ["ALL_CONFIGS", "CONFIGS", "DEFAULT_CALIBRATION_SETTINGS", "SEARCHES", "SELECTIONS", "TUNE_SEEDS", "DroidSetupFields",
-           "GridFields", "RunFields", "TuneSpecFields", "param"]
+__all__ = ["ALL_CONFIGS", "CONFIGS", "DEFAULT_CALIBRATION_SETTINGS", "SEARCHES", "SELECTIONS", "TUNE_SEEDS",
+           "DroidSetupFields", "GridFields", "RunFields", "TuneSpecFields", "param"]

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from rliable import library as rly
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from rliable import library as rly
 from rliable import metrics
 
 from dr_bench.experiments.statistics import improvement_probability, iqm, iqm_ratio, performance_profiles, suptitle

@@ -1,8 +1,9 @@
 """The counts a suite folder's README quotes, from its ``suite_cases.csv``: verdicts right per weakest-lambda
 bin (Wilson 95 % intervals; the bins of the kit's ``suite_power.md`` summed from 30 up), the effect set named on
-in-library cases, false verdicts on clean and on withheld cases (also per sensor-noise level), each engine's
-rate (and on observation-only files apart), the share of the gap a false verdict's set removes, the joint-fit baseline beside the kit (once every case has it), the
-misses (and what they answered) and the median time per case.
+in-library cases, false verdicts on clean and on withheld cases (also per sensor-noise level, and the share of the
+gap each withheld false verdict's set removes), each engine's rate (and on observation-only files apart), the
+joint-fit baseline beside the kit (once every case has it), the misses (and what they answered) and the median
+time per case.
 
 Usage: python results/diagnosis/scripts/suite_counts.py SUITE_DIR [--first N]
 """
@@ -56,7 +57,7 @@ def main() -> None:
     seen = [r for r in with_lambda if r["kind"] in WITHHELD and lam(r) >= 10]
     false = [r["case"] for r in seen if r["false_verdict"] == "True"]
     print(f"withheld, weakest lambda >= 10: {rate(seen, 'false_verdict')} false verdicts (cases {', '.join(false)})")
-    # a share near 1 means the stand-in fits the one-step data as well as the truth: no share threshold refuses it
+    # a share near 1: the stand-in leaves almost none of the gap the kit measures, so no share threshold refuses it
     print("  share of the held-out gap their named set removes: " + ", ".join(
         f"{r['case']} {float(r['top_explained']):.2f}" for r in seen if r["false_verdict"] == "True"))
     for noise in sorted({r["noise"] for r in rows}, key=float):
